@@ -97,7 +97,8 @@ class LiftedModel:
     D_eps: np.ndarray
 
 
-def lifted_model(T: float, b1: float, beta: np.ndarray, *, paper_printed_B: bool = False) -> LiftedModel:
+def lifted_model(T: float, b1: float, beta: np.ndarray, *,
+                 paper_printed_B: bool = False) -> LiftedModel:
     """Build the lifted ESO error model of MATH.md §3.
 
     Parameters
@@ -134,14 +135,14 @@ def eso_error_matrix(T: float, b1: float, beta: np.ndarray) -> np.ndarray:
 
 
 def simulate_eso_errors(
-    T: float, b1: float, beta: np.ndarray, eps0: np.ndarray, l: np.ndarray, dd: np.ndarray
+    T: float, b1: float, beta: np.ndarray, eps0: np.ndarray, ell: np.ndarray, dd: np.ndarray
 ) -> np.ndarray:
-    """Iterate eqs. (12)–(14) directly: rows ε(0..n) for inputs l (n×3) and Δd (n,)."""
+    """Iterate eqs. (12)–(14) directly: rows ε(0..n) for inputs l = ``ell`` (n×3), Δd (n,)."""
     Ae = eso_error_matrix(T, b1, beta)
-    eps = np.zeros((len(l) + 1, 3))
+    eps = np.zeros((len(ell) + 1, 3))
     eps[0] = eps0
-    for i in range(len(l)):
-        eps[i + 1] = Ae @ eps[i] - T * l[i] + np.array([0.0, 0.0, T * dd[i]])
+    for i in range(len(ell)):
+        eps[i + 1] = Ae @ eps[i] - T * ell[i] + np.array([0.0, 0.0, T * dd[i]])
     return eps
 
 
@@ -156,16 +157,16 @@ def consistency_error(lifted: LiftedModel, T: float, b1: float, beta: np.ndarray
     rng = np.random.default_rng(seed)
     scale = np.array([1.0, 1.0 / T, 1.0 / T**2])
     eps0 = rng.standard_normal(3) * scale * 1e-2
-    l = rng.standard_normal((steps, 3)) * scale * 1e-2
+    ell = rng.standard_normal((steps, 3)) * scale * 1e-2
     dd = rng.standard_normal(steps) / T**3 * 1e-2
-    eps = simulate_eso_errors(T, b1, beta, eps0, l, dd)
+    eps = simulate_eso_errors(T, b1, beta, eps0, ell, dd)
     worst = 0.0
     for i in range(3, steps):
         es = np.array([*eps[i], eps[i - 1, 0], eps[i - 2, 0], eps[i - 3, 0]])
         es_next = np.array([*eps[i + 1], eps[i, 0], eps[i - 1, 0], eps[i - 2, 0]])
-        lbar = np.concatenate([l[i - 1], l[i - 2]])
+        lbar = np.concatenate([ell[i - 1], ell[i - 2]])
         J = np.array([T**3 * dd[i - 2], T**2 * dd[i - 1], T * dd[i], 0.0, 0.0, 0.0])
-        pred = lifted.A_eps @ es + lifted.B_eps @ l[i] + lifted.D_eps @ lbar + lifted.Fe @ J
+        pred = lifted.A_eps @ es + lifted.B_eps @ ell[i] + lifted.D_eps @ lbar + lifted.Fe @ J
         err = np.max(np.abs(pred - es_next)) / max(np.max(np.abs(es_next)), 1e-300)
         worst = max(worst, err)
     return worst

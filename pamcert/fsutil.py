@@ -1,0 +1,47 @@
+"""Atomic file output: write to a temporary file in the target folder, then rename."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from pamcert.errors import UsageError
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, *,
+                      protected: tuple[str | os.PathLike, ...] = ()) -> Path:
+    """Write ``text`` to ``path`` atomically; refuse to overwrite any of ``protected``.
+
+    A killed process leaves either the old file or the new one, never half of one.
+    """
+    target = Path(path)
+    for p in protected:
+        try:
+            if target.exists() and os.path.samefile(target, p):
+                raise UsageError(f"refusing to write {target}: it is an input file")
+        except FileNotFoundError:
+            pass
+        if target.resolve() == Path(p).resolve():
+            raise UsageError(f"refusing to write {target}: it is an input file")
+    if target.is_dir():
+        raise UsageError(f"cannot write {target}: it is a directory")
+    parent = target.parent if str(target.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise UsageError(f"cannot write {target}: {exc.strerror or exc}") from exc
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return target

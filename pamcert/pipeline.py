@@ -1,0 +1,131 @@
+"""The certification pipeline: model → LMI → sets → terminal → bound → simulation.
+
+:func:`certify` is a pure function of a validated :class:`~pamcert.design.Design`; it returns
+one :class:`~pamcert.result.CertificationResult`. It knows nothing of files, terminals or exit
+codes (that is :mod:`pamcert.cli`). Heavy modules are imported here, lazily, so that importing
+:mod:`pamcert.cli` stays fast.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pamcert.checks import Check
+from pamcert.design import Design
+from pamcert.model import build_model, check_consistency, check_stability
+from pamcert.result import CertificationResult
+
+Progress = Callable[[str, int, int | None, str], None]
+"""progress(stage, done, total, label): optional callback for long computations."""
+
+
+def certify(
+    design: Design,
+    *,
+    simulate: bool = True,
+    scenario: str | None = None,
+    jobs: int = 1,
+    progress: Progress | None = None,
+) -> CertificationResult:
+    """Run every certificate stage (and, unless ``simulate=False``, the scenarios).
+
+    Parameters
+    ----------
+    design : Design
+        A validated design (:func:`pamcert.designfile.load_design`).
+    simulate : bool
+        Run the closed-loop cross-checks of the design's ``[[scenario]]`` tables.
+    scenario : str, optional
+        Only this scenario.
+    jobs : int
+        Worker processes for Monte Carlo runs.
+    progress : callable, optional
+        ``progress(stage, done, total, label)``.
+    """
+    from pamcert.bound import ultimate_bound
+    from pamcert.lmi import certify_lmi
+    from pamcert.paper import paper_vs_derivation
+    from pamcert.terminal import terminal_sets
+    from pamcert.tightening import tighten
+
+    timings: dict[str, float] = {}
+    checks: list[Check] = []
+
+    def timed(name: str, fn: Callable[[], Any]) -> Any:
+        t0 = time.perf_counter()
+        out = fn()
+        timings[name] = time.perf_counter() - t0
+        return out
+
+    model = timed("model", lambda: build_model(design))
+    checks += [
+        timed("model.consistency", lambda: check_consistency(model, design.gains.beta)),
+        check_stability(model, design.gains.beta, design.gains.k),
+    ]
+    lmi, lmi_checks = timed("lmi", lambda: certify_lmi(
+        model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius))
+    checks += lmi_checks
+
+    formulation = design.mpc.formulation
+    tight, tight_checks = timed("sets", lambda: tighten(design, model))
+    checks += tight_checks
+    other = "paper" if formulation == "sound" else "sound"
+    tight_other, _ = tighten(design, model, formulation=other)
+    tight_sound = tight if formulation == "sound" else tight_other
+    tight_paper = tight if formulation == "paper" else tight_other
+
+    def terminal_progress(iteration: int, rows: int) -> None:
+        if progress is not None:
+            progress("terminal", iteration, None, f"{rows} rows")
+
+    terminal, terminal_checks = timed("terminal", lambda: terminal_sets(
+        design, model, tight_sound, tight_paper, progress=terminal_progress))
+    checks += terminal_checks
+
+    bound = None
+    P = None if lmi is None else lmi.P
+    if P is not None:
+        bound, bound_checks = timed("bound", lambda: ultimate_bound(design, model, tight, P))
+        checks += bound_checks
+    else:
+        checks.append(Check("bound.finite", "skip", None,
+                            "no ultimate bound: there is no Lyapunov matrix P (LMI infeasible)",
+                            key="gains"))
+
+    simulation = None
+    if simulate and design.scenarios:
+        if P is None:
+            checks.append(Check("sim.all", "skip", None,
+                                "scenarios not simulated: the MPC needs the terminal weight P, "
+                                "and the LMI is infeasible", key="scenario"))
+        else:
+            from pamcert.simulate import simulate_design
+
+            def sim_progress(done: int, total: int, label: str) -> None:
+                if progress is not None:
+                    progress("simulation", done, total, label)
+
+            simulation, sim_checks = timed("simulation", lambda: simulate_design(
+                design, model, P=P, tightening=tight, terminal=terminal,
+                sigma=None if bound is None else bound.sigma, jobs=jobs,
+                progress=sim_progress, scenario=scenario))
+            checks += sim_checks
+
+    comparisons = paper_vs_derivation(design, model, lmi=lmi, tightening_sound=tight_sound,
+                                      tightening_paper=tight_paper, terminal=terminal,
+                                      bound=bound)
+    return CertificationResult(
+        design=design,
+        checks=tuple(checks),
+        model=model,
+        lmi=lmi,
+        tightening=tight,
+        tightening_other=tight_other,
+        terminal=terminal,
+        bound=bound,
+        simulation=simulation,
+        paper_vs_derivation=tuple(comparisons),
+        timings=timings,
+    )

@@ -1,0 +1,1 @@
+"""Renderers: pure functions from a CertificationResult to text (console, JSON, JUnit, HTML)."""

@@ -1,0 +1,152 @@
+"""The one typed result of a pamcert run, and its JSON form (schema 1).
+
+:class:`CertificationResult` collects the output of every pipeline stage; renderers (console,
+JSON, JUnit, HTML) are pure functions of it. Sections added by later stages (``sets``,
+``terminal``, ``bound``, ``simulation``) appear in the JSON only when the stage ran.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pamcert import __version__
+from pamcert.checks import Check, Verdict, verdict_of
+from pamcert.design import Design
+from pamcert.model import Model
+
+RESULT_SCHEMA = 1
+
+
+def jsonable(x: Any) -> Any:
+    """Convert numpy scalars/arrays and non-finite floats to JSON-native values (inf -> None)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating | float):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, complex | np.complexfloating):
+        return [jsonable(x.real), jsonable(x.imag)]
+    return x
+
+
+@dataclass(frozen=True)
+class PaperComparison:
+    """One line of the "paper vs. derivation" table: a printed formula or number and ours."""
+
+    item: str
+    paper: str
+    derived: str
+    note: str
+
+    def to_dict(self) -> dict:
+        return {"item": self.item, "paper": self.paper, "derived": self.derived,
+                "note": self.note}
+
+
+def model_section(model: Model) -> dict:
+    """The ``"model"`` JSON section."""
+    c = model.coefficients
+    return jsonable({
+        "b0": c.b0,
+        "b1": c.b1,
+        "kw": c.kw,
+        "w_max_model": c.w_max_model,
+        "w_max": model.w_max,
+        "spectral_radius": model.spectral_radius,
+        "tracking_poles": [[z.real, z.imag] for z in model.tracking_poles],
+        "eso_poles": [[z.real, z.imag] for z in model.eso_poles],
+        "poles": [p.to_dict() for p in model.poles()],
+        "A_zeta": model.loop.A,
+        "B_zeta": model.loop.B,
+        "C_zeta": model.loop.C,
+        "D_zeta": model.loop.D,
+    })
+
+
+@dataclass(frozen=True)
+class CertificationResult:
+    """Everything one ``pamcert check`` of one design produced.
+
+    Attributes
+    ----------
+    design : Design
+        The validated input.
+    checks : tuple of Check
+        Every check of every stage, in pipeline order.
+    model, lmi, tightening, terminal, bound, simulation
+        Stage results (None when the stage did not run).
+    paper_vs_derivation : tuple of PaperComparison
+    timings : dict
+        Wall time of each stage in seconds.
+    provenance : dict
+        Versions, time stamp, command line (filled by the caller).
+    """
+
+    design: Design
+    checks: tuple[Check, ...]
+    model: Model
+    lmi: Any = None
+    tightening: Any = None
+    tightening_other: Any = None
+    terminal: Any = None
+    bound: Any = None
+    simulation: Any = None
+    paper_vs_derivation: tuple[PaperComparison, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def verdict(self) -> Verdict:
+        """certified / not_certified / inconclusive (see :func:`pamcert.checks.verdict_of`)."""
+        return verdict_of(self.checks)
+
+    @property
+    def exit_code(self) -> int:
+        """0 when certified, 1 otherwise (bad input never produces a result)."""
+        return 0 if self.verdict == "certified" else 1
+
+    def failing(self) -> list[Check]:
+        """Checks that decide against certification (fail first, then inconclusive)."""
+        bad = [c for c in self.checks if c.status == "fail"]
+        return bad + [c for c in self.checks if c.status == "inconclusive"]
+
+    def to_dict(self, *, include_trajectories: bool = False) -> dict:
+        """The JSON result, schema 1."""
+        src = self.design.source
+        out: dict[str, Any] = {
+            "schema": RESULT_SCHEMA,
+            "pamcert_version": __version__,
+            "design": {"name": self.design.name, "path": src.path, "sha256": src.sha256},
+            "verdict": self.verdict,
+            "checks": [c.to_dict() for c in self.checks],
+            "model": model_section(self.model),
+            "lmi": None if self.lmi is None else self.lmi.to_dict(),
+            "paper_vs_derivation": [p.to_dict() for p in self.paper_vs_derivation],
+            "warnings": list(self.design.warnings),
+        }
+        if self.tightening is not None:
+            out["sets"] = self.tightening.to_dict()
+            if self.tightening_other is not None:
+                out["sets"]["other_formulation"] = self.tightening_other.to_dict()
+        if self.terminal is not None:
+            out["terminal"] = self.terminal.to_dict()
+        if self.bound is not None:
+            out["bound"] = self.bound.to_dict()
+        if self.simulation is not None:
+            out["simulation"] = self.simulation.to_dict(
+                include_trajectories=include_trajectories)
+        out["timings"] = dict(self.timings)
+        out["provenance"] = dict(self.provenance)
+        return jsonable(out)
