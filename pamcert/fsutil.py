@@ -33,6 +33,15 @@ def atomic_write_text(path: str | os.PathLike, text: str, *,
     except OSError as exc:
         raise UsageError(f"cannot write {target}: {exc.strerror or exc}") from exc
     try:
+        # mkstemp creates 0600; give the file the mode a plain open() would (umask), or the
+        # mode of the file it replaces
+        if target.exists():
+            mode = target.stat().st_mode & 0o777
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
             fh.flush()

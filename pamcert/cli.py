@@ -1,0 +1,823 @@
+"""Command-line interface. The only module that knows about files, terminals and exit codes.
+
+Exit codes: 0 certified, 1 not certified or inconclusive, 2 bad input, unusable arguments
+or internal error. With several design files the exit code is the worst over all of them
+(2 > 1 > 0); it never depends on the output format. ``pamcert diff`` exits 1 on a regression
+(:mod:`pamcert.diff`), 0 otherwise, 2 on bad input.
+
+Nothing heavy (numpy, cvxpy) is imported at module level: ``pamcert --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+from pamcert import __version__
+from pamcert.errors import PamcertError, UsageError
+
+EXIT_CERTIFIED, EXIT_NOT_CERTIFIED, EXIT_BAD_INPUT = 0, 1, 2
+
+EPILOG = """\
+examples:
+  pamcert check examples/paper_table2.toml              certify one design
+  pamcert check examples/*.toml --no-sim --quiet        certificate only, one line per design
+  pamcert check gains.toml --json out.json              also write the JSON result
+  pamcert check designs/*.toml --jobs 2 --junit junit.xml   CI: many designs, JUnit XML
+  pamcert check gains.toml --format github              CI: GitHub annotations
+  pamcert diff --rev origin/main gains.toml             what a change did to the margins
+  pamcert diff old.toml new.toml                        compare two design files
+  pamcert report examples/certified.toml                HTML review in reports/
+  pamcert simulate examples/certified.toml --out runs/  closed-loop runs to CSV
+  pamcert init gains.toml                               write a commented example design
+  pamcert schema > pamcert.schema.json                  JSON Schema for editor validation
+
+exit codes: 0 certified, 1 not certified or inconclusive, 2 bad input or internal error
+            (several files: the worst of them); diff: 1 on a regression, 0 otherwise
+"""
+
+FORMATS = ("text", "json", "github")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # exit 2 with a one-line message, as argparse does
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--format", choices=FORMATS, default="text",
+                   help="console output: text (default), json (the JSON result on stdout) "
+                        "or github (GitHub Actions ::error/::warning annotations)")
+    p.add_argument("--json", metavar="PATH",
+                   help="write the JSON result to PATH (several designs: one file with all)")
+    p.add_argument("--junit", metavar="PATH",
+                   help="write JUnit XML to PATH (one testsuite per design, one testcase "
+                        "per check)")
+    p.add_argument("--color", choices=("auto", "always", "never"), default="auto",
+                   help="colour the console output (default: auto, only on a terminal)")
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-sim", action="store_true",
+                   help="certificate only: skip the closed-loop simulation")
+    p.add_argument("--scenario", metavar="NAME", help="simulate only this scenario")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="worker processes (default 1): several designs are checked in "
+                        "parallel; a single design uses them for its Monte Carlo runs")
+
+
+def _add_report_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--report", metavar="PATH",
+                   help="also write the HTML design review: PATH ending in .html (one "
+                        "design) or a folder for <design-name>.html (e.g. reports)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (importing nothing heavy)."""
+    parser = _Parser(
+        prog="pamcert",
+        description="Design verification and LMI certification of the RH-ESO + MPC "
+                    "controller for a pneumatic-muscle manipulator (Xu et al. 2025).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"pamcert {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    check = sub.add_parser(
+        "check", help="certify design files (exit 0 only when every design certifies)",
+        description="Certify one or more design files: model, LMI, tightened sets, terminal "
+                    "set, ultimate bound, and closed-loop simulation of the scenarios. A "
+                    "file that does not load is reported and the others are still checked; "
+                    "the exit code is the worst over all files (2 > 1 > 0) whatever the "
+                    "--format.",
+        epilog="examples:\n"
+               "  pamcert check examples/paper_table2.toml --json out.json\n"
+               "  pamcert check designs/*.toml -q --jobs 2\n"
+               "  pamcert check designs/*.toml --format github --junit reports/junit.xml "
+               "--report reports\n"
+               "\nexit codes: 0 every design certified, 1 some design not certified or "
+               "inconclusive, 2 bad input\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    check.add_argument("files", nargs="+", metavar="FILE", help="design file(s) (TOML)")
+    _add_output_options(check)
+    check.add_argument("--json-dir", metavar="DIR",
+                       help="write one JSON result per design to DIR/<file stem>.json")
+    check.add_argument("--json-trajectories", action="store_true",
+                       help="include simulated trajectories in the JSON result")
+    _add_report_option(check)  # REPORT: HTML design review (pamcert.report)
+    _add_run_options(check)
+    check.add_argument("-q", "--quiet", action="store_true",
+                       help="print one summary line per design")
+    check.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
+
+    diff = sub.add_parser(
+        "diff", help="compare two designs: changed parameters, checks before -> after "
+                     "(exit 1 on a regression)",
+        description="Compare BASE and HEAD: the parameters that changed (as written) and, "
+                    "per check, status and margin before -> after. A regression is a check "
+                    "that passed in BASE and no longer does, a passing margin that dropped "
+                    "by more than --max-margin-drop (relative), or a new check that fails. "
+                    "Exit 1 on a regression, 0 otherwise, 2 on bad input.",
+        epilog="examples:\n"
+               "  pamcert diff old.toml new.toml\n"
+               "  pamcert diff --rev HEAD~1 gains.toml\n"
+               "  pamcert diff --rev origin/main designs/*.toml --no-sim --junit diff.xml\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    diff.add_argument("files", nargs="+", metavar="FILE",
+                      help="BASE HEAD, or with --rev one or more files compared with their "
+                           "version at REV")
+    diff.add_argument("--rev", metavar="REV",
+                      help="compare each FILE with its version at git revision REV "
+                           "(read with git show, no checkout)")
+    diff.add_argument("--max-margin-drop", type=float, default=0.5, metavar="FRACTION",
+                      help="largest tolerated relative drop (m0 - m1)/|m0| of a passing "
+                           "margin (default 0.5)")
+    _add_output_options(diff)
+    _add_run_options(diff)
+    diff.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                      help="show tracebacks on errors")
+
+    report = sub.add_parser(
+        "report", help="certify one design and write its HTML design review",
+        description="Certify a design and write a self-contained HTML report (verdict, "
+                    "checks, poles, sets, bound, simulation, the design file). Exit code "
+                    "as for check.",
+        epilog="examples:\n  pamcert report examples/certified.toml\n"
+               "  pamcert report gains.toml -o review.html --no-sim\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    report.add_argument("file", metavar="FILE")
+    report.add_argument("-o", "--out", metavar="PATH",
+                        help="the HTML file (default: reports/<design-name>.html)")
+    _add_run_options(report)
+    report.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks on errors")
+
+    sim = sub.add_parser(
+        "simulate", help="simulate the scenarios of a design and write CSV trajectories",
+        epilog="example:\n  pamcert simulate examples/certified.toml --out runs/\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sim.add_argument("file", metavar="FILE")
+    sim.add_argument("--scenario", metavar="NAME", help="only this scenario")
+    sim.add_argument("--out", metavar="DIR", help="write one CSV per scenario and controller")
+    sim.add_argument("--jobs", type=int, default=1, metavar="N")
+    sim.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
+
+    init = sub.add_parser("init", help="write a commented example design file",
+                          epilog="example:\n  pamcert init gains.toml\n",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    init.add_argument("path", metavar="PATH")
+    init.add_argument("--force", action="store_true", help="overwrite an existing file")
+    init.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
+
+    schema = sub.add_parser("schema", help="print the JSON Schema of the design file")
+    schema.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
+    return parser
+
+
+class TerminalProgress:
+    """A one-line progress display on stderr, only when stderr is a terminal."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last = 0.0
+        self._shown = False
+
+    def __call__(self, stage: str, done: int, total: int | None, label: str) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if now - self._last < 0.1 and (total is None or done < total):
+            return
+        self._last = now
+        if total:
+            width = 24
+            filled = int(width * done / total)
+            bar = "#" * filled + "-" * (width - filled)
+            text = f"{stage}: [{bar}] {done}/{total} {label}"
+        else:
+            text = f"{stage}: iteration {done} {label}"
+        self.stream.write("\r\x1b[2K" + text[:120])
+        self.stream.flush()
+        self._shown = True
+
+    def clear(self) -> None:
+        if self._shown:
+            self.stream.write("\r\x1b[2K")
+            self.stream.flush()
+            self._shown = False
+
+
+def _use_color(choice: str, stream) -> bool:
+    if choice == "always":
+        return True
+    if choice == "never" or os.environ.get("NO_COLOR"):
+        return False
+    return hasattr(stream, "isatty") and stream.isatty()
+
+
+def _provenance(argv: Sequence[str]) -> dict:
+    import platform
+    from datetime import UTC, datetime
+    from importlib import metadata
+
+    versions = {}
+    for dist in ("numpy", "scipy", "cvxpy", "clarabel", "control", "pydantic", "pint"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    return {
+        "pamcert": __version__,
+        "python": platform.python_version(),
+        "dependencies": versions,
+        "command": " ".join(["pamcert", *argv]),
+        "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+
+
+def _print_error(error) -> None:
+    """The ``error:`` line(s) of a file that gave no result, on stderr."""
+    hint = " (run with --debug for the traceback)" if error.kind == "internal" else ""
+    print(f"error: {error.text()}{hint}", file=sys.stderr)
+
+
+def _debug(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "debug", False))
+
+
+def _load(path: str, args: argparse.Namespace):
+    """(Design, None) or (None, InputError); with --debug the exception propagates."""
+    from pamcert.designfile import load_design
+    from pamcert.render.common import input_error
+
+    try:
+        design = load_design(path)
+        _check_scenario(design, args.scenario)
+        return design, None
+    except Exception as exc:
+        if _debug(args):
+            raise
+        return None, input_error(path, exc)
+
+
+def _check_scenario(design, scenario: str | None) -> None:
+    if scenario is None:
+        return
+    names = [getattr(s, "name", None) if not isinstance(s, dict) else s.get("name")
+             for s in design.scenarios]
+    if scenario not in names:
+        have = ", ".join(str(n) for n in names) or "none"
+        raise UsageError(f"{design.source.path}: no scenario named {scenario!r} "
+                         f"(scenarios: {have})")
+
+
+def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int):
+    """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""
+    import traceback
+
+    from pamcert.pipeline import certify
+    from pamcert.render.common import input_error
+
+    try:
+        return ("ok", certify(design, simulate=simulate, scenario=scenario, jobs=jobs))
+    except Exception as exc:  # reported per design; the others still run
+        return ("error", input_error(design.source.path, exc), traceback.format_exc())
+
+
+def _pool_context():
+    """forkserver (workers fork from a clean, single-threaded server that has pamcert and
+    cvxpy imported) where available, else spawn."""
+    import multiprocessing
+
+    methods = multiprocessing.get_all_start_methods()
+    if "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["pamcert.pipeline", "pamcert.lmi", "cvxpy"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
+    """Yield (index, result or None, InputError or None) in input order.
+
+    One design (or --jobs 1): in this process, with a progress line, and --jobs goes to the
+    Monte Carlo runs. Several designs with --jobs N > 1: N worker processes, one design each.
+    """
+    from dataclasses import replace
+
+    from pamcert.pipeline import certify
+    from pamcert.render.common import input_error
+
+    simulate = not args.no_sim
+    todo = [(i, d) for i, d in enumerate(designs)]
+    if args.jobs > 1 and len(todo) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        progress = TerminalProgress()
+        workers = min(args.jobs, len(todo))
+        try:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+                futures = [pool.submit(_certify_worker, d, simulate, args.scenario, 1)
+                           for _, d in todo]
+                for n, ((i, d), fut) in enumerate(zip(todo, futures, strict=True)):
+                    try:
+                        out = fut.result()
+                    except Exception as exc:  # e.g. a result that does not pickle
+                        if _debug(args):
+                            raise
+                        out = ("error", input_error(d.source.path, exc), "")
+                    progress("designs", n + 1, len(todo), d.source.path)
+                    if out[0] == "ok":
+                        yield i, replace(out[1], provenance=provenance), None
+                    else:
+                        if _debug(args) and out[2]:
+                            progress.clear()
+                            sys.stderr.write(out[2])
+                        yield i, None, out[1]
+        finally:
+            progress.clear()
+        return
+    for i, d in todo:
+        progress = TerminalProgress()
+        try:
+            result = certify(d, simulate=simulate, scenario=args.scenario, jobs=args.jobs,
+                             progress=progress)
+        except Exception as exc:
+            if _debug(args):
+                raise
+            yield i, None, input_error(d.source.path, exc)
+            continue
+        finally:
+            progress.clear()
+        yield i, replace(result, provenance=provenance), None
+
+
+def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    from pathlib import Path
+
+    pa, pb = Path(a), Path(b)
+    try:
+        if pa.exists() and pb.exists() and os.path.samefile(pa, pb):
+            return True
+    except OSError:
+        pass
+    return pa.resolve() == pb.resolve()
+
+
+def _refuse_outputs(outputs: list[str], inputs: list[str]) -> None:
+    """Exit 2 before any work when an output path is an input file or used twice."""
+    for i, out in enumerate(outputs):
+        for src in inputs:
+            if _same_file(out, src):
+                raise UsageError(f"refusing to write {out}: it is an input file")
+        for other in outputs[:i]:
+            if _same_file(out, other):
+                raise UsageError(f"{out} is given as two outputs")
+
+
+def _json_dir_names(paths: list[str]) -> list[str]:
+    """File names in --json-dir: the design file's stem, or its path when stems collide."""
+    from collections import Counter
+    from pathlib import Path
+
+    stems = [Path(p).stem for p in paths]
+    counts = Counter(stems)
+    names = []
+    for p, stem in zip(paths, stems, strict=True):
+        if counts[stem] == 1:
+            names.append(f"{stem}.json")
+        else:
+            rel = os.path.splitext(os.path.normpath(p))[0].lstrip(os.sep)
+            names.append(rel.replace(os.sep, "__").replace("..", "_") + ".json")
+    return names
+
+
+def _report_paths(target: str, names: list[str], option: str = "--report") -> list[str]:
+    """HTML report paths: TARGET itself (.html, one design) or TARGET/<design-name>.html."""
+    import re
+    from pathlib import Path
+
+    if target.lower().endswith((".html", ".htm")):
+        if len(names) > 1:
+            raise UsageError(f"{option} {target}: several designs need a folder, "
+                             f"e.g. --report reports")
+        return [target]
+    if Path(target).exists() and not Path(target).is_dir():
+        raise UsageError(f"{option} {target}: is a file; give a folder or a path ending "
+                         f"in .html")
+    safe = [re.sub(r"[^A-Za-z0-9._-]+", "-", n).strip("-.") or "design" for n in names]
+    out, seen = [], set()
+    for n in safe:
+        name, k = n, 2
+        while name in seen:
+            name, k = f"{n}-{k}", k + 1
+        seen.add(name)
+        out.append(str(Path(target) / f"{name}.html"))
+    return out
+
+
+def _write_reports(results: list, paths: list[str], inputs: tuple[str, ...]) -> None:
+    """REPORT: one HTML design review per result (pamcert.report.render_html)."""
+    try:
+        from pamcert.report import render_html
+    except ModuleNotFoundError as exc:
+        if exc.name == "pamcert.report":
+            raise UsageError("--report: this pamcert has no HTML report (pamcert.report)") \
+                from None
+        raise
+    from pathlib import Path
+
+    from pamcert.fsutil import atomic_write_text
+    from pamcert.gitio import head_commit
+
+    for result, path in zip(results, paths, strict=True):
+        src = result.design.source.path
+        try:
+            text = Path(src).read_text(encoding="utf-8")
+        except OSError:
+            text = None
+        html = render_html(result, design_text=text, git_commit=head_commit(src))
+        atomic_write_text(path, html, protected=inputs)
+
+
+def _json_payload(results: list, errors: list, *, include_trajectories: bool) -> str:
+    """The JSON result (render_json), with an "errors" list when some file gave no result."""
+    import json
+
+    from pamcert.render.json import render_json
+
+    if not errors:
+        return render_json(results, include_trajectories=include_trajectories)
+    payload = {
+        "schema": 1,
+        "exit_code": EXIT_BAD_INPUT,
+        "designs": [r.to_dict(include_trajectories=include_trajectories) for r in results],
+        "errors": [e.to_dict() for e in errors],
+    }
+    return json.dumps(payload, indent=2, allow_nan=False) + "\n"
+
+
+def _error_json(error) -> str:
+    import json
+
+    return json.dumps({"schema": 1, "pamcert_version": __version__,
+                       "design": {"name": None, "path": error.path, "sha256": None},
+                       "verdict": None, "error": error.to_dict()}, indent=2) + "\n"
+
+
+def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from pathlib import Path
+
+    from pamcert.fsutil import atomic_write_text
+
+    if args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    if args.json_dir and Path(args.json_dir).exists() and not Path(args.json_dir).is_dir():
+        raise UsageError(f"--json-dir {args.json_dir}: exists and is not a folder")
+    fmt = args.format
+    color = fmt == "text" and _use_color(args.color, sys.stdout)
+    inputs = tuple(args.files)
+    json_dir_paths = ([str(Path(args.json_dir) / n) for n in _json_dir_names(args.files)]
+                      if args.json_dir else [])
+    _refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths, list(inputs))
+
+    # Load every file first (fast): a bad file is an error line, the others are still checked.
+    loaded = [_load(f, args) for f in args.files]
+    designs = [d for d, _ in loaded if d is not None]
+    slot_of = [i for i, (d, _) in enumerate(loaded) if d is not None]
+    outcome: list = [e for _, e in loaded]  # per file: InputError, later a result
+    for e in outcome:
+        if e is not None:
+            _print_error(e)
+    report_paths: list[str] = []
+    if args.report:
+        report_paths = _report_paths(args.report, [d.name for d in designs])
+        _refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths
+                        + report_paths, list(inputs))
+    if fmt == "json" or (fmt == "text" and args.quiet):  # text mode shows them in the report
+        for d in designs:
+            for w in d.warnings:
+                print(f"warning: {d.source.path}: {w}", file=sys.stderr)
+
+    provenance = _provenance(argv)
+    for j, result, error in _certify_all(designs, args, provenance):
+        slot = slot_of[j]
+        if error is not None:
+            outcome[slot] = error
+            _print_error(error)
+            continue
+        outcome[slot] = result
+        if fmt == "text" and not args.quiet:
+            from pamcert.render.console import render_text
+
+            sys.stdout.write(render_text(result, color=color))
+            sys.stdout.flush()
+
+    from pamcert.render.common import InputError
+
+    results = [o for o in outcome if not isinstance(o, InputError)]
+    errors = [o for o in outcome if isinstance(o, InputError)]
+    if fmt == "text":
+        _print_summary(outcome, quiet=args.quiet, color=color)
+    elif fmt == "json":
+        sys.stdout.write(_json_payload(results, errors,
+                                       include_trajectories=args.json_trajectories))
+    else:
+        from pamcert.render.github import render_github
+
+        sys.stdout.write(render_github(results, errors))
+    sys.stdout.flush()
+
+    # Outputs, each written atomically (temporary file + rename), never over an input.
+    if args.json:
+        atomic_write_text(args.json, _json_payload(
+            results, errors, include_trajectories=args.json_trajectories), protected=inputs)
+    for o, path in zip(outcome, json_dir_paths, strict=False):  # empty without --json-dir
+        text = _error_json(o) if isinstance(o, InputError) else _json_payload(
+            [o], [], include_trajectories=args.json_trajectories)
+        atomic_write_text(path, text, protected=inputs)
+    if args.junit:
+        from pamcert.render.junit import render_junit
+
+        atomic_write_text(args.junit, render_junit(results, errors), protected=inputs)
+    if report_paths:
+        _write_reports(results, report_paths, inputs)
+    codes = [r.exit_code for r in results] + [EXIT_BAD_INPUT for _ in errors]
+    return max(codes, default=EXIT_BAD_INPUT)
+
+
+def _print_summary(outcome: list, *, quiet: bool, color: bool) -> None:
+    """Summary lines (one per file, in order) and the total, when there is more than one
+    file or --quiet."""
+    from pamcert.render.common import InputError, total_line
+    from pamcert.render.console import summary_line
+
+    if len(outcome) <= 1 and not quiet:
+        return
+    if not quiet:
+        print()
+    for o in outcome:
+        if isinstance(o, InputError):
+            label = "INTERNAL ERROR" if o.kind == "internal" else "BAD INPUT"
+            label = f"\x1b[1;31m{label}\x1b[0m" if color else label
+            print(f"{label}  {o.one_line()}")
+        else:
+            print(summary_line(o, color=color))
+    if len(outcome) > 1:
+        results = [o for o in outcome if not isinstance(o, InputError)]
+        print(total_line(results, [o for o in outcome if isinstance(o, InputError)]))
+
+
+def _diff_pairs(args: argparse.Namespace):
+    """[(label, base Design | None, head Design | None, InputError | None)] per FILE."""
+    from dataclasses import replace
+
+    from pamcert.designfile import parse_design_text
+    from pamcert.render.common import input_error
+
+    if args.rev is None:
+        if len(args.files) != 2:
+            raise UsageError("diff needs BASE and HEAD (two files), or --rev REV FILE...")
+        pairs = [(args.files[1], args.files[0], args.files[1])]
+    else:
+        from pamcert.gitio import check_revision_name
+
+        check_revision_name(args.rev)
+        pairs = [(f, None, f) for f in args.files]
+    out = []
+    for label, base_path, head_path in pairs:
+        head, err = _load(head_path, args)
+        if err is not None:
+            out.append((label, None, None, err))
+            continue
+        try:
+            if base_path is not None:
+                base, err = _load(base_path, args)
+                if err is not None:
+                    out.append((label, None, None, err))
+                    continue
+            else:
+                from pamcert.gitio import read_at_revision
+
+                text = read_at_revision(head_path, args.rev)
+                base = parse_design_text(text, path=f"{args.rev}:{head_path}")
+                _check_scenario(base, args.scenario)
+        except Exception as exc:
+            if _debug(args):
+                raise
+            where = f"{args.rev}:{head_path}" if args.rev else str(base_path)
+            out.append((label, None, None, input_error(where, exc)))
+            continue
+        if base.source.sha256 == head.source.sha256:
+            base = replace(base, source=replace(head.source, path=base.source.path))
+        out.append((label, base, head, None))
+    return out
+
+
+def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from dataclasses import replace
+
+    from pamcert.diff import diff_results, render_diff_text
+    from pamcert.fsutil import atomic_write_text
+    from pamcert.render.common import InputError
+
+    if args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    if not args.max_margin_drop >= 0:
+        raise UsageError(f"--max-margin-drop must be a number >= 0, got {args.max_margin_drop}")
+    inputs = tuple(args.files)
+    _refuse_outputs([p for p in (args.json, args.junit) if p], list(inputs))
+    fmt = args.format
+    color = fmt == "text" and _use_color(args.color, sys.stdout)
+    pairs = _diff_pairs(args)
+
+    # Certify every distinct design once (identical files are certified once).
+    designs, index = [], {}
+    for _, base, head, _ in pairs:
+        for d in (base, head):
+            if d is not None and d.source.sha256 not in index:
+                index[d.source.sha256] = len(designs)
+                designs.append(d)
+    computed: dict[int, object] = {}
+    for j, result, error in _certify_all(designs, args, _provenance(argv)):
+        computed[j] = result if error is None else error
+
+    diffs, errors = [], []
+    for _label, base, head, err in pairs:
+        if err is None:
+            rb = computed[index[base.source.sha256]]
+            rh = computed[index[head.source.sha256]]
+            err = next((r for r in (rb, rh) if isinstance(r, InputError)), None)
+        if err is not None:
+            errors.append(err)
+            _print_error(err)
+            continue
+        diffs.append(diff_results(replace(rb, design=base), replace(rh, design=head),
+                                  max_margin_drop=args.max_margin_drop))
+
+    if fmt == "text":
+        sys.stdout.write("\n".join(render_diff_text(d, color=color) for d in diffs))
+        if len(diffs) + len(errors) > 1:
+            n_reg = sum(bool(d.regressions) for d in diffs)
+            print(f"\n{len(diffs) + len(errors)} designs compared: {n_reg} with a regression"
+                  + (f", {len(errors)} with errors" if errors else ""))
+    elif fmt == "json":
+        sys.stdout.write(_diff_json(diffs, errors))
+    else:
+        from pamcert.render.github import error_annotation, render_diff_github
+
+        for e in errors:
+            print(error_annotation(e))
+        sys.stdout.write("\n".join(render_diff_github(d) for d in diffs))
+    sys.stdout.flush()
+    if args.json:
+        atomic_write_text(args.json, _diff_json(diffs, errors), protected=inputs)
+    if args.junit:
+        from pamcert.render.junit import render_diff_junit
+
+        atomic_write_text(args.junit, render_diff_junit(diffs, errors), protected=inputs)
+    codes = [d.exit_code for d in diffs] + [EXIT_BAD_INPUT for _ in errors]
+    return max(codes, default=EXIT_BAD_INPUT)
+
+
+def _diff_json(diffs: list, errors: list) -> str:
+    import json
+
+    if len(diffs) == 1 and not errors:
+        payload = diffs[0].to_dict()
+    else:
+        codes = [d.exit_code for d in diffs] + [EXIT_BAD_INPUT for _ in errors]
+        payload = {"schema": 1, "kind": "diff", "exit_code": max(codes, default=2),
+                   "diffs": [d.to_dict() for d in diffs],
+                   "errors": [e.to_dict() for e in errors]}
+    return json.dumps(payload, indent=2, allow_nan=False) + "\n"
+
+
+def _cmd_report(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """REPORT: ``pamcert report FILE [-o PATH]``: certify, then write the HTML review."""
+    from pamcert.designfile import load_design
+
+    if args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    design = load_design(args.file)
+    _check_scenario(design, args.scenario)
+    (path,) = _report_paths(args.out or "reports", [design.name], option="--out")
+    _refuse_outputs([path], [args.file])
+    for w in design.warnings:
+        print(f"warning: {design.source.path}: {w}", file=sys.stderr)
+    (_, result, error), = list(_certify_all([design], args, _provenance(argv)))
+    if error is not None:
+        _print_error(error)
+        return EXIT_BAD_INPUT
+    _write_reports([result], [path], (args.file,))
+    from pamcert.render.console import summary_line
+
+    print(summary_line(result, color=_use_color("auto", sys.stdout)))
+    print(f"wrote {path}")
+    return result.exit_code
+
+
+def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from pathlib import Path
+
+    from pamcert.designfile import load_design
+    from pamcert.fsutil import atomic_write_text
+    from pamcert.pipeline import certify
+    from pamcert.render.csv import trajectory_csv
+    from pamcert.render.simtext import render_metrics
+
+    design = load_design(args.file)
+    if not design.scenarios:
+        raise UsageError(f"{args.file}: the design has no [[scenario]] tables to simulate")
+    names = [s.name for s in design.scenarios]
+    if args.scenario and args.scenario not in names:
+        raise UsageError(f"{args.file}: no scenario named {args.scenario!r} "
+                         f"(scenarios: {', '.join(names)})")
+    progress = TerminalProgress()
+    try:
+        result = certify(design, simulate=True, scenario=args.scenario, jobs=args.jobs,
+                         progress=progress)
+    finally:
+        progress.clear()
+    if result.simulation is None:
+        failing = ", ".join(c.id for c in result.failing()) or "no scenario ran"
+        print(f"error: {args.file}: cannot simulate ({failing})", file=sys.stderr)
+        return EXIT_NOT_CERTIFIED
+    sys.stdout.write(render_metrics(result))
+    if args.out:
+        out = Path(args.out)
+        for run in result.simulation.runs:
+            name = f"{run.scenario}__{run.controller}.csv".replace("/", "_")
+            atomic_write_text(out / name, trajectory_csv(run), protected=(args.file,))
+        print(f"wrote {len(result.simulation.runs)} CSV files to {out}")
+    return result.exit_code
+
+
+def _cmd_init(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from pathlib import Path
+
+    from pamcert.designfile import EXAMPLE_DESIGN
+    from pamcert.fsutil import atomic_write_text
+
+    path = Path(args.path)
+    if path.exists() and not args.force:
+        raise UsageError(f"{path} exists; use --force to overwrite it")
+    atomic_write_text(path, EXAMPLE_DESIGN)
+    print(f"wrote {path}; check it with: pamcert check {path}")
+    return 0
+
+
+def _cmd_schema(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    import json
+
+    from pamcert.designfile import design_json_schema
+
+    print(json.dumps(design_json_schema(), indent=2))
+    return 0
+
+
+COMMANDS = {"check": _cmd_check, "diff": _cmd_diff, "report": _cmd_report,
+            "simulate": _cmd_simulate, "init": _cmd_init, "schema": _cmd_schema}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return COMMANDS[args.command](args, argv)
+    except PamcertError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # internal error: a message, no traceback unless --debug
+        if args.debug:
+            raise
+        print(f"internal error: {type(exc).__name__}: {exc} (run with --debug for the "
+              f"traceback)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

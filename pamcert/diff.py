@@ -1,0 +1,372 @@
+"""Compare two designs and their certification results (``pamcert diff``).
+
+Pure functions of two :class:`~pamcert.result.CertificationResult` objects: which parameters
+changed (as written in the files, with their units) and, per check, status and margin before
+→ after.
+
+Regression rule
+---------------
+A check ``c`` regresses from BASE to HEAD when
+
+1. it passed in BASE and does not pass in HEAD (fail, inconclusive, warn, skip, or no longer
+   run at all), or
+2. it passes in both, its BASE margin ``m0`` is positive and its relative margin drop
+   ``(m0 − m1) / |m0|`` exceeds ``max_margin_drop`` (default 0.5: the margin more than
+   halved), or
+3. it is new in HEAD (not run for BASE) and fails or is inconclusive.
+
+``pamcert diff`` exits 1 when any check regresses, else 0. Checks that were not passing in
+BASE cannot regress by rule 1 or 2: a design that was not certified and still is not is not
+made worse by a change that does not touch what passed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from pamcert.checks import Check
+from pamcert.design import Design
+from pamcert.result import CertificationResult, jsonable
+
+#: Default of ``--max-margin-drop``: a passing margin may shrink by at most half.
+DEFAULT_MAX_MARGIN_DROP = 0.5
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """One design-file key whose value differs, as written (None: the key is absent)."""
+
+    key: str
+    old: Any
+    new: Any
+    line: int | None = None  # line of the key in HEAD (or BASE when removed)
+
+    @property
+    def kind(self) -> str:
+        """``"added"``, ``"removed"`` or ``"changed"``."""
+        if self.old is None:
+            return "added"
+        if self.new is None:
+            return "removed"
+        return "changed"
+
+    def describe(self) -> str:
+        """``key: old -> new`` with TOML-style values.
+
+        Examples
+        --------
+        >>> ParameterChange("constraints.s2_max", "30 deg/s", "40 deg/s").describe()
+        'constraints.s2_max: "30 deg/s" -> "40 deg/s"'
+        >>> ParameterChange("gains.k", [70, 10], [80.5, 10]).describe()
+        'gains.k: [70, 10] -> [80.5, 10]'
+        """
+        return f"{self.key}: {format_value(self.old)} -> {format_value(self.new)}"
+
+    def to_dict(self) -> dict:
+        return jsonable({"key": self.key, "kind": self.kind, "old": self.old, "new": self.new,
+                         "line": self.line})
+
+
+@dataclass(frozen=True)
+class CheckChange:
+    """One check before (BASE) and after (HEAD). ``None`` status: the check did not run."""
+
+    id: str
+    old_status: str | None
+    new_status: str | None
+    old_margin: float | None
+    new_margin: float | None
+    regression: bool
+    reason: str  # why it regressed (or improved); "" when nothing changed
+    key: str | None = None
+
+    @property
+    def relative_drop(self) -> float | None:
+        """(m0 − m1)/|m0| (see :func:`relative_margin_drop`)."""
+        return relative_margin_drop(self.old_margin, self.new_margin)
+
+    @property
+    def change(self) -> str:
+        """``"regressed"``, ``"improved"``, ``"changed"``, ``"new"``, ``"gone"`` or ``"same"``."""
+        if self.regression:
+            return "regressed"
+        if self.old_status is None:
+            return "new"
+        if self.new_status is None:
+            return "gone"
+        if self.old_status != "pass" and self.new_status == "pass":
+            return "improved"
+        if self.old_status != self.new_status:
+            return "changed"
+        if self.old_margin is not None and self.new_margin is not None:
+            if self.new_margin > self.old_margin:
+                return "improved"
+            if self.new_margin < self.old_margin:
+                return "changed"
+        return "same"
+
+    def to_dict(self) -> dict:
+        return jsonable({
+            "id": self.id, "key": self.key, "change": self.change,
+            "regression": self.regression, "reason": self.reason,
+            "before": {"status": self.old_status, "margin": self.old_margin},
+            "after": {"status": self.new_status, "margin": self.new_margin},
+            "relative_margin_drop": self.relative_drop,
+        })
+
+
+@dataclass(frozen=True)
+class DesignDiff:
+    """Everything ``pamcert diff`` reports for one pair of designs."""
+
+    base: CertificationResult
+    head: CertificationResult
+    parameters: tuple[ParameterChange, ...]
+    checks: tuple[CheckChange, ...]
+    max_margin_drop: float
+
+    @property
+    def regressions(self) -> list[CheckChange]:
+        return [c for c in self.checks if c.regression]
+
+    @property
+    def exit_code(self) -> int:
+        """1 when any check regressed, else 0."""
+        return 1 if self.regressions else 0
+
+    def to_dict(self) -> dict:
+        """JSON form: ``{"schema": 1, "kind": "diff", "base", "head", "parameters",
+        "checks", "regression", "exit_code", "max_margin_drop"}``."""
+
+        def side(r: CertificationResult) -> dict:
+            s = r.design.source
+            return {"name": r.design.name, "path": s.path, "sha256": s.sha256,
+                    "verdict": r.verdict}
+
+        return jsonable({
+            "schema": 1, "kind": "diff",
+            "base": side(self.base), "head": side(self.head),
+            "max_margin_drop": self.max_margin_drop,
+            "regression": bool(self.regressions), "exit_code": self.exit_code,
+            "parameters": [p.to_dict() for p in self.parameters],
+            "checks": [c.to_dict() for c in self.checks],
+        })
+
+
+def format_value(value: Any) -> str:
+    """A design-file value the way TOML writes it (strings quoted, lists bracketed).
+
+    Examples
+    --------
+    >>> format_value("15 deg"), format_value(0.01), format_value([1, "2 s"]), format_value(None)
+    ('"15 deg"', '0.01', '[1, "2 s"]', '(absent)')
+    """
+    if value is None:
+        return "(absent)"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(format_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {format_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _written(design: Design) -> dict[str, Any]:
+    """Key → value as written, without the per-element entries of arrays of values."""
+    written = dict(design.source.as_written)
+    if not written:
+        written = typed_values(design)
+    out = {}
+    for key, value in written.items():
+        parent = key.rpartition(".")[0]
+        if parent in written and isinstance(written[parent], list):
+            continue  # "gains.k.0" is shown as part of "gains.k"
+        out[key] = value
+    return out
+
+
+def typed_values(design: Design) -> dict[str, Any]:
+    """Key → SI value of a design built in memory (no file, so nothing "as written")."""
+    import dataclasses
+
+    import numpy as np
+
+    out: dict[str, Any] = {"design.name": design.name, "sampling.T": design.T}
+    sections = {"plant": design.plant, "constraints": design.constraints,
+                "gains": design.gains, "td": design.td, "mpc": design.mpc,
+                "requirements": design.requirements}
+    for section, obj in sections.items():
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            out[f"{section}.{f.name}"] = v
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def changed_parameters(base: Design, head: Design) -> list[ParameterChange]:
+    """The keys whose value as written differs, in HEAD's file order (removed keys last).
+
+    A value written differently but meaning the same (``"0.5 s"`` → ``0.5``) counts as a
+    change: the diff is of the files as a reviewer reads them.
+    """
+    old, new = _written(base), _written(head)
+    keys = list(new) + [k for k in old if k not in new]
+    out = []
+    for key in keys:
+        a, b = old.get(key), new.get(key)
+        if a == b and type(a) is type(b):
+            continue
+        line = (head.source if key in new else base.source).line_of(key)
+        out.append(ParameterChange(key, a, b, line))
+    order = {k: i for i, k in enumerate(keys)}
+    out.sort(key=lambda p: (p.new is None, p.line if p.line is not None else math.inf,
+                            order[p.key]))
+    return out
+
+
+def relative_margin_drop(old: float | None, new: float | None) -> float | None:
+    """(m0 − m1)/|m0|: the fraction of a positive margin lost (None if not comparable).
+
+    Examples
+    --------
+    >>> relative_margin_drop(0.02, 0.005)
+    0.75
+    >>> relative_margin_drop(0.02, 0.04)
+    -1.0
+    >>> relative_margin_drop(-0.1, -0.2) is None, relative_margin_drop(None, 1.0) is None
+    (True, True)
+    """
+    if old is None or new is None or not math.isfinite(old) or not math.isfinite(new):
+        return None
+    if old <= 0:
+        return None
+    return (old - new) / abs(old)
+
+
+def _percent(fraction: float) -> str:
+    """``0.734 -> '73%'``, ``2.65 -> '265%'``, ``1.2e-5 -> '0.0012%'``."""
+    p = 100 * fraction
+    return f"{p:.0f}%" if p >= 10 else f"{p:.2g}%"
+
+
+def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
+                   max_margin_drop: float = DEFAULT_MAX_MARGIN_DROP) -> list[CheckChange]:
+    """Pair the checks of BASE and HEAD by id and apply the regression rule (module doc).
+
+    Parameters
+    ----------
+    base, head : sequence of Check
+    max_margin_drop : float
+        Largest tolerated relative drop of a passing margin, ``>= 0``.
+
+    Returns
+    -------
+    list of CheckChange
+        BASE's order, then the checks new in HEAD.
+    """
+    if not max_margin_drop >= 0:
+        raise ValueError(f"max_margin_drop must be >= 0, got {max_margin_drop!r}")
+    old: Mapping[str, Check] = {c.id: c for c in base}
+    new: Mapping[str, Check] = {c.id: c for c in head}
+    ids = list(old) + [i for i in new if i not in old]
+    out = []
+    for cid in ids:
+        a, b = old.get(cid), new.get(cid)
+        m0 = None if a is None else a.margin
+        m1 = None if b is None else b.margin
+        s0 = None if a is None else a.status
+        s1 = None if b is None else b.status
+        regression, reason = False, ""
+        if s0 == "pass" and s1 != "pass":
+            regression = True
+            reason = ("no longer passes: pass -> " + s1 if s1 is not None
+                      else "no longer checked (passed in BASE)")
+        elif s0 == "pass" and s1 == "pass":
+            drop = relative_margin_drop(m0, m1)
+            if drop is not None and drop > max_margin_drop:
+                regression = True
+                reason = (f"margin dropped by {_percent(drop)} ({m0:+.3g} -> {m1:+.3g}), "
+                          f"more than the {100 * max_margin_drop:.0f}% allowed "
+                          f"(--max-margin-drop {max_margin_drop:g})")
+            elif drop is not None and drop != 0:
+                reason = f"margin {'fell' if drop > 0 else 'rose'} by {_percent(abs(drop))}"
+        elif s0 is None and s1 in ("fail", "inconclusive"):
+            regression = True
+            reason = f"new check, {s1}"
+        elif s0 != s1:
+            reason = f"{s0 or 'not run'} -> {s1 or 'not run'}"
+        key = (b or a).key if (b or a) is not None else None
+        out.append(CheckChange(cid, s0, s1, m0, m1, regression, reason, key))
+    return out
+
+
+def diff_results(base: CertificationResult, head: CertificationResult, *,
+                 max_margin_drop: float = DEFAULT_MAX_MARGIN_DROP) -> DesignDiff:
+    """Compare two results: changed parameters and every check before → after."""
+    return DesignDiff(
+        base=base, head=head,
+        parameters=tuple(changed_parameters(base.design, head.design)),
+        checks=tuple(compare_checks(base.checks, head.checks,
+                                    max_margin_drop=max_margin_drop)),
+        max_margin_drop=float(max_margin_drop),
+    )
+
+
+_VERDICT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
+            "inconclusive": "INCONCLUSIVE"}
+
+
+def _side(status: str | None, margin: float | None) -> str:
+    from pamcert.render.console import format_margin
+
+    if status is None:
+        return "(not run)"
+    return f"{status} {format_margin(margin)}"
+
+
+def render_diff_text(diff: DesignDiff, *, color: bool = False, all_checks: bool = True) -> str:
+    """The console form of a diff: verdicts, changed parameters, checks before → after."""
+
+    def paint(text: str, code: str) -> str:
+        return f"\x1b[{code}m{text}\x1b[0m" if color else text
+
+    b, h = diff.base, diff.head
+    lines = [f"pamcert diff  {b.design.source.path}  ->  {h.design.source.path}",
+             f"verdict: {_VERDICT[b.verdict]} -> {_VERDICT[h.verdict]}"]
+    if diff.parameters:
+        lines.append(f"changed parameters ({len(diff.parameters)}):")
+        width = max(len(p.key) for p in diff.parameters)
+        for p in diff.parameters:
+            lines.append(f"  {p.key:<{width}}  {format_value(p.old)} -> {format_value(p.new)}")
+    else:
+        lines.append("changed parameters: none")
+    shown = [c for c in diff.checks if all_checks or c.change != "same"]
+    if shown:
+        width = max(len(c.id) for c in shown)
+        lines.append(f"checks ({len(diff.checks)}):")
+        lines.append(f"  {'CHANGE':<10} {'CHECK':<{width}}  {'BEFORE':<22} AFTER")
+        codes = {"regressed": "1;31", "improved": "32", "changed": "33", "new": "36",
+                 "gone": "33", "same": "0"}
+        for c in shown:
+            change = paint(f"{c.change:<10}", codes[c.change])
+            text = (f"  {change} {c.id:<{width}}  {_side(c.old_status, c.old_margin):<22} "
+                    f"{_side(c.new_status, c.new_margin):<22}")
+            lines.append((text + "  " + c.reason).rstrip())
+    reg = diff.regressions
+    if reg:
+        lines.append(paint(f"REGRESSION: {len(reg)} check{'s' if len(reg) != 1 else ''} "
+                           f"got worse", "1;31"))
+        for c in reg:
+            lines.append(f"  {c.id}: {c.reason}")
+    else:
+        lines.append(paint("no regression", "1;32"))
+    return "\n".join(lines) + "\n"

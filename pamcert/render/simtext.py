@@ -1,0 +1,47 @@
+"""Console table of the closed-loop metrics, per scenario and controller."""
+
+from __future__ import annotations
+
+import math
+
+from pamcert.result import CertificationResult
+
+DEG = 180.0 / math.pi
+
+
+def _fmt(x, scale: float = 1.0, spec: str = ".3g") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x * scale, spec)
+
+
+def render_metrics(result: CertificationResult) -> str:
+    """A table: cost J, tracking error after the settle time, max |u|, violations, QP.
+
+    Angles are shown in degrees here (the JSON keeps radians); the cost J is the paper's
+    ∫(|s1 − v0|² + 0.01 u²) dt with s1 − v0 in rad, as in the JSON.
+    """
+    sim = result.simulation
+    if sim is None:
+        return "no simulation\n"
+    head = (f"{'scenario':<24} {'controller':<11} {'cost J':>10} {'max|e| deg':>11} "
+            f"{'rms e deg':>10} {'max|u|':>8} {'viol.':>6} {'QP fail':>7} {'QP ms':>7}")
+    lines = [head, "-" * len(head)]
+    for run in sim.runs:
+        m = run.metrics
+        qp = m.get("qp") or {}
+        cons = m.get("constraints") or {}
+        mean = qp.get("solve_time_mean_s")
+        lines.append(
+            f"{run.scenario[:24]:<24} {run.controller:<11} {_fmt(m.get('cost_J')):>10} "
+            f"{_fmt(m.get('max_tracking_error'), DEG):>11} "
+            f"{_fmt(m.get('rms_tracking_error'), DEG):>10} {_fmt(m.get('max_abs_u')):>8} "
+            f"{cons.get('violation_steps', '-'):>6} {qp.get('not_solved_steps', '-'):>7} "
+            f"{_fmt(mean, 1e3, '.3f') if mean is not None else '-':>7}")
+    for c in sim.checks:
+        lines.append(f"  {c.status.upper():<12} {c.id}: {c.message}")
+    if sim.monte_carlo:
+        lines.append(f"  Monte Carlo: {sim.monte_carlo.get('runs', '?')} runs "
+                     f"(seed {sim.monte_carlo.get('seed', '?')})")
+    lines.append("cost J in rad^2 s; errors after requirements.settle_time")
+    return "\n".join(lines) + "\n"
