@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from pamcert.checks import Check
+from pamcert.checks import Check, verdict_of
 from pamcert.design import Design
 from pamcert.model import build_model, check_consistency, check_stability
 from pamcert.result import CertificationResult
@@ -107,10 +107,12 @@ def certify(
                 if progress is not None:
                     progress("simulation", done, total, label)
 
+            certificate_verdict = verdict_of(checks)
             simulation, sim_checks = timed("simulation", lambda: simulate_design(
                 design, model, P=P, tightening=tight, terminal=terminal,
                 sigma=None if bound is None else bound.sigma, jobs=jobs,
-                progress=sim_progress, scenario=scenario))
+                progress=sim_progress, scenario=scenario,
+                certified=certificate_verdict == "certified"))
             checks += sim_checks
 
     comparisons = paper_vs_derivation(design, model, lmi=lmi, tightening_sound=tight_sound,

@@ -1,0 +1,317 @@
+"""A safe evaluator for the disturbance expressions of a scenario (``d``, ``f``).
+
+Design files may give the external disturbance d(t) and the model uncertainty f(θ) of eq. (37)
+as expressions in ``t``, ``theta`` and ``omega``. They are parsed with :mod:`ast` and checked
+against a whitelist; nothing is ever passed to ``eval``/``exec``/``compile``. The checked tree
+is turned into a chain of small Python closures, so evaluating it in the plant's RK4 loop costs a
+few microseconds.
+
+Allowed: numbers, ``+ - * / **``, unary ``+``/``-``, parentheses, the names ``t``, ``theta``,
+``omega`` (those a caller allows), the constant ``pi`` (and ``e``), and calls of ``sin``,
+``cos``, ``tan``, ``exp``, ``log``, ``sqrt``, ``abs``, ``sign``, ``tanh`` with one positional
+argument. Anything else — attribute access, subscripts, lambdas, comprehensions, keyword
+arguments, strings, comparisons, unknown names — is a
+:class:`~pamcert.errors.DesignFileError` naming the offending token.
+
+Examples
+--------
+>>> e = parse_expression("2*sin(t/20)")
+>>> round(e(t=10.0), 6)
+0.958851
+>>> parse_expression("sin(theta/2)").variables
+('theta',)
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import warnings
+from collections.abc import Callable, Mapping
+
+from pamcert.errors import DesignFileError
+
+VARIABLES: tuple[str, ...] = ("t", "theta", "omega")
+CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
+MAX_LENGTH = 500
+MAX_NODES = 200
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+def _guard(fn: Callable[[float], float]) -> Callable[[float], float]:
+    def call(x: float) -> float:
+        try:
+            return fn(x)
+        except (ValueError, OverflowError):
+            return math.nan
+
+    return call
+
+
+FUNCTIONS: dict[str, Callable[[float], float]] = {
+    "sin": math.sin,
+    "cos": math.cos,
+    "tan": math.tan,
+    "exp": _guard(math.exp),
+    "log": _guard(math.log),
+    "sqrt": _guard(math.sqrt),
+    "abs": abs,
+    "sign": _sign,
+    "tanh": math.tanh,
+}
+for _name in ("sin", "cos", "tan"):  # ValueError on ±inf: guard them too
+    FUNCTIONS[_name] = _guard(FUNCTIONS[_name])
+
+_Fn = Callable[[float, float, float], float]
+
+
+def _div(a: float, b: float) -> float:
+    return math.nan if b == 0.0 else a / b
+
+
+def _pow(a: float, b: float) -> float:
+    try:
+        r = a**b
+    except ZeroDivisionError:
+        return math.inf
+    except OverflowError:
+        return math.inf
+    if isinstance(r, complex):
+        return math.nan
+    return r
+
+
+class Expression:
+    """A validated expression, callable as ``expr(t=..., theta=..., omega=...)``.
+
+    Attributes
+    ----------
+    source : str
+        The text as written in the design file.
+    variables : tuple of str
+        The variable names it uses, in the order of :data:`VARIABLES`.
+
+    Notes
+    -----
+    Evaluation never raises: a domain error (``log(-1)``, ``1/0``) gives ``nan`` or ``inf``;
+    the caller decides what a non-finite value means (the plant reports it as a design-file
+    error naming the key, the time and the state).
+    """
+
+    __slots__ = ("source", "variables", "_fn")
+
+    def __init__(self, source: str, variables: tuple[str, ...], fn: _Fn) -> None:
+        self.source = source
+        self.variables = variables
+        self._fn = fn
+
+    def __call__(self, t: float = 0.0, theta: float = 0.0, omega: float = 0.0) -> float:
+        return self._fn(t, theta, omega)
+
+    @property
+    def fn(self) -> _Fn:
+        """The positional callable ``fn(t, theta, omega)`` (fastest form for inner loops)."""
+        return self._fn
+
+    @property
+    def is_zero(self) -> bool:
+        """True when the expression is the literal constant 0."""
+        return not self.variables and self._fn(0.0, 0.0, 0.0) == 0.0
+
+    def __reduce__(self):  # pickled as its text, rebuilt (and re-vetted) in worker processes
+        return (parse_expression, (self.source,))
+
+    def __repr__(self) -> str:
+        return f"Expression({self.source!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Expression) and other.source == self.source
+
+    def __hash__(self) -> int:
+        return hash(self.source)
+
+
+def _token(node: ast.AST, source: str) -> str:
+    seg = ast.get_source_segment(source, node)
+    if seg:
+        return seg if len(seg) <= 40 else seg[:37] + "..."
+    return type(node).__name__
+
+
+def parse_expression(
+    text: object,
+    *,
+    allowed: tuple[str, ...] | None = None,
+    path: str | None = None,
+    key: str | None = None,
+) -> Expression:
+    """Parse and vet ``text``; return an :class:`Expression`.
+
+    Parameters
+    ----------
+    text : str or number
+        The expression. A bare int/float is accepted as a constant.
+    allowed : tuple of str, optional
+        Variable names that may appear (default: ``t``, ``theta``, ``omega``).
+    path, key : str, optional
+        Where the expression is, for the error message.
+
+    Raises
+    ------
+    DesignFileError
+        The text is not a string or number, is too long, does not parse, or contains anything
+        outside the whitelist (the message names the offending token).
+
+    Examples
+    --------
+    >>> try:
+    ...     parse_expression("__import__('os')", key="scenario.1.d")
+    ... except DesignFileError as exc:
+    ...     print(exc.key, "|", exc.message.split(" (")[0])
+    scenario.1.d | function '__import__' is not allowed
+    """
+    allowed_vars = VARIABLES if allowed is None else tuple(allowed)
+
+    def fail(msg: str) -> DesignFileError:
+        return DesignFileError(msg, path=path, key=key)
+
+    if isinstance(text, bool):
+        raise fail(f"expected an expression (string or number), found {text!r}")
+    if isinstance(text, int | float):
+        if not math.isfinite(float(text)):
+            raise fail(f"expression constant {text!r} is not finite")
+        value = float(text)
+        return Expression(repr(value), (), lambda t, th, om: value)
+    if not isinstance(text, str):
+        raise fail(f"expected an expression (string or number), found {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise fail(f"expression is {len(text)} characters long (at most {MAX_LENGTH})")
+    stripped = text.strip()
+    if not stripped:
+        raise fail("expression is empty")
+    try:
+        with warnings.catch_warnings():  # e.g. "invalid decimal literal": the error says it
+            warnings.simplefilter("ignore")
+            tree = ast.parse(stripped, mode="eval")
+    except SyntaxError as exc:
+        where = f" at column {exc.offset}" if exc.offset else ""
+        raise fail(f"cannot parse expression {stripped!r}{where}: {exc.msg}") from None
+    except (ValueError, RecursionError, MemoryError, OverflowError) as exc:
+        raise fail(f"cannot parse expression: {type(exc).__name__}") from None
+
+    count = 0
+    for _ in ast.walk(tree):
+        count += 1
+        if count > MAX_NODES:
+            raise fail(f"expression has more than {MAX_NODES} syntax nodes")
+
+    used: set[str] = set()
+    allowed_desc = (", ".join(allowed_vars) or "no variables") + ", pi"
+    funcs_desc = ", ".join(FUNCTIONS)
+
+    def build(node: ast.AST, depth: int = 0) -> _Fn:
+        if depth > 60:
+            raise fail("expression is nested too deeply")
+        if isinstance(node, ast.Constant):
+            v = node.value
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise fail(f"constant {_token(node, stripped)} is not allowed "
+                           f"(only real numbers)")
+            try:
+                value = float(v)
+            except OverflowError:
+                raise fail(f"number {_token(node, stripped)} is too large") from None
+            if not math.isfinite(value):
+                raise fail(f"number {_token(node, stripped)} is not finite")
+            return lambda t, th, om: value
+        if isinstance(node, ast.Name):
+            name = node.id
+            if name in allowed_vars:
+                used.add(name)
+                if name == "t":
+                    return lambda t, th, om: t
+                if name == "theta":
+                    return lambda t, th, om: th
+                return lambda t, th, om: om
+            if name in CONSTANTS:
+                value = CONSTANTS[name]
+                return lambda t, th, om: value
+            if name in FUNCTIONS:
+                raise fail(f"function {name!r} must be called, e.g. {name}(t)")
+            raise fail(f"unknown name {name!r} (allowed: {allowed_desc}; functions: "
+                       f"{funcs_desc})")
+        if isinstance(node, ast.UnaryOp):
+            inner = build(node.operand, depth + 1)
+            if isinstance(node.op, ast.USub):
+                return lambda t, th, om: -inner(t, th, om)
+            if isinstance(node.op, ast.UAdd):
+                return inner
+            raise fail(f"operator in {_token(node, stripped)!r} is not allowed "
+                       f"(only + - * / **)")
+        if isinstance(node, ast.BinOp):
+            a = build(node.left, depth + 1)
+            b = build(node.right, depth + 1)
+            op = node.op
+            if isinstance(op, ast.Add):
+                return lambda t, th, om: a(t, th, om) + b(t, th, om)
+            if isinstance(op, ast.Sub):
+                return lambda t, th, om: a(t, th, om) - b(t, th, om)
+            if isinstance(op, ast.Mult):
+                return lambda t, th, om: a(t, th, om) * b(t, th, om)
+            if isinstance(op, ast.Div):
+                return lambda t, th, om: _div(a(t, th, om), b(t, th, om))
+            if isinstance(op, ast.Pow):
+                return lambda t, th, om: _pow(a(t, th, om), b(t, th, om))
+            raise fail(f"operator in {_token(node, stripped)!r} is not allowed "
+                       f"(only + - * / **)")
+        if isinstance(node, ast.Call):
+            func = node.func
+            if not isinstance(func, ast.Name):
+                raise fail(f"call of {_token(func, stripped)!r} is not allowed "
+                           f"(functions: {funcs_desc})")
+            if func.id not in FUNCTIONS:
+                raise fail(f"function {func.id!r} is not allowed (functions: {funcs_desc})")
+            if node.keywords:
+                raise fail(f"keyword arguments are not allowed in "
+                           f"{_token(node, stripped)!r}")
+            if len(node.args) != 1 or isinstance(node.args[0], ast.Starred):
+                raise fail(f"{func.id}() takes exactly one argument in "
+                           f"{_token(node, stripped)!r}")
+            arg = build(node.args[0], depth + 1)
+            f = FUNCTIONS[func.id]
+            return lambda t, th, om: f(arg(t, th, om))
+        kinds = {
+            ast.Attribute: "attribute access",
+            ast.Subscript: "subscripts",
+            ast.Lambda: "lambdas",
+            ast.ListComp: "comprehensions",
+            ast.SetComp: "comprehensions",
+            ast.DictComp: "comprehensions",
+            ast.GeneratorExp: "comprehensions",
+            ast.Compare: "comparisons",
+            ast.BoolOp: "boolean operators",
+            ast.IfExp: "conditional expressions",
+            ast.NamedExpr: "assignments",
+        }
+        what = next((v for k, v in kinds.items() if isinstance(node, k)),
+                    f"{type(node).__name__} syntax")
+        raise fail(f"{what} not allowed: {_token(node, stripped)!r} (only numbers, "
+                   f"+ - * / **, parentheses, {allowed_desc} and {funcs_desc})")
+
+    fn = build(tree.body)
+    variables = tuple(v for v in allowed_vars if v in used)
+    return Expression(stripped, variables, fn)
+
+
+def evaluate_checked(expr: Expression, values: Mapping[str, float], *, path: str | None = None,
+                     key: str | None = None) -> float:
+    """Evaluate ``expr`` and raise a :class:`DesignFileError` if the value is not finite."""
+    v = expr(values.get("t", 0.0), values.get("theta", 0.0), values.get("omega", 0.0))
+    if not math.isfinite(v):
+        at = ", ".join(f"{k} = {values[k]:.6g}" for k in ("t", "theta", "omega") if k in values)
+        raise DesignFileError(f"expression {expr.source!r} is not finite ({v}) at {at}",
+                              path=path, key=key)
+    return v

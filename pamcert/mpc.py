@@ -1,0 +1,641 @@
+"""Prob 1 as a quadratic program in the stacked decisions H (MATH.md §9).
+
+The decision is H = [h(0); …; h(Ts−1)] ∈ R^{4Ts}, h(s) = [c(s); l(s)]. The prediction model
+is the nominal ζ model (26),
+
+    ζ̂(s+1) = A_ζ ζ̂(s) + B_ζ ĥ(s) + C_ζ l̂(s),     ζ̂(0) = ζ̂(0, i)
+
+with the l̂ history of §9: l̂(0) = l̄(i) = [l(i−1); l(i−2)], l̂(1) = [l(ĥ(0)); l(i−1)] and
+l̂(s) = [l(ĥ(s−1)); l(ĥ(s−2))]. Everything is affine in H and in the parameter vector
+
+    p = [ζ̂(0, i) (8); l̄(i) (6); ŝ3(i) (1)] ∈ R^15,
+
+so the matrices are built once per design (:class:`MPCProblem`) and per step only the linear
+cost term and the constraint bounds change (``solver.update(q=…, b=…)`` in Clarabel).
+
+Cost: Σ_{s<Ts} ‖ζ̂(s)‖²_Q + ‖ĥ(s)‖²_R + ‖ζ̂(Ts)‖²_P.
+
+Constraints (formulation "sound", corrections 3–5):
+
+- state rows |g_kᵀ ζ̂(s)| ≤ bound_k − φ_k(s) for s = 1..Ts−1 (all 8 rows of the tightening);
+- input: exact at s = 0, |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū; |K_u ζ̂(s) + ĉ(s)| ≤ input_room(s)
+  for s = 1..Ts−1;
+- l̂-part of ĥ(Ts−2) and ĥ(Ts−1) equal to zero (correction 5);
+- terminal set (the maximal RPI set) G_T ζ̂(Ts) ≤ g_T.
+
+Formulation "paper": the printed rows literally — state rows for s = 0..Ts−1 (at s = 0 they
+only test the given ζ̂(0); a violation makes the problem infeasible, see
+:meth:`MPCProblem.solve`), input rows |K_u ζ̂(s) + ĉ(s)| ≤ ū + (w̄d + hε3) − χ(s) for
+s = 0..Ts−1, and the paper's box terminal set; no l̂ = 0 requirement.
+
+Solvers: ``"clarabel"`` (default; the interior-point solver, data updated in place; a step is
+first solved with iterative refinement off and re-solved with Clarabel's defaults when that
+is not a verified solution) and ``"daqp"`` (a dual active-set solver, warm-started from the
+previous active set). A solution is accepted as ``"solved"`` only when the solver says so
+*and* the returned H satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating
+point).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pamcert.errors import SolverError
+
+NZ, NH, NL = 8, 4, 3  # ζ, h = [c; l], l
+NP = NZ + 2 * NL + 1  # parameters p = [ζ̂(0); l̄; ŝ3]
+
+SOLVERS = ("clarabel", "daqp")
+
+FEAS_TOL = 1e-6
+"""Accepted constraint residual of a returned solution, relative to 1 + |bound| per row."""
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """One solve of Prob 1.
+
+    Attributes
+    ----------
+    status : str
+        "solved" (solver optimal and every row verified), "infeasible" (the solver proved it,
+        or the given ζ̂(0) violates the paper's s = 0 state rows), "inaccurate" (solver
+        "almost solved" or the verification failed), "failed" (iteration limit, numerical
+        error, solver exception).
+    H : ndarray (4 Ts,) or None
+        The decisions when status is "solved" or "inaccurate".
+    J : float
+        The cost Σ‖ζ̂(s)‖²_Q + ‖ĥ(s)‖²_R + ‖ζ̂(Ts)‖²_P of H (NaN if no H).
+    solver_status : str
+        The solver's own status text.
+    residual : float
+        Largest relative row violation of H (≤ 0 means every row holds); NaN if no H.
+    solve_time : float
+        Wall-clock time of the solver call [s].
+    iterations : int
+    """
+
+    status: str
+    H: np.ndarray | None
+    J: float
+    solver_status: str
+    residual: float
+    solve_time: float
+    iterations: int
+
+
+@dataclass(frozen=True)
+class QPData:
+    """The condensed QP in the free decisions z = H[free]:
+
+        minimize ½ zᵀ P_qp z + (F p)ᵀ z     subject to  lo0 + Elo p ≤ A z ≤ hi0 + Ehi p
+
+    (±inf where a row has one side only). Decisions fixed to zero (the l-parts of ĥ(Ts−2),
+    ĥ(Ts−1) in the sound formulation, correction 5) are eliminated: H = ``expand(z)``. Rows that
+    do not depend on H at all (the paper's s = 0 state rows, and the delayed ε1 copies at
+    s = 1..3, which are measured past values) are kept apart as parameter-only rows
+    ``lo_p ≤ M0 p ≤ hi_p``: when one is violated the problem is infeasible whatever H.
+
+    ``Z_H`` (columns of the full H), ``Z_p`` give the stacked predictions
+    [ζ̂(0); …; ζ̂(Ts)] = Z_H H + Z_p p; ``W`` is blkdiag(Q, …, Q, P) and ``Rbar`` = I ⊗ R, so the
+    cost of Prob 1 is ‖Z_H H + Z_p p‖²_W + ‖H‖²_Rbar.
+    """
+
+    P_qp: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    lo0: np.ndarray
+    hi0: np.ndarray
+    Elo: np.ndarray
+    Ehi: np.ndarray
+    row_names: tuple[str, ...]
+    free: np.ndarray  # indices of the free entries of H
+    n_full: int
+    Z_H: np.ndarray
+    Z_p: np.ndarray
+    W: np.ndarray
+    Rbar: np.ndarray
+    M0: np.ndarray
+    lo_p: np.ndarray
+    hi_p: np.ndarray
+    names_p: tuple[str, ...]
+
+    def expand(self, z: np.ndarray) -> np.ndarray:
+        """The full H (4 Ts,) from the free decisions z."""
+        H = np.zeros(self.n_full)
+        H[self.free] = z
+        return H
+
+
+def l_history_maps(horizon: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Maps (LH[s], Lp[s]) with l̂(s) = LH[s] H + Lp[s] l̄(i) for s = 0..Ts−1 (MATH.md §9)."""
+    n = NH * horizon
+    LH, Lp = [], []
+    for s in range(horizon):
+        mh = np.zeros((2 * NL, n))
+        mp = np.zeros((2 * NL, 2 * NL))
+        for blk, j in enumerate((s - 1, s - 2)):  # l̂(s) = [l(j=s−1); l(j=s−2)]
+            rows = slice(NL * blk, NL * blk + NL)
+            if j >= 0:
+                mh[rows, NH * j + 1: NH * j + 4] = np.eye(NL)
+            else:  # l(i−1) is l̄[0:3], l(i−2) is l̄[3:6]
+                mp[rows, NL * (-j - 1): NL * (-j - 1) + NL] = np.eye(NL)
+        LH.append(mh)
+        Lp.append(mp)
+    return LH, Lp
+
+
+def prediction_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: int
+                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(XH[s], Xp[s]) with ζ̂(s) = XH[s] H + Xp[s] p for s = 0..Ts (nominal model (26))."""
+    N = int(horizon)
+    n = NH * N
+    LH, Lp = l_history_maps(N)
+    XH = [np.zeros((NZ, n))]
+    Xp = [np.hstack([np.eye(NZ), np.zeros((NZ, NP - NZ))])]
+    for s in range(N):
+        Es = np.zeros((NH, n))
+        Es[:, NH * s: NH * s + NH] = np.eye(NH)
+        LpS = np.zeros((2 * NL, NP))
+        LpS[:, NZ: NZ + 2 * NL] = Lp[s]
+        XH.append(A @ XH[s] + B @ Es + C @ LH[s])
+        Xp.append(A @ Xp[s] + C @ LpS)
+    return XH, Xp
+
+
+def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: np.ndarray,
+             P: np.ndarray, horizon: int, G: np.ndarray, state_bounds: np.ndarray,
+             state_steps: tuple[int, ...], K_u: np.ndarray, b0: float, u_max: float,
+             input_room: np.ndarray, exact_input_at_0: bool, G_T: np.ndarray, g_T: np.ndarray,
+             zero_l_steps: tuple[int, ...], row_names: tuple[str, ...] | None = None,
+             terminal_names: tuple[str, ...] | None = None) -> QPData:
+    """Condense Prob 1 into :class:`QPData`.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        A_ζ (8×8), B_ζ (8×4), C_ζ (8×6) of eq. (26).
+    Q, R, P : ndarray
+        Stage weights (8×8, 4×4) and terminal weight (8×8).
+    horizon : int
+        Ts ≥ 1.
+    G : ndarray (nrows, 8)
+        Symmetric state rows |G ζ̂(s)| ≤ state_bounds[s].
+    state_bounds : ndarray (Ts+1, nrows)
+        bound − φ(s).
+    state_steps : tuple of int
+        Steps s at which the state rows are imposed.
+    K_u, b0, u_max : ndarray, float, float
+        Input u = K_u ζ + c − ŝ3/b0.
+    input_room : ndarray (Ts+1,)
+        Room for |K_u ζ̂(s) + ĉ(s)| at s ≥ 1 (and at s = 0 when not ``exact_input_at_0``).
+    exact_input_at_0 : bool
+        Impose |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū at s = 0 (sound) instead of the room.
+    G_T, g_T : ndarray
+        Terminal rows G_T ζ̂(Ts) ≤ g_T (one-sided).
+    zero_l_steps : tuple of int
+        Steps s whose l-part of ĥ(s) is fixed to 0 (sound: Ts−2, Ts−1).
+    """
+    N = int(horizon)
+    if N < 1:
+        raise ValueError("horizon must be >= 1")
+    n = NH * N
+    XH, Xp = prediction_maps(A, B, C, N)
+    Z_H = np.vstack(XH)
+    Z_p = np.vstack(Xp)
+    W = np.zeros(((N + 1) * NZ, (N + 1) * NZ))
+    for s in range(N):
+        W[NZ * s: NZ * s + NZ, NZ * s: NZ * s + NZ] = Q
+    W[NZ * N:, NZ * N:] = P
+    Rbar = np.kron(np.eye(N), R)
+
+    fixed = set()
+    for s in zero_l_steps:
+        if 0 <= s < N:
+            fixed.update(NH * s + 1 + m for m in range(NL))
+    free = np.array([j for j in range(n) if j not in fixed], dtype=int)
+
+    hess = Z_H.T @ W @ Z_H + Rbar
+    hess = 0.5 * (hess + hess.T)
+    P_qp = 2.0 * hess[np.ix_(free, free)]
+    F = 2.0 * (Z_H.T @ W @ Z_p)[free]
+
+    rows_A: list[np.ndarray] = []
+    lo0: list[float] = []
+    hi0: list[float] = []
+    Ep: list[np.ndarray] = []
+    names: list[str] = []
+    M0: list[np.ndarray] = []
+    lo_p: list[float] = []
+    hi_p: list[float] = []
+    names_p: list[str] = []
+    rn = row_names or tuple(f"row{k}" for k in range(G.shape[0]))
+
+    def add(a_h: np.ndarray, a_p: np.ndarray, lo: float, hi: float, name: str) -> None:
+        # lo ≤ a_h H + a_p p ≤ hi  ⇔  lo − a_p p ≤ a_h H ≤ hi − a_p p
+        a = a_h[free]
+        if not np.any(a):
+            M0.append(a_p)
+            lo_p.append(lo)
+            hi_p.append(hi)
+            names_p.append(name)
+            return
+        rows_A.append(a)
+        lo0.append(lo)
+        hi0.append(hi)
+        Ep.append(-a_p)
+        names.append(name)
+
+    for s in state_steps:
+        for k in range(G.shape[0]):
+            b = float(state_bounds[s, k])
+            add(G[k] @ XH[s], G[k] @ Xp[s], -b, b, f"{rn[k]}@s={s}")
+    for s in range(N):
+        a_h = (K_u @ XH[s]).copy()
+        a_h[NH * s] += 1.0  # + ĉ(s)
+        a_p = (K_u @ Xp[s]).copy()
+        if s == 0 and exact_input_at_0:
+            a_p[NP - 1] -= 1.0 / b0  # − ŝ3/b0
+            add(a_h, a_p, -u_max, u_max, "u@s=0")
+        else:
+            room = float(input_room[s])
+            add(a_h, a_p, -room, room, f"u@s={s}")
+    for k in range(G_T.shape[0]):
+        tname = terminal_names[k] if terminal_names else f"terminal{k}"
+        add(G_T[k] @ XH[N], G_T[k] @ Xp[N], -math.inf, float(g_T[k]), tname)
+
+    nf = len(free)
+
+    def arr(x: list, width: int) -> np.ndarray:
+        return np.array(x, dtype=float).reshape(len(x), width)
+
+    E = arr(Ep, NP)
+    return QPData(
+        P_qp=P_qp, F=F, A=arr(rows_A, nf), lo0=np.array(lo0, dtype=float),
+        hi0=np.array(hi0, dtype=float), Elo=E, Ehi=E.copy(), row_names=tuple(names),
+        free=free, n_full=n, Z_H=Z_H, Z_p=Z_p, W=W, Rbar=Rbar, M0=arr(M0, NP),
+        lo_p=np.array(lo_p, dtype=float), hi_p=np.array(hi_p, dtype=float),
+        names_p=tuple(names_p),
+    )
+
+
+@dataclass
+class _ClarabelBackend:
+    """Clarabel with the data updated in place.
+
+    Two solver objects share the data: a fast one with iterative refinement off (about 30 %
+    faster on these small dense QPs) and a careful one with Clarabel's defaults, used for a step
+    whose fast solve is not a verified "solved" (:meth:`MPCProblem.solve`).
+    """
+
+    data: QPData
+    settings: dict = field(default_factory=dict)
+
+    FAST = {"iterative_refinement_enable": False}
+
+    def __post_init__(self) -> None:
+        d = self.data
+        idx_hi = np.flatnonzero(np.isfinite(d.hi0))
+        idx_lo = np.flatnonzero(np.isfinite(d.lo0))
+        self._A = np.vstack([d.A[idx_hi], -d.A[idx_lo]])
+        self._b0 = np.concatenate([d.hi0[idx_hi], -d.lo0[idx_lo]])
+        self._Eb = np.vstack([d.Ehi[idx_hi], -d.Elo[idx_lo]])
+        self._m = len(idx_hi) + len(idx_lo)
+        fast = {**self.FAST, **self.settings}
+        self.has_careful = fast != self.settings
+        self._fast = self._make(fast)
+        self._careful = None
+        self._status_map = {
+            "Solved": "solved",
+            "AlmostSolved": "inaccurate",
+            "PrimalInfeasible": "infeasible",
+            "AlmostPrimalInfeasible": "infeasible",
+            "DualInfeasible": "failed",
+            "AlmostDualInfeasible": "failed",
+        }
+
+    def _make(self, settings: dict):
+        import clarabel
+        import scipy.sparse as sp
+
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False  # keep every row so that update(b=...) stays valid
+        for k, v in settings.items():
+            setattr(s, k, v)
+        n = self.data.P_qp.shape[0]
+        P = sp.triu(sp.csc_matrix(self.data.P_qp)).tocsc()
+        return clarabel.DefaultSolver(P, np.zeros(n), sp.csc_matrix(self._A), self._b0.copy(),
+                                      [clarabel.NonnegativeConeT(self._m)], s)
+
+    def solve(self, q: np.ndarray, p: np.ndarray, careful: bool = False
+              ) -> tuple[str, str, np.ndarray | None, int]:
+        if careful:
+            if self._careful is None:
+                self._careful = self._make(dict(self.settings))
+            solver = self._careful
+        else:
+            solver = self._fast
+        b = self._b0 + self._Eb @ p
+        solver.update(q=q, b=b)
+        sol = solver.solve()
+        text = str(sol.status)
+        status = self._status_map.get(text, "failed")
+        x = np.array(sol.x) if status in ("solved", "inaccurate") else None
+        return status, text, x, int(sol.iterations)
+
+
+@dataclass
+class _DaqpBackend:
+    data: QPData
+    settings: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        import daqp
+
+        d = self.data
+        self._A = np.ascontiguousarray(d.A, dtype=np.float64)
+        BIG = 1e30
+        self._lo0 = np.where(np.isfinite(d.lo0), d.lo0, -BIG)
+        self._hi0 = np.where(np.isfinite(d.hi0), d.hi0, BIG)
+        self._Elo = np.where(np.isfinite(d.lo0)[:, None], d.Elo, 0.0)
+        self._Ehi = np.where(np.isfinite(d.hi0)[:, None], d.Ehi, 0.0)
+        self._sense = np.zeros(len(d.lo0), dtype=np.int32)
+        self._H = np.ascontiguousarray(d.P_qp, dtype=np.float64)
+        self._model = daqp.Model()
+        n = self._H.shape[0]
+        flag, _ = self._model.setup(self._H, np.zeros(n), self._A, self._hi0.copy(),
+                                    self._lo0.copy(), self._sense.copy())
+        if flag < 0:
+            raise SolverError(f"DAQP setup failed with exit flag {flag}")
+        for k, v in self.settings.items():
+            self._model.settings[k] = v
+        self._names = {1: "optimal", 2: "soft_optimal", -1: "infeasible", -2: "cycling",
+                       -3: "unbounded", -4: "iteration_limit", -5: "nonconvex",
+                       -6: "initial_infeasible"}
+
+    has_careful = False
+
+    def solve(self, q: np.ndarray, p: np.ndarray, careful: bool = False
+              ) -> tuple[str, str, np.ndarray | None, int]:
+        lo = self._lo0 + self._Elo @ p
+        hi = self._hi0 + self._Ehi @ p
+        self._model.update(f=q, bupper=hi, blower=lo)
+        x, _fval, flag, info = self._model.solve()
+        text = self._names.get(int(flag), f"exitflag {int(flag)}")
+        if flag == 1:
+            status = "solved"
+        elif flag == -1:
+            status = "infeasible"
+        else:
+            status = "failed"
+        xs = np.array(x, dtype=float) if status == "solved" else None
+        return status, text, xs, int(info.get("iterations", 0))
+
+
+class MPCProblem:
+    """Prob 1 for one design: the QP built once, solved per step with new data.
+
+    Parameters
+    ----------
+    data : QPData
+        From :func:`build_qp` (use :func:`problem_from_certificate`).
+    horizon : int
+    solver : {"clarabel", "daqp"}
+    feas_tol : float
+        Accepted relative row residual of a returned solution.
+    solver_settings : dict, optional
+        Passed to the solver (Clarabel ``DefaultSettings`` attributes, DAQP settings).
+
+    Examples
+    --------
+    See :func:`problem_from_certificate` and ``tests/test_mpc.py``.
+    """
+
+    def __init__(self, data: QPData, horizon: int, *, solver: str = "clarabel",
+                 feas_tol: float = FEAS_TOL, solver_settings: dict | None = None,
+                 formulation: str = "sound", notes: tuple[str, ...] = ()) -> None:
+        if solver not in SOLVERS:
+            raise ValueError(f"unknown QP solver {solver!r} (one of {', '.join(SOLVERS)})")
+        self.data = data
+        self.horizon = int(horizon)
+        self.solver = solver
+        self.feas_tol = float(feas_tol)
+        self.formulation = formulation
+        self.notes = notes
+        backend = _ClarabelBackend if solver == "clarabel" else _DaqpBackend
+        self._backend = backend(data, dict(solver_settings or {}))
+        # precomputed for the per-step verification (no masks, no warnings: ±inf bounds give
+        # −inf violations)
+        self._inv_lo = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo0), data.lo0, 0.0)))
+        self._inv_hi = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi0), data.hi0, 0.0)))
+        self._inv_lo_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo_p), data.lo_p, 0.0)))
+        self._inv_hi_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi_p), data.hi_p, 0.0)))
+        # cost as ‖Mz z + Mp p‖² + ‖Rc z‖² (W = L Lᵀ, Rbar = Lr Lrᵀ), z = H[free]
+        try:
+            Lw = np.linalg.cholesky(data.W)
+            Lr = np.linalg.cholesky(data.Rbar)
+            self._Mz = Lw.T @ data.Z_H[:, data.free]
+            self._Mp = Lw.T @ data.Z_p
+            self._Rc = Lr.T[:, data.free]
+        except np.linalg.LinAlgError:  # W or Rbar not numerically PD: direct formula
+            self._Mz = None
+
+    @property
+    def n(self) -> int:
+        """Number of free decision variables (4 Ts minus the ones fixed to zero)."""
+        return self.data.P_qp.shape[0]
+
+    @staticmethod
+    def parameters(x0: np.ndarray, lbar: np.ndarray, s3_hat: float) -> np.ndarray:
+        """p = [ζ̂(0); l̄; ŝ3]."""
+        p = np.empty(NP)
+        p[:NZ] = x0
+        p[NZ: NZ + 2 * NL] = lbar
+        p[NP - 1] = s3_hat
+        return p
+
+    def cost(self, H: np.ndarray, p: np.ndarray) -> float:
+        """Σ‖ζ̂(s)‖²_Q + ‖ĥ(s)‖²_R + ‖ζ̂(Ts)‖²_P of H, evaluated on the predicted trajectory."""
+        d = self.data
+        z = d.Z_H @ H + d.Z_p @ p
+        return float(z @ (d.W @ z) + H @ (d.Rbar @ H))
+
+    def _cost_free(self, z: np.ndarray, p: np.ndarray) -> float:
+        """:meth:`cost` of the free decisions z (factored form; H's fixed entries are 0)."""
+        if self._Mz is None:
+            return self.cost(self.data.expand(z), p)
+        y = self._Mz @ z + self._Mp @ p
+        w = self._Rc @ z
+        return float(y @ y + w @ w)
+
+    def residual(self, z: np.ndarray, p: np.ndarray) -> float:
+        """Largest relative row violation max((Az − hi)/(1+|hi|), (lo − Az)/(1+|lo|)).
+
+        ``z`` are the free decisions (``H[data.free]``); the fixed ones are zero by
+        construction.
+        """
+        d = self.data
+        if not len(d.lo0):
+            return -math.inf
+        ah = d.A @ z
+        r_hi = ((ah - d.hi0 - d.Ehi @ p) * self._inv_hi).max()
+        r_lo = ((d.lo0 + d.Elo @ p - ah) * self._inv_lo).max()
+        return float(max(r_hi, r_lo))
+
+    def parameter_rows_violation(self, p: np.ndarray) -> tuple[float, str | None]:
+        """Worst violation of the rows that do not depend on H, relative to 1 + |bound|.
+
+        Returns (violation, row name); violation ≤ 0 when every such row holds.
+        """
+        d = self.data
+        if not len(d.names_p):
+            return -math.inf, None
+        v = d.M0 @ p
+        viol = np.maximum((v - d.hi_p) * self._inv_hi_p, (d.lo_p - v) * self._inv_lo_p)
+        k = int(np.argmax(viol))
+        return float(viol[k]), d.names_p[k]
+
+    def predict(self, H: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Predicted states ζ̂(0..Ts) as an array (Ts+1, 8)."""
+        return (self.data.Z_H @ H + self.data.Z_p @ p).reshape(self.horizon + 1, NZ)
+
+    def solve(self, x0: np.ndarray, lbar: np.ndarray, s3_hat: float) -> QPSolution:
+        """Solve Prob 1 for ζ̂(0) = x0, l̄(i) = lbar and ŝ3(i) = s3_hat."""
+        p = self.parameters(x0, lbar, s3_hat)
+        viol, row = self.parameter_rows_violation(p)
+        if viol > self.feas_tol:
+            return QPSolution("infeasible", None, math.nan,
+                              f"the given state violates row {row} (relative {viol:.3g}); no "
+                              f"decision can change it", math.nan, 0.0, 0)
+        q = self.data.F @ p
+        t0 = time.perf_counter()
+        status, text, z, iters, res = self._attempt(q, p, False)
+        if status != "solved" and self._backend.has_careful:
+            s2, t2, z2, it2, r2 = self._attempt(q, p, True)
+            status, text, z, res = s2, f"{t2} (fast settings: {text})", z2, r2
+            iters += it2
+        dt = time.perf_counter() - t0
+        if z is None:
+            return QPSolution(status, None, math.nan, text, math.nan, dt, iters)
+        return QPSolution(status, self.data.expand(z), self._cost_free(z, p), text, res, dt,
+                          iters)
+
+    def _attempt(self, q: np.ndarray, p: np.ndarray, careful: bool):
+        try:
+            status, text, z, iters = self._backend.solve(q, p, careful)
+        except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
+            return "failed", f"{type(exc).__name__}: {exc}", None, 0, math.nan
+        if z is None or not np.all(np.isfinite(z)):
+            return (status if status != "solved" else "failed"), text, None, iters, math.nan
+        res = self.residual(z, p)
+        if status == "solved" and res > self.feas_tol:
+            status = "inaccurate"
+            text = f"{text}; row residual {res:.2e} > {self.feas_tol:.0e}"
+        return status, text, z, iters, res
+
+
+def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.ndarray,
+                             R: np.ndarray, horizon: int, formulation: str, u_max: float,
+                             solver: str = "clarabel", feas_tol: float = FEAS_TOL,
+                             solver_settings: dict | None = None) -> MPCProblem:
+    """Build :class:`MPCProblem` from the model and the certificate stages.
+
+    Parameters
+    ----------
+    model : pamcert.model.Model
+    P : ndarray (8, 8)
+        Terminal weight (the LMI stage's P).
+    tightening : pamcert.tightening.Tightening
+        Its formulation must be ``formulation``.
+    terminal : pamcert.terminal.TerminalSets or None
+        ``terminal.sound`` (G, g) for "sound", ``terminal.paper`` for "paper". When the
+        needed set is missing, the tightened box at Ts (with the input row for "paper") is used
+        and a note says so.
+    """
+    if formulation not in ("sound", "paper"):
+        raise ValueError(f"unknown formulation {formulation!r}")
+    N = int(horizon)
+    t = tightening
+    if t.formulation != formulation:
+        raise ValueError(f"tightening is for {t.formulation!r}, MPC formulation {formulation!r}")
+    bounds = np.vstack([t.state_bounds(s) for s in range(N + 1)])
+    notes: list[str] = []
+    term = None if terminal is None else getattr(terminal, formulation, None)
+    G_T = None if term is None else getattr(term, "G", None)
+    status = getattr(term, "status", None)
+    tnames = None
+    if status == "empty":
+        # the maximal RPI set is empty: no ζ̂(Ts) can satisfy it, Prob 1 is infeasible
+        G_T, g_T = np.zeros((1, NZ)), np.array([-1.0])
+        tnames = ("terminal set (maximal RPI subset) is empty",)
+        notes.append("the sound terminal set is empty: Prob 1 is infeasible at every step")
+    elif G_T is None or len(np.atleast_2d(G_T)) == 0:
+        H_box, h_box, _ = t.one_sided(N, with_input=(formulation == "paper"))
+        G_T, g_T = H_box, h_box
+        notes.append(f"no {formulation} terminal set given: the tightened box at Ts is "
+                     f"used as terminal constraint")
+    else:
+        G_T = np.atleast_2d(np.asarray(G_T, dtype=float))
+        g_T = np.asarray(term.g, dtype=float).ravel()
+        if status not in (None, "converged"):
+            notes.append(f"{formulation} terminal set status: {status} (the rows used are "
+                         f"those of the last iteration)")
+    if formulation == "sound":
+        steps = tuple(range(1, N))
+        room = t.input_room
+        zero_l = tuple(s for s in (N - 2, N - 1) if s >= 0)
+        exact0 = True
+    else:
+        steps = tuple(range(0, N))
+        room = t.input_room_paper
+        zero_l = ()
+        exact0 = False
+    loop = model.loop
+    data = build_qp(loop.A, loop.B, loop.C, Q=np.asarray(Q, float), R=np.asarray(R, float),
+                    P=np.asarray(P, float), horizon=N, G=np.asarray(t.G, float),
+                    state_bounds=bounds, state_steps=steps, K_u=np.asarray(t.K_u, float),
+                    b0=model.coefficients.b0, u_max=float(u_max), input_room=room,
+                    exact_input_at_0=exact0, G_T=G_T, g_T=g_T, zero_l_steps=zero_l,
+                    row_names=tuple(t.row_names), terminal_names=tnames)
+    return MPCProblem(data, N, solver=solver, feas_tol=feas_tol,
+                      solver_settings=solver_settings, formulation=formulation,
+                      notes=tuple(notes))
+
+
+class CvxpyMPC:
+    """The same condensed QP as a cvxpy problem with Parameters (the benchmark's baseline).
+
+    ``minimize ½HᵀP_qp H + (F p)ᵀH  s.t.  lo0 + Elo p ≤ A H ≤ hi0 + Ehi p`` with p a cvxpy
+    Parameter, solved with Clarabel through cvxpy (the compiled problem is cached by cvxpy
+    between solves). Only the benchmark and the tests use it.
+    """
+
+    def __init__(self, mpc: MPCProblem) -> None:
+        import cvxpy as cp
+
+        d = mpc.data
+        self._p = cp.Parameter(NP)
+        H = cp.Variable(mpc.n)
+        cost = 0.5 * cp.quad_form(H, cp.psd_wrap(d.P_qp)) + (d.F @ self._p) @ H
+        AH = d.A @ H
+        fin_hi = np.flatnonzero(np.isfinite(d.hi0))
+        fin_lo = np.flatnonzero(np.isfinite(d.lo0))
+        cons = [AH[fin_hi] <= d.hi0[fin_hi] + d.Ehi[fin_hi] @ self._p,
+                AH[fin_lo] >= d.lo0[fin_lo] + d.Elo[fin_lo] @ self._p]
+        self._H = H
+        self._mpc = mpc
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+
+    def solve(self, x0: np.ndarray, lbar: np.ndarray, s3_hat: float
+              ) -> tuple[str, np.ndarray | None]:
+        """Solve for the given parameters; returns (cvxpy status, full H or None)."""
+        self._p.value = self._mpc.parameters(x0, lbar, s3_hat)
+        self.problem.solve(solver="CLARABEL")
+        z = self._H.value
+        return str(self.problem.status), (None if z is None
+                                          else self._mpc.data.expand(np.asarray(z)))

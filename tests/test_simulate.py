@@ -1,0 +1,322 @@
+"""Closed-loop simulation (pamcert.simulate): the simulator against the lifted model, the
+reconstructed initial state, feasibility and the Lyapunov inequality, checks, baselines, Monte
+Carlo, CSV and JSON output.
+
+Design: the fast design of MATH.md §7 (k = 2217, 422; β = 90, 2700, 27000) with the Table 1
+plant and bounds read in degrees; P = Lyapunov solution with (1 + 1e-6) Q (what the LMI stage
+certifies for it); the real tightening, terminal-set and bound stages.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from _designs import lyapunov_P, make_design, stages
+
+from pamcert.bound import ultimate_bound
+from pamcert.controllers import reconstruct_eps
+from pamcert.model import lifted_coefficients, simulate_eso_errors
+from pamcert.render.csv import trajectory_csv
+from pamcert.scenario import parse_monte_carlo, parse_scenarios
+from pamcert.simulate import SimSetup, run_scenario, scenario_checks, simulate_design
+from pamcert.terminal import terminal_sets
+
+DEG = math.pi / 180
+T = 0.01
+
+
+@pytest.fixture(scope="module")
+def cert():
+    st = stages(make_design("fast"))
+    term, _ = terminal_sets(st.design, st.model, st.sound, st.paper)
+    P = lyapunov_P(st.model.loop.A, st.design.mpc.Q, 1e-6)
+    bound, _ = ultimate_bound(st.design, st.model, st.sound, P)
+    return st, term, P, bound.sigma
+
+
+def _scen(**kw):
+    table = {"name": "s", "duration": "1 s", "plant": "model1",
+             "reference": {"kind": "step", "value": "5 deg"}}
+    table.update(kw)
+    return parse_scenarios([table], path="t.toml", key_lines={})[0]
+
+
+def _setup(cert, *, initial_state="reconstructed", sigma=None, certified=None,
+           formulation="sound", solver="clarabel"):
+    st, term, P, sg = cert
+    d = st.design
+    d = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, initial_state=initial_state,
+                                                       formulation=formulation))
+    t = st.sound if formulation == "sound" else st.paper
+    return SimSetup(design=d, model=st.model, P=P, tightening=t, terminal=term,
+                    sigma=sg if sigma is None else sigma, solver=solver, certified=certified)
+
+
+def _true_eps_s(run):
+    e = run.eps
+    n = len(e)
+    es = np.full((n, 6), np.nan)
+    es[:, :3] = e
+    for k in (1, 2, 3):
+        es[k:, 2 + k] = e[:-k, 0]
+    return es
+
+
+def test_eso_errors_from_the_simulator_follow_the_lifted_model_step_by_step(cert):
+    """Design plant (Euler model 3): ε_s(i+1) = A_ε ε_s(i) + B_ε l(i) + D_ε l̄(i) + F_e J(i)."""
+    st = cert[0]
+    lm = st.model.lifted
+    run = run_scenario(_setup(cert), _scen(plant="design", duration="1.5 s"), "rh-eso-mpc")
+    es, ll, dd = _true_eps_s(run), run.l, run.dd
+    assert np.abs(ll).max() > 1e-3  # the MPC does use the decisions l
+    n = len(es)
+    worst = 0.0
+    for i in range(3, n - 1):
+        J = np.array([T**3 * dd[i - 2], T**2 * dd[i - 1], T * dd[i], 0, 0, 0])
+        pred = (lm.A_eps @ es[i] + lm.B_eps @ ll[i]
+                + lm.D_eps @ np.concatenate([ll[i - 1], ll[i - 2]]) + lm.Fe @ J)
+        scale = np.abs(es[i + 1]).max() + np.abs(lm.Fe @ J).max() + 1e-12
+        worst = max(worst, np.abs(pred - es[i + 1]).max() / scale)
+    assert worst < 1e-8
+    # and the whole ζ model (26) with q(i), when the input is not saturated
+    loop = st.model.loop
+    zeta = np.column_stack([run.r, es])
+    h = np.column_stack([run.c, ll])
+    assert run.metrics["saturated_steps"] == 0
+    for i in range(3, n - 1):
+        J = np.array([T**3 * dd[i - 2], T**2 * dd[i - 1], T * dd[i], 0, 0, 0])
+        pred = (loop.A @ zeta[i] + loop.B @ h[i] + loop.C @ np.concatenate([ll[i - 1],
+                                                                             ll[i - 2]])
+                + loop.D[:, 0] * run.q[i] + np.concatenate([[0, 0], lm.Fe @ J]))
+        np.testing.assert_allclose(pred, zeta[i + 1], rtol=0,
+                                   atol=1e-8 * (1 + np.abs(zeta[i + 1]).max()))
+
+
+def test_reconstruction_is_exact_without_disturbance_rate():
+    """Rows 2–3 of the lifted model rebuild ε2, ε3 from the ε1 history when Δd = 0, and miss
+    exactly T²Δd(i−2) and T(Δd(i−2) + Δd(i−1)) otherwise."""
+    b1, beta = 0.497359, np.array([90.0, 2700.0, 27000.0])
+    m = lifted_coefficients(T, b1, beta)
+    rng = np.random.default_rng(3)
+    n = 40
+    ls = rng.normal(size=(n, 3)) * np.array([0.01, 1.0, 100.0])
+    eps0 = np.array([0.01, 0.2, 3.0])
+    for dd in (np.zeros(n), rng.normal(size=n) * 50.0):
+        eps = simulate_eso_errors(T, b1, beta, eps0, ls, dd)
+        for i in range(2, n):
+            e2, e3 = reconstruct_eps((eps[i, 0], eps[i - 1, 0], eps[i - 2, 0]),
+                                     tuple(ls[i - 1]), tuple(ls[i - 2]), m)
+            miss2 = T**2 * dd[i - 2]
+            miss3 = T * (dd[i - 2] + dd[i - 1])
+            assert e2 + miss2 == pytest.approx(eps[i, 1], rel=1e-9, abs=1e-9)
+            assert e3 + miss3 == pytest.approx(eps[i, 2], rel=1e-9, abs=1e-7)
+
+
+def test_closed_loop_reconstructed_and_oracle_states(cert):
+    st = cert[0]
+    sc = _scen(plant="design", duration="1 s",
+               initial={"s_hat": ["0.2 deg", 0, 0]})
+    rec = run_scenario(_setup(cert), sc, "rh-eso-mpc")
+    dd = rec.dd
+    # reconstructed ε2, ε3 (what the MPC used) vs the true ones: only the neglected terms
+    for i in range(2, len(dd) - 1):
+        zh, e = rec.zeta_hat[i], rec.eps[i]
+        np.testing.assert_allclose(zh[3] + T**2 * dd[i - 2], e[1], rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(zh[4] + T * (dd[i - 2] + dd[i - 1]), e[2], rtol=1e-9,
+                                   atol=1e-7)
+    assert np.nanmax(np.abs(dd)) * T > 1e-3  # the neglected terms are not zero here
+    # the oracle is the true ε, except that ε3 uses u(i−1) (u(i) depends on the MPC)
+    orc = run_scenario(_setup(cert, initial_state="oracle"), sc, "rh-eso-mpc")
+    kw = st.model.coefficients.kw
+    np.testing.assert_allclose(orc.zeta_hat[:, 3], orc.eps[:, 1], rtol=0, atol=1e-12)
+    du = np.diff(np.concatenate([[0.0], orc.u_applied]))
+    np.testing.assert_allclose(orc.zeta_hat[:, 4] + kw * orc.theta**2 * du, orc.eps[:, 2],
+                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(orc.zeta_hat[:, [0, 1, 2]], np.column_stack([orc.r, orc.eps[:, 0]]),
+                               rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("plant", ["model1", "design"])
+def test_sound_formulation_certified_design_feasible_and_lyapunov_holds(cert, plant):
+    setup = _setup(cert)
+    sc = _scen(plant=plant, duration="1.5 s")
+    run = run_scenario(setup, sc, "rh-eso-mpc")
+    assert set(run.qp_status) == {"solved"}
+    slack = run.lyapunov_slack[:-1]
+    assert np.all(np.isfinite(slack)) and np.all(slack <= 0)
+    by = {c.id.rsplit(".", 1)[1]: c for c in scenario_checks(setup, sc, run)}
+    for kind in ("feasible", "constraints", "assumptions", "lyapunov", "bound"):
+        assert by[kind].status == "pass", by[kind].message
+    assert by["requirement"].status == "skip"
+    assert by["lyapunov"].margin > 0 and by["constraints"].margin > 0
+
+
+def test_lyapunov_check_can_fail_and_reports_a_contradiction(cert):
+    """With σ = 0 the decrease J*(i+1) − J*(i) ≤ −‖ζ‖²_Q − ‖h‖²_R cannot hold with q ≠ 0."""
+    setup = _setup(cert, sigma=0.0, certified=True)
+    sc = _scen(duration="1 s")
+    run = run_scenario(setup, sc, "rh-eso-mpc")
+    slack = run.lyapunov_slack[np.isfinite(run.lyapunov_slack)]
+    assert slack.max() > 0
+    by = {c.id.rsplit(".", 1)[1]: c for c in scenario_checks(setup, sc, run)}
+    assert by["lyapunov"].status == "fail"
+    assert "certified certificate contradicted by the simulation" in by["lyapunov"].message
+
+
+def test_observer_started_outside_the_eps_rows_is_reported_honestly(cert):
+    """Table 4 case 2 (ŝ1(0) = 5°): |ε1(0)| = 5° > hε1 = 1°."""
+    for formulation in ("sound", "paper"):
+        setup = _setup(cert, formulation=formulation)
+        sc = _scen(duration="0.5 s", initial={"s_hat": ["5 deg", 0, 0]})
+        run = run_scenario(setup, sc, "rh-eso-mpc")
+        assert run.qp_status[0] == "infeasible"
+        by = {c.id.rsplit(".", 1)[1]: c for c in scenario_checks(setup, sc, run)}
+        assert by["feasible"].status == "fail"
+        assert "step 0" in by["feasible"].message
+        assert by["constraints"].status == "fail"
+        assert "initial state is outside" in by["constraints"].message
+
+
+def test_baselines_follow_their_laws(cert):
+    st = cert[0]
+    b0 = st.model.coefficients.b0
+    sc = _scen(plant="model37", duration="1 s", controllers=["adrc", "pd"],
+               pd={"kp": 100, "kd": 2}, adrc={"k": [130, 10]}, d="2*sin(t/20)",
+               f="sin(theta/2)")
+    setup = _setup(cert)
+    adrc = run_scenario(setup, sc, "adrc")
+    assert np.all(adrc.c == 0) and np.all(adrc.l == 0)
+    np.testing.assert_allclose(adrc.u, 130 * adrc.r[:, 0] + 10 * adrc.r[:, 1]
+                               - adrc.s_hat[:, 2] / b0, rtol=1e-12, atol=1e-9)
+    assert adrc.info["gains"]["beta"] == list(st.design.gains.beta)
+    pd = run_scenario(setup, sc, "pd")
+    e = pd.reference - pd.theta
+    de = np.diff(np.concatenate([[e[0]], e])) / T
+    np.testing.assert_allclose(pd.u, 100 * e + 2 * de, rtol=1e-12, atol=1e-12)
+    assert np.all(np.isnan(pd.s_hat)) and np.all(np.isnan(pd.J_star))
+    # the paper's cost, recomputed from the trajectories (rad² s + 0.01 u² s)
+    for run in (adrc, pd):
+        J = T * np.sum((run.theta - run.reference) ** 2 + 0.01 * run.u_applied**2)
+        assert run.metrics["cost_J"] == pytest.approx(J, rel=1e-12)
+
+
+def test_saturation_and_divergence_are_recorded_not_hidden(cert):
+    setup = _setup(cert)
+    sc = _scen(duration="0.5 s", controllers=["pd"], pd={"kp": 1e6, "kd": 0})
+    run = run_scenario(setup, sc, "pd")
+    assert run.metrics["saturated_steps"] > 0
+    assert np.abs(run.u_applied).max() == 1000.0 and np.abs(run.u).max() > 1000.0
+    assert run.metrics["constraints"]["rows"]["u"]["violations"] > 0
+    # Table 1's β1 = 300 makes the Euler ESO unstable (T β1 = 3 > 2): the ADRC diverges
+    sc = _scen(duration="10 s", controllers=["adrc"], adrc={"beta": [300, 7000, 1750]})
+    run = run_scenario(setup, sc, "adrc")
+    assert run.info["diverged_at_step"] is not None
+    assert run.metrics["steps_simulated"] < 1000
+
+
+def test_simulate_design_outputs_csv_json_and_monte_carlo_independent_of_jobs(cert):
+    st, term, P, sigma = cert
+    scen = parse_scenarios(
+        [{"name": "step", "duration": "0.4 s", "reference": {"kind": "step", "value": "5 deg"},
+          "controllers": ["rh-eso-mpc", "adrc"]},
+         {"name": "sine", "duration": "0.3 s", "plant": "model37",
+          "reference": {"kind": "sine", "amplitude": "5 deg", "frequency": 0.06,
+                        "phase": "90 deg"}, "controllers": ["rh-eso-mpc", "pd"],
+          "pd": {"kp": 100, "kd": 2}, "d": "2*sin(t/20)", "f": "sin(theta/2)"}],
+        path="t.toml", key_lines={})
+    mc = parse_monte_carlo({"runs": 3, "seed": 5, "scenario": "sine",
+                            "initial_s": [["-0.2 deg", "0.2 deg"], [0, 0]],
+                            "disturbance_scale": [0.5, 1.5]}, scen, path="t.toml", key_lines={})
+    d = dataclasses.replace(st.design, scenarios=scen, monte_carlo=mc)
+    seen = []
+    res, checks = simulate_design(d, st.model, P=P, tightening=st.sound, terminal=term,
+                                  sigma=sigma, progress=lambda a, b, s: seen.append((a, b)))
+    assert [(r.scenario, r.controller) for r in res.runs] == [
+        ("step", "rh-eso-mpc"), ("step", "adrc"), ("sine", "rh-eso-mpc"), ("sine", "pd")]
+    ids = [c.id for c in checks]
+    assert "sim.step.feasible" in ids and "sim.sine.lyapunov" in ids
+    assert "sim.monte_carlo.feasible" in ids and len(ids) == 18
+    assert seen[-1] == (7, 7)
+    text = json.dumps(res.to_dict(include_trajectories=True), allow_nan=False)
+    assert '"trajectories"' in text
+    assert '"trajectories"' not in json.dumps(res.to_dict(), allow_nan=False)
+    assert res.qp_stats["solves"] == 70 and res.qp_stats["variables"] == 14
+    # CSV of one run
+    run = res.run("step")
+    rows = list(csv.reader(io.StringIO(trajectory_csv(run))))
+    assert rows[0][:3] == ["time_s", "reference_rad", "v1_rad"] and "qp_status" in rows[0]
+    assert len(rows) == 1 + len(run.t)
+    col = rows[0].index("theta_rad")
+    np.testing.assert_array_equal([float(r[col]) for r in rows[1:]], run.theta)
+    assert rows[5][rows[0].index("qp_status")] == "solved"
+    pd_rows = list(csv.reader(io.StringIO(trajectory_csv(res.run("sine", "pd")))))
+    assert pd_rows[3][pd_rows[0].index("s1_hat_rad")] == ""
+    # Monte Carlo: same result with 2 worker processes
+    res2, checks2 = simulate_design(d, st.model, P=P, tightening=st.sound, terminal=term,
+                                    sigma=sigma, jobs=2, scenario="sine",
+                                    keep_trajectories=False)
+    a, b = res.monte_carlo, res2.monte_carlo
+    assert [r["seed"] for r in a["per_run"]] == [r["seed"] for r in b["per_run"]]
+    assert [r["cost_J"] for r in a["per_run"]] == [r["cost_J"] for r in b["per_run"]]
+    assert a["worst"]["cost_J"] == b["worst"]["cost_J"]
+    assert [c.status for c in checks if c.id.startswith("sim.monte")] == [
+        c.status for c in checks2 if c.id.startswith("sim.monte")]
+    assert not res2.runs[0].has_trajectories
+
+
+def test_observer_on_the_plant_and_formulation_override(cert):
+    st, term, P, sigma = cert
+    scen = parse_scenarios(
+        [{"name": "plant-start", "duration": "0.3 s", "initial": {"s": ["2 deg", "1 deg/s"],
+                                                                    "s_hat": "plant"},
+          "reference": {"kind": "step", "value": "5 deg"}},
+         {"name": "paper-rows", "duration": "0.3 s", "formulation": "paper",
+          "reference": {"kind": "step", "value": "5 deg"}}], path="t.toml", key_lines={})
+    d = dataclasses.replace(st.design, scenarios=scen)
+    res, checks = simulate_design(d, st.model, P=P, tightening=st.sound, terminal=term,
+                                  sigma=sigma, certified=True)
+    a, b = res.run("plant-start"), res.run("paper-rows")
+    # ε(0) = 0 except the input term of w_d: ŝ3(0) = w_d(0) at u = 0, ε3 uses the applied u(0)
+    kw = st.model.coefficients.kw
+    assert a.eps[0] == pytest.approx([0.0, 0.0, kw * (2 * DEG) ** 2 * a.u_applied[0]],
+                                     rel=1e-12, abs=1e-15)
+    assert a.s_hat[0][:2] == pytest.approx([2 * DEG, 1 * DEG])
+    assert (a.info["formulation"], b.info["formulation"]) == ("sound", "paper")
+    assert "other_formulations" in res.qp_stats and res.qp_stats["formulation"] == "sound"
+    # the paper's rows include s = 0: the reconstructed ε3 (Δd neglected) leaves hε3 at a few
+    # steps, and such a step is infeasible whatever the decisions
+    assert set(b.qp_status) == {"solved", "infeasible"}
+    by = {c.id: c for c in checks}
+    assert by["sim.paper-rows.feasible"].status == "fail"
+    assert "eps3@s=0" in by["sim.paper-rows.feasible"].message
+    # the certificate speaks for the design's (sound) formulation: no contradiction claimed
+    assert "contradicted" not in by["sim.paper-rows.feasible"].message
+    # the paper's rows leave the delayed copies unbounded: σ = inf, nothing to compare
+    assert by["sim.paper-rows.lyapunov"].status == "inconclusive"
+    assert b.metrics["lyapunov"]["worst_decrease"] is not None
+
+
+def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenarios():
+    """examples/certified.toml end to end (pipeline), with 1.5 s scenarios and 2 MC runs."""
+    from conftest import EXAMPLES
+
+    from pamcert.designfile import load_design
+    from pamcert.pipeline import certify
+
+    d = load_design(EXAMPLES / "certified.toml")
+    assert len(d.scenarios) >= 3 and d.monte_carlo is not None
+    short = tuple(dataclasses.replace(s, duration=min(s.duration, 1.5)) for s in d.scenarios)
+    d = dataclasses.replace(d, scenarios=short,
+                            monte_carlo=dataclasses.replace(d.monte_carlo, runs=2))
+    res = certify(d)
+    sim = [c for c in res.checks if c.id.startswith("sim.")]
+    assert len(sim) == 6 * (len(short) + 1)
+    bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")]
+    assert bad == []
+    assert all(c.status == "pass" for c in sim if not c.id.endswith(".requirement"))
