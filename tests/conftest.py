@@ -21,6 +21,8 @@ from pamcert.design import (
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 DEG = math.pi / 180
+# the certificate part of the shipped certified example, without its (slow) scenarios
+CERTIFIED_CORE = (EXAMPLES / "certified.toml").read_text().split("[[scenario]]")[0]
 
 PAPER_PLANT = Plant(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8, k0=100.0, N=8)
 GAINS = {

@@ -24,10 +24,10 @@ from pathlib import Path
 import pytest
 import xmlschema
 import yaml
-from conftest import EXAMPLES, ROOT
+from conftest import CERTIFIED_CORE, ROOT
 
 WORKFLOW = ROOT / "examples" / "ci" / "github-actions.yml"
-CERTIFIED = (EXAMPLES / "certified.toml").read_text()
+CERTIFIED = CERTIFIED_CORE
 WORSE = CERTIFIED.replace("k = [2217, 422]", "k = [2217, 100]")
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")
 

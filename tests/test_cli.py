@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import EXAMPLES
+from conftest import CERTIFIED_CORE, EXAMPLES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -278,8 +278,7 @@ def test_results_pickle(tmp_path):
     survive pickling."""
     import pickle
 
-    d = load_design(write(tmp_path, "a.toml", (EXAMPLES / "certified.toml").read_text()
-                          + SCENARIO))
+    d = load_design(write(tmp_path, "a.toml", CERTIFIED_CORE + SCENARIO))
     r = pamcert.pipeline.certify(d)
     assert r.simulation is not None
     r2 = pickle.loads(pickle.dumps(r))
