@@ -38,8 +38,8 @@ def fhan(x1: float, x2: float, r: float, h0: float) -> float:
 
     Examples
     --------
-    >>> fhan(0.0, 0.0, 1.0, 0.01)
-    0.0
+    >>> fhan(0.0, 0.0, 1.0, 0.01) == 0.0   # at rest on the reference
+    True
     >>> fhan(1.0, 0.0, 1.0, 0.01)   # far away: full deceleration towards v0
     -1.0
     """

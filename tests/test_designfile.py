@@ -261,7 +261,7 @@ def test_paper_examples_load_with_si_values(n):
     else:
         np.testing.assert_allclose(d.requirements.tracking_error_max, 0.05 * DEG, rtol=1e-14)
         assert d.requirements.settle_time == 10.0
-    assert d.scenarios == ()
+    assert d.scenarios and all(s.duration > 0 for s in d.scenarios)  # typed by scenario.py
     assert d.warnings == ()
     raw = path.read_bytes()
     assert d.source.sha256 == hashlib.sha256(raw).hexdigest()

@@ -306,13 +306,15 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
     """examples/certified.toml end to end (pipeline), with 1.5 s scenarios and 2 MC runs."""
     from conftest import EXAMPLES
 
+    from pamcert.design import Requirements
     from pamcert.designfile import load_design
     from pamcert.pipeline import certify
 
     d = load_design(EXAMPLES / "certified.toml")
     assert len(d.scenarios) >= 3 and d.monte_carlo is not None
     short = tuple(dataclasses.replace(s, duration=min(s.duration, 1.5)) for s in d.scenarios)
-    d = dataclasses.replace(d, scenarios=short,
+    # the requirement's settle time (5 s) is longer than the shortened runs: drop it here
+    d = dataclasses.replace(d, scenarios=short, requirements=Requirements(),
                             monte_carlo=dataclasses.replace(d.monte_carlo, runs=2))
     res = certify(d)
     sim = [c for c in res.checks if c.id.startswith("sim.")]
