@@ -23,7 +23,7 @@ class Plant:
     """Plant parameters of eq. (1) (MATH.md §1), SI."""
 
     R: float  # moment arm R̃ [m]
-    l: float  # driving-link length l̃ [m]
+    l: float  # noqa: E741 - driving-link length l̃ [m], the paper's name
     L0: float  # PAM rest length [m]
     b: float  # rayon length [m]
     p0: float  # preload pressure [Pa]
