@@ -68,6 +68,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="worker processes (default 1): several designs are checked in "
                         "parallel; a single design uses them for its Monte Carlo runs")
+    p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
+                   help="QP solver of the simulated MPC (default clarabel; daqp is a "
+                        "warm-started active-set solver, several times faster here)")
 
 
 def _add_report_option(p: argparse.ArgumentParser) -> None:
@@ -167,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--scenario", metavar="NAME", help="only this scenario")
     sim.add_argument("--out", metavar="DIR", help="write one CSV per scenario and controller")
     sim.add_argument("--jobs", type=int, default=1, metavar="N")
+    sim.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
+                   help="QP solver of the simulated MPC (default clarabel; daqp is a "
+                        "warm-started active-set solver, several times faster here)")
     sim.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show tracebacks on errors")
 
@@ -282,7 +288,8 @@ def _check_scenario(design, scenario: str | None) -> None:
                          f"(scenarios: {have})")
 
 
-def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int):
+def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int,
+                    qp_solver: str = "clarabel"):
     """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""
     import traceback
 
@@ -290,7 +297,8 @@ def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int):
     from pamcert.render.common import input_error
 
     try:
-        return ("ok", certify(design, simulate=simulate, scenario=scenario, jobs=jobs))
+        return ("ok", certify(design, simulate=simulate, scenario=scenario, jobs=jobs,
+                              qp_solver=qp_solver))
     except Exception as exc:  # reported per design; the others still run
         return ("error", input_error(design.source.path, exc), traceback.format_exc())
 
@@ -328,8 +336,8 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
         workers = min(args.jobs, len(todo))
         try:
             with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
-                futures = [pool.submit(_certify_worker, d, simulate, args.scenario, 1)
-                           for _, d in todo]
+                futures = [pool.submit(_certify_worker, d, simulate, args.scenario, 1,
+                                       args.qp_solver) for _, d in todo]
                 for n, ((i, d), fut) in enumerate(zip(todo, futures, strict=True)):
                     try:
                         out = fut.result()
@@ -352,7 +360,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
         progress = TerminalProgress()
         try:
             result = certify(d, simulate=simulate, scenario=args.scenario, jobs=args.jobs,
-                             progress=progress)
+                             progress=progress, qp_solver=args.qp_solver)
         except Exception as exc:
             if _debug(args):
                 raise
@@ -747,7 +755,7 @@ def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
     progress = TerminalProgress()
     try:
         result = certify(design, simulate=True, scenario=args.scenario, jobs=args.jobs,
-                         progress=progress)
+                         progress=progress, qp_solver=args.qp_solver)
     finally:
         progress.clear()
     if result.simulation is None:

@@ -28,6 +28,7 @@ def certify(
     scenario: str | None = None,
     jobs: int = 1,
     progress: Progress | None = None,
+    qp_solver: str = "clarabel",
 ) -> CertificationResult:
     """Run every certificate stage (and, unless ``simulate=False``, the scenarios).
 
@@ -43,6 +44,8 @@ def certify(
         Worker processes for Monte Carlo runs.
     progress : callable, optional
         ``progress(stage, done, total, label)``.
+    qp_solver : {"clarabel", "daqp"}
+        QP solver of the simulated MPC (see :mod:`pamcert.mpc`).
     """
     from pamcert.bound import ultimate_bound
     from pamcert.lmi import certify_lmi
@@ -112,7 +115,7 @@ def certify(
                 design, model, P=P, tightening=tight, terminal=terminal,
                 sigma=None if bound is None else bound.sigma, jobs=jobs,
                 progress=sim_progress, scenario=scenario,
-                certified=certificate_verdict == "certified"))
+                certified=certificate_verdict == "certified", qp_solver=qp_solver))
             checks += sim_checks
 
     comparisons = paper_vs_derivation(design, model, lmi=lmi, tightening_sound=tight_sound,
