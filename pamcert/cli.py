@@ -65,9 +65,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-sim", action="store_true",
                    help="certificate only: skip the closed-loop simulation")
     p.add_argument("--scenario", metavar="NAME", help="simulate only this scenario")
-    p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="worker processes (default 1): several designs are checked in "
-                        "parallel; a single design uses them for its Monte Carlo runs")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes: several designs are checked N at a time "
+                        "(default 1); a single design uses them for its Monte Carlo runs "
+                        "(default: all cores; results do not depend on N)")
     p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
                    help="QP solver of the simulated MPC (default clarabel; daqp is a "
                         "warm-started active-set solver, several times faster here)")
@@ -169,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("file", metavar="FILE")
     sim.add_argument("--scenario", metavar="NAME", help="only this scenario")
     sim.add_argument("--out", metavar="DIR", help="write one CSV per scenario and controller")
-    sim.add_argument("--jobs", type=int, default=1, metavar="N")
+    sim.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="Monte Carlo worker processes (default: all cores)")
     sim.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
                    help="QP solver of the simulated MPC (default clarabel; daqp is a "
                         "warm-started active-set solver, several times faster here)")
@@ -288,6 +290,11 @@ def _check_scenario(design, scenario: str | None) -> None:
                          f"(scenarios: {have})")
 
 
+def _monte_carlo_jobs(args: argparse.Namespace) -> int:
+    """Monte Carlo workers of one design: --jobs, or every core when not given."""
+    return args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+
+
 def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int,
                     qp_solver: str = "clarabel"):
     """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""
@@ -329,7 +336,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
 
     simulate = not args.no_sim
     todo = [(i, d) for i, d in enumerate(designs)]
-    if args.jobs > 1 and len(todo) > 1:
+    if args.jobs is not None and args.jobs > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         progress = TerminalProgress()
@@ -359,7 +366,8 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
     for i, d in todo:
         progress = TerminalProgress()
         try:
-            result = certify(d, simulate=simulate, scenario=args.scenario, jobs=args.jobs,
+            result = certify(d, simulate=simulate, scenario=args.scenario,
+                             jobs=_monte_carlo_jobs(args),
                              progress=progress, qp_solver=args.qp_solver)
         except Exception as exc:
             if _debug(args):
@@ -489,7 +497,7 @@ def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     from pamcert.fsutil import atomic_write_text
 
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
     if args.json_dir and Path(args.json_dir).exists() and not Path(args.json_dir).is_dir():
         raise UsageError(f"--json-dir {args.json_dir}: exists and is not a folder")
@@ -640,7 +648,7 @@ def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pamcert.fsutil import atomic_write_text
     from pamcert.render.common import InputError
 
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
     if not args.max_margin_drop >= 0:
         raise UsageError(f"--max-margin-drop must be a number >= 0, got {args.max_margin_drop}")
@@ -716,7 +724,7 @@ def _cmd_report(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """REPORT: ``pamcert report FILE [-o PATH]``: certify, then write the HTML review."""
     from pamcert.designfile import load_design
 
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
     design = load_design(args.file)
     _check_scenario(design, args.scenario)
@@ -754,7 +762,8 @@ def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
                          f"(scenarios: {', '.join(names)})")
     progress = TerminalProgress()
     try:
-        result = certify(design, simulate=True, scenario=args.scenario, jobs=args.jobs,
+        result = certify(design, simulate=True, scenario=args.scenario,
+                         jobs=_monte_carlo_jobs(args),
                          progress=progress, qp_solver=args.qp_solver)
     finally:
         progress.clear()

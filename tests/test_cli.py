@@ -306,7 +306,8 @@ OUTCOMES = {
 def stand_in(monkeypatch):
     calls = []
 
-    def certify(design, *, simulate=True, scenario=None, jobs=1, progress=None):
+    def certify(design, *, simulate=True, scenario=None, jobs=1, progress=None,
+                qp_solver="clarabel"):
         calls.append((design.name, simulate, jobs))
         return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
                                    model=build_model(design), timings={"model": 0.1})
