@@ -1,0 +1,1252 @@
+"""The self-contained HTML certification report (issue 5).
+
+:func:`render_html` is a pure function of a :class:`~pamcert.result.CertificationResult`: it
+draws the figures once (cached per result object, see :func:`report_figures`), builds a plain
+context of strings and numbers (:func:`build_context`) and renders the jinja2 template
+``pamcert/templates/report.html.j2`` with autoescaping on. Every string that comes from the
+design file reaches the page through the template's escaping; the only markup inserted
+verbatim is the SVG that :mod:`pamcert.figures` produced from numbers and fixed labels.
+
+The page fetches nothing: CSS is inline, figures are inline SVG, there is no script and no
+web font, and it prints to PDF with figures kept whole (``@media print``).
+
+A stage that did not run (its section of the result is None) is shown as "not run" with the
+reason, never silently dropped.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamcert.checks import Check
+from pamcert.result import CertificationResult
+
+TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
+TEMPLATE_NAME = "report.html.j2"
+
+#: Pipeline stages in report order, with their headings.
+STAGES: tuple[tuple[str, str], ...] = (
+    ("model", "Model (MATH.md §1–4)"),
+    ("lmi", "LMI certificate (Theorem 1, MATH.md §5)"),
+    ("sets", "Tightened sets (eqs. 27–28, MATH.md §6)"),
+    ("terminal", "Terminal set (Lemma 1, MATH.md §7)"),
+    ("bound", "Ultimate bound σ (Theorem 1, MATH.md §8)"),
+    ("sim", "Closed-loop simulation (cross-checks)"),
+)
+
+VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
+                "inconclusive": "INCONCLUSIVE"}
+
+#: ζ coordinates, their names and SI units (MATH.md §4: ζ = [r; ε_s]).
+ZETA_NAMES = ("r1", "r2", "ε1", "ε2", "ε3", "ε1(i−1)", "ε1(i−2)", "ε1(i−3)")
+ZETA_UNITS = ("rad", "rad/s", "rad", "rad/s", "rad/s²", "rad", "rad", "rad")
+_ROW_UNITS = {"r1": "rad", "r2": "rad/s", "eps1": "rad", "eps2": "rad/s", "eps3": "rad/s²"}
+
+#: Coordinate pairs of the terminal-set projections.
+TERMINAL_PLANES: tuple[tuple[int, int], ...] = ((0, 1), (2, 3))
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def fmt(x: Any, digits: int = 6) -> str:
+    """A number for a table: ``digits`` significant digits, "—" for None, "∞"/"NaN" spelt out.
+
+    Examples
+    --------
+    >>> fmt(0.0497359213), fmt(None), fmt(float("inf")), fmt(3), fmt(True)
+    ('0.0497359', '—', '∞', '3', 'yes')
+    """
+    if x is None:
+        return "—"
+    if isinstance(x, bool | np.bool_):
+        return "yes" if x else "no"
+    if isinstance(x, int | np.integer):
+        return str(int(x))
+    if isinstance(x, float | np.floating):
+        x = float(x)
+        if math.isnan(x):
+            return "NaN"
+        if math.isinf(x):
+            return "∞" if x > 0 else "−∞"
+        return f"{x:.{digits}g}"
+    if isinstance(x, complex):
+        return f"{x.real:.{digits}g}{x.imag:+.{digits}g}j"
+    if isinstance(x, np.ndarray):
+        return fmt(x.tolist(), digits)
+    if isinstance(x, list | tuple):
+        return "[" + ", ".join(fmt(v, digits) for v in x) + "]"
+    return str(x)
+
+
+def fmt_margin(margin: float | None) -> str:
+    """A check margin, signed (positive: the condition holds)."""
+    if margin is None:
+        return "—"
+    return f"{margin:+.3g}"
+
+
+def _written(x: Any) -> str:
+    """A value as written in the TOML file (strings keep their units)."""
+    if x is None:
+        return "—"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, list):
+        return "[" + ", ".join(_written(v) for v in x) + "]"
+    if isinstance(x, float):
+        return repr(x)
+    return str(x)
+
+
+# --------------------------------------------------------------------------- polytopes
+
+
+@dataclass(frozen=True)
+class Projection:
+    """The projection of a polytope {z : G z ≤ g} onto two coordinates.
+
+    Attributes
+    ----------
+    status : {"ok", "empty", "unbounded", "failed"}
+    vertices : ndarray, shape (m, 2)
+        Counter-clockwise vertices (status "ok"); each is the projection of an LP optimum,
+        so the polygon lies inside the true projection, and it equals it when ``exact``.
+    exact : bool
+        Every edge was confirmed as a facet of the projection (see :func:`project_polytope`).
+    lp_count : int
+    """
+
+    status: str
+    vertices: np.ndarray
+    exact: bool
+    lp_count: int
+
+
+class _LPStop(Exception):
+    def __init__(self, status: str) -> None:
+        self.status = status
+
+
+def project_polytope(G: np.ndarray, g: np.ndarray, axes: tuple[int, int] = (0, 1), *,
+                     max_lps: int = 160) -> Projection:
+    """Projection of {z : G z ≤ g} onto coordinates ``axes``, by LPs in chosen directions.
+
+    The support function h(d) = max{dᵀ z_axes : G z ≤ g} is evaluated (scipy HiGHS) in eight
+    directions; then every edge p → q of the current polygon is tested with its outward normal
+    n: if h(n) > nᵀp the optimum is a new vertex between p and q, otherwise the edge is a facet
+    of the projection. This finds the exact projection with one LP per vertex and per edge
+    (up to ``max_lps``; beyond that the polygon is an inner approximation, ``exact=False``).
+    When the rows come in ± pairs (every terminal set here) the set is centrally symmetric and
+    only the directions of a half-plane are solved; the other half is the mirror image.
+
+    Examples
+    --------
+    The unit box of R³ projects onto its first two coordinates as the unit square:
+
+    >>> G = np.vstack([np.eye(3), -np.eye(3)]); g = np.ones(6)
+    >>> p = project_polytope(G, g, (0, 1))
+    >>> p.status, p.exact, sorted(map(tuple, np.round(p.vertices, 9).tolist()))
+    ('ok', True, [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)])
+    """
+    from scipy.optimize import linprog
+
+    G = np.asarray(G, dtype=float)
+    g = np.asarray(g, dtype=float)
+    n = G.shape[1] if G.ndim == 2 else 0
+    i, j = axes
+    if G.ndim != 2 or G.shape[0] == 0:
+        return Projection("unbounded", np.zeros((0, 2)), False, 0)
+    count = 0
+
+    def support(d: np.ndarray) -> np.ndarray:
+        nonlocal count
+        c = np.zeros(n)
+        c[i], c[j] = -d[0], -d[1]
+        count += 1
+        res = linprog(c, A_ub=G, b_ub=g, bounds=(None, None), method="highs",
+                      options={"presolve": False})  # tiny LPs: presolve only costs time
+        if res.status == 2:
+            raise _LPStop("empty")
+        if res.status == 3:
+            raise _LPStop("unbounded")
+        if res.status != 0:
+            raise _LPStop("failed")
+        return np.array([res.x[i], res.x[j]])
+
+    symmetric = _is_symmetric(G, g)
+    try:
+        if symmetric:  # h(−d) = h(d): trace the half chain P(0) … P(π) = −P(0), mirror it
+            verts = [support(np.array([math.cos(a), math.sin(a)]))
+                     for a in np.arange(4) * (np.pi / 4)]
+            verts.append(-verts[0])
+        else:
+            verts = [support(np.array([math.cos(a), math.sin(a)]))
+                     for a in np.arange(8) * (np.pi / 4)]
+        verts = _dedupe(verts, closed=not symmetric)
+        span = max(float(np.ptp(np.array(verts), axis=0).max()), 1e-300)
+        tol = 1e-6 * span  # a polygon edge within 1e-6 of the span is a facet (invisible)
+        final = [False] * len(verts)
+        k = 0
+        exact = True
+        while k < (len(verts) if not symmetric else len(verts) - 1):
+            if final[k]:
+                k += 1
+                continue
+            p, q = verts[k], verts[(k + 1) % len(verts)]
+            e = q - p
+            length = float(np.hypot(*e))
+            if length <= tol:
+                final[k] = True
+                k += 1
+                continue
+            if count >= max_lps:
+                exact = False
+                break
+            normal = np.array([e[1], -e[0]]) / length
+            x = support(normal)
+            if float(normal @ x) > float(normal @ p) + tol:
+                verts.insert(k + 1, x)
+                final.insert(k + 1, False)
+            else:
+                final[k] = True
+                k += 1
+    except _LPStop as stop:
+        return Projection(stop.status, np.zeros((0, 2)), False, count)
+    if symmetric:
+        verts = verts[:-1] + [-v for v in verts[:-1]]
+    return Projection("ok", np.array(_dedupe(verts)), exact, count)
+
+
+def _is_symmetric(G: np.ndarray, g: np.ndarray) -> bool:
+    """Whether the rows come in pairs (g_k, b), (−g_k, b): then the set is centrally symmetric."""
+    rows = np.hstack([G, g[:, None]]) + 0.0  # + 0.0 turns −0.0 into 0.0
+    mirrored = np.hstack([-G, g[:, None]]) + 0.0
+    have = {r.tobytes() for r in rows}
+    return all(r.tobytes() in have for r in mirrored)
+
+
+def _dedupe(points: list[np.ndarray], *, closed: bool = True) -> list[np.ndarray]:
+    """Drop consecutive repeated points (cyclically when ``closed``)."""
+    if not points:
+        return points
+    span = max(float(np.ptp(np.array(points), axis=0).max()), 1e-300)
+    out: list[np.ndarray] = []
+    for p in points:
+        if not out or float(np.max(np.abs(p - out[-1]))) > 1e-9 * span:
+            out.append(p)
+    while closed and len(out) > 1 and float(np.max(np.abs(out[0] - out[-1]))) <= 1e-9 * span:
+        out.pop()
+    return out
+
+
+# --------------------------------------------------------------------------- result access
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    if obj is None:
+        return default
+    if isinstance(obj, Mapping):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _series(run: Any, name: str) -> np.ndarray | None:
+    """A trajectory of a simulation run (``run.trajectories.<name>`` or ``run.<name>``)."""
+    traj = _get(run, "trajectories")
+    value = _get(traj, name) if traj is not None else None
+    if value is None:
+        value = _get(run, name)
+    if value is None:
+        return None
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.size else None
+
+
+def _runs(result: CertificationResult) -> list[Any]:
+    sim = result.simulation
+    return list(_get(sim, "runs", ()) or ())
+
+
+def _scenario_groups(result: CertificationResult) -> list[tuple[str, list[Any]]]:
+    """Runs grouped by scenario, in order of appearance."""
+    groups: dict[str, list[Any]] = {}
+    for run in _runs(result):
+        groups.setdefault(str(_get(run, "scenario", "")), []).append(run)
+    return list(groups.items())
+
+
+_COST_KEYS = ("J", "cost_J", "J_paper", "cost", "paper_cost")
+
+
+def _cost(metrics: Mapping[str, Any]) -> float | None:
+    for k in _COST_KEYS:
+        v = metrics.get(k)
+        if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+            return float(v)
+        if isinstance(v, Mapping) and isinstance(v.get("value"), int | float):
+            return float(v["value"])
+    return None
+
+
+def _flatten(d: Any, prefix: str = "", depth: int = 0) -> list[tuple[str, Any]]:
+    """Nested dicts → (dotted key, leaf value) pairs."""
+    if hasattr(d, "to_dict") and not isinstance(d, Mapping):
+        d = d.to_dict()
+    if isinstance(d, Mapping) and depth < 6:
+        out: list[tuple[str, Any]] = []
+        for k, v in d.items():
+            out += _flatten(v, f"{prefix}.{k}" if prefix else str(k), depth + 1)
+        return out
+    return [(prefix, d)]
+
+
+def _leaf_text(v: Any) -> str:
+    if isinstance(v, list) and len(v) > 12:
+        return f"[{len(v)} values]"
+    return fmt(v, 4)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+@dataclass(frozen=True)
+class ReportFigure:
+    """One figure of the report: inline SVG, or the reason it is not there."""
+
+    key: str
+    title: str
+    caption: str
+    svg: str | None = None
+    missing: str | None = None
+
+
+@dataclass(frozen=True)
+class ReportFigures:
+    """All figures of one report, drawn once."""
+
+    certificate: tuple[ReportFigure, ...]
+    scenarios: tuple[tuple[str, ReportFigure], ...]
+    projections: dict[str, Any]
+    costs: ReportFigure | None = None
+
+    def all(self) -> list[ReportFigure]:
+        """Every figure, in page order."""
+        out = list(self.certificate) + [f for _, f in self.scenarios]
+        return out + ([self.costs] if self.costs is not None else [])
+
+
+_FIGURE_CACHE: dict[int, tuple[weakref.ref, ReportFigures]] = {}
+
+
+def report_figures(result: CertificationResult) -> ReportFigures:
+    """The figures of ``result``, drawn on the first call and cached for that object.
+
+    The cache is keyed by the object's identity (a result is immutable) and its entry is
+    dropped when the result is garbage-collected.
+    """
+    key = id(result)
+    hit = _FIGURE_CACHE.get(key)
+    if hit is not None and hit[0]() is result:
+        return hit[1]
+    figures = draw_figures(result)
+    _FIGURE_CACHE[key] = (weakref.ref(result), figures)
+    weakref.finalize(result, _FIGURE_CACHE.pop, key, None)
+    return figures
+
+
+def draw_figures(result: CertificationResult) -> ReportFigures:
+    """Draw every figure of the report (no caching; see :func:`report_figures`).
+
+    The objects that exist before drawing are moved out of the garbage collector's reach
+    for its duration (``gc.freeze``): matplotlib creates many small objects, and each full
+    collection otherwise rescans everything the process holds (the solver stack, the result
+    and its trajectories), which took a fifth of the drawing time. ``gc.unfreeze`` restores
+    them afterwards.
+    """
+    import gc
+
+    gc.freeze()
+    try:
+        return _draw_figures(result)
+    finally:
+        gc.unfreeze()
+
+
+def _draw_figures(result: CertificationResult) -> ReportFigures:
+    from pamcert import figures as F
+
+    model = result.model
+    design = result.design
+    out: list[ReportFigure] = []
+
+    # poles of A_zeta
+    rho = float(model.spectral_radius)
+    out.append(ReportFigure(
+        "poles", "Poles of the closed loop A_ζ",
+        f"Eigenvalues of A_ζ in the z-plane: tracking poles eig(A_r) (circles), ESO poles "
+        f"eig(A_e) (crosses) and the three structural zeros; ρ(A_ζ) = {rho:.6f} "
+        f"({'inside' if rho < 1 else 'NOT inside'} the unit circle). Right: zoom on the "
+        f"slowest poles.",
+        svg=F.poles_figure(model.tracking_poles, model.eso_poles, 3,
+                           label=f"Poles of A_zeta, spectral radius {rho:.6f}")))
+
+    # tightening
+    t = result.tightening
+    if t is None:
+        out.append(ReportFigure("tightening", "Tightening φ(s), χ(s)", "",
+                                missing="not run: the tightening stage did not run"))
+    else:
+        other = result.tightening_other
+        other_room = None if other is None else _room_of(other)
+        other_label = "" if other is None else f"input room ({other.formulation} form)"
+        out.append(ReportFigure(
+            "tightening", f"Tightening φ(s) and χ(s), {t.formulation} formulation",
+            f"Left: φ_k(s), the part of each state bound that the unknown q (|q| ≤ q̄ = "
+            f"{t.q_max:.4g}"
+            + ("" if t.dd_max is None else f", and Δd, |Δd| ≤ {t.dd_max:.4g}")
+            + ") may take, as a share of the bound, s = 0..Ts; a row is empty where its line "
+            "reaches 100 % (numbers in the table below). Right: χ(s) and the input room at "
+            "s ≥ 1 of this formulation and of the other one (correction 4), against 0 and ū.",
+            svg=F.tightening_figure(
+                [_row_label(n) for n in t.row_names], t.bounds, t.phi, chi=t.chi,
+                input_room=_room_of(t), input_room_other=other_room, other_label=other_label,
+                u_max=float(t.u_max), label="Tightening phi(s) per row against its bound")))
+
+    # terminal sets
+    term = result.terminal
+    projections: dict[str, Any] = {}
+    if term is None:
+        out.append(ReportFigure("terminal", "Terminal sets", "",
+                                missing="not run: the terminal-set stage did not run"))
+    else:
+        planes, projections = _terminal_planes(result)
+        sound_status = str(_get(term.sound, "status", "?"))
+        out.append(ReportFigure(
+            "terminal", "Terminal sets, 2-D projections",
+            "Projections of the paper's terminal set X_T (tightened box at Ts with its input "
+            "rows, orange) and of the sound terminal set (maximal robust positively invariant "
+            f"subset, status “{sound_status}”, blue) onto r1–r2 and ε1–ε2, computed by "
+            "LPs (exact projection polygons); dotted: the untightened constraint box.",
+            svg=F.terminal_figure(planes, label="Projections of the paper's and the sound "
+                                                "terminal sets")))
+
+    # bound vs box
+    b = result.bound
+    if b is None:
+        out.append(ReportFigure("bound", "Certified tracking bound", "",
+                                missing="not run: no ultimate bound (no Lyapunov matrix P)"))
+    else:
+        items, sim_names = _bound_items(result)
+        vac = bool(b.vacuous)
+        out.append(ReportFigure(
+            "bound", "Certified tracking bound against the constraint box",
+            f"‖e_s‖ ≤ {fmt(_finite(b.tracking_bound), 4)} rad from σ = {fmt(_finite(b.sigma), 4)}"
+            f" (log scale) against s̄1 = {design.constraints.s1_max:.4g} rad"
+            + (", the requirement," if design.requirements.tracking_error_max is not None
+               else "")
+            + (" and the largest error seen in simulation (" + "; ".join(sim_names) + ")"
+               if sim_names else "")
+            + (". The bound is VACUOUS: larger than the constraint box." if vac else "."),
+            svg=F.bound_figure(items, vacuous=vac,
+                               label="Certified tracking bound against the constraint box")))
+
+    # scenarios
+    scen: list[tuple[str, ReportFigure]] = []
+    tb = None if b is None else _finite(b.tracking_bound)
+    c = design.constraints
+    cost_groups = []
+    plots = []
+    groups = _scenario_groups(result)
+    for idx, (_name, runs) in enumerate(groups, start=1):
+        series = tuple(_run_series(r) for r in runs)
+        cost_groups.append((f"scenario {idx}", [(r.controller, r.cost) for r in series
+                                                if r.cost is not None]))
+        plots.append(F.ScenarioPlot(
+            series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {idx}",
+            u_max=float(c.u_max), eps_max=np.asarray(c.eps_max), tracking_bound=tb,
+            requirement=design.requirements.tracking_error_max,
+            settle_time=design.requirements.settle_time, s1_max=float(c.s1_max)))
+    for idx, ((name, _), svg) in enumerate(zip(groups, F.scenario_figures(plots),
+                                               strict=True), start=1):
+        scen.append((name, ReportFigure(
+            f"scenario{idx}", f"Scenario {idx}",
+            "θ against the reference per controller; tracking error |θ − reference| with "
+            "the certified bound on ‖e_s‖, s̄1 and the requirement band; u with ±ū; "
+            "ε1..ε3 divided by hε1..hε3 (the bound is ±1); the RH-ESO decisions l1..l3; the "
+            "MPC's optimal cost J*(i) and the margin σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + "
+            "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds).",
+            svg=svg)))
+    costs = None
+    if any(g[1] for g in cost_groups):
+        names = "; ".join(f"scenario {i} = {n}"
+                          for i, (n, _) in enumerate(_scenario_groups(result), start=1))
+        costs = ReportFigure(
+            "costs", "The paper's cost J per controller",
+            f"J = ∫ |θ − v0|² dt + 0.01 ∫ u² dt (rad²·s and s; u is dimensionless) of every "
+            f"run, as the paper's Fig. 3d ({names}).",
+            svg=F.cost_figure(cost_groups, label="Cost J per controller and scenario"))
+    return ReportFigures(tuple(out), tuple(scen), projections, costs)
+
+
+def _finite(x: Any) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _row_label(name: str) -> str:
+    return name.replace("eps", "ε").replace("-", "−")
+
+
+def _room_of(t: Any) -> np.ndarray:
+    """Input room of a tightening in its own formulation, s = 0..Ts."""
+    if t.formulation == "paper":
+        return np.asarray(t.input_room_paper, dtype=float)
+    return np.asarray(t.input_room, dtype=float)
+
+
+def _box_bounds(t: Any) -> dict[int, float]:
+    """Untightened bound per ζ coordinate, from the rows that are unit vectors."""
+    out: dict[int, float] = {}
+    if t is None:
+        return out
+    G = np.asarray(t.G, dtype=float)
+    for k, row in enumerate(G):
+        nz = np.flatnonzero(row)
+        if len(nz) == 1 and abs(abs(row[nz[0]]) - 1.0) < 1e-12:
+            out.setdefault(int(nz[0]), float(t.bounds[k]))
+    return out
+
+
+def _terminal_planes(result: CertificationResult) -> tuple[list[Any], dict[str, Any]]:
+    from pamcert import figures as F
+
+    term = result.terminal
+    box = _box_bounds(result.tightening if result.tightening is not None
+                      and result.tightening.formulation == "sound"
+                      else result.tightening_other) or _box_bounds(result.tightening)
+    sound = term.sound
+    sound_status = str(_get(sound, "status", "?"))
+    sets = [("paper", "paper's X_T", term.paper, F.PAPER_COLOUR, None),
+            ("sound", "sound (maximal RPI)" if sound_status == "converged" else
+             f"sound, {sound_status} (not invariant)" if sound_status == "cap" else "sound",
+             sound, F.SOUND_COLOUR, None)]
+    planes = []
+    projections: dict[str, Any] = {}
+    for i, j in TERMINAL_PLANES:
+        projs = []
+        for key, label, obj, colour, hatch in sets:
+            if key == "sound" and sound_status == "empty":
+                projs.append(F.SetProjection(label, "empty", colour=colour))
+                projections[f"{key}:{i},{j}"] = Projection("empty", np.zeros((0, 2)), True, 0)
+                continue
+            G, g = _get(obj, "G"), _get(obj, "g")
+            if G is None or g is None:
+                projs.append(F.SetProjection(label, "missing", colour=colour))
+                continue
+            p = project_polytope(np.asarray(G), np.asarray(g), (i, j))
+            projections[f"{key}:{i},{j}"] = p
+            projs.append(F.SetProjection(label, p.status, p.vertices, colour, hatch))
+        bx = (box[i], box[j]) if i in box and j in box else None
+        planes.append(F.Plane(f"{ZETA_NAMES[i]} [{ZETA_UNITS[i]}]",
+                              f"{ZETA_NAMES[j]} [{ZETA_UNITS[j]}]", tuple(projs), bx))
+    return planes, projections
+
+
+def _tracking_error(run: Any) -> np.ndarray | None:
+    theta, ref = _series(run, "theta"), _series(run, "reference")
+    if theta is None or ref is None:
+        return None
+    n = min(len(theta), len(ref))
+    return np.abs(theta[:n] - ref[:n])
+
+
+def _es_norm(run: Any) -> np.ndarray | None:
+    """‖e_s‖ = ‖(v1 − θ, v2 − θ')‖, the quantity the certified bound is about (MATH.md §8).
+
+    Falls back to |θ − reference| when the run does not record the TD outputs.
+    """
+    v1, v2 = _series(run, "v1"), _series(run, "v2")
+    theta, omega = _series(run, "theta"), _series(run, "omega")
+    if v1 is None or v2 is None or theta is None or omega is None:
+        return None
+    n = min(len(v1), len(v2), len(theta), len(omega))
+    return np.hypot(v1[:n] - theta[:n], v2[:n] - omega[:n])
+
+
+def _is_mpc(run: Any) -> bool:
+    if str(_get(run, "controller", "")) == "rh-eso-mpc":
+        return True
+    js = _series(run, "J_star")
+    return js is not None and bool(np.any(np.isfinite(js)))
+
+
+def _worst(values: np.ndarray | None) -> float | None:
+    if values is None:
+        return None
+    v = values[np.isfinite(values)]
+    return float(v.max()) if v.size else None
+
+
+def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | None, str]],
+                                                       list[str]]:
+    from pamcert.figures import controller_style
+
+    d = result.design
+    b = result.bound
+    items: list[tuple[str, float | None, str]] = [
+        ("certified bound on ‖e_s‖", _finite(b.tracking_bound), "bound"),
+        ("constraint box s̄1", float(d.constraints.s1_max), "box"),
+    ]
+    if d.requirements.tracking_error_max is not None:
+        items.append(("requirement", float(d.requirements.tracking_error_max), "requirement"))
+    names = []
+    fallback = False
+    for idx, (name, runs) in enumerate(_scenario_groups(result), start=1):
+        for k, run in enumerate(runs):
+            worst = _worst(_es_norm(run))
+            if worst is None:
+                worst = _worst(_tracking_error(run))
+                fallback = fallback or worst is not None
+            if worst is None:
+                continue
+            label = controller_style(str(_get(run, "controller", "")), k)[1]
+            items.append((f"sim. {idx}, {label}", worst, "sim"))
+            names.append(f"sim. {idx} = {name}")
+    uniq = list(dict.fromkeys(names))
+    if uniq:
+        uniq[-1] += ("; the largest ‖e_s‖ = ‖(v1 − θ, v2 − θ')‖ of each run"
+                     + (" (|θ − reference| where the TD outputs were not recorded)"
+                        if fallback else ""))
+    return items, uniq
+
+
+def _run_series(run: Any) -> Any:
+    from pamcert.figures import RunSeries
+
+    metrics = _get(run, "metrics", {}) or {}
+    t = _series(run, "t")
+    if t is None:
+        t = np.zeros(0)
+    mpc = _is_mpc(run)
+    return RunSeries(
+        controller=str(_get(run, "controller", "")),
+        t=t,
+        reference=_series(run, "reference"),
+        theta=_series(run, "theta"),
+        error=_tracking_error(run),
+        error_es=_es_norm(run) if mpc else None,
+        u=_series(run, "u"),
+        eps=_series(run, "eps"),
+        l_decisions=_series(run, "l") if mpc else None,
+        J_star=_series(run, "J_star") if mpc else None,
+        lyapunov_slack=_series(run, "lyapunov_slack") if mpc else None,
+        cost=_cost(metrics) if isinstance(metrics, Mapping) else None,
+    )
+
+
+# --------------------------------------------------------------------------- context
+
+
+def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
+    d = result.design
+    p, c, g = d.plant, d.constraints, d.gains
+    written = dict(d.source.as_written)
+
+    def mat(m: np.ndarray) -> str:
+        m = np.asarray(m)
+        if np.allclose(m, np.diag(np.diag(m))):
+            diag = np.diag(m)
+            if np.allclose(diag, diag[0]):
+                return f"{fmt(float(diag[0]))} · I{len(diag)}"
+            return "diag" + fmt(diag)
+        return fmt(m)
+
+    rows = [
+        ("plant.R", "R̃, moment arm", p.R, "m"),
+        ("plant.l", "l̃, driving-link length", p.l, "m"),
+        ("plant.L0", "L0, PAM rest length", p.L0, "m"),
+        ("plant.b", "b, rayon length", p.b, "m"),
+        ("plant.p0", "p0, preload pressure", p.p0, "Pa"),
+        ("plant.m", "m, mass", p.m, "kg"),
+        ("plant.g", "g, gravity", p.g, "m/s²"),
+        ("plant.k0", "k0, valve gain", p.k0, "—"),
+        ("plant.N", "N, fibre turns", p.N, "—"),
+        ("sampling.T", "T, sampling period", d.T, "s"),
+        ("constraints.s1_max", "s̄1, bound on |θ|", c.s1_max, "rad"),
+        ("constraints.s2_max", "s̄2, bound on |θ'|", c.s2_max, "rad/s"),
+        ("constraints.u_max", "ū, bound on |u|", c.u_max, "—"),
+        ("constraints.w_max", "w̄d, bound on |w_d| (empty: derived)", c.w_max, "rad/s²"),
+        ("constraints.r_max", "(r̄1, r̄2), tracking-error bounds", c.r_max, "rad, rad/s"),
+        ("constraints.eps_max", "(hε1, hε2, hε3), ESO-error bounds", c.eps_max,
+         "rad, rad/s, rad/s²"),
+        ("constraints.dw_max", "Δ̄d, bound on |Δd| (empty: neglected)", c.dw_max, "rad/s³"),
+        ("gains.k", "(k1, k2), tracking gains", g.k, "1/rad, s/rad"),
+        ("gains.beta", "(β1, β2, β3), ESO gains", g.beta, "1/s, 1/s², 1/s³"),
+        ("td.r", "r_s, TD speed", d.td.r, "rad/s²"),
+        ("td.h0", "h0, TD filter step", d.td.h0, "s"),
+        ("mpc.horizon", "Ts, prediction horizon", d.mpc.horizon, "steps"),
+        ("mpc.Q", "Q, state weight (8×8)", mat(d.mpc.Q), "—"),
+        ("mpc.R", "R, input weight (4×4)", mat(d.mpc.R), "—"),
+        ("mpc.formulation", "formulation of Prob 1", d.mpc.formulation, "—"),
+        ("mpc.initial_state", "initial MPC state", d.mpc.initial_state, "—"),
+        ("requirements.tracking_error_max", "required tracking error",
+         d.requirements.tracking_error_max, "rad"),
+        ("requirements.settle_time", "settle time for the requirement",
+         d.requirements.settle_time, "s"),
+    ]
+    out = []
+    used = set()
+    for key, what, si, unit in rows:
+        used.add(key)
+        used.update(k for k in written if k.startswith(key + "."))
+        if key in written:
+            as_w = _written(written[key])
+        elif d.source.as_written or d.source.path != "<memory>":
+            as_w = "(not in file: default)" if si is not None else "(not given)"
+        else:
+            as_w = "—"
+        out.append({"key": key, "what": what, "written": as_w,
+                    "si": si if isinstance(si, str) else fmt(si), "unit": unit})
+    used.update({"schema", "design.name", "design.description"})
+    others = [{"key": k, "written": _written(v)} for k, v in written.items()
+              if k not in used and not any(k.startswith(u + ".") for u in used)
+              and not isinstance(v, dict)]
+    return out, others
+
+
+def _derived(result: CertificationResult) -> list[dict]:
+    m = result.model
+    coef = m.coefficients
+    d = result.design
+    rows = [
+        ("b0", "input gain of eq. (2): R̃ k0 (3L0² − b²) / (2π N² m l̃²)", coef.b0, "rad/s²"),
+        ("b1", "stiffness of eq. (2): 3 R̃² L0 p0 / (π N² m l̃²)", coef.b1, "1/s²"),
+        ("kw", "coupling of w_d = kw θ² u − (g/l̃) sin θ", coef.kw, "1/s²"),
+        ("w̄d (model)", "kw s̄1² ū + (g/l̃) sin s̄1 (MATH.md §1)", coef.w_max_model, "rad/s²"),
+        ("w̄d (used)", "the certificate's bound on |w_d|"
+         + (" (design file)" if d.constraints.w_max is not None else " (derived)"),
+         m.w_max, "rad/s²"),
+    ]
+    t = result.tightening
+    if t is not None:
+        rows.append(("q̄", "T r_s + T b1 (s̄1 + r̄1), bound on |q| (MATH.md §4)", t.q_max, "rad/s"))
+        rows.append(("(w̄d + hε3)/b0", "input room the unknown ŝ3/b0 needs (correction 4)",
+                     t.input_offset, "—"))
+    else:
+        rows.append(("q̄", "bound on |q| (tightening not run)", None, "rad/s"))
+    rows.append(("ρ(A_ζ)", "spectral radius of the closed loop", m.spectral_radius, "—"))
+    return [{"name": a, "what": b, "value": fmt(v), "unit": u} for a, b, v, u in rows]
+
+
+def _key_numbers(result: CertificationResult) -> list[dict]:
+    rows: list[tuple[str, Any]] = [("ρ(A_ζ)", result.model.spectral_radius)]
+    lmi = result.lmi
+    if lmi is None:
+        rows.append(("LMI", "not run"))
+    else:
+        rows += [("P computed by", f"{lmi.method} (strictness δ = {fmt(lmi.delta, 3)})"),
+                 ("SDP solver status (informational)", lmi.solver_status),
+                 ("λmax(P), λmin(P)", f"{fmt(lmi.lambda_max_P, 4)}, {fmt(lmi.lambda_min_P, 4)}"),
+                 ("λmax(AᵀPA − P + Q) (float)", fmt(lmi.max_eig_residual, 4)),
+                 ("exact rational LDLᵀ verification", "proved" if lmi.exact_verified
+                  else "NOT proved")]
+    t = result.tightening
+    if t is not None:
+        room = np.asarray(t.bounds)[None, :] - np.asarray(t.phi)
+        k = np.unravel_index(int(np.argmin(room / np.asarray(t.bounds)[None, :])), room.shape)
+        rows += [("q̄", t.q_max),
+                 ("smallest state room", f"{fmt(float(room[k]), 4)} on {t.row_names[k[1]]} at "
+                  f"s = {k[0]} ({fmt(100 * float(room[k]) / float(t.bounds[k[1]]), 3)}% of "
+                  f"its bound)"),
+                 ("smallest input room (s ≥ 1)", fmt(float(np.min(_room_of(t)[1:])), 4)
+                  if len(_room_of(t)) > 1 else "—")]
+    term = result.terminal
+    if term is not None:
+        s = term.sound
+        rows += [("sound terminal set", f"{s.status} after {s.iterations} iterations, "
+                  f"{np.asarray(s.g).size} rows, Chebyshev radius "
+                  f"{fmt(_get(s, 'chebyshev_radius'), 3)}"),
+                 ("paper's terminal set", "invariant" if term.paper.invariant else
+                  f"NOT invariant (row {term.paper.worst_row}, slack "
+                  f"{fmt(term.paper.worst_slack, 3)})")]
+    b = result.bound
+    if b is not None:
+        rows += [("σ (derived, λ̄)", b.sigma), ("σ (paper's λ̄²)", b.sigma_paper),
+                 ("certified ‖e_s‖ bound [rad]",
+                  f"{fmt(_finite(b.tracking_bound), 4)}" + (" (vacuous)" if b.vacuous else ""))]
+    return [{"name": a, "value": v if isinstance(v, str) else fmt(v)} for a, v in rows]
+
+
+def _tightening_rows(result: CertificationResult) -> list[dict]:
+    """Per row: bound, φ(Ts), room at Ts and the smallest room over s (the figure's numbers)."""
+    t = result.tightening
+    if t is None:
+        return []
+    phi = np.asarray(t.phi, dtype=float)
+    bounds = np.asarray(t.bounds, dtype=float)
+    Ts = phi.shape[0] - 1
+    rows = []
+    for k, name in enumerate(t.row_names):
+        room = bounds[k] - phi[:, k]
+        s_min = int(np.argmin(room))
+        rows.append({"row": _row_label(name), "unit": _ROW_UNITS.get(name, "rad"),
+                     "bound": fmt(bounds[k], 4), "phi_Ts": fmt(phi[Ts, k], 4),
+                     "room_Ts": fmt(room[Ts], 4),
+                     "room_min": f"{fmt(room[s_min], 4)} (s = {s_min})",
+                     "ok": bool(np.all(room > 0))})
+    room = _room_of(t)
+    chi = np.asarray(t.chi, dtype=float)
+    s_min = int(np.argmin(room[1:])) + 1 if len(room) > 1 else 0
+    rows.append({"row": "input |K_u ζ̂ + ĉ| (s ≥ 1)", "unit": "—", "bound": fmt(t.u_max, 4),
+                 "phi_Ts": f"χ = {fmt(chi[Ts], 4)}", "room_Ts": fmt(room[Ts], 4),
+                 "room_min": f"{fmt(room[s_min], 4)} (s = {s_min})",
+                 "ok": bool(np.all(room[1:] > 0))})
+    return rows
+
+
+def _checks(result: CertificationResult) -> list[dict]:
+    numbered = {id(c): n for n, c in enumerate(result.checks, start=1)}
+    groups = []
+    known = [s for s, _ in STAGES]
+    extra = [c.stage for c in result.checks if c.stage not in known]
+    for stage, title in list(STAGES) + [(s, s) for s in dict.fromkeys(extra)]:
+        cs = [c for c in result.checks if c.stage == stage]
+        counts: dict[str, int] = {}
+        for c in cs:
+            counts[c.status] = counts.get(c.status, 0) + 1
+        groups.append({
+            "stage": stage, "title": title,
+            "summary": ", ".join(f"{n} {s}" for s, n in counts.items()) or "not run",
+            "checks": [_check_row(c, numbered[id(c)]) for c in cs]})
+    return groups
+
+
+def _check_row(c: Check, number: int) -> dict:
+    return {"number": number, "id": c.id, "status": c.status, "margin": fmt_margin(c.margin),
+            "message": c.message, "key": c.key}
+
+
+def _banner(result: CertificationResult) -> dict:
+    v = result.verdict
+    numbered = {id(c): n for n, c in enumerate(result.checks, start=1)}
+    counts: dict[str, int] = {}
+    for c in result.checks:
+        counts[c.status] = counts.get(c.status, 0) + 1
+    summary = ", ".join(f"{counts[s]} {s}" for s in ("pass", "fail", "inconclusive", "warn",
+                                                      "skip") if counts.get(s))
+    if v == "certified":
+        headline = "every deciding check passed"
+    elif v == "not_certified":
+        n_fail = counts.get("fail", 0)
+        headline = f"{n_fail} check{'s' if n_fail != 1 else ''} failed"
+    else:
+        n_inc = counts.get("inconclusive", 0)
+        headline = "no check failed, but " + (
+            f"{n_inc} check{'s' if n_inc != 1 else ''} could not be decided" if n_inc
+            else "nothing was decided")
+    return {
+        "verdict": v, "text": VERDICT_TEXT[v], "headline": headline,
+        "summary": summary or "no checks",
+        "failing": [_check_row(c, numbered[id(c)]) for c in result.failing()],
+        "warnings": [_check_row(c, numbered[id(c)]) for c in result.checks
+                     if c.status == "warn"],
+    }
+
+
+def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[dict]:
+    fig_by_name = dict(figs.scenarios)
+    out = []
+    for idx, (name, runs) in enumerate(_scenario_groups(result), start=1):
+        from pamcert.figures import controller_style
+
+        controllers = [controller_style(str(_get(r, "controller", "")), k)[1]
+                       for k, r in enumerate(runs)]
+        per_run = [dict(_flatten(_get(r, "metrics", {}) or {})) for r in runs]
+        keys = list(dict.fromkeys(k for m in per_run for k in m))
+        rows = [{"metric": k, "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
+        headline = [r for k in HEADLINE_METRICS for r in rows if r["metric"] == k]
+        if not headline:
+            headline = rows
+        statuses = []
+        for r, ctrl in zip(runs, controllers, strict=True):
+            qp = _get(r, "qp_status")
+            if qp is None:
+                qp = _get(_get(r, "trajectories"), "qp_status")
+            if qp is not None and not isinstance(qp, str):
+                tally: dict[str, int] = {}
+                for x in list(qp):
+                    if x is not None and str(x):
+                        tally[str(x)] = tally.get(str(x), 0) + 1
+                if tally:
+                    statuses.append(f"{ctrl}: " + ", ".join(f"{k} × {n}"
+                                                            for k, n in tally.items()))
+        scenario_obj = _scenario_of(result, name)
+        out.append({"index": idx, "name": name, "controllers": controllers,
+                    "metrics": headline, "all_metrics": rows if headline is not rows else [],
+                    "qp_statuses": statuses, "figure": fig_by_name.get(name),
+                    "settings": _scenario_settings(scenario_obj)})
+    return out
+
+
+#: Metrics shown first in a scenario's table (the rest are in a collapsed table).
+HEADLINE_METRICS = (
+    "cost_J", "J", "max_tracking_error", "rms_tracking_error", "final_tracking_error",
+    "max_abs_u", "saturated_steps", "constraints.violation_steps", "constraints.worst_row",
+    "constraints.worst_relative_excess", "constraints.first_violation_time", "max_abs_w_d",
+    "max_abs_q", "max_abs_dd", "set_first_entry_time", "max_tracking_norm_after_entry",
+    "qp.not_solved_steps", "qp.solve_time_mean_s", "qp.solve_time_max_s",
+    "lyapunov.worst_slack", "lyapunov.violations",
+)
+
+
+def _scenario_of(result: CertificationResult, name: str) -> Any:
+    for s in list(_get(result.simulation, "scenarios", ()) or ()) + list(
+            result.design.scenarios):
+        if str(_get(s, "name", "")) == name:
+            return s
+    return None
+
+
+def _scenario_settings(s: Any) -> list[dict]:
+    if s is None:
+        return []
+    if hasattr(s, "to_dict"):
+        s = s.to_dict()
+    elif hasattr(s, "__dataclass_fields__"):
+        from dataclasses import asdict
+
+        try:
+            s = asdict(s)
+        except TypeError:
+            return []
+    if not isinstance(s, Mapping):
+        return []
+    return [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+            for k, v in _flatten(s) if k != "name"][:40]
+
+
+def _monte_carlo(result: CertificationResult) -> dict | None:
+    """Monte Carlo summary: settings, worst case per metric (with seed), per-check counts."""
+    mc = _get(result.simulation, "monte_carlo")
+    if mc is None:
+        return None
+    if hasattr(mc, "to_dict") and not isinstance(mc, Mapping):
+        mc = mc.to_dict()
+    if not isinstance(mc, Mapping):
+        return {"settings": [{"key": "summary", "value": str(mc)}], "worst": [], "checks": [],
+                "runs": [], "other": [], "truncated": 0}
+    structured = {"worst", "checks", "per_run", "settings"}
+    settings = [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+                for k, v in _flatten(mc.get("settings") or {
+                    k: v for k, v in mc.items() if k not in structured})]
+    worst = []
+    for metric, w in (mc.get("worst") or {}).items():
+        if isinstance(w, Mapping):
+            worst.append({"metric": metric, "value": fmt(w.get("value"), 4),
+                          "run": fmt(w.get("run")), "seed": fmt(w.get("seed")),
+                          "perturbation": _perturbation_text(w.get("perturbation"))})
+        else:
+            worst.append({"metric": metric, "value": _leaf_text(w), "run": "—", "seed": "—",
+                          "perturbation": "—"})
+    checks = []
+    for kind, c in (mc.get("checks") or {}).items():
+        if isinstance(c, Mapping):
+            counts = c.get("status_counts") or {}
+            checks.append({"kind": kind,
+                           "counts": ", ".join(f"{k} {v}" for k, v in counts.items()) or "—",
+                           "margin": fmt(c.get("worst_margin"), 4),
+                           "seed": fmt(c.get("worst_seed"))})
+    per_run = list(mc.get("per_run") or [])
+    runs = []
+    for r in per_run[:MC_RUN_ROWS]:
+        if not isinstance(r, Mapping):
+            continue
+        st = r.get("statuses") or {}
+        runs.append({"run": fmt(r.get("run")), "seed": fmt(r.get("seed")),
+                     "perturbation": _perturbation_text(r.get("perturbation")),
+                     "failed": ", ".join(k for k, v in st.items() if v == "fail") or "none",
+                     "cost": fmt(r.get("cost_J"), 4),
+                     "error": fmt(r.get("max_tracking_error"), 4)})
+    known = structured | {"runs", "seed", "scenario"}
+    other = [{"key": k, "value": _leaf_text(v)} for k, v in _flatten(
+        {k: v for k, v in mc.items() if k not in known})]
+    return {"settings": settings, "worst": worst, "checks": checks, "runs": runs,
+            "other": other, "truncated": max(0, len(per_run) - MC_RUN_ROWS)}
+
+
+MC_RUN_ROWS = 50
+
+
+def _perturbation_text(p: Any) -> str:
+    if not isinstance(p, Mapping):
+        return "—" if p is None else _leaf_text(p)
+    return "; ".join(f"{k} = {fmt(v, 4)}" for k, v in p.items())
+
+
+def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
+    """(assumptions the certificate rests on, things it does not prove)."""
+    d = result.design
+    c = d.constraints
+    assumed: list[str] = []
+    unproven: list[str] = []
+    assumed.append(
+        "The certificate is about the discrete design model (3) (forward Euler, period "
+        f"T = {d.T:g} s) with the nonlinearity w_d treated as a bounded disturbance; the "
+        "continuous nonlinear plant is only simulated.")
+    assumed.append(
+        f"|w_d| ≤ w̄d = {result.model.w_max:.6g} rad/s² "
+        + ("(from the design file; the model's own bound is "
+           f"{result.model.coefficients.w_max_model:.6g})" if c.w_max is not None
+           else "(derived from |θ| ≤ s̄1 and |u| ≤ ū)")
+        + "; it holds only while the state and input constraints hold.")
+    t = result.tightening
+    if t is not None:
+        for a in t.assumptions:
+            if a not in assumed:
+                assumed.append(a)
+    elif c.dw_max is None:
+        assumed.append("Δd neglected, as in the paper (constraints.dw_max not given).")
+    if c.dw_max is None:
+        unproven.append("The disturbance rate Δd is neglected (as in the paper, correction 2):"
+                        " the certificate says nothing about its effect; set "
+                        "constraints.dw_max to include it.")
+    assumed.append("Recursive feasibility (Lemma 1) starts from a feasible first MPC problem; "
+                   "whether a given initial state is feasible is not part of the certificate.")
+    b = result.bound
+    if b is None:
+        unproven.append("No ultimate bound was computed (there is no Lyapunov matrix P).")
+    else:
+        tb = _finite(b.tracking_bound)
+        if tb is None:
+            unproven.append("The ultimate bound σ is not finite: nothing is proven about the "
+                            "tracking error.")
+        elif b.vacuous:
+            orders = math.log10(tb / c.s1_max) if c.s1_max > 0 else math.inf
+            unproven.append(
+                f"The certified tracking bound ‖e_s‖ ≤ {tb:.3g} rad is vacuous: it exceeds "
+                f"s̄1 = {c.s1_max:.3g} rad by {orders:.1f} orders of magnitude. It proves "
+                "boundedness, not tracking performance.")
+        unproven.append("Theorem 1 gives J*(i+1) − J*(i) ≤ −‖ζ‖²_Q − ‖h*‖²_R + σ: J* "
+                        "decreases outside {‖ζ‖²_Q ≤ σ}; it does not prove that ζ stays in "
+                        "that set once it has entered it.")
+    if result.lmi is not None and not result.lmi.exact_verified:
+        unproven.append("The LMI was not verified in exact arithmetic: Theorem 1's terminal-"
+                        "cost condition is not proven.")
+    if d.mpc.formulation == "paper":
+        unproven.append("Formulation “paper”: the paper's terminal set is used; its "
+                        "invariance is asserted in the paper, not proven, and its input room "
+                        "is a loosening (correction 4).")
+    term = result.terminal
+    if term is not None and term.sound.status != "converged":
+        unproven.append(f"The sound terminal set did not converge (status "
+                        f"“{term.sound.status}”): recursive feasibility is not proven.")
+    if result.simulation is None:
+        unproven.append("No closed-loop simulation was run: the certificate's assumptions "
+                        "(|w_d| ≤ w̄d, |q| ≤ q̄, initial feasibility) were not cross-checked.")
+    else:
+        unproven.append("Simulated scenarios and Monte Carlo runs are samples, not proofs: "
+                        "they can refute the certificate's assumptions, never establish them.")
+    for w in d.warnings:
+        unproven.append(f"Design-file warning: {w}")
+    return assumed, unproven
+
+
+def _provenance(result: CertificationResult, git_commit: str | None) -> list[dict]:
+    prov = dict(result.provenance)
+    d = result.design
+    rows: list[tuple[str, Any]] = [
+        ("pamcert", prov.get("pamcert")),
+        ("Python", prov.get("python")),
+    ]
+    deps = prov.get("dependencies") or {}
+    if isinstance(deps, Mapping):
+        for k in ("numpy", "scipy", "cvxpy", "clarabel", "control", "jinja2", "matplotlib"):
+            if k in deps:
+                rows.append((k, deps[k] if deps[k] is not None else "not installed"))
+        for k, v in deps.items():
+            if k not in {"numpy", "scipy", "cvxpy", "clarabel", "control", "jinja2",
+                         "matplotlib"}:
+                rows.append((k, v if v is not None else "not installed"))
+    rows += [
+        ("command line", prov.get("command")),
+        ("time stamp", prov.get("timestamp")),
+        ("design file", d.source.path),
+        ("design sha256", d.source.sha256 or None),
+        ("design git commit", git_commit or "not in a git repository (or not given)"),
+    ]
+    if result.lmi is not None:
+        rows.append(("LMI: P from", result.lmi.method))
+        rows.append(("LMI: SDP solver status", result.lmi.solver_status))
+        rows.append(("LMI: exact verification", "proved" if result.lmi.exact_verified
+                     else "not proved"))
+    if result.terminal is not None:
+        rows.append(("terminal set: status", f"{result.terminal.sound.status}, "
+                     f"{result.terminal.sound.iterations} iterations"))
+    timings = result.timings
+    if timings:
+        rows.append(("stage times", ", ".join(f"{k} {v:.3g} s" for k, v in timings.items())))
+    known = {"pamcert", "python", "dependencies", "command", "timestamp"}
+    for k, v in prov.items():
+        if k not in known:
+            rows.append((str(k), v))
+    return [{"name": a, "value": "—" if v is None else str(v)} for a, v in rows]
+
+
+def build_context(result: CertificationResult, figures: ReportFigures, *,
+                  design_text: str | None = None, git_commit: str | None = None) -> dict:
+    """Everything the template shows, as plain strings, numbers, lists and dicts.
+
+    Strings from the design file stay plain strings here: the template escapes them.
+    """
+    d = result.design
+    params, others = _parameters(result)
+    groups = _checks(result)
+    assumed, unproven = _assumptions(result)
+    n_figures = sum(1 for f in figures.all() if f.svg is not None)
+    sim = result.simulation
+    return {
+        "title": f"pamcert report: {d.name}",
+        "design": {"name": d.name, "description": d.description, "path": d.source.path,
+                   "sha256": d.source.sha256 or "—", "git_commit": git_commit,
+                   "warnings": list(d.warnings), "formulation": d.mpc.formulation},
+        "banner": _banner(result),
+        "parameters": params,
+        "other_keys": others,
+        "derived": _derived(result),
+        "key_numbers": _key_numbers(result),
+        "tightening_rows": _tightening_rows(result),
+        "check_groups": groups,
+        "n_checks": len(result.checks),
+        "figures": list(figures.certificate),
+        "cost_figure": figures.costs,
+        "simulation_run": sim is not None,
+        "simulation_reason": _simulation_reason(result),
+        "scenarios": _scenario_tables(result, figures),
+        "simulation_notes": [str(n) for n in (_get(sim, "notes", ()) or ())],
+        "qp_stats": [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+                     for k, v in _flatten(_get(sim, "qp_stats", {}) or {})],
+        "monte_carlo": _monte_carlo(result),
+        "paper_vs_derivation": [p.to_dict() for p in result.paper_vs_derivation],
+        "assumptions": assumed,
+        "not_proven": unproven,
+        "provenance": _provenance(result, git_commit),
+        "design_text": design_text,
+        "generated": result.provenance.get("timestamp"),
+        "pamcert_version": result.provenance.get("pamcert") or _version(),
+        "n_figures": n_figures,
+    }
+
+
+def _simulation_reason(result: CertificationResult) -> str:
+    if result.simulation is not None:
+        return ""
+    for c in result.checks:
+        if c.id == "sim.all" and c.status == "skip":
+            return c.message
+    if not result.design.scenarios:
+        return "the design file has no [[scenario]] tables"
+    return "simulation not requested (pamcert check --no-sim)"
+
+
+def _version() -> str:
+    from pamcert import __version__
+
+    return __version__
+
+
+@functools.lru_cache(maxsize=1)
+def environment() -> Any:
+    """The jinja2 environment over ``pamcert/templates`` (autoescape on, strict undefined)."""
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+    env.filters["svg"] = _svg_markup
+    return env
+
+
+def _svg_markup(svg: str | None) -> Any:
+    """Mark an SVG produced by :mod:`pamcert.figures` safe for inlining (only those)."""
+    from markupsafe import Markup
+
+    if svg is None:
+        return ""
+    if not svg.startswith("<svg") or "<script" in svg.lower() or "<foreignobject" in \
+            svg.lower():
+        raise ValueError("refusing to inline an SVG that pamcert.figures did not produce")
+    return Markup(svg)
+
+
+def render_html(result: CertificationResult, *, design_text: str | None = None,
+                git_commit: str | None = None) -> str:
+    """The complete, self-contained HTML report of one result.
+
+    Parameters
+    ----------
+    result : CertificationResult
+    design_text : str, optional
+        The design file's text, shown (escaped) in the report for the record.
+    git_commit : str, optional
+        Commit of the design file when it is in a git repository.
+
+    Returns
+    -------
+    str
+        One HTML document: inline CSS and SVG, no script, nothing fetched.
+    """
+    figures = report_figures(result)
+    ctx = build_context(result, figures, design_text=design_text, git_commit=git_commit)
+    return environment().get_template(TEMPLATE_NAME).render(**ctx)
+
+
+def read_report_metadata(html_text: str) -> dict[str, str]:
+    """The machine-readable facts of a written report: verdict, design sha256, check count.
+
+    They are ``<meta name="pamcert-…">`` elements of the page head, so that a test can compare
+    a committed report with a fresh run without parsing the page.
+
+    Examples
+    --------
+    >>> read_report_metadata('<meta name="pamcert-verdict" content="certified">')
+    {'verdict': 'certified'}
+    """
+    from html.parser import HTMLParser
+
+    found: dict[str, str] = {}
+
+    class _Meta(HTMLParser):
+        def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+            a = dict(attrs)
+            name = a.get("name") or ""
+            if tag == "meta" and name.startswith("pamcert-") and a.get("content") is not None:
+                found.setdefault(name.removeprefix("pamcert-"), a["content"] or "")
+
+    parser = _Meta(convert_charrefs=True)
+    parser.feed(html_text)
+    parser.close()
+    return found
+
+
+def figure_count(result: CertificationResult) -> int:
+    """Number of inline SVG figures the report of ``result`` contains."""
+    return sum(1 for f in report_figures(result).all() if f.svg is not None)
