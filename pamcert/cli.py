@@ -149,16 +149,18 @@ def build_parser() -> argparse.ArgumentParser:
                       help="show tracebacks on errors")
 
     report = sub.add_parser(
-        "report", help="certify one design and write its HTML design review",
-        description="Certify a design and write a self-contained HTML report (verdict, "
-                    "checks, poles, sets, bound, simulation, the design file). Exit code "
-                    "as for check.",
+        "report", help="certify designs and write their HTML design reviews",
+        description="Certify designs and write a self-contained HTML report for each "
+                    "(verdict, checks, poles, sets, bound, simulation, the design file). "
+                    "Exit code as for check.",
         epilog="examples:\n  pamcert report examples/certified.toml\n"
+               "  pamcert report examples/*.toml          (regenerates reports/)\n"
                "  pamcert report gains.toml -o review.html --no-sim\n",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    report.add_argument("file", metavar="FILE")
+    report.add_argument("files", nargs="+", metavar="FILE")
     report.add_argument("-o", "--out", metavar="PATH",
-                        help="the HTML file (default: reports/<design-name>.html)")
+                        help="the HTML file (one design) or a folder for "
+                             "<design-name>.html (default: reports)")
     _add_run_options(report)
     report.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show tracebacks on errors")
@@ -721,27 +723,31 @@ def _diff_json(diffs: list, errors: list) -> str:
 
 
 def _cmd_report(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    """REPORT: ``pamcert report FILE [-o PATH]``: certify, then write the HTML review."""
+    """REPORT: ``pamcert report FILE... [-o PATH]``: certify, then write the HTML reviews."""
     from pamcert.designfile import load_design
+    from pamcert.render.console import summary_line
 
     if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
-    design = load_design(args.file)
-    _check_scenario(design, args.scenario)
-    (path,) = _report_paths(args.out or "reports", [design.name], option="--out")
-    _refuse_outputs([path], [args.file])
-    for w in design.warnings:
-        print(f"warning: {design.source.path}: {w}", file=sys.stderr)
-    (_, result, error), = list(_certify_all([design], args, _provenance(argv)))
-    if error is not None:
-        _print_error(error)
-        return EXIT_BAD_INPUT
-    _write_reports([result], [path], (args.file,))
-    from pamcert.render.console import summary_line
-
-    print(summary_line(result, color=_use_color("auto", sys.stdout)))
-    print(f"wrote {path}")
-    return result.exit_code
+    designs = [load_design(f) for f in args.files]
+    for design in designs:
+        _check_scenario(design, args.scenario)
+    paths = _report_paths(args.out or "reports", [d.name for d in designs], option="--out")
+    _refuse_outputs(paths, list(args.files))
+    for design in designs:
+        for w in design.warnings:
+            print(f"warning: {design.source.path}: {w}", file=sys.stderr)
+    worst = 0
+    for j, result, error in _certify_all(designs, args, _provenance(argv)):
+        if error is not None:
+            _print_error(error)
+            worst = EXIT_BAD_INPUT
+            continue
+        _write_reports([result], [paths[j]], tuple(args.files))
+        print(summary_line(result, color=_use_color("auto", sys.stdout)))
+        print(f"wrote {paths[j]}")
+        worst = max(worst, result.exit_code)
+    return worst
 
 
 def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
