@@ -19,6 +19,7 @@ import numpy as np
 
 from pamcert.checks import Check
 from pamcert.design import Design
+from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 from pamcert.tightening import Tightening
 
@@ -63,11 +64,11 @@ class UltimateBound:
     def to_dict(self) -> dict:
         """The ``"bound"`` JSON section; inf → None."""
         return {
-            "Theta": [_num(x) for x in self.Theta],
-            "Omega": [_num(x) for x in self.Omega],
-            "sigma": _num(self.sigma),
-            "sigma_paper": _num(self.sigma_paper),
-            "tracking_bound": _num(self.tracking_bound),
+            "Theta": [finite_or_none(x) for x in self.Theta],
+            "Omega": [finite_or_none(x) for x in self.Omega],
+            "sigma": finite_or_none(self.sigma),
+            "sigma_paper": finite_or_none(self.sigma_paper),
+            "tracking_bound": finite_or_none(self.tracking_bound),
             "vacuous": bool(self.vacuous),
             "lambda_max_P": float(self.lambda_max_P),
             "lambda_max_Q": float(self.lambda_max_Q),
@@ -75,10 +76,6 @@ class UltimateBound:
             "M_norm": float(self.M_norm),
             "s1_max": float(self.s1_max),
         }
-
-
-def _num(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 def box_radius(t: Tightening, s: int) -> float:

@@ -37,12 +37,12 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from pamcert.checks import Check
 from pamcert.exact import ExactPDResult, lmi_verify_exact
+from pamcert.jsonutil import finite_or_none, jsonable
 
 __all__ = [
     "LYAPUNOV_DELTAS",
@@ -61,30 +61,6 @@ _DELTA_MEANING = {
     "lyapunov": "P solves A'PA - P + (1+delta) Q = 0, so S = delta*Q up to rounding",
     "sdp": "SDP constraint S >= delta * P0 with P0 the Lyapunov solution for Q",
 }
-
-
-def _finite_or_none(x: float | None) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if np.isfinite(x) else None
-
-
-def _json_native(obj: Any) -> Any:
-    """Convert nested dicts/lists of numpy/python scalars to JSON-native types (NaN/inf → None)."""
-    if isinstance(obj, dict):
-        return {str(k): _json_native(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_native(v) for v in obj]
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return _finite_or_none(obj)
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
 
 
 @dataclass(frozen=True)
@@ -160,19 +136,19 @@ class LmiResult:
         return {
             "method": self.method,
             "solver_status": self.solver_status,
-            "delta": _finite_or_none(self.delta),
-            "P": [[_finite_or_none(x) for x in row] for row in self.P.tolist()],
-            "lambda_max_P": _finite_or_none(self.lambda_max_P),
-            "lambda_min_P": _finite_or_none(self.lambda_min_P),
-            "max_eig_residual": _finite_or_none(self.max_eig_residual),
+            "delta": finite_or_none(self.delta),
+            "P": [[finite_or_none(x) for x in row] for row in self.P.tolist()],
+            "lambda_max_P": finite_or_none(self.lambda_max_P),
+            "lambda_min_P": finite_or_none(self.lambda_min_P),
+            "max_eig_residual": finite_or_none(self.max_eig_residual),
             "exact_verified": bool(self.exact_verified),
             "delta_meaning": self.delta_meaning,
-            "cond_P": _finite_or_none(self.cond_P),
-            "min_eig_S": _finite_or_none(self.min_eig_S),
+            "cond_P": finite_or_none(self.cond_P),
+            "min_eig_S": finite_or_none(self.min_eig_S),
             "exact_message": self.exact_message,
-            "sdp_attempt": _json_native(self.sdp_attempt),
-            "lyapunov_attempt": _json_native(self.lyapunov_attempt),
-            "time_s": _finite_or_none(self.time_s),
+            "sdp_attempt": jsonable(self.sdp_attempt),
+            "lyapunov_attempt": jsonable(self.lyapunov_attempt),
+            "time_s": finite_or_none(self.time_s),
         }
 
 
@@ -462,7 +438,7 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
                          f"(smallest exact pivot of S)/lambda_max(P) = {margin:.3g}; "
                          f"{sdp_text}", key="gains")
     else:
-        feasible = Check("lmi.feasible", "inconclusive", _finite_or_none(chosen.float_margin),
+        feasible = Check("lmi.feasible", "inconclusive", finite_or_none(chosen.float_margin),
                          f"A_zeta is Schur (rho = {rho:.6f}) so the LMI is feasible, but no "
                          f"computed P satisfies it in floating point (best: {where}, "
                          f"{numbers}); A_zeta is too close to instability for double "
@@ -479,7 +455,7 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         margin = (failed.pivot_value / chosen.lam_max_P
                   if failed.pivot_value is not None and chosen.lam_max_P > 0 else None)
         deltas = ", ".join(f"{d:g}" for d in lyap_info["deltas_tried"])
-        exact = Check("lmi.exact", "fail", _finite_or_none(margin),
+        exact = Check("lmi.exact", "fail", finite_or_none(margin),
                       f"not verified (this does not show infeasibility): {failed.message} "
                       f"for the best candidate ({where}; Lyapunov deltas tried: {deltas}; "
                       f"{sdp_text}); {numbers}. A_zeta (rho = {rho:.6f}) is too "

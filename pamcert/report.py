@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from pamcert.checks import Check
+from pamcert.jsonutil import finite_or_none
 from pamcert.result import CertificationResult
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
@@ -452,7 +453,8 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
         vac = bool(b.vacuous)
         out.append(ReportFigure(
             "bound", "Certified tracking bound against the constraint box",
-            f"‖e_s‖ ≤ {fmt(_finite(b.tracking_bound), 4)} rad from σ = {fmt(_finite(b.sigma), 4)}"
+            f"‖e_s‖ ≤ {fmt(finite_or_none(b.tracking_bound), 4)} rad from "
+            f"σ = {fmt(finite_or_none(b.sigma), 4)}"
             f" (log scale) against s̄1 = {design.constraints.s1_max:.4g} rad"
             + (", the requirement," if design.requirements.tracking_error_max is not None
                else "")
@@ -464,7 +466,7 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
 
     # scenarios
     scen: list[tuple[str, ReportFigure]] = []
-    tb = None if b is None else _finite(b.tracking_bound)
+    tb = None if b is None else finite_or_none(b.tracking_bound)
     c = design.constraints
     cost_groups = []
     plots = []
@@ -498,13 +500,6 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             f"run, as the paper's Fig. 3d ({names}).",
             svg=F.cost_figure(cost_groups, label="Cost J per controller and scenario"))
     return ReportFigures(tuple(out), tuple(scen), projections, costs)
-
-
-def _finite(x: Any) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 def _row_label(name: str) -> str:
@@ -608,7 +603,7 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
     d = result.design
     b = result.bound
     items: list[tuple[str, float | None, str]] = [
-        ("certified bound on ‖e_s‖", _finite(b.tracking_bound), "bound"),
+        ("certified bound on ‖e_s‖", finite_or_none(b.tracking_bound), "bound"),
         ("constraint box s̄1", float(d.constraints.s1_max), "box"),
     ]
     if d.requirements.tracking_error_max is not None:
@@ -787,7 +782,8 @@ def _key_numbers(result: CertificationResult) -> list[dict]:
     if b is not None:
         rows += [("σ (derived, λ̄)", b.sigma), ("σ (paper's λ̄²)", b.sigma_paper),
                  ("certified ‖e_s‖ bound [rad]",
-                  f"{fmt(_finite(b.tracking_bound), 4)}" + (" (vacuous)" if b.vacuous else ""))]
+                  f"{fmt(finite_or_none(b.tracking_bound), 4)}"
+                  + (" (vacuous)" if b.vacuous else ""))]
     return [{"name": a, "value": v if isinstance(v, str) else fmt(v)} for a, v in rows]
 
 
@@ -1030,7 +1026,7 @@ def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
     if b is None:
         unproven.append("No ultimate bound was computed (there is no Lyapunov matrix P).")
     else:
-        tb = _finite(b.tracking_bound)
+        tb = finite_or_none(b.tracking_bound)
         if tb is None:
             unproven.append("The ultimate bound σ is not finite: nothing is proven about the "
                             "tracking error.")

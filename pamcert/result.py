@@ -7,38 +7,16 @@ JSON, JUnit, HTML) are pure functions of it. Sections added by later stages (``s
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
-
-import numpy as np
 
 from pamcert import __version__
 from pamcert.checks import Check, Verdict, verdict_of
 from pamcert.design import Design
+from pamcert.jsonutil import jsonable
 from pamcert.model import Model
 
 RESULT_SCHEMA = 1
-
-
-def jsonable(x: Any) -> Any:
-    """Convert numpy scalars/arrays and non-finite floats to JSON-native values (inf -> None)."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating | float):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, complex | np.complexfloating):
-        return [jsonable(x.real), jsonable(x.imag)]
-    return x
 
 
 @dataclass(frozen=True)

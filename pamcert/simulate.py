@@ -48,6 +48,7 @@ import numpy as np
 
 from pamcert.checks import Check
 from pamcert.controllers import Adrc, Pd, RhEsoMpc, eso_step, virtual_history
+from pamcert.jsonutil import finite_or_none, jsonable
 from pamcert.plant import PlantDiverged, make_plant
 from pamcert.scenario import MonteCarlo, Scenario
 from pamcert.td import fhan
@@ -63,32 +64,6 @@ DIVERGENCE_ESTIMATE = 1e12  # |ŝ| (SI) beyond which a run is declared diverged
 M_TRACKING = np.array([[1.0, 0, 1, 0, 0, 0, 0, 0], [0, 1.0, 0, 1, 0, 0, 0, 0]])
 
 Progress = Callable[[int, int, str], None]
-
-
-def _num(x: Any) -> float | None:
-    """JSON-native float (None for NaN/inf/None)."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _json(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return _num(obj)
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -157,9 +132,9 @@ class Run:
     def to_dict(self, include_trajectories: bool = False) -> dict:
         """JSON-native: scenario, controller, metrics, info (and trajectories if asked)."""
         out = {"scenario": self.scenario, "controller": self.controller,
-               "metrics": _json(self.metrics), "info": _json(self.info)}
+               "metrics": jsonable(self.metrics), "info": jsonable(self.info)}
         if include_trajectories and self.has_trajectories:
-            out["trajectories"] = {name: _json(getattr(self, name))
+            out["trajectories"] = {name: jsonable(getattr(self, name))
                                    for name in TRAJECTORY_FIELDS}
         return out
 
@@ -204,8 +179,8 @@ class SimulationResult:
                       "0.01 u^2 s (input, u dimensionless)"},
             "scenarios": [s.to_dict() for s in self.scenarios],
             "runs": [r.to_dict(include_trajectories) for r in self.runs],
-            "monte_carlo": _json(self.monte_carlo),
-            "qp": _json(self.qp_stats),
+            "monte_carlo": jsonable(self.monte_carlo),
+            "qp": jsonable(self.qp_stats),
             "checks": [c.id for c in self.checks],
             "notes": list(self.notes),
         }
@@ -508,12 +483,12 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
         "settle_time_s": settle,
         "max_tracking_error": float(e_after.max()) if e_after.size else None,
         "rms_tracking_error": float(np.sqrt(np.mean(e_after ** 2))) if e_after.size else None,
-        "final_tracking_error": _num(abs(err[last - 1])),
-        "max_abs_u": _num(np.nanmax(np.abs(u[valid]))),
+        "final_tracking_error": finite_or_none(abs(err[last - 1])),
+        "max_abs_u": finite_or_none(np.nanmax(np.abs(u[valid]))),
         "saturated_steps": int(np.sum(np.abs(u[valid]) > c.u_max)),
-        "max_abs_theta": _num(np.nanmax(np.abs(s[valid, 0]))),
-        "max_abs_omega": _num(np.nanmax(np.abs(s[valid, 1]))),
-        "max_abs_w_d": _num(np.nanmax(np.abs(wd[valid]))),
+        "max_abs_theta": finite_or_none(np.nanmax(np.abs(s[valid, 0]))),
+        "max_abs_omega": finite_or_none(np.nanmax(np.abs(s[valid, 1]))),
+        "max_abs_w_d": finite_or_none(np.nanmax(np.abs(wd[valid]))),
         "steps_simulated": int(last),
     }
     dd_v = dd[valid][np.isfinite(dd[valid])]
@@ -534,14 +509,14 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
         bad = rel > CONSTRAINT_REL_TOL
         viol_any[:last] |= bad
         k = int(np.argmax(rel))
-        per_row[name] = {"max_abs": _num(np.nanmax(np.abs(x[:last]))), "bound": bound,
+        per_row[name] = {"max_abs": finite_or_none(np.nanmax(np.abs(x[:last]))), "bound": bound,
                          "violations": int(bad.sum())}
         if rel[k] > worst_rel:
             worst_rel, worst_row, worst_step = float(rel[k]), name, k
     first = int(np.argmax(viol_any)) if viol_any.any() else None
     m["constraints"] = {
         "violation_steps": int(viol_any.sum()),
-        "worst_relative_excess": _num(worst_rel),
+        "worst_relative_excess": finite_or_none(worst_rel),
         "worst_row": worst_row,
         "worst_step": worst_step,
         "first_violation_step": first,
@@ -549,7 +524,7 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
         "rows": per_row,
     }
     if uses_eso:
-        m["max_abs_q"] = _num(np.nanmax(np.abs(q[valid])))
+        m["max_abs_q"] = finite_or_none(np.nanmax(np.abs(q[valid])))
         sigma = setup.sigma
         if sigma is not None and math.isfinite(sigma):
             inside = (znq <= sigma) & valid
@@ -561,11 +536,12 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
                 m["time_in_set_after_entry_fraction"] = (
                     float(inside[entry:last].sum() * T / span) if span > 0 else None)
                 es = np.stack([v[:, 0] - s[:, 0], v[:, 1] - s[:, 1]], axis=1)[entry:last]
-                m["max_tracking_norm_after_entry"] = _num(np.nanmax(np.linalg.norm(es, axis=1)))
+                m["max_tracking_norm_after_entry"] = finite_or_none(
+                    np.nanmax(np.linalg.norm(es, axis=1)))
             else:
                 m["time_in_set_after_entry_fraction"] = None
                 m["max_tracking_norm_after_entry"] = None
-        m["max_zeta_norm_Q"] = _num(np.nanmax(znq[valid]))
+        m["max_zeta_norm_Q"] = finite_or_none(np.nanmax(znq[valid]))
     if is_mpc:
         st = status[:last]
         bad = st != "solved"
@@ -598,7 +574,7 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
             "worst_slack": float(sl.max()) if sl.size else None,
             "worst_step": k,
             "violations": int(over.sum()),
-            "sigma": _num(setup.sigma),
+            "sigma": finite_or_none(setup.sigma),
         }
     return m
 
@@ -759,12 +735,12 @@ def scenario_checks(setup: SimSetup, scenario: Scenario, run: Run | None,
     # assumptions
     txt = "; ".join(a_items)
     if a_ok and not div:
-        checks.append(Check(f"{pre}.assumptions", "pass", _num(a_margin),
+        checks.append(Check(f"{pre}.assumptions", "pass", finite_or_none(a_margin),
                             f"{label}: the certificate's assumptions hold in simulation: {txt}",
                             key="constraints.w_max"))
     else:
         checks.append(Check(
-            f"{pre}.assumptions", "fail", _num(a_margin),
+            f"{pre}.assumptions", "fail", finite_or_none(a_margin),
             f"{label}: an assumption of the certificate is violated in this scenario, so the "
             f"certificate does not cover it: {txt}.{div_txt} Increase constraints.w_max (or "
             f"r_max / s1_max for q_max), or reduce the disturbance of the scenario",
@@ -884,7 +860,7 @@ def _mc_one(args: tuple[Scenario, MonteCarlo, int, int]) -> dict:
                        s_hat0=pert["s_hat0"], disturbance_scale=pert["disturbance_scale"],
                        keep_trajectories=False)
     checks = scenario_checks(setup, scenario, run, prefix="mc")
-    return {"run": k, "seed": seed, "perturbation": _json(pert), "metrics": run.metrics,
+    return {"run": k, "seed": seed, "perturbation": jsonable(pert), "metrics": run.metrics,
             "checks": {c.id.split(".", 1)[1]: (c.status, c.margin, c.message) for c in checks}}
 
 
@@ -957,12 +933,12 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
                    if r["checks"][kind][1] is not None]
         wm = min(margins, key=lambda x: x[0]) if margins else None
         per_check[kind] = {"status_counts": counts,
-                           "worst_margin": None if wm is None else _num(wm[0]),
+                           "worst_margin": None if wm is None else finite_or_none(wm[0]),
                            "worst_seed": None if wm is None else wm[1]["seed"]}
         base = (f"Monte Carlo, {mc.runs} runs of scenario {scenario.name!r} (seed {mc.seed}): "
                 f"{', '.join(f'{k}: {v}' for k, v in counts.items())}")
         cid = f"sim.monte_carlo.{kind}"
-        margin = None if wm is None else _num(wm[0])
+        margin = None if wm is None else finite_or_none(wm[0])
         if fails:
             f0 = fails[0]
             checks.append(Check(cid, "fail", margin,

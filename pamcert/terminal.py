@@ -33,6 +33,7 @@ import numpy as np
 from pamcert.checks import Check
 from pamcert.design import Design
 from pamcert.errors import SolverError
+from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 from pamcert.tightening import Tightening, tighten
 
@@ -90,10 +91,10 @@ class PaperTerminal:
         return {
             "invariant": bool(self.invariant),
             "worst_row": self.worst_row,
-            "worst_slack": _num(self.worst_slack),
-            "worst_relative_slack": _num(self.worst_relative_slack),
+            "worst_slack": finite_or_none(self.worst_slack),
+            "worst_relative_slack": finite_or_none(self.worst_relative_slack),
             "rows": list(self.pair_names),
-            "slacks": [_num(x) for x in self.slacks],
+            "slacks": [finite_or_none(x) for x in self.slacks],
             "delayed_rows_assumed": True,
             "witness": None if self.witness is None else self.witness.tolist(),
             "G": self.G.tolist(),
@@ -164,8 +165,8 @@ class SoundTerminal:
             "G": self.G.tolist(),
             "g": self.g.tolist(),
             "row_names": list(self.row_names),
-            "chebyshev_radius": _num(self.chebyshev_radius),
-            "origin_inradius": _num(self.origin_inradius),
+            "chebyshev_radius": finite_or_none(self.chebyshev_radius),
+            "origin_inradius": finite_or_none(self.origin_inradius),
             "lp_count": int(self.lp_count),
             "naive_lp_count": int(self.naive_lp_count),
             "empty_row": self.empty_row,
@@ -182,12 +183,6 @@ class TerminalSets:
 
     def to_dict(self) -> dict:
         return {"paper": self.paper.to_dict(), "sound": self.sound.to_dict()}
-
-
-def _num(x: float | None) -> float | None:
-    if x is None or not np.isfinite(x):
-        return None
-    return float(x)
 
 
 @dataclass(frozen=True)
