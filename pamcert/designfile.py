@@ -38,13 +38,12 @@ import dataclasses
 import datetime as _dt
 import difflib
 import hashlib
-import importlib
 import math
 import os
 import re
 import stat
 import tomllib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -1130,17 +1129,6 @@ def _syntax_error(exc: Exception, text: str, path: str) -> DesignFileError:
     )
 
 
-def _scenario_hook(name: str) -> Callable[..., Any] | None:
-    try:
-        module = importlib.import_module("pamcert.scenario")
-    except ModuleNotFoundError as exc:
-        if exc.name == "pamcert.scenario":
-            return None
-        raise
-    fn = getattr(module, name, None)
-    return fn if callable(fn) else None
-
-
 def _warnings(d: Design, written: Mapping[str, Any]) -> tuple[str, ...]:
     out: list[str] = []
     c = d.constraints
@@ -1230,16 +1218,16 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         as_written=written,
     )
     c = model.constraints
+    # [[scenario]] and [monte_carlo] are validated by pamcert.scenario (imported here: it
+    # builds on this module's helpers)
+    from pamcert.scenario import parse_monte_carlo, parse_scenarios
+
     raw_scenarios = [dict(s) for s in (model.scenario or [])]
-    scenarios: tuple[Any, ...] = tuple(raw_scenarios)
-    hook = _scenario_hook("parse_scenarios")
-    if hook is not None:
-        scenarios = tuple(hook(raw_scenarios, path=path, key_lines=key_lines))
-    monte_carlo: Any = dict(model.monte_carlo) if model.monte_carlo is not None else None
-    if monte_carlo is not None:
-        mc_hook = _scenario_hook("parse_monte_carlo")
-        if mc_hook is not None:
-            monte_carlo = mc_hook(monte_carlo, scenarios, path=path, key_lines=key_lines)
+    scenarios = tuple(parse_scenarios(raw_scenarios, path=path, key_lines=key_lines))
+    monte_carlo: Any = None
+    if model.monte_carlo is not None:
+        monte_carlo = parse_monte_carlo(dict(model.monte_carlo), scenarios, path=path,
+                                        key_lines=key_lines)
 
     design = Design(
         name=model.design.name,
@@ -1397,11 +1385,6 @@ def design_json_schema() -> dict[str, Any]:
         **schema,
     }
     schema["title"] = "pamcert design file, schema 1"
-    for hook_name, key in (("scenario_json_schema", "scenario"), ("monte_carlo_json_schema",
-                                                                  "monte_carlo")):
-        hook = _scenario_hook(hook_name)
-        if hook is not None:
-            schema["properties"][key] = hook()
     return schema
 
 

@@ -682,56 +682,10 @@ def test_no_warnings_for_plain_si_design():
 
 
 # ------------------------------------------------------------------------------------------
-# Scenario hooks and the reusable error converter
+# Scenario tables and the reusable error converter
 # ------------------------------------------------------------------------------------------
 
-SCENARIOS = """
-[[scenario]]
-name = "step"
-reference = {kind = "step", value = "10 deg"}
-
-[[scenario]]
-name = "sine"
-
-[monte_carlo]
-runs = 10
-"""
-
-
-def test_scenarios_kept_raw_without_a_scenario_module(monkeypatch):
-    monkeypatch.setattr(designfile, "_scenario_hook", lambda name: None)
-    d = parse_design_text(MINIMAL + SCENARIOS)
-    assert d.scenarios == (
-        {"name": "step", "reference": {"kind": "step", "value": "10 deg"}},
-        {"name": "sine"},
-    )
-    assert d.monte_carlo == {"runs": 10}
-    assert d.source.key_lines["scenario.1.name"] == line_no(MINIMAL + SCENARIOS, 'name = "sine"')
-
-
-def test_scenario_hooks_are_called(monkeypatch):
-    calls = {}
-
-    def parse_scenarios(raw, *, path, key_lines):
-        calls["scenarios"] = (raw, path, key_lines["scenario.0.reference.value"])
-        return tuple(s["name"] for s in raw)
-
-    def parse_monte_carlo(raw, scenarios, *, path, key_lines):
-        calls["mc"] = (raw, scenarios, path)
-        return ("mc", raw["runs"])
-
-    hooks = {"parse_scenarios": parse_scenarios, "parse_monte_carlo": parse_monte_carlo}
-    monkeypatch.setattr(designfile, "_scenario_hook", hooks.get)
-    text = MINIMAL + SCENARIOS
-    d = parse_design_text(text, path="s.toml")
-    assert d.scenarios == ("step", "sine")
-    assert d.monte_carlo == ("mc", 10)
-    assert calls["scenarios"][1:] == ("s.toml", line_no(text, "reference"))
-    assert calls["mc"] == ({"runs": 10}, ("step", "sine"), "s.toml")
-
-
-def test_scenario_must_be_an_array_of_tables(monkeypatch):
-    monkeypatch.setattr(designfile, "_scenario_hook", lambda name: None)
+def test_scenario_must_be_an_array_of_tables():
     text = MINIMAL.replace("schema = 1\n", "schema = 1\nscenario = 3\n")
     with pytest.raises(DesignFileError, match="scenario"):
         parse_design_text(text)
