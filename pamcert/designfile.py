@@ -1385,6 +1385,17 @@ def design_json_schema() -> dict[str, Any]:
         **schema,
     }
     schema["title"] = "pamcert design file, schema 1"
+    # the [[scenario]] and [monte_carlo] tables are validated by pamcert.scenario's models
+    from pamcert.scenario import scenario_json_schemas
+
+    scenario, monte_carlo, defs = scenario_json_schemas()
+    schema.setdefault("$defs", {}).update(defs)
+    schema["properties"]["scenario"] = {
+        "type": "array", "items": scenario,
+        "description": schema["properties"]["scenario"].get("description", "")}
+    schema["properties"]["monte_carlo"] = {
+        **monte_carlo,
+        "description": schema["properties"]["monte_carlo"].get("description", "")}
     return schema
 
 

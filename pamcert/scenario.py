@@ -450,6 +450,20 @@ def _models():
 _MODELS = None
 
 
+def scenario_json_schemas() -> tuple[dict, dict, dict]:
+    """JSON Schemas of one ``[[scenario]]`` table and of ``[monte_carlo]``, and their $defs.
+
+    The references point at ``#/$defs/…`` of the document the schemas are embedded in
+    (:func:`pamcert.designfile.design_json_schema`).
+    """
+    scenario_model, monte_carlo_model = _models()
+    ref = "#/$defs/{model}"
+    scenario = scenario_model.model_json_schema(by_alias=True, ref_template=ref)
+    monte_carlo = monte_carlo_model.model_json_schema(by_alias=True, ref_template=ref)
+    defs = {**scenario.pop("$defs", {}), **monte_carlo.pop("$defs", {})}
+    return scenario, monte_carlo, defs
+
+
 def _problems_error(problems: list[tuple[str, str]], *, path: str,
                     key_lines: dict) -> DesignFileError:
     from pamcert.designfile import problems_to_error

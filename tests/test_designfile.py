@@ -12,6 +12,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -746,13 +747,26 @@ def test_json_schema_is_json_and_closed():
         assert set(content) <= set(target["properties"])
         assert "not_a_key" not in target["properties"]
     assert "not_a_key" not in schema["properties"]
-    try:
-        import jsonschema
-    except ImportError:
-        return  # structure checked above; jsonschema is not a dependency
     jsonschema.validate(data, schema)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate({**data, "not_a_key": 1}, schema)
+
+
+@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.stem)
+def test_json_schema_accepts_every_example_and_rejects_unknown_scenario_keys(path):
+    """Editors validate with `pamcert schema`: it must agree with the loader."""
+    schema = design_json_schema()
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    jsonschema.Draft202012Validator(schema).validate(data)
+    load_design(path)  # and the loader accepts it too
+    assert data.get("scenario"), "every shipped example has scenarios"
+    data["scenario"][0]["not_a_key"] = 1
+    with pytest.raises(jsonschema.ValidationError, match="not_a_key"):
+        jsonschema.Draft202012Validator(schema).validate(data)
+    text = path.read_text(encoding="utf-8").replace("[[scenario]]\n",
+                                                    "[[scenario]]\nnot_a_key = 1\n", 1)
+    with pytest.raises(DesignFileError, match="not_a_key"):
+        parse_design_text(text)
 
 
 def test_json_schema_descriptions_mention_units_and_examples():
