@@ -89,10 +89,12 @@ def main() -> int:
     d = dataclasses.replace(design, mpc=dataclasses.replace(design.mpc, formulation="sound"))
     rows = []
     results = {}
-    for solver in ("clarabel", "daqp"):
-        setup = SimSetup(design=d, model=model, P=lmi.P, tightening=t_sound, terminal=term,
-                         sigma=None, solver=solver)
-        mpc = setup.build_mpc()
+    setups = {solver: SimSetup(design=d, model=model, P=lmi.P, tightening=t_sound,
+                               terminal=term, sigma=None, solver=solver)
+              for solver in ("clarabel", "daqp")}
+    mpcs = {}
+    for solver, setup in setups.items():
+        mpc = mpcs[solver] = setup.build_mpc()
         run_scenario(setup, scenario(50), "rh-eso-mpc", mpc=mpc)  # warm-up
         best, run = math.inf, None
         for _ in range(args.repeat):
@@ -104,8 +106,7 @@ def main() -> int:
         q = run.metrics["qp"]
         rows.append((f"direct {solver}", args.steps, best, args.steps / best,
                      q["solve_time_mean_s"], q["not_solved_steps"]))
-    setup = SimSetup(design=d, model=model, P=lmi.P, tightening=t_sound, terminal=term,
-                     sigma=None, solver="clarabel")
+    setup, mpc = setups["clarabel"], mpcs["clarabel"]
     cvx = CvxpyLoopMPC(setup.build_mpc())
     run_scenario(setup, scenario(5), "rh-eso-mpc", mpc=cvx)  # compile + warm-up
     t0 = time.perf_counter()
@@ -119,13 +120,13 @@ def main() -> int:
 
     # the same problem: the first steps of the three loops agree
     short = scenario(200)
-    ref = run_scenario(setup, short, "rh-eso-mpc", mpc=setup.build_mpc())
+    ref = run_scenario(setup, short, "rh-eso-mpc", mpc=mpc)
     other = run_scenario(setup, short, "rh-eso-mpc", mpc=cvx)
     agree = float(np.nanmax(np.abs(ref.u - other.u)))
 
     print(f"closed loop, scenario sec4-1-step (step 10 deg, model1, T = {T * 1e3:g} ms), design "
           f"{design.name}, QP: {results['clarabel'][2].info['qp_solver']} formulation sound, "
-          f"{setup.build_mpc().n} variables, {setup.build_mpc().data.A.shape[0]} rows")
+          f"{mpc.n} variables, {mpc.data.A.shape[0]} rows")
     print(f"{'loop':30s} {'steps':>6s} {'wall [s]':>9s} {'steps/s':>9s} {'QP mean [us]':>13s} "
           f"{'unsolved':>8s}")
     for name, steps, w, rate, qm, bad in rows:

@@ -23,8 +23,9 @@ from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 from pamcert.tightening import Tightening
 
-M_TRACKING = np.array([[1.0, 0, 1, 0, 0, 0, 0, 0], [0, 1.0, 0, 1, 0, 0, 0, 0]])
-"""e_s = M ζ (Theorem 1)."""
+M_TRACKING = np.array([[1.0, 0, -1, 0, 0, 0, 0, 0], [0, 1.0, 0, -1, 0, 0, 0, 0]])
+"""e_s = (v1 − s1, v2 − s2) = r − ε = M ζ (Theorem 1). MATH.md §8 and the paper print M with
++1 entries (the extraction lost the signs); ‖M‖₂ = √2 either way, so the bound is the same."""
 
 
 @dataclass(frozen=True)

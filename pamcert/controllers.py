@@ -26,8 +26,6 @@ only measured history.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from pamcert.model import eso_error_matrix, lifted_coefficients
@@ -87,12 +85,10 @@ def virtual_history(eps0: tuple[float, float, float], T: float, b1: float,
     Falls back to zeros when A_e is singular (det A_e = m13 = 0).
     """
     Ae = eso_error_matrix(T, b1, np.asarray(beta, dtype=float))
-    try:
-        inv = np.linalg.inv(Ae)
-    except np.linalg.LinAlgError:
+    det = float(np.linalg.det(Ae))
+    if not abs(det) >= 1e-12:  # singular, or not finite
         return [0.0] * n
-    if not np.all(np.isfinite(inv)) or abs(np.linalg.det(Ae)) < 1e-12:
-        return [0.0] * n
+    inv = np.linalg.inv(Ae)
     out = []
     e = np.asarray(eps0, dtype=float)
     for _ in range(n):
@@ -117,8 +113,9 @@ class Adrc:
         """Prepare for a run of ``n`` steps."""
 
     def decide(self, i: int, r1: float, r2: float, e1: float, s3_hat: float,
-               eps_oracle: tuple[float, float]) -> tuple[float, float, tuple[float, float, float]]:
-        """Return (u, c, l) for step i."""
+               eps_oracle: tuple[float, float] | None
+               ) -> tuple[float, float, tuple[float, float, float]]:
+        """Return (u, c, l) for step i (``eps_oracle`` is not used)."""
         u = self.k[0] * r1 + self.k[1] * r2 - s3_hat / self.b0
         return u, 0.0, (0.0, 0.0, 0.0)
 
@@ -190,11 +187,15 @@ class RhEsoMpc:
         self.iterations = np.zeros(n, dtype=int)
         self.zeta_hat = np.full((n, 8), np.nan)
         self.h = np.zeros((n, 4))
-        self.eps_hat = np.full((n, 2), np.nan)
 
     def decide(self, i: int, r1: float, r2: float, e1: float, s3_hat: float,
-               eps_oracle: tuple[float, float]) -> tuple[float, float, tuple[float, float, float]]:
-        """Solve Prob 1 for step i and return (u, c, l)."""
+               eps_oracle: tuple[float, float] | None
+               ) -> tuple[float, float, tuple[float, float, float]]:
+        """Solve Prob 1 for step i and return (u, c, l).
+
+        ``eps_oracle`` is the true (ε2(i), ε3(i)), needed only when ``initial_state`` is
+        ``"oracle"`` (None otherwise).
+        """
         e = self._e1
         e[0] = e1
         if self.initial_state == "oracle":
@@ -205,7 +206,6 @@ class RhEsoMpc:
         lbar = np.array([*self._l1, *self._l2])
         sol = self.mpc.solve(x0, lbar, s3_hat)
         self.zeta_hat[i] = x0
-        self.eps_hat[i] = (eps2, eps3)
         self.status[i] = sol.status
         self.solver_status[i] = sol.solver_status
         self.solve_time[i] = sol.solve_time
@@ -221,16 +221,11 @@ class RhEsoMpc:
                 h = self._plan[4 * self._plan_age: 4 * self._plan_age + 4]
             else:
                 h = np.zeros(4)
-        c = float(h[0])
-        lv = (float(h[1]), float(h[2]), float(h[3]))
-        self.h[i] = (c, *lv)
+        self.h[i] = h
+        c, l1, l2, l3 = h.tolist()
+        lv = (l1, l2, l3)
         u = self.k[0] * r1 + self.k[1] * r2 + c - s3_hat / self.b0
         # shift the histories for step i+1
         e[3], e[2], e[1] = e[2], e[1], e[0]
         self._l2, self._l1 = self._l1, lv
         return u, c, lv
-
-
-def finite_or_nan(x: float) -> float:
-    """``x`` if finite, else NaN."""
-    return x if math.isfinite(x) else math.nan

@@ -92,7 +92,7 @@ class QPSolution:
 class QPData:
     """The condensed QP in the free decisions z = H[free]:
 
-        minimize ½ zᵀ P_qp z + (F p)ᵀ z     subject to  lo0 + Elo p ≤ A z ≤ hi0 + Ehi p
+        minimize ½ zᵀ P_qp z + (F p)ᵀ z     subject to  lo0 + E p ≤ A z ≤ hi0 + E p
 
     (±inf where a row has one side only). Decisions fixed to zero (the l-parts of ĥ(Ts−2),
     ĥ(Ts−1) in the sound formulation, correction 5) are eliminated: H = ``expand(z)``. Rows that
@@ -110,8 +110,7 @@ class QPData:
     A: np.ndarray
     lo0: np.ndarray
     hi0: np.ndarray
-    Elo: np.ndarray
-    Ehi: np.ndarray
+    E: np.ndarray
     row_names: tuple[str, ...]
     free: np.ndarray  # indices of the free entries of H
     n_full: int
@@ -276,11 +275,36 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
     E = arr(Ep, NP)
     return QPData(
         P_qp=P_qp, F=F, A=arr(rows_A, nf), lo0=np.array(lo0, dtype=float),
-        hi0=np.array(hi0, dtype=float), Elo=E, Ehi=E.copy(), row_names=tuple(names),
+        hi0=np.array(hi0, dtype=float), E=E, row_names=tuple(names),
         free=free, n_full=n, Z_H=Z_H, Z_p=Z_p, W=W, Rbar=Rbar, M0=arr(M0, NP),
         lo_p=np.array(lo_p, dtype=float), hi_p=np.array(hi_p, dtype=float),
         names_p=tuple(names_p),
     )
+
+
+@dataclass(frozen=True)
+class OneSided:
+    """The rows of :class:`QPData` with a finite side as ``A z ≤ b0 + E p``.
+
+    First the upper sides (``hi_rows``), then the negated lower sides (``lo_rows``); ``scale``
+    is 1/(1 + |b0|) per row, the normalisation of the row residual (:data:`FEAS_TOL`). Every
+    back end reads its bounds from ``b = b0 + E p`` and the verification uses the same rows.
+    """
+
+    A: np.ndarray
+    b0: np.ndarray
+    E: np.ndarray
+    scale: np.ndarray
+    hi_rows: np.ndarray
+    lo_rows: np.ndarray
+
+    @classmethod
+    def of(cls, d: QPData) -> OneSided:
+        hi = np.flatnonzero(np.isfinite(d.hi0))
+        lo = np.flatnonzero(np.isfinite(d.lo0))
+        b0 = np.concatenate([d.hi0[hi], -d.lo0[lo]])
+        return cls(A=np.vstack([d.A[hi], -d.A[lo]]), b0=b0, E=np.vstack([d.E[hi], -d.E[lo]]),
+                   scale=1.0 / (1.0 + np.abs(b0)), hi_rows=hi, lo_rows=lo)
 
 
 @dataclass
@@ -293,18 +317,12 @@ class _ClarabelBackend:
     """
 
     data: QPData
+    rows: OneSided
     settings: dict = field(default_factory=dict)
 
     FAST = {"iterative_refinement_enable": False}
 
     def __post_init__(self) -> None:
-        d = self.data
-        idx_hi = np.flatnonzero(np.isfinite(d.hi0))
-        idx_lo = np.flatnonzero(np.isfinite(d.lo0))
-        self._A = np.vstack([d.A[idx_hi], -d.A[idx_lo]])
-        self._b0 = np.concatenate([d.hi0[idx_hi], -d.lo0[idx_lo]])
-        self._Eb = np.vstack([d.Ehi[idx_hi], -d.Elo[idx_lo]])
-        self._m = len(idx_hi) + len(idx_lo)
         fast = {**self.FAST, **self.settings}
         self.has_careful = fast != self.settings
         self._fast = self._make(fast)
@@ -329,18 +347,19 @@ class _ClarabelBackend:
             setattr(s, k, v)
         n = self.data.P_qp.shape[0]
         P = sp.triu(sp.csc_matrix(self.data.P_qp)).tocsc()
-        return clarabel.DefaultSolver(P, np.zeros(n), sp.csc_matrix(self._A), self._b0.copy(),
-                                      [clarabel.NonnegativeConeT(self._m)], s)
+        rows = self.rows
+        return clarabel.DefaultSolver(P, np.zeros(n), sp.csc_matrix(rows.A), rows.b0.copy(),
+                                      [clarabel.NonnegativeConeT(len(rows.b0))], s)
 
-    def solve(self, q: np.ndarray, p: np.ndarray, careful: bool = False
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
               ) -> tuple[str, str, np.ndarray | None, int]:
+        """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
         if careful:
             if self._careful is None:
                 self._careful = self._make(dict(self.settings))
             solver = self._careful
         else:
             solver = self._fast
-        b = self._b0 + self._Eb @ p
         solver.update(q=q, b=b)
         sol = solver.solve()
         text = str(sol.status)
@@ -351,25 +370,27 @@ class _ClarabelBackend:
 
 @dataclass
 class _DaqpBackend:
+    """DAQP on the two-sided rows of :class:`QPData` (±1e30 for a missing side)."""
+
     data: QPData
+    rows: OneSided
     settings: dict = field(default_factory=dict)
+
+    BIG = 1e30
 
     def __post_init__(self) -> None:
         import daqp
 
         d = self.data
         self._A = np.ascontiguousarray(d.A, dtype=np.float64)
-        BIG = 1e30
-        self._lo0 = np.where(np.isfinite(d.lo0), d.lo0, -BIG)
-        self._hi0 = np.where(np.isfinite(d.hi0), d.hi0, BIG)
-        self._Elo = np.where(np.isfinite(d.lo0)[:, None], d.Elo, 0.0)
-        self._Ehi = np.where(np.isfinite(d.hi0)[:, None], d.Ehi, 0.0)
-        self._sense = np.zeros(len(d.lo0), dtype=np.int32)
+        self._lo = np.where(np.isfinite(d.lo0), d.lo0, -self.BIG)
+        self._hi = np.where(np.isfinite(d.hi0), d.hi0, self.BIG)
+        self._nh = len(self.rows.hi_rows)
         self._H = np.ascontiguousarray(d.P_qp, dtype=np.float64)
         self._model = daqp.Model()
         n = self._H.shape[0]
-        flag, _ = self._model.setup(self._H, np.zeros(n), self._A, self._hi0.copy(),
-                                    self._lo0.copy(), self._sense.copy())
+        flag, _ = self._model.setup(self._H, np.zeros(n), self._A, self._hi.copy(),
+                                    self._lo.copy(), np.zeros(len(d.lo0), dtype=np.int32))
         if flag < 0:
             raise SolverError(f"DAQP setup failed with exit flag {flag}")
         for k, v in self.settings.items():
@@ -380,10 +401,12 @@ class _DaqpBackend:
 
     has_careful = False
 
-    def solve(self, q: np.ndarray, p: np.ndarray, careful: bool = False
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
               ) -> tuple[str, str, np.ndarray | None, int]:
-        lo = self._lo0 + self._Elo @ p
-        hi = self._hi0 + self._Ehi @ p
+        """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
+        hi, lo, nh = self._hi.copy(), self._lo.copy(), self._nh  # fresh arrays for DAQP
+        hi[self.rows.hi_rows] = b[:nh]
+        lo[self.rows.lo_rows] = -b[nh:]
         self._model.update(f=q, bupper=hi, blower=lo)
         x, _fval, flag, info = self._model.solve()
         text = self._names.get(int(flag), f"exitflag {int(flag)}")
@@ -427,23 +450,26 @@ class MPCProblem:
         self.feas_tol = float(feas_tol)
         self.formulation = formulation
         self.notes = notes
+        self._rows = rows = OneSided.of(data)
         backend = _ClarabelBackend if solver == "clarabel" else _DaqpBackend
-        self._backend = backend(data, dict(solver_settings or {}))
-        # precomputed for the per-step verification (no masks, no warnings: ±inf bounds give
-        # −inf violations)
-        self._inv_lo = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo0), data.lo0, 0.0)))
-        self._inv_hi = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi0), data.hi0, 0.0)))
+        self._backend = backend(data, rows, dict(solver_settings or {}))
         self._inv_lo_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo_p), data.lo_p, 0.0)))
         self._inv_hi_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi_p), data.hi_p, 0.0)))
-        # cost as ‖Mz z + Mp p‖² + ‖Rc z‖² (W = L Lᵀ, Rbar = Lr Lrᵀ), z = H[free]
+        # cost as ‖Mz z + Mp p‖² + ‖Rc z‖² = ‖[Mz; Rc] z + [Mp; 0] p‖² (W = Lw Lwᵀ,
+        # Rbar = Lr Lrᵀ), z = H[free]
         try:
             Lw = np.linalg.cholesky(data.W)
             Lr = np.linalg.cholesky(data.Rbar)
-            self._Mz = Lw.T @ data.Z_H[:, data.free]
-            self._Mp = Lw.T @ data.Z_p
-            self._Rc = Lr.T[:, data.free]
+            self._Mzr = np.vstack([Lw.T @ data.Z_H[:, data.free], Lr.T[:, data.free]])
+            Mp = np.vstack([Lw.T @ data.Z_p, np.zeros((Lr.shape[0], NP))])
         except np.linalg.LinAlgError:  # W or Rbar not numerically PD: direct formula
-            self._Mz = None
+            self._Mzr = None
+            Mp = np.zeros((0, NP))
+        # every parameter-dependent vector of a step from one product S p:
+        # [F p (linear cost); E p (one-sided bounds); M0 p (parameter-only rows); Mp p (cost)]
+        blocks = (data.F, rows.E, data.M0, Mp)
+        self._S = np.vstack(blocks)
+        self._cut = tuple(int(c) for c in np.cumsum([len(b) for b in blocks[:-1]]))
 
     @property
     def n(self) -> int:
@@ -459,45 +485,55 @@ class MPCProblem:
         p[NP - 1] = s3_hat
         return p
 
+    def _split(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(F p, one-sided bounds b0 + E p, M0 p, [Mp; 0] p) from one matrix product."""
+        y = self._S @ p
+        c1, c2, c3 = self._cut
+        return y[:c1], self._rows.b0 + y[c1:c2], y[c2:c3], y[c3:]
+
     def cost(self, H: np.ndarray, p: np.ndarray) -> float:
         """Σ‖ζ̂(s)‖²_Q + ‖ĥ(s)‖²_R + ‖ζ̂(Ts)‖²_P of H, evaluated on the predicted trajectory."""
         d = self.data
         z = d.Z_H @ H + d.Z_p @ p
         return float(z @ (d.W @ z) + H @ (d.Rbar @ H))
 
-    def _cost_free(self, z: np.ndarray, p: np.ndarray) -> float:
-        """:meth:`cost` of the free decisions z (factored form; H's fixed entries are 0)."""
-        if self._Mz is None:
+    def _cost_free(self, z: np.ndarray, p: np.ndarray, mp: np.ndarray) -> float:
+        """:meth:`cost` of the free decisions z (factored form; H's fixed entries are 0);
+        ``mp`` is [Mp; 0] p from :meth:`_split`."""
+        if self._Mzr is None:
             return self.cost(self.data.expand(z), p)
-        y = self._Mz @ z + self._Mp @ p
-        w = self._Rc @ z
-        return float(y @ y + w @ w)
+        y = self._Mzr @ z + mp
+        return float(y @ y)
 
     def residual(self, z: np.ndarray, p: np.ndarray) -> float:
         """Largest relative row violation max((Az − hi)/(1+|hi|), (lo − Az)/(1+|lo|)).
 
         ``z`` are the free decisions (``H[data.free]``); the fixed ones are zero by
-        construction.
+        construction. hi, lo are the bounds at p; the normalisation uses their constant parts.
         """
-        d = self.data
-        if not len(d.lo0):
+        rows = self._rows
+        return self._residual(z, rows.b0 + rows.E @ p)
+
+    def _residual(self, z: np.ndarray, b: np.ndarray) -> float:
+        """:meth:`residual` for the one-sided bounds b of :class:`OneSided`."""
+        if not len(b):
             return -math.inf
-        ah = d.A @ z
-        r_hi = ((ah - d.hi0 - d.Ehi @ p) * self._inv_hi).max()
-        r_lo = ((d.lo0 + d.Elo @ p - ah) * self._inv_lo).max()
-        return float(max(r_hi, r_lo))
+        return float(((self._rows.A @ z - b) * self._rows.scale).max())
 
     def parameter_rows_violation(self, p: np.ndarray) -> tuple[float, str | None]:
         """Worst violation of the rows that do not depend on H, relative to 1 + |bound|.
 
         Returns (violation, row name); violation ≤ 0 when every such row holds.
         """
+        return self._parameter_rows_violation(self.data.M0 @ p)
+
+    def _parameter_rows_violation(self, v: np.ndarray) -> tuple[float, str | None]:
+        """:meth:`parameter_rows_violation` for v = M0 p."""
         d = self.data
         if not len(d.names_p):
             return -math.inf, None
-        v = d.M0 @ p
         viol = np.maximum((v - d.hi_p) * self._inv_hi_p, (d.lo_p - v) * self._inv_lo_p)
-        k = int(np.argmax(viol))
+        k = int(viol.argmax())
         return float(viol[k]), d.names_p[k]
 
     def predict(self, H: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -507,32 +543,32 @@ class MPCProblem:
     def solve(self, x0: np.ndarray, lbar: np.ndarray, s3_hat: float) -> QPSolution:
         """Solve Prob 1 for ζ̂(0) = x0, l̄(i) = lbar and ŝ3(i) = s3_hat."""
         p = self.parameters(x0, lbar, s3_hat)
-        viol, row = self.parameter_rows_violation(p)
+        q, b, v, mp = self._split(p)
+        viol, row = self._parameter_rows_violation(v)
         if viol > self.feas_tol:
             return QPSolution("infeasible", None, math.nan,
                               f"the given state violates row {row} (relative {viol:.3g}); no "
                               f"decision can change it", math.nan, 0.0, 0)
-        q = self.data.F @ p
         t0 = time.perf_counter()
-        status, text, z, iters, res = self._attempt(q, p, False)
+        status, text, z, iters, res = self._attempt(q, b, False)
         if status != "solved" and self._backend.has_careful:
-            s2, t2, z2, it2, r2 = self._attempt(q, p, True)
+            s2, t2, z2, it2, r2 = self._attempt(q, b, True)
             status, text, z, res = s2, f"{t2} (fast settings: {text})", z2, r2
             iters += it2
         dt = time.perf_counter() - t0
         if z is None:
             return QPSolution(status, None, math.nan, text, math.nan, dt, iters)
-        return QPSolution(status, self.data.expand(z), self._cost_free(z, p), text, res, dt,
-                          iters)
+        return QPSolution(status, self.data.expand(z), self._cost_free(z, p, mp), text, res,
+                          dt, iters)
 
-    def _attempt(self, q: np.ndarray, p: np.ndarray, careful: bool):
+    def _attempt(self, q: np.ndarray, b: np.ndarray, careful: bool):
         try:
-            status, text, z, iters = self._backend.solve(q, p, careful)
+            status, text, z, iters = self._backend.solve(q, b, careful)
         except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
             return "failed", f"{type(exc).__name__}: {exc}", None, 0, math.nan
-        if z is None or not np.all(np.isfinite(z)):
+        if z is None or not np.isfinite(z).all():
             return (status if status != "solved" else "failed"), text, None, iters, math.nan
-        res = self.residual(z, p)
+        res = self._residual(z, b)
         if status == "solved" and res > self.feas_tol:
             status = "inaccurate"
             text = f"{text}; row residual {res:.2e} > {self.feas_tol:.0e}"
@@ -575,10 +611,12 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
         tnames = ("terminal set (maximal RPI subset) is empty",)
         notes.append("the sound terminal set is empty: Prob 1 is infeasible at every step")
     elif G_T is None or len(np.atleast_2d(G_T)) == 0:
-        H_box, h_box, _ = t.one_sided(N, with_input=(formulation == "paper"))
-        G_T, g_T = H_box, h_box
-        notes.append(f"no {formulation} terminal set given: the tightened box at Ts is "
-                     f"used as terminal constraint")
+        # the tightened set at Ts, input pair included: the shifted candidate of Lemma 1 applies
+        # ĉ = 0 from ζ̂(Ts) (the base set of both terminal sets, pamcert.terminal)
+        G_T, g_T, box_names = t.one_sided(N, with_input=True)
+        tnames = tuple(f"terminal box {name}" for name in box_names)
+        notes.append(f"no {formulation} terminal set given: the tightened box at Ts (with its "
+                     f"input rows) is used as terminal constraint")
     else:
         G_T = np.atleast_2d(np.asarray(G_T, dtype=float))
         g_T = np.asarray(term.g, dtype=float).ravel()
@@ -610,7 +648,7 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
 class CvxpyMPC:
     """The same condensed QP as a cvxpy problem with Parameters (the benchmark's baseline).
 
-    ``minimize ½HᵀP_qp H + (F p)ᵀH  s.t.  lo0 + Elo p ≤ A H ≤ hi0 + Ehi p`` with p a cvxpy
+    ``minimize ½HᵀP_qp H + (F p)ᵀH  s.t.  lo0 + E p ≤ A H ≤ hi0 + E p`` with p a cvxpy
     Parameter, solved with Clarabel through cvxpy (the compiled problem is cached by cvxpy
     between solves). Only the benchmark and the tests use it.
     """
@@ -625,8 +663,8 @@ class CvxpyMPC:
         AH = d.A @ H
         fin_hi = np.flatnonzero(np.isfinite(d.hi0))
         fin_lo = np.flatnonzero(np.isfinite(d.lo0))
-        cons = [AH[fin_hi] <= d.hi0[fin_hi] + d.Ehi[fin_hi] @ self._p,
-                AH[fin_lo] >= d.lo0[fin_lo] + d.Elo[fin_lo] @ self._p]
+        cons = [AH[fin_hi] <= d.hi0[fin_hi] + d.E[fin_hi] @ self._p,
+                AH[fin_lo] >= d.lo0[fin_lo] + d.E[fin_lo] @ self._p]
         self._H = H
         self._mpc = mpc
         self.problem = cp.Problem(cp.Minimize(cost), cons)

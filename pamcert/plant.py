@@ -83,10 +83,19 @@ class SimPlant:
         f1, f2 = fns
         return lambda t, th, om: scale * (f1(t, th, om) + f2(t, th, om))
 
+    def disturbance_fn(self) -> Callable[[float, float, float, float], float]:
+        """The lumped disturbance w_d of eq. (2) / (37) as a fast ``(t, θ, θ', u) -> float``
+        [rad/s²]: kw θ² u − (g/l̃) sin θ (+ d + f, scaled)."""
+        kw, gl, extra, sin = self.kw, self.g_over_l, self.extra(), math.sin
+
+        def w_d(t: float, th: float, om: float, u: float) -> float:
+            return kw * th * th * u - gl * sin(th) + extra(t, th, om)
+
+        return w_d
+
     def disturbance(self, t: float, theta: float, omega: float, u: float) -> float:
         """The lumped disturbance w_d of eq. (2) / (37) [rad/s²] at one instant and input."""
-        return (self.kw * theta * theta * u - self.g_over_l * math.sin(theta)
-                + self.extra()(t, theta, omega))
+        return self.disturbance_fn()(t, theta, omega, u)
 
     def stepper(self) -> Callable[[float, float, float, float], tuple[float, float]]:
         """A fast ``step(t, θ, θ', u_applied) -> (θ⁺, θ'⁺)`` over one period.
@@ -102,6 +111,7 @@ class SimPlant:
         extra = self.extra()
         sin = math.sin
         isfinite = math.isfinite
+        w_d = self.disturbance_fn()
 
         def diagnose(t: float, th: float, om: float) -> None:
             for name, e in (("d", self.d), ("f", self.f)):
@@ -118,9 +128,8 @@ class SimPlant:
 
         if self.kind == "design":
             def step_euler(t: float, th: float, om: float, u: float) -> tuple[float, float]:
-                wd = kw * th * th * u - gl * sin(th) + extra(t, th, om)
                 th1 = th + T * om
-                om1 = -T * b1 * th + om + T * b0 * u + T * wd
+                om1 = -T * b1 * th + om + T * b0 * u + T * w_d(t, th, om, u)
                 if not (isfinite(th1) and isfinite(om1)):
                     diagnose(t, th, om)
                 return th1, om1
@@ -132,7 +141,7 @@ class SimPlant:
         h2 = 0.5 * h
         h6 = h / 6.0
 
-        def acc(t: float, th: float, om: float, u: float) -> float:
+        def acc(t: float, th: float, om: float, u: float) -> float:  # w_d inlined (hot)
             return b0 * u - b1 * th + kw * th * th * u - gl * sin(th) + extra(t, th, om)
 
         def step_rk4(t: float, th: float, om: float, u: float) -> tuple[float, float]:

@@ -40,18 +40,20 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from pamcert.bound import M_TRACKING
 from pamcert.checks import Check
 from pamcert.controllers import Adrc, Pd, RhEsoMpc, eso_step, virtual_history
 from pamcert.jsonutil import finite_or_none, jsonable
 from pamcert.plant import PlantDiverged, make_plant
 from pamcert.scenario import MonteCarlo, Scenario
-from pamcert.td import fhan
+from pamcert.td import td_step
 
 COST_WEIGHT_TRACKING = 1.0  # Q of the paper's J (§4.2)
 COST_WEIGHT_INPUT = 0.01  # R of the paper's J
@@ -61,7 +63,6 @@ LYAPUNOV_REL_TOL = 1e-7
 CONSTRAINT_REL_TOL = 1e-9
 DIVERGENCE_ANGLE = 1e3  # |θ| [rad] beyond which a run is declared diverged
 DIVERGENCE_ESTIMATE = 1e12  # |ŝ| (SI) beyond which a run is declared diverged
-M_TRACKING = np.array([[1.0, 0, 1, 0, 0, 0, 0, 0], [0, 1.0, 0, 1, 0, 0, 0, 0]])
 
 Progress = Callable[[int, int, str], None]
 
@@ -274,12 +275,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
                        disturbance_scale=disturbance_scale, path=d.source.path,
                        key=scenario.key)
     step = plant.stepper()
-    extra = plant.extra()
-    kw, gl = coef.kw, d.plant.g / d.plant.l
-    sin = math.sin
-
-    def wd_of(t: float, th: float, om: float, u: float) -> float:
-        return kw * th * th * u - gl * sin(th) + extra(t, th, om)
+    wd_of = plant.disturbance_fn()
 
     gains_k = tuple(float(x) for x in d.gains.k)
     gains_beta = tuple(float(x) for x in d.gains.beta)
@@ -327,25 +323,28 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     A_wd = np.full(n, np.nan)
     A_q = np.full(n, np.nan)
     uses_eso = ctrl.uses_eso
+    is_mpc = controller == "rh-eso-mpc"
+    oracle = is_mpc and ctrl.initial_state == "oracle"
+    eps_or = None
     u_prev = 0.0
     diverged_at: int | None = None
     diverged_msg = ""
-    is_mpc = controller == "rh-eso-mpc"
     T_b1 = T * b1
     t_start = time.perf_counter()
     last = n
     for i in range(n):
         t = i * T
         v0 = ref(t)
-        fh = fhan(v1 - v0, v2, r_s, h0)
+        v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
         A_ref[i] = v0
         A_v[i] = (v1, v2)
         A_s[i] = (theta, omega)
         if uses_eso:
             e1 = theta - sh[0]
             r1, r2 = v1 - sh[0], v2 - sh[1]
-            A_q[i] = T * fh + T_b1 * sh[0]
-            eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
+            A_q[i] = T * fh + T_b1 * sh[0]  # q = T fhan + T b1 ŝ1
+            if oracle:  # ε3 at u(i−1): u(i) depends on the MPC's solution
+                eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
             u, c, lv = ctrl.decide(i, r1, r2, e1, sh[2], eps_or)
             A_sh[i] = sh
             A_r[i] = (r1, r2)
@@ -353,7 +352,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
             A_l[i] = lv
         else:
             u = ctrl.pd(v0 - theta)
-        ua = plant.u_max if u > plant.u_max else (-plant.u_max if u < -plant.u_max else u)
+        ua, _ = plant.saturate(u)
         A_u[i] = u
         A_ua[i] = ua
         wd = wd_of(t, theta, omega, ua)
@@ -376,15 +375,13 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
                 diverged_msg = (f"the ESO estimates exceeded {DIVERGENCE_ESTIMATE:g} after step "
                                 f"{i} (t = {t:.4g} s): the observer is unstable")
                 break
-        v1, v2 = v1 + T * v2, v2 + T * fh
+        v1, v2 = v1_next, v2_next
         u_prev = ua
     wall = time.perf_counter() - t_start
 
     if last < n:  # diverged: the rest of the run is undefined
-        for arr in (A_ref, A_v, A_s, A_sh, A_eps, A_r, A_u, A_ua, A_wd, A_q):
+        for arr in (A_ref, A_v, A_s, A_sh, A_eps, A_r, A_u, A_ua, A_c, A_l, A_wd, A_q):
             arr[last:] = np.nan
-        A_c[last:] = np.nan
-        A_l[last:] = np.nan
 
     dd = np.full(n, np.nan)
     dd[:-1] = np.diff(A_wd) / T
@@ -400,6 +397,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     zeta_hat = None
     solve_time = None
     iterations = None
+    worst_dec = None
     if is_mpc:
         J_star = ctrl.J_star
         status = np.array([s if s is not None else "not run" for s in ctrl.status], dtype=object)
@@ -416,8 +414,6 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         dec = np.full(n, np.nan)
         dec[:-1] = np.where(both, J_star[1:] - J_star[:-1] + zQ[:-1] + hR[:-1], np.nan)
         slack = dec - (sigma if sigma is not None and math.isfinite(sigma) else math.nan)
-
-    if is_mpc:
         finite_dec = dec[np.isfinite(dec)]
         worst_dec = float(finite_dec.max()) if finite_dec.size else None
     metrics = compute_metrics(setup, scenario, tt, A_ref, A_s, A_u, A_ua, A_r, A_eps, A_wd, A_q,
@@ -545,9 +541,7 @@ def compute_metrics(setup: SimSetup, scenario: Scenario, t, ref, s, u, ua, r, ep
     if is_mpc:
         st = status[:last]
         bad = st != "solved"
-        counts: dict[str, int] = {}
-        for x in st:
-            counts[str(x)] = counts.get(str(x), 0) + 1
+        counts = dict(Counter(st.astype(str).tolist()))
         fb = int(np.argmax(bad)) if bad.any() else None
         ts = solve_time[:last]
         ts = ts[np.isfinite(ts)]

@@ -137,3 +137,16 @@ def test_to_dict_keys(table2):
     for key in ("Theta", "Omega", "sigma", "sigma_paper", "tracking_bound", "vacuous"):
         assert key in d
     assert len(d["Theta"]) == 5
+
+
+def test_tracking_matrix_maps_zeta_to_the_tracking_error():
+    """e_s = v − s = (v − ŝ) − (s − ŝ) = r − ε: M ζ reproduces it for a random state."""
+    from pamcert.bound import M_TRACKING
+
+    rng = np.random.default_rng(3)
+    v, s, s_hat = rng.standard_normal(2), rng.standard_normal(2), rng.standard_normal(3)
+    r = v - s_hat[:2]
+    eps = np.array([s[0] - s_hat[0], s[1] - s_hat[1], 0.0])
+    zeta = np.concatenate([r, eps, rng.standard_normal(3)])
+    np.testing.assert_allclose(M_TRACKING @ zeta, v - s, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(M_TRACKING, 2), np.sqrt(2), rtol=1e-12)

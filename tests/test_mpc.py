@@ -187,3 +187,26 @@ def test_empty_terminal_set_makes_every_step_infeasible():
     sol = mpc.solve(np.zeros(8), np.zeros(6), 0.0)
     assert sol.status == "infeasible" and "empty" in sol.solver_status
     assert any("empty" in n for n in mpc.notes)
+
+
+def test_fallback_terminal_box_keeps_the_input_rows(fast):
+    """Without a terminal set the tightened set at Ts is used, with its input pair
+    |K_u ζ̂(Ts)| ≤ room(Ts) (the shifted candidate applies ĉ = 0 from ζ̂(Ts))."""
+    st, _, P = fast
+    d = st.design
+    N = d.mpc.horizon
+    mpc = problem_from_certificate(st.model, P=P, tightening=st.sound, terminal=None,
+                                   Q=d.mpc.Q, R=d.mpc.R, horizon=N, formulation="sound",
+                                   u_max=d.constraints.u_max)
+    assert any("tightened box" in n for n in mpc.notes)
+    names = mpc.data.row_names
+    rng = np.random.default_rng(8)
+    H, p = rng.normal(size=4 * N), rng.normal(size=NP)
+    H[np.setdiff1d(np.arange(4 * N), mpc.data.free)] = 0.0  # l̂(Ts−2) = l̂(Ts−1) = 0
+    zN = mpc.predict(H, p)[N]
+    Az = mpc.data.A @ H[mpc.data.free] - mpc.data.E @ p  # = a_h H + a_p p of every row
+    room = st.sound.input_room[N]
+    for sign, name in ((1.0, "terminal box +u"), (-1.0, "terminal box -u")):
+        k = names.index(name)
+        assert mpc.data.hi0[k] == room
+        assert Az[k] == pytest.approx(sign * st.sound.K_u @ zN, rel=1e-9, abs=1e-9)

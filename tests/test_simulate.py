@@ -21,7 +21,7 @@ from _designs import lyapunov_P, make_design, stages
 
 from pamcert.bound import ultimate_bound
 from pamcert.controllers import reconstruct_eps
-from pamcert.model import lifted_coefficients, simulate_eso_errors
+from pamcert.model import eso_error_matrix, lifted_coefficients, simulate_eso_errors
 from pamcert.render.csv import trajectory_csv
 from pamcert.scenario import parse_monte_carlo, parse_scenarios
 from pamcert.simulate import SimSetup, run_scenario, scenario_checks, simulate_design
@@ -322,3 +322,67 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
     bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")]
     assert bad == []
     assert all(c.status == "pass" for c in sim if not c.id.endswith(".requirement"))
+
+
+def test_metrics_agree_with_an_independent_computation_from_the_trajectories(cert):
+    """Errors after the settle time, cost J, the Lyapunov slack, the time in {‖ζ‖²_Q ≤ σ} and
+    the constraint violations, recomputed here from the kept trajectories."""
+    from pamcert.design import Requirements
+
+    st, _, _, sigma = cert
+    setup = _setup(cert)
+    setup = dataclasses.replace(setup, design=dataclasses.replace(
+        setup.design, requirements=Requirements(settle_time=0.4)))
+    sc = _scen(duration="1 s", reference={"kind": "sine", "amplitude": "5 deg",
+                                          "frequency": 0.5, "phase": "90 deg"})
+    run = run_scenario(setup, sc, "rh-eso-mpc")
+    m = run.metrics
+    e = np.abs(run.theta - run.reference)[run.t >= 0.4 - 1e-12]
+    assert len(e) == 60
+    assert m["max_tracking_error"] == pytest.approx(e.max(), rel=1e-12)
+    assert m["rms_tracking_error"] == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-12)
+    J = T * np.sum((run.theta - run.reference) ** 2 + 0.01 * run.u_applied**2)
+    assert m["cost_J"] == pytest.approx(J, rel=1e-12)
+    # Lyapunov slack: J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ
+    Q, R = np.asarray(st.design.mpc.Q), np.asarray(st.design.mpc.R)
+    h = np.column_stack([run.c, run.l])
+    for i in (0, 17, len(run.t) - 2):
+        zh = run.zeta_hat[i]
+        ref = run.J_star[i + 1] - run.J_star[i] + zh @ Q @ zh + h[i] @ R @ h[i] - sigma
+        assert run.lyapunov_slack[i] == pytest.approx(ref, rel=1e-12, abs=1e-9 * sigma)
+    # ‖ζ(i)‖²_Q of the true ζ (delayed ε1 copies: virtual past of ε(0) before i = 0)
+    es = _true_eps_s(run)
+    Ae = np.linalg.inv(eso_error_matrix(T, st.model.coefficients.b1, st.design.gains.beta))
+    past = [(np.linalg.matrix_power(Ae, j) @ run.eps[0])[0] for j in (1, 2, 3)]
+    for k in (1, 2, 3):
+        es[:k, 2 + k] = [past[k - 1 - j] for j in range(k)]
+    zeta = np.column_stack([run.r, es])
+    znq = np.einsum("ij,jk,ik->i", zeta, Q, zeta)
+    np.testing.assert_allclose(run.zeta_norm_Q, znq, rtol=1e-12, atol=0)
+    assert m["time_in_set"] == pytest.approx(T * np.sum(znq <= sigma), abs=1e-12)
+    # violations (count, first step) of a saturating PD loop, rows θ, θ', u
+    sc = _scen(duration="0.5 s", controllers=["pd"], pd={"kp": 1e6, "kd": 0})
+    pd = run_scenario(setup, sc, "pd")
+    c = st.design.constraints
+    X = np.abs(np.column_stack([pd.theta, pd.omega, pd.u]))
+    bad = np.any(X > np.array([c.s1_max, c.s2_max, c.u_max]) * (1 + 1e-9), axis=1)
+    cm = pd.metrics["constraints"]
+    assert bad.sum() > 0 and cm["violation_steps"] == int(bad.sum())
+    assert cm["first_violation_step"] == int(np.flatnonzero(bad)[0])
+    assert pd.metrics["saturated_steps"] == int(np.sum(np.abs(pd.u) > c.u_max))
+
+
+def test_reconstruction_at_step_0_returns_the_virtual_past_state(cert):
+    """At i = 0 the measured history is the virtual past ε(−j) = A_e^{−j} [ε1(0), 0, 0]: the
+    lifted-model rows give back ε̂2(0) = ε̂3(0) = 0 and the MPC sees those delayed copies."""
+    st = cert[0]
+    sc = _scen(plant="design", duration="0.05 s", initial={"s_hat": ["0.05 deg", 0, 0]})
+    run = run_scenario(_setup(cert), sc, "rh-eso-mpc")
+    e1 = run.eps[0, 0]
+    assert e1 == pytest.approx(-0.05 * DEG, rel=1e-12)
+    Ae_inv = np.linalg.inv(eso_error_matrix(T, st.model.coefficients.b1,
+                                            st.design.gains.beta))
+    past = [(np.linalg.matrix_power(Ae_inv, j) @ [e1, 0.0, 0.0])[0] for j in (1, 2, 3)]
+    np.testing.assert_allclose(run.zeta_hat[0, 5:], past, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(run.zeta_hat[0, 3:5], [0.0, 0.0], rtol=0,
+                               atol=1e-9 * np.abs(past).max() / T**2)

@@ -47,6 +47,14 @@ def _cell(x) -> str:
     return repr(x)
 
 
+def _column(a) -> list[str]:
+    """The cells of one column (numeric columns converted in one pass)."""
+    if a.dtype.kind in "fiub":
+        isfinite = math.isfinite
+        return [repr(x) if isfinite(x) else "" for x in a.astype(float).tolist()]
+    return [_cell(x) for x in a.tolist()]
+
+
 def trajectory_csv(run) -> str:
     """The trajectories of ``run`` (:class:`pamcert.simulate.Run`) as CSV text.
 
@@ -66,7 +74,6 @@ def trajectory_csv(run) -> str:
     cols = []
     for _, attr, idx in COLUMNS:
         a = getattr(run, attr)
-        cols.append(a if idx is None else a[:, idx])
-    for i in range(len(run.t)):
-        w.writerow([_cell(col[i]) for col in cols])
+        cols.append(_column(a if idx is None else a[:, idx]))
+    w.writerows(zip(*cols, strict=True))
     return buf.getvalue()
