@@ -61,23 +61,22 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
                    help="colour the console output (default: auto, only on a terminal)")
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--no-sim", action="store_true",
-                   help="certificate only: skip the closed-loop simulation")
-    p.add_argument("--scenario", metavar="NAME", help="simulate only this scenario")
-    p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes: several designs are checked N at a time "
-                        "(default 1); a single design uses them for its Monte Carlo runs "
-                        "(default: all cores; results do not depend on N)")
+JOBS_HELP = ("worker processes: several designs are checked N at a time (default 1); a "
+             "single design uses them for its Monte Carlo runs (default: all cores; results "
+             "do not depend on N)")
+
+
+def _add_run_options(p: argparse.ArgumentParser, *, no_sim: bool = True,
+                     scenario_help: str = "simulate only this scenario",
+                     jobs_help: str = JOBS_HELP) -> None:
+    if no_sim:
+        p.add_argument("--no-sim", action="store_true",
+                       help="certificate only: skip the closed-loop simulation")
+    p.add_argument("--scenario", metavar="NAME", help=scenario_help)
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help=jobs_help)
     p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
                    help="QP solver of the simulated MPC (default clarabel; daqp is a "
                         "warm-started active-set solver, several times faster here)")
-
-
-def _add_report_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--report", metavar="PATH",
-                   help="also write the HTML design review: PATH ending in .html (one "
-                        "design) or a folder for <design-name>.html (e.g. reports)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,7 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    check = sub.add_parser(
+    def command(name: str, **kw) -> argparse.ArgumentParser:
+        return sub.add_parser(name, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
+
+    check = command(
         "check", help="certify design files (exit 0 only when every design certifies)",
         description="Certify one or more design files: model, LMI, tightened sets, terminal "
                     "set, ultimate bound, and closed-loop simulation of the scenarios. A "
@@ -106,22 +108,21 @@ def build_parser() -> argparse.ArgumentParser:
                "  pamcert check designs/*.toml --format github --junit reports/junit.xml "
                "--report reports\n"
                "\nexit codes: 0 every design certified, 1 some design not certified or "
-               "inconclusive, 2 bad input\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+               "inconclusive, 2 bad input\n")
     check.add_argument("files", nargs="+", metavar="FILE", help="design file(s) (TOML)")
     _add_output_options(check)
     check.add_argument("--json-dir", metavar="DIR",
                        help="write one JSON result per design to DIR/<file stem>.json")
     check.add_argument("--json-trajectories", action="store_true",
                        help="include simulated trajectories in the JSON result")
-    _add_report_option(check)  # REPORT: HTML design review (pamcert.report)
+    check.add_argument("--report", metavar="PATH",
+                       help="also write the HTML design review: PATH ending in .html (one "
+                            "design) or a folder for <design-name>.html (e.g. reports)")
     _add_run_options(check)
     check.add_argument("-q", "--quiet", action="store_true",
                        help="print one summary line per design")
-    check.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks on errors")
 
-    diff = sub.add_parser(
+    diff = command(
         "diff", help="compare two designs: changed parameters, checks before -> after "
                      "(exit 1 on a regression)",
         description="Compare BASE and HEAD: the parameters that changed (as written) and, "
@@ -132,8 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n"
                "  pamcert diff old.toml new.toml\n"
                "  pamcert diff --rev HEAD~1 gains.toml\n"
-               "  pamcert diff --rev origin/main designs/*.toml --no-sim --junit diff.xml\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+               "  pamcert diff --rev origin/main designs/*.toml --no-sim --junit diff.xml\n")
     diff.add_argument("files", nargs="+", metavar="FILE",
                       help="BASE HEAD, or with --rev one or more files compared with their "
                            "version at REV")
@@ -145,51 +145,38 @@ def build_parser() -> argparse.ArgumentParser:
                            "margin (default 0.5)")
     _add_output_options(diff)
     _add_run_options(diff)
-    diff.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                      help="show tracebacks on errors")
 
-    report = sub.add_parser(
+    report = command(
         "report", help="certify designs and write their HTML design reviews",
         description="Certify designs and write a self-contained HTML report for each "
                     "(verdict, checks, poles, sets, bound, simulation, the design file). "
                     "Exit code as for check.",
         epilog="examples:\n  pamcert report examples/certified.toml\n"
                "  pamcert report examples/*.toml          (regenerates reports/)\n"
-               "  pamcert report gains.toml -o review.html --no-sim\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+               "  pamcert report gains.toml -o review.html --no-sim\n")
     report.add_argument("files", nargs="+", metavar="FILE")
     report.add_argument("-o", "--out", metavar="PATH",
                         help="the HTML file (one design) or a folder for "
                              "<design-name>.html (default: reports)")
     _add_run_options(report)
-    report.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                        help="show tracebacks on errors")
 
-    sim = sub.add_parser(
+    sim = command(
         "simulate", help="simulate the scenarios of a design and write CSV trajectories",
-        epilog="example:\n  pamcert simulate examples/certified.toml --out runs/\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog="example:\n  pamcert simulate examples/certified.toml --out runs/\n")
     sim.add_argument("file", metavar="FILE")
-    sim.add_argument("--scenario", metavar="NAME", help="only this scenario")
     sim.add_argument("--out", metavar="DIR", help="write one CSV per scenario and controller")
-    sim.add_argument("--jobs", type=int, default=None, metavar="N",
-                     help="Monte Carlo worker processes (default: all cores)")
-    sim.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
-                   help="QP solver of the simulated MPC (default clarabel; daqp is a "
-                        "warm-started active-set solver, several times faster here)")
-    sim.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks on errors")
+    _add_run_options(sim, no_sim=False, scenario_help="only this scenario",
+                     jobs_help="Monte Carlo worker processes (default: all cores)")
+    sim.set_defaults(no_sim=False)
 
-    init = sub.add_parser("init", help="write a commented example design file",
-                          epilog="example:\n  pamcert init gains.toml\n",
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    init = command("init", help="write a commented example design file",
+                   epilog="example:\n  pamcert init gains.toml\n")
     init.add_argument("path", metavar="PATH")
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
-    init.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks on errors")
 
-    schema = sub.add_parser("schema", help="print the JSON Schema of the design file")
-    schema.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+    command("schema", help="print the JSON Schema of the design file")
+    for p in sub.choices.values():  # after the command, too; SUPPRESS keeps the global one
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show tracebacks on errors")
     return parser
 
@@ -238,6 +225,7 @@ def _use_color(choice: str, stream) -> bool:
 
 def _provenance(argv: Sequence[str]) -> dict:
     import platform
+    import shlex
     from datetime import UTC, datetime
     from importlib import metadata
 
@@ -251,7 +239,7 @@ def _provenance(argv: Sequence[str]) -> dict:
         "pamcert": __version__,
         "python": platform.python_version(),
         "dependencies": versions,
-        "command": " ".join(["pamcert", *argv]),
+        "command": shlex.join(["pamcert", *argv]),
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
     }
 
@@ -262,8 +250,20 @@ def _print_error(error) -> None:
     print(f"error: {error.text()}{hint}", file=sys.stderr)
 
 
+def _print_warnings(designs: list) -> None:
+    for d in designs:
+        for w in d.warnings:
+            print(f"warning: {d.source.path}: {w}", file=sys.stderr)
+
+
 def _debug(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "debug", False))
+
+
+def _exit_code(items: list, errors: list) -> int:
+    """The worst exit code (2 > 1 > 0) over results or diffs and the files that gave none."""
+    return max([x.exit_code for x in items] + [EXIT_BAD_INPUT] * len(errors),
+               default=EXIT_BAD_INPUT)
 
 
 def _load(path: str, args: argparse.Namespace):
@@ -281,15 +281,27 @@ def _load(path: str, args: argparse.Namespace):
         return None, input_error(path, exc)
 
 
+def _load_all(args: argparse.Namespace) -> tuple[list, list[int], list]:
+    """Load every FILE (fast); a file that does not load is an error line, the others go on.
+
+    Returns the designs that loaded, the position of each among the FILEs, and per FILE its
+    InputError or None.
+    """
+    loaded = [_load(f, args) for f in args.files]
+    outcome = [e for _, e in loaded]
+    for e in outcome:
+        if e is not None:
+            _print_error(e)
+    slots = [i for i, (d, _) in enumerate(loaded) if d is not None]
+    return [loaded[i][0] for i in slots], slots, outcome
+
+
 def _check_scenario(design, scenario: str | None) -> None:
-    if scenario is None:
-        return
-    names = [getattr(s, "name", None) if not isinstance(s, dict) else s.get("name")
-             for s in design.scenarios]
-    if scenario not in names:
-        have = ", ".join(str(n) for n in names) or "none"
-        raise UsageError(f"{design.source.path}: no scenario named {scenario!r} "
-                         f"(scenarios: {have})")
+    """Refuse a --scenario the design does not have (the caller names the file)."""
+    names = [s.name for s in design.scenarios]
+    if scenario is not None and scenario not in names:
+        raise UsageError(f"no scenario named {scenario!r} "
+                         f"(scenarios: {', '.join(names) or 'none'})")
 
 
 def _monte_carlo_jobs(args: argparse.Namespace) -> int:
@@ -381,27 +393,15 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
         yield i, replace(result, provenance=provenance), None
 
 
-def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
-    from pathlib import Path
-
-    pa, pb = Path(a), Path(b)
-    try:
-        if pa.exists() and pb.exists() and os.path.samefile(pa, pb):
-            return True
-    except OSError:
-        pass
-    return pa.resolve() == pb.resolve()
-
-
-def _refuse_outputs(outputs: list[str], inputs: list[str]) -> None:
+def _refuse_outputs(outputs: list[str], inputs: Sequence[str]) -> None:
     """Exit 2 before any work when an output path is an input file or used twice."""
+    from pamcert.fsutil import same_file
+
     for i, out in enumerate(outputs):
-        for src in inputs:
-            if _same_file(out, src):
-                raise UsageError(f"refusing to write {out}: it is an input file")
-        for other in outputs[:i]:
-            if _same_file(out, other):
-                raise UsageError(f"{out} is given as two outputs")
+        if any(same_file(out, src) for src in inputs):
+            raise UsageError(f"refusing to write {out}: it is an input file")
+        if any(same_file(out, other) for other in outputs[:i]):
+            raise UsageError(f"{out} is given as two outputs")
 
 
 def _json_dir_names(paths: list[str]) -> list[str]:
@@ -429,7 +429,7 @@ def _report_paths(target: str, names: list[str], option: str = "--report") -> li
     if target.lower().endswith((".html", ".htm")):
         if len(names) > 1:
             raise UsageError(f"{option} {target}: several designs need a folder, "
-                             f"e.g. --report reports")
+                             f"e.g. {option} reports")
         return [target]
     if Path(target).exists() and not Path(target).is_dir():
         raise UsageError(f"{option} {target}: is a file; give a folder or a path ending "
@@ -445,62 +445,42 @@ def _report_paths(target: str, names: list[str], option: str = "--report") -> li
     return out
 
 
-def _write_reports(results: list, paths: list[str], inputs: tuple[str, ...]) -> None:
-    """REPORT: one HTML design review per result (pamcert.report.render_html)."""
-    try:
-        from pamcert.report import render_html
-    except ModuleNotFoundError as exc:
-        if exc.name == "pamcert.report":
-            raise UsageError("--report: this pamcert has no HTML report (pamcert.report)") \
-                from None
-        raise
+def _design_text(design) -> str | None:
+    """The design file's text for its report; None when the file is gone or no longer holds
+    the bytes that were certified (their sha256), so that the page never shows other text."""
+    import hashlib
     from pathlib import Path
 
+    try:
+        raw = Path(design.source.path).read_bytes()
+    except OSError:
+        return None
+    if hashlib.sha256(raw).hexdigest() != design.source.sha256:
+        print(f"warning: {design.source.path} changed while it was checked; its text is left "
+              f"out of the report", file=sys.stderr)
+        return None
+    return raw.decode("utf-8", errors="replace").replace("\r\n", "\n")
+
+
+def _write_report(result, path: str, inputs: Sequence[str]) -> None:
+    """The HTML design review of one result (:func:`pamcert.report.render_html`), written
+    atomically, never over an input."""
     from pamcert.fsutil import atomic_write_text
-    from pamcert.gitio import head_commit
+    from pamcert.gitio import design_commit
+    from pamcert.report import render_html
 
-    for result, path in zip(results, paths, strict=True):
-        src = result.design.source.path
-        try:
-            text = Path(src).read_text(encoding="utf-8")
-        except OSError:
-            text = None
-        html = render_html(result, design_text=text, git_commit=head_commit(src))
-        atomic_write_text(path, html, protected=inputs)
-
-
-def _json_payload(results: list, errors: list, *, include_trajectories: bool) -> str:
-    """The JSON result (render_json), with an "errors" list when some file gave no result."""
-    import json
-
-    from pamcert.render.json import render_json
-
-    if not errors:
-        return render_json(results, include_trajectories=include_trajectories)
-    payload = {
-        "schema": 1,
-        "exit_code": EXIT_BAD_INPUT,
-        "designs": [r.to_dict(include_trajectories=include_trajectories) for r in results],
-        "errors": [e.to_dict() for e in errors],
-    }
-    return json.dumps(payload, indent=2, allow_nan=False) + "\n"
-
-
-def _error_json(error) -> str:
-    import json
-
-    return json.dumps({"schema": 1, "pamcert_version": __version__,
-                       "design": {"name": None, "path": error.path, "sha256": None},
-                       "verdict": None, "error": error.to_dict()}, indent=2) + "\n"
+    html = render_html(result, design_text=_design_text(result.design),
+                       git_commit=design_commit(result.design.source.path))
+    atomic_write_text(path, html, protected=tuple(inputs))
 
 
 def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pathlib import Path
 
     from pamcert.fsutil import atomic_write_text
+    from pamcert.render.common import InputError
+    from pamcert.render.json import render_error_json, render_json
 
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError("--jobs must be at least 1")
     if args.json_dir and Path(args.json_dir).exists() and not Path(args.json_dir).is_dir():
         raise UsageError(f"--json-dir {args.json_dir}: exists and is not a folder")
     fmt = args.format
@@ -508,49 +488,38 @@ def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
     inputs = tuple(args.files)
     json_dir_paths = ([str(Path(args.json_dir) / n) for n in _json_dir_names(args.files)]
                       if args.json_dir else [])
-    _refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths, list(inputs))
 
     # Load every file first (fast): a bad file is an error line, the others are still checked.
-    loaded = [_load(f, args) for f in args.files]
-    designs = [d for d, _ in loaded if d is not None]
-    slot_of = [i for i, (d, _) in enumerate(loaded) if d is not None]
-    outcome: list = [e for _, e in loaded]  # per file: InputError, later a result
-    for e in outcome:
-        if e is not None:
-            _print_error(e)
-    report_paths: list[str] = []
-    if args.report:
-        report_paths = _report_paths(args.report, [d.name for d in designs])
-        _refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths
-                        + report_paths, list(inputs))
-    if fmt == "json" or (fmt == "text" and args.quiet):  # text mode shows them in the report
-        for d in designs:
-            for w in d.warnings:
-                print(f"warning: {d.source.path}: {w}", file=sys.stderr)
+    designs, slots, outcome = _load_all(args)  # outcome: per file, InputError or the result
+    report_paths = _report_paths(args.report, [d.name for d in designs]) if args.report else []
+    _refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths + report_paths,
+                    inputs)
+    if fmt == "json" or (fmt == "text" and args.quiet):  # else shown with each result
+        _print_warnings(designs)
 
-    provenance = _provenance(argv)
-    for j, result, error in _certify_all(designs, args, provenance):
-        slot = slot_of[j]
+    reports = []  # (result, its report path)
+    for j, result, error in _certify_all(designs, args, _provenance(argv)):
         if error is not None:
-            outcome[slot] = error
+            outcome[slots[j]] = error
             _print_error(error)
             continue
-        outcome[slot] = result
+        outcome[slots[j]] = result
+        if report_paths:
+            reports.append((result, report_paths[j]))
         if fmt == "text" and not args.quiet:
             from pamcert.render.console import render_text
 
             sys.stdout.write(render_text(result, color=color))
             sys.stdout.flush()
 
-    from pamcert.render.common import InputError
-
     results = [o for o in outcome if not isinstance(o, InputError)]
     errors = [o for o in outcome if isinstance(o, InputError)]
+    payload = (render_json(results, errors, include_trajectories=args.json_trajectories)
+               if fmt == "json" or args.json else None)
     if fmt == "text":
         _print_summary(outcome, quiet=args.quiet, color=color)
     elif fmt == "json":
-        sys.stdout.write(_json_payload(results, errors,
-                                       include_trajectories=args.json_trajectories))
+        sys.stdout.write(payload)
     else:
         from pamcert.render.github import render_github
 
@@ -559,27 +528,25 @@ def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     # Outputs, each written atomically (temporary file + rename), never over an input.
     if args.json:
-        atomic_write_text(args.json, _json_payload(
-            results, errors, include_trajectories=args.json_trajectories), protected=inputs)
+        atomic_write_text(args.json, payload, protected=inputs)
     for o, path in zip(outcome, json_dir_paths, strict=False):  # empty without --json-dir
-        text = _error_json(o) if isinstance(o, InputError) else _json_payload(
-            [o], [], include_trajectories=args.json_trajectories)
+        text = render_error_json(o) if isinstance(o, InputError) else render_json(
+            [o], include_trajectories=args.json_trajectories)
         atomic_write_text(path, text, protected=inputs)
     if args.junit:
         from pamcert.render.junit import render_junit
 
         atomic_write_text(args.junit, render_junit(results, errors), protected=inputs)
-    if report_paths:
-        _write_reports(results, report_paths, inputs)
-    codes = [r.exit_code for r in results] + [EXIT_BAD_INPUT for _ in errors]
-    return max(codes, default=EXIT_BAD_INPUT)
+    for result, path in reports:
+        _write_report(result, path, inputs)
+    return _exit_code(results, errors)
 
 
 def _print_summary(outcome: list, *, quiet: bool, color: bool) -> None:
     """Summary lines (one per file, in order) and the total, when there is more than one
     file or --quiet."""
     from pamcert.render.common import InputError, total_line
-    from pamcert.render.console import summary_line
+    from pamcert.render.console import paint, summary_line
 
     if len(outcome) <= 1 and not quiet:
         return
@@ -587,9 +554,7 @@ def _print_summary(outcome: list, *, quiet: bool, color: bool) -> None:
         print()
     for o in outcome:
         if isinstance(o, InputError):
-            label = "INTERNAL ERROR" if o.kind == "internal" else "BAD INPUT"
-            label = f"\x1b[1;31m{label}\x1b[0m" if color else label
-            print(f"{label}  {o.one_line()}")
+            print(f"{paint(o.label, '1;31', color)}  {o.one_line()}")
         else:
             print(summary_line(o, color=color))
     if len(outcome) > 1:
@@ -650,12 +615,10 @@ def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pamcert.fsutil import atomic_write_text
     from pamcert.render.common import InputError
 
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError("--jobs must be at least 1")
     if not args.max_margin_drop >= 0:
         raise UsageError(f"--max-margin-drop must be a number >= 0, got {args.max_margin_drop}")
     inputs = tuple(args.files)
-    _refuse_outputs([p for p in (args.json, args.junit) if p], list(inputs))
+    _refuse_outputs([p for p in (args.json, args.junit) if p], inputs)
     fmt = args.format
     color = fmt == "text" and _use_color(args.color, sys.stdout)
     pairs = _diff_pairs(args)
@@ -684,6 +647,7 @@ def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
         diffs.append(diff_results(replace(rb, design=base), replace(rh, design=head),
                                   max_margin_drop=args.max_margin_drop))
 
+    payload = _diff_json(diffs, errors) if fmt == "json" or args.json else None
     if fmt == "text":
         sys.stdout.write("\n".join(render_diff_text(d, color=color) for d in diffs))
         if len(diffs) + len(errors) > 1:
@@ -691,7 +655,7 @@ def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
             print(f"\n{len(diffs) + len(errors)} designs compared: {n_reg} with a regression"
                   + (f", {len(errors)} with errors" if errors else ""))
     elif fmt == "json":
-        sys.stdout.write(_diff_json(diffs, errors))
+        sys.stdout.write(payload)
     else:
         from pamcert.render.github import error_annotation, render_diff_github
 
@@ -700,13 +664,12 @@ def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
         sys.stdout.write("\n".join(render_diff_github(d) for d in diffs))
     sys.stdout.flush()
     if args.json:
-        atomic_write_text(args.json, _diff_json(diffs, errors), protected=inputs)
+        atomic_write_text(args.json, payload, protected=inputs)
     if args.junit:
         from pamcert.render.junit import render_diff_junit
 
         atomic_write_text(args.junit, render_diff_junit(diffs, errors), protected=inputs)
-    codes = [d.exit_code for d in diffs] + [EXIT_BAD_INPUT for _ in errors]
-    return max(codes, default=EXIT_BAD_INPUT)
+    return _exit_code(diffs, errors)
 
 
 def _diff_json(diffs: list, errors: list) -> str:
@@ -715,64 +678,49 @@ def _diff_json(diffs: list, errors: list) -> str:
     if len(diffs) == 1 and not errors:
         payload = diffs[0].to_dict()
     else:
-        codes = [d.exit_code for d in diffs] + [EXIT_BAD_INPUT for _ in errors]
-        payload = {"schema": 1, "kind": "diff", "exit_code": max(codes, default=2),
+        payload = {"schema": 1, "kind": "diff", "exit_code": _exit_code(diffs, errors),
                    "diffs": [d.to_dict() for d in diffs],
                    "errors": [e.to_dict() for e in errors]}
     return json.dumps(payload, indent=2, allow_nan=False) + "\n"
 
 
 def _cmd_report(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    """REPORT: ``pamcert report FILE... [-o PATH]``: certify, then write the HTML reviews."""
-    from pamcert.designfile import load_design
+    """``pamcert report FILE... [-o PATH]``: certify, then write the HTML reviews."""
     from pamcert.render.console import summary_line
 
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError("--jobs must be at least 1")
-    designs = [load_design(f) for f in args.files]
-    for design in designs:
-        _check_scenario(design, args.scenario)
+    designs, _, outcome = _load_all(args)
     paths = _report_paths(args.out or "reports", [d.name for d in designs], option="--out")
-    _refuse_outputs(paths, list(args.files))
-    for design in designs:
-        for w in design.warnings:
-            print(f"warning: {design.source.path}: {w}", file=sys.stderr)
-    worst = 0
+    _refuse_outputs(paths, args.files)
+    _print_warnings(designs)
+    color = _use_color("auto", sys.stdout)
+    results, errors = [], [e for e in outcome if e is not None]
     for j, result, error in _certify_all(designs, args, _provenance(argv)):
         if error is not None:
             _print_error(error)
-            worst = EXIT_BAD_INPUT
+            errors.append(error)
             continue
-        _write_reports([result], [paths[j]], tuple(args.files))
-        print(summary_line(result, color=_use_color("auto", sys.stdout)))
+        _write_report(result, paths[j], args.files)
+        print(summary_line(result, color=color))
         print(f"wrote {paths[j]}")
-        worst = max(worst, result.exit_code)
-    return worst
+        results.append(result)
+    return _exit_code(results, errors)
 
 
 def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pathlib import Path
 
-    from pamcert.designfile import load_design
     from pamcert.fsutil import atomic_write_text
-    from pamcert.pipeline import certify
     from pamcert.render.csv import trajectory_csv
     from pamcert.render.simtext import render_metrics
 
-    design = load_design(args.file)
-    if not design.scenarios:
+    design, error = _load(args.file, args)
+    if design is not None and not design.scenarios:
         raise UsageError(f"{args.file}: the design has no [[scenario]] tables to simulate")
-    names = [s.name for s in design.scenarios]
-    if args.scenario and args.scenario not in names:
-        raise UsageError(f"{args.file}: no scenario named {args.scenario!r} "
-                         f"(scenarios: {', '.join(names)})")
-    progress = TerminalProgress()
-    try:
-        result = certify(design, simulate=True, scenario=args.scenario,
-                         jobs=_monte_carlo_jobs(args),
-                         progress=progress, qp_solver=args.qp_solver)
-    finally:
-        progress.clear()
+    if design is not None:
+        ((_, result, error),) = _certify_all([design], args, _provenance(argv))
+    if error is not None:
+        _print_error(error)
+        return EXIT_BAD_INPUT
     if result.simulation is None:
         failing = ", ".join(c.id for c in result.failing()) or "no scenario ran"
         print(f"error: {args.file}: cannot simulate ({failing})", file=sys.stderr)
@@ -823,6 +771,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     try:
+        if getattr(args, "jobs", None) is not None and args.jobs < 1:
+            raise UsageError("--jobs must be at least 1")
         return COMMANDS[args.command](args, argv)
     except PamcertError as exc:
         if args.debug:

@@ -180,17 +180,10 @@ def format_value(value: Any) -> str:
 
 
 def _written(design: Design) -> dict[str, Any]:
-    """Key → value as written, without the per-element entries of arrays of values."""
-    written = dict(design.source.as_written)
-    if not written:
-        written = typed_values(design)
-    out = {}
-    for key, value in written.items():
-        parent = key.rpartition(".")[0]
-        if parent in written and isinstance(written[parent], list):
-            continue  # "gains.k.0" is shown as part of "gains.k"
-        out[key] = value
-    return out
+    """Key → value as written, arrays once (a design built in memory: its SI values)."""
+    from pamcert.render.common import written_values
+
+    return written_values(design.source.as_written) or typed_values(design)
 
 
 def typed_values(design: Design) -> dict[str, Any]:
@@ -321,10 +314,6 @@ def diff_results(base: CertificationResult, head: CertificationResult, *,
     )
 
 
-_VERDICT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
-            "inconclusive": "INCONCLUSIVE"}
-
-
 def _side(status: str | None, margin: float | None) -> str:
     from pamcert.render.console import format_margin
 
@@ -333,15 +322,14 @@ def _side(status: str | None, margin: float | None) -> str:
     return f"{status} {format_margin(margin)}"
 
 
-def render_diff_text(diff: DesignDiff, *, color: bool = False, all_checks: bool = True) -> str:
+def render_diff_text(diff: DesignDiff, *, color: bool = False) -> str:
     """The console form of a diff: verdicts, changed parameters, checks before → after."""
-
-    def paint(text: str, code: str) -> str:
-        return f"\x1b[{code}m{text}\x1b[0m" if color else text
+    from pamcert.render.common import VERDICT_TEXT
+    from pamcert.render.console import paint
 
     b, h = diff.base, diff.head
     lines = [f"pamcert diff  {b.design.source.path}  ->  {h.design.source.path}",
-             f"verdict: {_VERDICT[b.verdict]} -> {_VERDICT[h.verdict]}"]
+             f"verdict: {VERDICT_TEXT[b.verdict]} -> {VERDICT_TEXT[h.verdict]}"]
     if diff.parameters:
         lines.append(f"changed parameters ({len(diff.parameters)}):")
         width = max(len(p.key) for p in diff.parameters)
@@ -349,24 +337,23 @@ def render_diff_text(diff: DesignDiff, *, color: bool = False, all_checks: bool 
             lines.append(f"  {p.key:<{width}}  {format_value(p.old)} -> {format_value(p.new)}")
     else:
         lines.append("changed parameters: none")
-    shown = [c for c in diff.checks if all_checks or c.change != "same"]
-    if shown:
-        width = max(len(c.id) for c in shown)
+    if diff.checks:
+        width = max(len(c.id) for c in diff.checks)
         lines.append(f"checks ({len(diff.checks)}):")
         lines.append(f"  {'CHANGE':<10} {'CHECK':<{width}}  {'BEFORE':<22} AFTER")
         codes = {"regressed": "1;31", "improved": "32", "changed": "33", "new": "36",
                  "gone": "33", "same": "0"}
-        for c in shown:
-            change = paint(f"{c.change:<10}", codes[c.change])
+        for c in diff.checks:
+            change = paint(f"{c.change:<10}", codes[c.change], color)
             text = (f"  {change} {c.id:<{width}}  {_side(c.old_status, c.old_margin):<22} "
                     f"{_side(c.new_status, c.new_margin):<22}")
             lines.append((text + "  " + c.reason).rstrip())
     reg = diff.regressions
     if reg:
         lines.append(paint(f"REGRESSION: {len(reg)} check{'s' if len(reg) != 1 else ''} "
-                           f"got worse", "1;31"))
+                           f"got worse", "1;31", color))
         for c in reg:
             lines.append(f"  {c.id}: {c.reason}")
     else:
-        lines.append(paint("no regression", "1;32"))
+        lines.append(paint("no regression", "1;32", color))
     return "\n".join(lines) + "\n"

@@ -336,10 +336,9 @@ class SetProjection:
     """A polytope's projection onto two coordinates, ready to draw."""
 
     label: str
-    status: str  # "ok" | "empty" | "unbounded" | "missing"
+    status: str  # "ok", or what is drawn instead of the set ("empty", "unbounded", ...)
     vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     colour: str = SOUND_COLOUR
-    hatch: str | None = None
 
 
 @dataclass(frozen=True)
@@ -376,7 +375,7 @@ def terminal_figure(planes: Sequence[Plane], *, label: str) -> str:
                 ax.add_patch(Polygon(v, closed=True, fc=proj.colour, ec="none",
                                      alpha=0.12 if proj.colour == PAPER_COLOUR else 0.3))
                 ax.add_patch(Polygon(v, closed=True, fill=False, ec=proj.colour, lw=1.3,
-                                     hatch=proj.hatch, label=proj.label))
+                                     label=proj.label))
                 xs += list(v[:, 0])
                 ys += list(v[:, 1])
             if xs:
@@ -485,7 +484,7 @@ def _t_for(t: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ScenarioPlot:
-    """The inputs of one scenario figure (see :func:`scenario_figure`)."""
+    """The inputs of one scenario figure (see :func:`scenario_figures`)."""
 
     runs: tuple[RunSeries, ...]
     key: str
@@ -498,11 +497,8 @@ class ScenarioPlot:
     s1_max: float
 
 
-def scenario_figure(runs: Sequence[RunSeries], *, key: str, label: str, u_max: float,
-                    eps_max: np.ndarray, tracking_bound: float | None,
-                    requirement: float | None, settle_time: float | None,
-                    s1_max: float) -> str:
-    """The six panels of one scenario (issue 5 item 3), all controllers overlaid.
+def scenario_figures(plots: Sequence[ScenarioPlot], *, reuse: bool = True) -> list[str]:
+    """The six panels of every scenario (issue 5 item 3), all controllers overlaid.
 
     θ and the reference; the tracking error (log) with the certified bound and the
     requirement band; u with ±ū; ε1, ε2, ε3 of every controller divided by hε1, hε2, hε3, with
@@ -510,14 +506,6 @@ def scenario_figure(runs: Sequence[RunSeries], *, key: str, label: str, u_max: f
     the Lyapunov inequality σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + ‖h*(0,i)‖²_R) (log; a step
     where the margin is negative is marked). The paper's cost J per controller is
     :func:`cost_figure`, one bar chart for all scenarios.
-    """
-    return scenario_figures([ScenarioPlot(tuple(runs), key, label, u_max, eps_max,
-                                          tracking_bound, requirement, settle_time,
-                                          s1_max)])[0]
-
-
-def scenario_figures(plots: Sequence[ScenarioPlot], *, reuse: bool = True) -> list[str]:
-    """:func:`scenario_figure` for several scenarios, drawn on one reused canvas.
 
     The six axes are created once and cleared between scenarios (every artist removed, data
     limits and autoscaling reset), which halves the time of every scenario after the first:

@@ -9,6 +9,18 @@ from pathlib import Path
 from pamcert.errors import UsageError
 
 
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Whether ``a`` and ``b`` name the same file: the same inode, or the same resolved path
+    (for files that do not exist yet; symbolic links are followed)."""
+    pa, pb = Path(a), Path(b)
+    try:
+        if pa.exists() and pb.exists() and os.path.samefile(pa, pb):
+            return True
+    except OSError:
+        pass
+    return pa.resolve() == pb.resolve()
+
+
 def atomic_write_text(path: str | os.PathLike, text: str, *,
                       protected: tuple[str | os.PathLike, ...] = ()) -> Path:
     """Write ``text`` to ``path`` atomically; refuse to overwrite any of ``protected``.
@@ -16,14 +28,8 @@ def atomic_write_text(path: str | os.PathLike, text: str, *,
     A killed process leaves either the old file or the new one, never half of one.
     """
     target = Path(path)
-    for p in protected:
-        try:
-            if target.exists() and os.path.samefile(target, p):
-                raise UsageError(f"refusing to write {target}: it is an input file")
-        except FileNotFoundError:
-            pass
-        if target.resolve() == Path(p).resolve():
-            raise UsageError(f"refusing to write {target}: it is an input file")
+    if any(same_file(target, p) for p in protected):
+        raise UsageError(f"refusing to write {target}: it is an input file")
     if target.is_dir():
         raise UsageError(f"cannot write {target}: it is a directory")
     parent = target.parent if str(target.parent) else Path(".")

@@ -1,7 +1,8 @@
 """Read a file as it was at a git revision, without a checkout (``git show REV:./NAME``).
 
-Used by ``pamcert diff --rev REV FILE``. git runs in the file's folder with a path relative to
-it, so the file may be anywhere inside a work tree, and nothing in the work tree changes.
+Used by ``pamcert diff --rev REV FILE``, and by the report for the commit of its design file.
+git runs in the file's folder with a path relative to it, so the file may be anywhere inside a
+work tree, and nothing in the work tree changes.
 """
 
 from __future__ import annotations
@@ -104,16 +105,32 @@ def read_at_revision(path: str | os.PathLike[str], rev: str) -> str:
     return text[1:] if text.startswith("\ufeff") else text
 
 
-def head_commit(path: str | os.PathLike[str]) -> str | None:
-    """The commit hash checked out in the work tree holding ``path`` (None if not in git)."""
+def design_commit(path: str | os.PathLike[str]) -> str | None:
+    """The git commit that holds ``path`` as it is now, for a report's provenance.
+
+    Returns
+    -------
+    str or None
+        The hash of HEAD when the file is committed there with the content it has in the work
+        tree; the hash followed by ``(the file has uncommitted changes)`` when it differs; ``not
+        committed (HEAD <hash>)`` when HEAD does not hold the file; None outside a git work
+        tree (or without git).
+    """
     target = Path(path)
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         return None
     try:
-        out = _git(["rev-parse", "--verify", "--quiet", "HEAD"], folder)
+        head = _git(["rev-parse", "--verify", "--quiet", "HEAD"], folder)
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        sha = head.stdout.decode().strip()
+        committed = _git(["rev-parse", "--verify", "--quiet", f"HEAD:./{target.name}"], folder)
+        if committed.returncode != 0:
+            return f"not committed (HEAD {sha})"
+        now = _git(["hash-object", "--", target.name], folder)
     except UsageError:
         return None
-    if out.returncode != 0:
-        return None
-    return out.stdout.decode().strip() or None
+    if now.returncode != 0 or now.stdout.strip() != committed.stdout.strip():
+        return f"{sha} (the file has uncommitted changes)"
+    return sha

@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import math
 import weakref
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,8 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from pamcert.checks import Check
+from pamcert import __version__
 from pamcert.jsonutil import finite_or_none
+from pamcert.render.common import VERDICT_TEXT, written_values
+from pamcert.render.console import format_margin
 from pamcert.result import CertificationResult
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
@@ -42,9 +45,6 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("bound", "Ultimate bound σ (Theorem 1, MATH.md §8)"),
     ("sim", "Closed-loop simulation (cross-checks)"),
 )
-
-VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
-                "inconclusive": "INCONCLUSIVE"}
 
 #: ζ coordinates, their names and SI units (MATH.md §4: ζ = [r; ε_s]).
 ZETA_NAMES = ("r1", "r2", "ε1", "ε2", "ε3", "ε1(i−1)", "ε1(i−2)", "ε1(i−3)")
@@ -86,13 +86,6 @@ def fmt(x: Any, digits: int = 6) -> str:
     if isinstance(x, list | tuple):
         return "[" + ", ".join(fmt(v, digits) for v in x) + "]"
     return str(x)
-
-
-def fmt_margin(margin: float | None) -> str:
-    """A check margin, signed (positive: the condition holds)."""
-    if margin is None:
-        return "—"
-    return f"{margin:+.3g}"
 
 
 def _written(x: Any) -> str:
@@ -288,16 +281,11 @@ def _scenario_groups(result: CertificationResult) -> list[tuple[str, list[Any]]]
     return list(groups.items())
 
 
-_COST_KEYS = ("J", "cost_J", "J_paper", "cost", "paper_cost")
-
-
 def _cost(metrics: Mapping[str, Any]) -> float | None:
-    for k in _COST_KEYS:
-        v = metrics.get(k)
-        if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
-            return float(v)
-        if isinstance(v, Mapping) and isinstance(v.get("value"), int | float):
-            return float(v["value"])
+    """The paper's cost J of a run (``metrics["cost_J"]``), None when missing or not finite."""
+    v = metrics.get("cost_J")
+    if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v)
     return None
 
 
@@ -339,7 +327,6 @@ class ReportFigures:
 
     certificate: tuple[ReportFigure, ...]
     scenarios: tuple[tuple[str, ReportFigure], ...]
-    projections: dict[str, Any]
     costs: ReportFigure | None = None
 
     def all(self) -> list[ReportFigure]:
@@ -427,12 +414,11 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
 
     # terminal sets
     term = result.terminal
-    projections: dict[str, Any] = {}
     if term is None:
         out.append(ReportFigure("terminal", "Terminal sets", "",
                                 missing="not run: the terminal-set stage did not run"))
     else:
-        planes, projections = _terminal_planes(result)
+        planes = _terminal_planes(result)
         sound_status = str(_get(term.sound, "status", "?"))
         out.append(ReportFigure(
             "terminal", "Terminal sets, 2-D projections",
@@ -492,14 +478,13 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             svg=svg)))
     costs = None
     if any(g[1] for g in cost_groups):
-        names = "; ".join(f"scenario {i} = {n}"
-                          for i, (n, _) in enumerate(_scenario_groups(result), start=1))
+        names = "; ".join(f"scenario {i} = {n}" for i, (n, _) in enumerate(groups, start=1))
         costs = ReportFigure(
             "costs", "The paper's cost J per controller",
             f"J = ∫ |θ − v0|² dt + 0.01 ∫ u² dt (rad²·s and s; u is dimensionless) of every "
             f"run, as the paper's Fig. 3d ({names}).",
             svg=F.cost_figure(cost_groups, label="Cost J per controller and scenario"))
-    return ReportFigures(tuple(out), tuple(scen), projections, costs)
+    return ReportFigures(tuple(out), tuple(scen), costs)
 
 
 def _row_label(name: str) -> str:
@@ -526,7 +511,11 @@ def _box_bounds(t: Any) -> dict[int, float]:
     return out
 
 
-def _terminal_planes(result: CertificationResult) -> tuple[list[Any], dict[str, Any]]:
+#: What the figure says for a sound terminal set without a polytope to draw.
+_NO_SOUND_SET = {"empty": "empty", "not_schur": "not computed: A_ζ is not Schur"}
+
+
+def _terminal_planes(result: CertificationResult) -> list[Any]:
     from pamcert import figures as F
 
     term = result.terminal
@@ -535,30 +524,24 @@ def _terminal_planes(result: CertificationResult) -> tuple[list[Any], dict[str, 
                       else result.tightening_other) or _box_bounds(result.tightening)
     sound = term.sound
     sound_status = str(_get(sound, "status", "?"))
-    sets = [("paper", "paper's X_T", term.paper, F.PAPER_COLOUR, None),
-            ("sound", "sound (maximal RPI)" if sound_status == "converged" else
-             f"sound, {sound_status} (not invariant)" if sound_status == "cap" else "sound",
-             sound, F.SOUND_COLOUR, None)]
+    sound_label = {"converged": "sound (maximal RPI)",
+                   "cap": "sound, cap (not invariant)"}.get(sound_status, "sound")
+    sets = [("paper's X_T", term.paper, F.PAPER_COLOUR, None),
+            (sound_label, sound, F.SOUND_COLOUR, _NO_SOUND_SET.get(sound_status))]
     planes = []
-    projections: dict[str, Any] = {}
     for i, j in TERMINAL_PLANES:
         projs = []
-        for key, label, obj, colour, hatch in sets:
-            if key == "sound" and sound_status == "empty":
-                projs.append(F.SetProjection(label, "empty", colour=colour))
-                projections[f"{key}:{i},{j}"] = Projection("empty", np.zeros((0, 2)), True, 0)
-                continue
+        for label, obj, colour, no_set in sets:
             G, g = _get(obj, "G"), _get(obj, "g")
-            if G is None or g is None:
-                projs.append(F.SetProjection(label, "missing", colour=colour))
+            if no_set is not None or G is None or g is None:
+                projs.append(F.SetProjection(label, no_set or "missing", colour=colour))
                 continue
             p = project_polytope(np.asarray(G), np.asarray(g), (i, j))
-            projections[f"{key}:{i},{j}"] = p
-            projs.append(F.SetProjection(label, p.status, p.vertices, colour, hatch))
+            projs.append(F.SetProjection(label, p.status, p.vertices, colour))
         bx = (box[i], box[j]) if i in box and j in box else None
         planes.append(F.Plane(f"{ZETA_NAMES[i]} [{ZETA_UNITS[i]}]",
                               f"{ZETA_NAMES[j]} [{ZETA_UNITS[j]}]", tuple(projs), bx))
-    return planes, projections
+    return planes
 
 
 def _tracking_error(run: Any) -> np.ndarray | None:
@@ -659,7 +642,7 @@ def _run_series(run: Any) -> Any:
 def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
     d = result.design
     p, c, g = d.plant, d.constraints, d.gains
-    written = dict(d.source.as_written)
+    written = written_values(d.source.as_written)
 
     def mat(m: np.ndarray) -> str:
         m = np.asarray(m)
@@ -704,10 +687,7 @@ def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
          d.requirements.settle_time, "s"),
     ]
     out = []
-    used = set()
     for key, what, si, unit in rows:
-        used.add(key)
-        used.update(k for k in written if k.startswith(key + "."))
         if key in written:
             as_w = _written(written[key])
         elif d.source.as_written or d.source.path != "<memory>":
@@ -716,10 +696,8 @@ def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
             as_w = "—"
         out.append({"key": key, "what": what, "written": as_w,
                     "si": si if isinstance(si, str) else fmt(si), "unit": unit})
-    used.update({"schema", "design.name", "design.description"})
-    others = [{"key": k, "written": _written(v)} for k, v in written.items()
-              if k not in used and not any(k.startswith(u + ".") for u in used)
-              and not isinstance(v, dict)]
+    used = {key for key, *_ in rows} | {"schema", "design.name", "design.description"}
+    others = [{"key": k, "written": _written(v)} for k, v in written.items() if k not in used]
     return out, others
 
 
@@ -763,18 +741,20 @@ def _key_numbers(result: CertificationResult) -> list[dict]:
     if t is not None:
         room = np.asarray(t.bounds)[None, :] - np.asarray(t.phi)
         k = np.unravel_index(int(np.argmin(room / np.asarray(t.bounds)[None, :])), room.shape)
+        input_room = _room_of(t)
         rows += [("q̄", t.q_max),
                  ("smallest state room", f"{fmt(float(room[k]), 4)} on {t.row_names[k[1]]} at "
                   f"s = {k[0]} ({fmt(100 * float(room[k]) / float(t.bounds[k[1]]), 3)}% of "
                   f"its bound)"),
-                 ("smallest input room (s ≥ 1)", fmt(float(np.min(_room_of(t)[1:])), 4)
-                  if len(_room_of(t)) > 1 else "—")]
+                 ("smallest input room (s ≥ 1)", fmt(float(np.min(input_room[1:])), 4)
+                  if len(input_room) > 1 else "—")]
     term = result.terminal
     if term is not None:
         s = term.sound
-        rows += [("sound terminal set", f"{s.status} after {s.iterations} iterations, "
-                  f"{np.asarray(s.g).size} rows, Chebyshev radius "
-                  f"{fmt(_get(s, 'chebyshev_radius'), 3)}"),
+        rows += [("sound terminal set", "not computed: A_ζ is not Schur"
+                  if s.status == "not_schur" else
+                  f"{s.status} after {s.iterations} iterations, {np.asarray(s.g).size} rows, "
+                  f"Chebyshev radius {fmt(_get(s, 'chebyshev_radius'), 3)}"),
                  ("paper's terminal set", "invariant" if term.paper.invariant else
                   f"NOT invariant (row {term.paper.worst_row}, slack "
                   f"{fmt(term.paper.worst_slack, 3)})")]
@@ -814,34 +794,30 @@ def _tightening_rows(result: CertificationResult) -> list[dict]:
     return rows
 
 
-def _checks(result: CertificationResult) -> list[dict]:
-    numbered = {id(c): n for n, c in enumerate(result.checks, start=1)}
+def _check_rows(result: CertificationResult) -> dict[int, dict]:
+    """The table row of every check, by ``id(check)``; a check's number is its position."""
+    return {id(c): {"number": n, "id": c.id, "status": c.status,
+                    "margin": format_margin(c.margin, "—"), "message": c.message, "key": c.key}
+            for n, c in enumerate(result.checks, start=1)}
+
+
+def _checks(result: CertificationResult, rows: dict[int, dict]) -> list[dict]:
     groups = []
     known = [s for s, _ in STAGES]
     extra = [c.stage for c in result.checks if c.stage not in known]
     for stage, title in list(STAGES) + [(s, s) for s in dict.fromkeys(extra)]:
         cs = [c for c in result.checks if c.stage == stage]
-        counts: dict[str, int] = {}
-        for c in cs:
-            counts[c.status] = counts.get(c.status, 0) + 1
+        counts = Counter(c.status for c in cs)
         groups.append({
             "stage": stage, "title": title,
             "summary": ", ".join(f"{n} {s}" for s, n in counts.items()) or "not run",
-            "checks": [_check_row(c, numbered[id(c)]) for c in cs]})
+            "checks": [rows[id(c)] for c in cs]})
     return groups
 
 
-def _check_row(c: Check, number: int) -> dict:
-    return {"number": number, "id": c.id, "status": c.status, "margin": fmt_margin(c.margin),
-            "message": c.message, "key": c.key}
-
-
-def _banner(result: CertificationResult) -> dict:
+def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
     v = result.verdict
-    numbered = {id(c): n for n, c in enumerate(result.checks, start=1)}
-    counts: dict[str, int] = {}
-    for c in result.checks:
-        counts[c.status] = counts.get(c.status, 0) + 1
+    counts = Counter(c.status for c in result.checks)
     summary = ", ".join(f"{counts[s]} {s}" for s in ("pass", "fail", "inconclusive", "warn",
                                                       "skip") if counts.get(s))
     if v == "certified":
@@ -857,18 +833,17 @@ def _banner(result: CertificationResult) -> dict:
     return {
         "verdict": v, "text": VERDICT_TEXT[v], "headline": headline,
         "summary": summary or "no checks",
-        "failing": [_check_row(c, numbered[id(c)]) for c in result.failing()],
-        "warnings": [_check_row(c, numbered[id(c)]) for c in result.checks
-                     if c.status == "warn"],
+        "failing": [rows[id(c)] for c in result.failing()],
+        "warnings": [rows[id(c)] for c in result.checks if c.status == "warn"],
     }
 
 
 def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[dict]:
+    from pamcert.figures import controller_style
+
     fig_by_name = dict(figs.scenarios)
     out = []
     for idx, (name, runs) in enumerate(_scenario_groups(result), start=1):
-        from pamcert.figures import controller_style
-
         controllers = [controller_style(str(_get(r, "controller", "")), k)[1]
                        for k, r in enumerate(runs)]
         per_run = [dict(_flatten(_get(r, "metrics", {}) or {})) for r in runs]
@@ -1069,14 +1044,7 @@ def _provenance(result: CertificationResult, git_commit: str | None) -> list[dic
         ("Python", prov.get("python")),
     ]
     deps = prov.get("dependencies") or {}
-    if isinstance(deps, Mapping):
-        for k in ("numpy", "scipy", "cvxpy", "clarabel", "control", "jinja2", "matplotlib"):
-            if k in deps:
-                rows.append((k, deps[k] if deps[k] is not None else "not installed"))
-        for k, v in deps.items():
-            if k not in {"numpy", "scipy", "cvxpy", "clarabel", "control", "jinja2",
-                         "matplotlib"}:
-                rows.append((k, v if v is not None else "not installed"))
+    rows += [(k, "not installed" if v is None else v) for k, v in deps.items()]
     rows += [
         ("command line", prov.get("command")),
         ("time stamp", prov.get("timestamp")),
@@ -1110,22 +1078,21 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
     """
     d = result.design
     params, others = _parameters(result)
-    groups = _checks(result)
+    rows = _check_rows(result)
     assumed, unproven = _assumptions(result)
-    n_figures = sum(1 for f in figures.all() if f.svg is not None)
     sim = result.simulation
     return {
         "title": f"pamcert report: {d.name}",
         "design": {"name": d.name, "description": d.description, "path": d.source.path,
                    "sha256": d.source.sha256 or "—", "git_commit": git_commit,
                    "warnings": list(d.warnings), "formulation": d.mpc.formulation},
-        "banner": _banner(result),
+        "banner": _banner(result, rows),
         "parameters": params,
         "other_keys": others,
         "derived": _derived(result),
         "key_numbers": _key_numbers(result),
         "tightening_rows": _tightening_rows(result),
-        "check_groups": groups,
+        "check_groups": _checks(result, rows),
         "n_checks": len(result.checks),
         "figures": list(figures.certificate),
         "cost_figure": figures.costs,
@@ -1142,8 +1109,7 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "provenance": _provenance(result, git_commit),
         "design_text": design_text,
         "generated": result.provenance.get("timestamp"),
-        "pamcert_version": result.provenance.get("pamcert") or _version(),
-        "n_figures": n_figures,
+        "pamcert_version": result.provenance.get("pamcert") or __version__,
     }
 
 
@@ -1156,12 +1122,6 @@ def _simulation_reason(result: CertificationResult) -> str:
     if not result.design.scenarios:
         return "the design file has no [[scenario]] tables"
     return "simulation not requested (pamcert check --no-sim)"
-
-
-def _version() -> str:
-    from pamcert import __version__
-
-    return __version__
 
 
 @functools.lru_cache(maxsize=1)

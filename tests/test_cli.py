@@ -583,6 +583,53 @@ def test_check_report_folder_and_refusals(files, tmp_path, stand_in, capsys, mon
     assert files["good"].read_text() == before
 
 
+def test_check_report_skips_a_design_whose_certification_failed(files, tmp_path, monkeypatch,
+                                                                capsys):
+    """A design that loads but whose certification raises gets no report; the others get their
+    own (before the fix, the next design's report was written under its name and the run then
+    crashed on a zip of unequal lengths)."""
+    import pamcert.report
+
+    def certify(design, **kw):
+        if design.name == "good":
+            raise RuntimeError("a stage crashed")
+        return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
+                                   model=build_model(design), timings={"model": 0.1})
+
+    monkeypatch.setattr(pamcert.pipeline, "certify", certify)
+    monkeypatch.setattr(pamcert.report, "render_html",
+                        lambda result, **kw: f"<title>{result.design.name}</title>\n")
+    out_dir = tmp_path / "reports"
+    code, out, err = run(["check", files["good"], files["weak"], "--report", out_dir, "-q"],
+                         capsys)
+    assert code == 2
+    assert os.listdir(out_dir) == ["weak.html"]
+    assert (out_dir / "weak.html").read_text() == "<title>weak</title>\n"
+    assert "internal error: RuntimeError: a stage crashed" in err and "zip()" not in err
+    assert out.splitlines()[0].startswith("INTERNAL ERROR  ")
+
+
+def test_report_command_goes_on_after_a_bad_file(files, tmp_path, stand_in, monkeypatch,
+                                                 capsys):
+    import pamcert.report
+
+    monkeypatch.setattr(pamcert.report, "render_html",
+                        lambda result, **kw: f"<title>{result.design.name}</title>\n")
+    bad = write(tmp_path, "bad.toml", TABLE2.replace("N = 8", "N = 8.5"))
+    code, out, err = run(["report", bad, files["weak"], "-o", tmp_path / "r"], capsys)
+    assert code == 2 and f"error: {bad}:" in err and "plant.N" in err
+    assert os.listdir(tmp_path / "r") == ["weak.html"] and "NOT CERTIFIED  weak" in out
+    code, _, err = run(["report", files["good"], files["weak"], "-o", tmp_path / "r.html"],
+                       capsys)
+    assert code == 2 and "e.g. --out reports" in err
+
+
+def test_scenario_option_names_the_file_once(files, capsys):
+    code, _, err = run(["check", files["good"], "--scenario", "nope"], capsys)
+    assert code == 2
+    assert err.count(str(files["good"])) == 1 and "no scenario named 'nope'" in err
+
+
 def test_report_command(tmp_path, capsys):
     f = write(tmp_path, "gains.toml", (EXAMPLES / "certified.toml").read_text())
     out = tmp_path / "review.html"

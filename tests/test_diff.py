@@ -195,6 +195,31 @@ def test_read_at_revision_errors(repo, tmp_path):
         read_at_revision(outside / "g.toml", "HEAD")
 
 
+def test_report_names_the_commit_of_the_design_file_only_when_it_holds_it(repo, capsys,
+                                                                         monkeypatch):
+    """The report's "git commit of the file" is HEAD only while the file is committed there as
+    it is (before the fix, HEAD was given for a modified or an untracked file too)."""
+    import pamcert.pipeline
+    import pamcert.report
+
+    seen = []
+    monkeypatch.setattr(pamcert.pipeline, "certify", lambda design, **kw: make_result(
+        [C("model.stability", "pass", 0.1)], path=design.source.path))
+    monkeypatch.setattr(pamcert.report, "render_html", lambda result, *, design_text=None,
+                        git_commit=None: seen.append(git_commit) or "<title>r</title>\n")
+    monkeypatch.chdir(repo)
+    head = git(repo, "rev-parse", "HEAD").strip()
+    f = Path("designs/gains.toml")
+    Path("designs/new.toml").write_text(TABLE2)
+    for _ in range(2):
+        code, _, err = run_cli(["check", str(f), "designs/new.toml", "--no-sim", "-q",
+                                "--report", "out"], capsys)
+        assert code == 0, err
+        f.write_text(TABLE2.replace("k = [70, 10]", "k = [70, 3]"))
+    assert seen == [head, f"not committed (HEAD {head})",
+                    f"{head} (the file has uncommitted changes)", f"not committed (HEAD {head})"]
+
+
 def run_cli(argv, capsys):
     code = cli.main(argv)
     out = capsys.readouterr()

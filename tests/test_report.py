@@ -338,6 +338,36 @@ def test_design_summary_shows_values_as_written_and_si(certified):
     assert f"{certified.tightening.q_max:.6g}" in text
 
 
+def test_other_keys_show_each_array_once(certified):
+    """``Source.as_written`` holds an array and each of its elements; the page lists the array
+    (before the fix, "scenario.0.initial.s.0" etc. were listed again after it)."""
+    written = {"gains.k": [70, 10], "gains.k.0": 70, "gains.k.1": 10,
+               "scenario.0.controllers": ["pd", "adrc"], "scenario.0.controllers.0": "pd",
+               "scenario.0.controllers.1": "adrc",
+               "monte_carlo.initial_s": [["-2 deg", "2 deg"]],
+               "monte_carlo.initial_s.0": ["-2 deg", "2 deg"],
+               "monte_carlo.initial_s.0.0": "-2 deg", "monte_carlo.initial_s.0.1": "2 deg"}
+    d = replace(certified.design, source=Source(path="ex/fast.toml", sha256="cd" * 32,
+                                                as_written=written))
+    text = Page(render_html(replace(certified, design=d))).all_text
+    assert "Other keys of the design file (2)" in text
+    assert "[pd, adrc]" in text and "[[-2 deg, 2 deg]]" in text
+    for element in ("gains.k.0", "scenario.0.controllers.0", "monte_carlo.initial_s.0"):
+        assert element not in text
+
+
+def test_sound_terminal_set_not_computed_is_not_drawn_as_unbounded():
+    """Table 1's A_ζ is not Schur, so the sound terminal set was not computed: the figure and
+    the key numbers say so (before the fix the figure called it "unbounded")."""
+    result = certify(make_design("table1"), simulate=False)
+    assert result.terminal.sound.status == "not_schur"
+    svg = next(f.svg for f in report.draw_figures(result).certificate if f.key == "terminal")
+    assert "unbounded" not in svg and "not computed" in svg and "Schur" in svg
+    row = re.search(r"<th>sound terminal set</th><td[^>]*>([^<]*)</td>",
+                    render_html(result)).group(1)
+    assert row == "not computed: A_ζ is not Schur"
+
+
 def test_vacuous_bound_is_said_with_orders_of_magnitude(table2):
     assert table2.bound is not None and table2.bound.vacuous
     page = Page(render_html(table2))

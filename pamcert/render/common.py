@@ -7,9 +7,9 @@ results of the good ones.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pamcert.errors import DesignFileError, PamcertError
 
@@ -17,6 +17,26 @@ if TYPE_CHECKING:
     from pamcert.result import CertificationResult
 
 ErrorKind = Literal["bad_input", "internal"]
+
+#: How every renderer spells a verdict.
+VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
+                "inconclusive": "INCONCLUSIVE"}
+
+
+def written_values(as_written: Mapping[str, Any]) -> dict[str, Any]:
+    """The design file's keys and values as written, arrays shown once.
+
+    :attr:`pamcert.design.Source.as_written` has an entry for an array (``"gains.k"``) and
+    one per element (``"gains.k.0"``, ...); the elements are dropped here, since a reader sees
+    them in the array's value.
+
+    Examples
+    --------
+    >>> written_values({"gains.k": [70, 10], "gains.k.0": 70, "gains.k.1": 10, "td.r": "1"})
+    {'gains.k': [70, 10], 'td.r': '1'}
+    """
+    return {key: value for key, value in as_written.items()
+            if not isinstance(as_written.get(key.rpartition(".")[0]), list)}
 
 
 @dataclass(frozen=True)
@@ -51,6 +71,11 @@ class InputError:
     line: int | None = None
     column: int | None = None
     kind: ErrorKind = "bad_input"
+
+    @property
+    def label(self) -> str:
+        """``"BAD INPUT"`` or ``"INTERNAL ERROR"`` (the summary line's verdict column)."""
+        return "INTERNAL ERROR" if self.kind == "internal" else "BAD INPUT"
 
     def location(self) -> str:
         """``path[:line[:column]]:[ key:]``."""

@@ -3,22 +3,28 @@
 from __future__ import annotations
 
 from pamcert.checks import Check
+from pamcert.render.common import VERDICT_TEXT
 from pamcert.result import CertificationResult
 
 _COLOURS = {"pass": "32", "fail": "31", "warn": "33", "inconclusive": "35", "skip": "90",
             "certified": "1;32", "not_certified": "1;31", "inconclusive_v": "1;35"}
-_VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
-                 "inconclusive": "INCONCLUSIVE"}
 
 
-def _paint(text: str, code: str, color: bool) -> str:
+def paint(text: str, code: str, color: bool) -> str:
+    """``text`` in ANSI colour ``code`` (e.g. ``"1;31"``) when ``color``, else unchanged."""
     return f"\x1b[{code}m{text}\x1b[0m" if color else text
 
 
-def format_margin(margin: float | None) -> str:
-    """A margin as a short signed number, or "-" when the check has none."""
+def format_margin(margin: float | None, missing: str = "-") -> str:
+    """A margin as a short signed number, or ``missing`` when the check has none.
+
+    Examples
+    --------
+    >>> format_margin(0.00192), format_margin(-574.0), format_margin(None)
+    ('+0.00192', '-574', '-')
+    """
     if margin is None:
-        return "-"
+        return missing
     return f"{margin:+.3g}"
 
 
@@ -32,7 +38,7 @@ def summary_line(result: CertificationResult, *, color: bool = False) -> str:
     """
     v = result.verdict
     code = _COLOURS["inconclusive_v" if v == "inconclusive" else v]
-    text = f"{_paint(_VERDICT_TEXT[v], code, color)}  {result.design.name}  " \
+    text = f"{paint(VERDICT_TEXT[v], code, color)}  {result.design.name}  " \
            f"{result.design.source.path}"
     bad = result.failing()
     if bad:
@@ -42,16 +48,13 @@ def summary_line(result: CertificationResult, *, color: bool = False) -> str:
 
 
 def _check_line(c: Check, width: int, color: bool) -> str:
-    status = _paint(f"{c.status.upper():<12}", _COLOURS[c.status], color)
+    status = paint(f"{c.status.upper():<12}", _COLOURS[c.status], color)
     return f"  {status} {c.id:<{width}}  {format_margin(c.margin):>10}  {c.message}"
 
 
-def render_text(result: CertificationResult, *, color: bool = False,
-                quiet: bool = False) -> str:
-    """The full console report of one design (``quiet``: the summary line only)."""
+def render_text(result: CertificationResult, *, color: bool = False) -> str:
+    """The full console report of one design: the summary line, warnings, every check."""
     lines = [summary_line(result, color=color)]
-    if quiet:
-        return lines[0] + "\n"
     for w in result.design.warnings:
         lines.append(f"  warning: {w}")
     width = max((len(c.id) for c in result.checks), default=10)

@@ -111,10 +111,9 @@ def render_github(results: Sequence[CertificationResult],
                                     title="pamcert: design warning"))
         lines += [a for c in r.checks if (a := check_annotation(r, c)) is not None]
     lines += [summary_line(r) for r in results]
-    lines += [f"BAD INPUT  {e.one_line()}" for e in errors]
+    lines += [f"{e.label}  {e.one_line()}" for e in errors]
     lines.append(total_line(results, errors))
     return "\n".join(lines) + "\n"
-
 
 
 def render_diff_github(diff: DesignDiff) -> str:
