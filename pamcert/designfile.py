@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import difflib
+import functools
 import hashlib
 import math
 import os
@@ -45,7 +46,7 @@ import stat
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args, get_origin
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError, WithJsonSchema
@@ -62,7 +63,15 @@ from pamcert.design import (
     TrackingDifferentiator,
 )
 from pamcert.errors import DesignFileError
-from pamcert.units import KINDS, MAX_QUANTITY_CHARS, QuantityError, describe_value, expected_text
+from pamcert.units import (
+    KINDS,
+    MAX_QUANTITY_CHARS,
+    NUMBER_TEXT,
+    QuantityError,
+    describe_value,
+    expected_text,
+    finite_number,
+)
 from pamcert.units import to_si as _to_si
 
 __all__ = [
@@ -79,7 +88,9 @@ __all__ = [
     "number_list_type",
     "parse_design_text",
     "positive_int_type",
+    "invalid_value",
     "problems_to_error",
+    "quantity_list",
     "quantity_list_type",
     "quantity_type",
     "scan_key_lines",
@@ -91,10 +102,13 @@ __all__ = [
 MAX_FILE_BYTES = 1024 * 1024
 #: The design-file format version this module reads.
 SCHEMA_VERSION = 1
-#: Nesting depth beyond which the key-line scanner stops recording.
+#: Deepest nesting (parts of a key path, arrays, inline tables) and longest inline array
+#: accepted; the scanner rejects more before tomllib sees it. The schema needs depth 5 and
+#: arrays of 8.
 _MAX_DEPTH = 64
+_MAX_ARRAY_ITEMS = 1000
 
-_NUMBER_PATTERN = r"^\s*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\s*\S.*$"
+_NUMBER_PATTERN = rf"^\s*{NUMBER_TEXT}\s*\S.*$"
 
 
 # --------------------------------------------------------------------------------------------
@@ -109,8 +123,12 @@ class Expect:
     text: str
 
 
-def _invalid(detail: str, subkey: Sequence[int | str] = ()) -> PydanticCustomError:
-    """A pydantic error carrying pamcert's message (and an optional sub-key, e.g. a list index)."""
+def invalid_value(detail: str, subkey: Sequence[int | str] = ()) -> PydanticCustomError:
+    """A pydantic error carrying pamcert's message (and an optional sub-key, e.g. a list index).
+
+    Raise it from a validator: :func:`error_problems` reports ``detail`` verbatim at the key of
+    the value, extended by ``subkey`` (``("1",)`` → ``constraints.r_max.1``).
+    """
     return PydanticCustomError(
         "pamcert", "{detail}", {"detail": detail, "subkey": ".".join(str(s) for s in subkey)}
     )
@@ -118,17 +136,6 @@ def _invalid(detail: str, subkey: Sequence[int | str] = ()) -> PydanticCustomErr
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _finite_number(x: Any) -> float | None:
-    """``float(x)`` if ``x`` is a finite int/float (not bool), else None."""
-    if not _is_number(x):
-        return None
-    try:
-        v = float(x)
-    except OverflowError:
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _quantity_schema(kind: str, positive: bool, maximum: float | None) -> dict[str, Any]:
@@ -193,7 +200,7 @@ def quantity_type(
         try:
             return _check_quantity(value, kind, positive, maximum, maximum_text)
         except QuantityError as exc:
-            raise _invalid(exc.message) from None
+            raise invalid_value(exc.message) from None
 
     return Annotated[
         float,
@@ -215,15 +222,7 @@ def quantity_list_type(
     want = f"a list [{nouns}] such as {describe_value(list(example))}"
 
     def validate(value: Any) -> tuple[float, ...]:
-        if not isinstance(value, list) or len(value) != n:
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
-        out = []
-        for i, (item, kind) in enumerate(zip(value, kinds, strict=True)):
-            try:
-                out.append(_check_quantity(item, kind, positive, None, None))
-            except QuantityError as exc:
-                raise _invalid(exc.message, (i,)) from None
-        return tuple(out)
+        return quantity_list(value, kinds, want, positive=positive)
 
     schema = {
         "type": "array",
@@ -234,19 +233,38 @@ def quantity_list_type(
     return Annotated[tuple, PlainValidator(validate), WithJsonSchema(schema), Expect(want)]
 
 
+def quantity_list(
+    value: Any, kinds: Sequence[str], want: str, *, positive: bool = True
+) -> tuple[float, ...]:
+    """Validator body of a list of ``len(kinds)`` quantities: a tuple of SI floats.
+
+    Raises :func:`invalid_value` with ``expected {want}`` for a wrong shape, or the item's
+    message at sub-key ``i`` for a bad item ``i``.
+    """
+    if not isinstance(value, list) or len(value) != len(kinds):
+        raise invalid_value(f"expected {want}, got {describe_value(value)}")
+    out = []
+    for i, (item, kind) in enumerate(zip(value, kinds, strict=True)):
+        try:
+            out.append(_check_quantity(item, kind, positive, None, None))
+        except QuantityError as exc:
+            raise invalid_value(exc.message, (i,)) from None
+    return tuple(out)
+
+
 def number_list_type(n: int, example: Sequence[float]) -> Any:
     """Annotated type for a list of exactly ``n`` finite plain numbers; validates to a tuple."""
     want = f"a list of {n} numbers such as {describe_value(list(example))}"
 
     def validate(value: Any) -> tuple[float, ...]:
         if not isinstance(value, list) or len(value) != n:
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
         out = []
         for i, item in enumerate(value):
-            x = _finite_number(item)
+            x = finite_number(item)
             if x is None:
                 why = " (not a finite number)" if _is_number(item) else ""
-                raise _invalid(
+                raise invalid_value(
                     f"expected a plain number such as {example[i]}, got {describe_value(item)}"
                     f"{why}",
                     (i,),
@@ -264,11 +282,11 @@ def positive_int_type(example: int, *, maximum: int | None = None) -> Any:
 
     def validate(value: Any) -> int:
         if not isinstance(value, int) or isinstance(value, bool):
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
         if value < 1:
-            raise _invalid(f"must be >= 1, got {value}")
+            raise invalid_value(f"must be >= 1, got {value}")
         if maximum is not None and value > maximum:
-            raise _invalid(f"must be at most {maximum}, got {value}")
+            raise invalid_value(f"must be at most {maximum}, got {value}")
         return value
 
     schema: dict[str, Any] = {"type": "integer", "minimum": 1}
@@ -283,7 +301,7 @@ def choice_type(options: Sequence[str]) -> Any:
 
     def validate(value: Any) -> str:
         if not isinstance(value, str) or value not in options:
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
         return value
 
     schema = {"type": "string", "enum": list(options)}
@@ -296,11 +314,11 @@ def text_type(*, max_length: int = 2000, nonempty: bool = False) -> Any:
 
     def validate(value: Any) -> str:
         if not isinstance(value, str):
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
         if nonempty and not value.strip():
-            raise _invalid(f"expected {want}, got {describe_value(value)}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
         if len(value) > max_length:
-            raise _invalid(f"must be at most {max_length} characters, got {len(value)}")
+            raise invalid_value(f"must be at most {max_length} characters, got {len(value)}")
         return value
 
     schema: dict[str, Any] = {"type": "string", "maxLength": max_length}
@@ -318,19 +336,19 @@ def _weight_matrix_type(n: int, example: str) -> Any:
 
     def validate(value: Any) -> np.ndarray:
         if _is_number(value):
-            s = _finite_number(value)
+            s = finite_number(value)
             if s is None:
-                raise _invalid(f"expected {want}, got {describe_value(value)} (not finite)")
+                raise invalid_value(f"expected {want}, got {describe_value(value)} (not finite)")
             if not s > 0:
-                raise _invalid(f"must be positive definite: s·I{n} needs s > 0, got {value}")
+                raise invalid_value(f"must be positive definite: s·I{n} needs s > 0, got {value}")
             M = s * np.eye(n)
         elif isinstance(value, list) and len(value) == n and all(_is_number(v) for v in value):
-            d = [_finite_number(v) for v in value]
+            d = [finite_number(v) for v in value]
             for i, di in enumerate(d):
                 if di is None:
-                    raise _invalid(f"expected a finite number, got {value[i]}", (i,))
+                    raise invalid_value(f"expected a finite number, got {value[i]}", (i,))
                 if not di > 0:
-                    raise _invalid(
+                    raise invalid_value(
                         f"diagonal entry must be > 0 (positive definite), got {value[i]}", (i,)
                     )
             M = np.diag(np.array(d, dtype=float))
@@ -342,27 +360,29 @@ def _weight_matrix_type(n: int, example: str) -> Any:
             M = np.empty((n, n))
             for i, row in enumerate(value):
                 for j, v in enumerate(row):
-                    x = _finite_number(v)
+                    x = finite_number(v)
                     if x is None:
-                        raise _invalid(f"expected a finite number, got {describe_value(v)}", (i, j))
+                        raise invalid_value(
+                            f"expected a finite number, got {describe_value(v)}", (i, j)
+                        )
                     M[i, j] = x
             asym = np.abs(M - M.T)
             if asym.max() > 0:
                 i, j = np.unravel_index(int(np.argmax(asym)), asym.shape)
-                raise _invalid(
+                raise invalid_value(
                     f"must be symmetric: entry [{i}][{j}] = {M[i, j]:g} but [{j}][{i}] = "
                     f"{M[j, i]:g}"
                 )
             lam = float(np.linalg.eigvalsh(M).min())
             if not lam > 0:
-                raise _invalid(
+                raise invalid_value(
                     f"must be positive definite: its smallest eigenvalue is {lam:.6g} (need > 0)"
                 )
         else:
             shape = ""
             if isinstance(value, list):
                 shape = f" (a list of {len(value)} items)"
-            raise _invalid(f"expected {want}, got {describe_value(value)}{shape}")
+            raise invalid_value(f"expected {want}, got {describe_value(value)}{shape}")
         M.setflags(write=False)
         return M
 
@@ -393,9 +413,9 @@ def _weight_matrix_type(n: int, example: str) -> Any:
 
 def _schema_version(value: Any) -> int:
     if not isinstance(value, int) or isinstance(value, bool):
-        raise _invalid(f"expected the integer {SCHEMA_VERSION}, got {describe_value(value)}")
+        raise invalid_value(f"expected the integer {SCHEMA_VERSION}, got {describe_value(value)}")
     if value != SCHEMA_VERSION:
-        raise _invalid(
+        raise invalid_value(
             f"unsupported schema {value}: this version of pamcert reads schema {SCHEMA_VERSION}"
         )
     return value
@@ -615,54 +635,93 @@ class _ScanError(Exception):
     pass
 
 
+class _TooLarge(Exception):
+    """Nesting deeper than :data:`_MAX_DEPTH` or an array longer than :data:`_MAX_ARRAY_ITEMS`."""
+
+    def __init__(self, message: str, key: str, line: int) -> None:
+        self.message = message
+        self.key = key[:80]
+        self.line = line
+        super().__init__(message)
+
+    @classmethod
+    def too_deep(cls, key: str, line: int) -> _TooLarge:
+        """The error for ``key`` nested too deeply (named by its first three parts)."""
+        return cls(
+            f"nested more than {_MAX_DEPTH} levels deep (tables, dotted keys, arrays or inline "
+            "tables); a design file needs at most a few",
+            ".".join(key.split(".", 3)[:3]),
+            line,
+        )
+
+
+_WS_RE = re.compile(r"[ \t\r]*")
+_PLAIN_VALUE_RE = re.compile(r"[^,\]}#\n]*")
+_BASIC_STRING_RE = re.compile(r'"((?:[^"\\\n]|\\[^\n])*)"')
+_LITERAL_STRING_RE = re.compile(r"'([^'\n]*)'")
+_MULTILINE_BASIC_END_RE = re.compile(r'\\.|"""', re.DOTALL)
+_ESCAPE_RE = re.compile(r"\\(u[0-9A-Fa-f]{4}|U[0-9A-Fa-f]{8}|.)", re.DOTALL)
+_ESCAPES = {"b": "\b", "t": "\t", "n": "\n", "f": "\f", "r": "\r", '"': '"', "\\": "\\"}
+
+
+def _unescape(m: re.Match[str]) -> str:
+    code = m.group(1)
+    if len(code) > 1:
+        try:
+            return chr(int(code[1:], 16))
+        except (ValueError, OverflowError):
+            return code
+    return _ESCAPES.get(code, code)
+
+
 class _KeyLineScanner:
-    """A small scanner of TOML text that records the line of every dotted key path."""
+    """A small scanner of TOML text that records the line of every dotted key path.
+
+    It runs before :mod:`tomllib` and raises :class:`_TooLarge` for a key path or a value nested
+    deeper than :data:`_MAX_DEPTH`, or an array longer than :data:`_MAX_ARRAY_ITEMS` (tomllib is
+    quadratic in the length of a dotted key and recursive in nested arrays).
+    """
 
     _BARE = re.compile(r"[A-Za-z0-9_-]+")
 
     def __init__(self, text: str) -> None:
         self.s = text
+        self.n = len(text)
         self.i = 0
         self.line = 1
         self.lines: dict[str, int] = {}
         self.duplicates: list[tuple[str, int]] = []
         self.arrays: dict[str, int] = {}
         self.explicit: set[str] = set()
+        self.too_large: _TooLarge | None = None
 
     # -- low level
     def peek(self, k: int = 0) -> str:
         j = self.i + k
-        return self.s[j] if j < len(self.s) else ""
+        return self.s[j] if j < self.n else ""
 
-    def advance(self, k: int = 1) -> None:
-        for _ in range(k):
-            if self.i < len(self.s):
-                if self.s[self.i] == "\n":
-                    self.line += 1
-                self.i += 1
+    def goto(self, j: int) -> None:
+        self.line += self.s.count("\n", self.i, j)
+        self.i = j
 
     def skip_ws(self) -> None:
-        while self.peek() in (" ", "\t", "\r") and self.peek():
-            self.advance()
+        self.i = _WS_RE.match(self.s, self.i).end()  # type: ignore[union-attr]
 
-    def skip_comment(self) -> None:
-        if self.peek() == "#":
-            while self.peek() and self.peek() != "\n":
-                self.advance()
+    def skip_line(self) -> None:
+        j = self.s.find("\n", self.i)
+        self.i = self.n if j < 0 else j
 
     def skip_ws_nl_comments(self) -> None:
         while True:
             self.skip_ws()
-            if self.peek() == "#":
-                self.skip_comment()
-            elif self.peek() == "\n":
-                self.advance()
+            c = self.peek()
+            if c == "#":
+                self.skip_line()
+            elif c == "\n":
+                self.i += 1
+                self.line += 1
             else:
                 return
-
-    def skip_line(self) -> None:
-        while self.peek() and self.peek() != "\n":
-            self.advance()
 
     def record(self, key: str, line: int) -> None:
         """Record an explicitly defined key (a second definition is a duplicate)."""
@@ -672,116 +731,118 @@ class _KeyLineScanner:
         self.explicit.add(key)
         self.lines.setdefault(key, line)
 
+    def check_depth(self, key: str) -> str:
+        """``key``, unless it has more than :data:`_MAX_DEPTH` parts."""
+        if key.count(".") >= _MAX_DEPTH:
+            raise _TooLarge.too_deep(key, self.line)
+        return key
+
     # -- pieces
     def string(self) -> str:
-        q = self.peek()
-        if self.s.startswith(q * 3, self.i):
-            self.advance(3)
-            start = self.i
-            while self.peek():
-                if q == '"' and self.peek() == "\\":
-                    self.advance(2)
-                elif self.s.startswith(q * 3, self.i):
-                    end = self.i
-                    self.advance(3)
-                    extra = 0
-                    while self.peek() == q and extra < 2:
-                        self.advance()
-                        extra += 1
-                    return self.s[start:end]
-                else:
-                    self.advance()
+        s, i = self.s, self.i
+        q = s[i]
+        if s.startswith(q * 3, i):
+            if q == "'":
+                end = s.find("'''", i + 3)
+            else:
+                end, pos = -1, i + 3
+                while (m := _MULTILINE_BASIC_END_RE.search(s, pos)) is not None:
+                    if m.group() == '"""':
+                        end = m.start()
+                        break
+                    pos = m.end()
+            if end < 0:
+                raise _ScanError("unterminated string")
+            stop = end + 3
+            while stop < end + 5 and s.startswith(q, stop):  # up to two quotes of content
+                stop += 1
+            self.goto(stop)
+            return s[i + 3 : end]
+        m = (_BASIC_STRING_RE if q == '"' else _LITERAL_STRING_RE).match(s, i)
+        if m is None:
             raise _ScanError("unterminated string")
-        self.advance()
-        out = []
-        while self.peek() and self.peek() != "\n":
-            c = self.peek()
-            if q == '"' and c == "\\":
-                nxt = self.peek(1)
-                out.append({"n": "\n", "t": "\t", '"': '"', "\\": "\\"}.get(nxt, nxt))
-                self.advance(2)
-                continue
-            if c == q:
-                self.advance()
-                return "".join(out)
-            out.append(c)
-            self.advance()
-        raise _ScanError("unterminated string")
+        self.i = m.end()
+        text = m.group(1)
+        return _ESCAPE_RE.sub(_unescape, text) if q == '"' and "\\" in text else text
 
-    def key(self) -> list[str]:
+    def key(self, prefix: str = "") -> list[str]:
+        """The parts of a (dotted) key; ``prefix`` is the path it extends, for messages."""
         parts = []
         while True:
             self.skip_ws()
-            c = self.peek()
-            if c in ('"', "'"):
+            if self.peek() in ('"', "'"):
                 parts.append(self.string())
             else:
                 m = self._BARE.match(self.s, self.i)
                 if not m:
                     raise _ScanError("bad key")
                 parts.append(m.group())
-                self.advance(len(m.group()))
+                self.i = m.end()
+            if len(parts) > _MAX_DEPTH:
+                raise _TooLarge.too_deep(".".join([prefix, *parts][not prefix :]), self.line)
             self.skip_ws()
             if self.peek() == ".":
-                self.advance()
+                self.i += 1
                 continue
             return parts
 
-    def value(self, key: str, depth: int) -> None:
+    def value(self, key: str) -> None:
+        """Skip the value of ``key``, recording its array items and inline-table keys."""
+        self.check_depth(key)
         self.skip_ws()
         c = self.peek()
-        rec = depth < _MAX_DEPTH
         if c in ('"', "'"):
             self.string()
         elif c == "[":
-            self.advance()
+            self.i += 1
             idx = 0
             while True:
                 self.skip_ws_nl_comments()
                 if self.peek() == "]":
-                    self.advance()
+                    self.i += 1
                     return
                 if not self.peek():
                     raise _ScanError("unterminated array")
+                if idx == _MAX_ARRAY_ITEMS:
+                    raise _TooLarge(
+                        f"an array of more than {_MAX_ARRAY_ITEMS} items; no design-file key "
+                        "takes more than a few", key, self.line,
+                    )
                 sub = f"{key}.{idx}"
-                if rec:
-                    self.record(sub, self.line)
-                self.value(sub, depth + 1)
+                self.record(sub, self.line)
+                self.value(sub)
                 idx += 1
                 self.skip_ws_nl_comments()
                 if self.peek() == ",":
-                    self.advance()
+                    self.i += 1
                 elif self.peek() != "]":
                     raise _ScanError("bad array")
         elif c == "{":
-            self.advance()
+            self.i += 1
             while True:
                 self.skip_ws()
                 if self.peek() == "}":
-                    self.advance()
+                    self.i += 1
                     return
-                parts = self.key()
-                sub = ".".join([key, *parts])
-                if rec:
-                    for j in range(1, len(parts)):
-                        self.lines.setdefault(".".join([key, *parts[:j]]), self.line)
-                    self.record(sub, self.line)
-                self.skip_ws()
+                parts = self.key(key)
+                sub = self.check_depth(".".join([key, *parts]))
+                for j in range(1, len(parts)):
+                    self.lines.setdefault(".".join([key, *parts[:j]]), self.line)
+                self.record(sub, self.line)
                 if self.peek() != "=":
                     raise _ScanError("expected =")
-                self.advance()
-                self.value(sub, depth + 1)
+                self.i += 1
+                self.value(sub)
                 self.skip_ws()
                 if self.peek() == ",":
-                    self.advance()
+                    self.i += 1
                 elif self.peek() != "}":
                     raise _ScanError("bad inline table")
         else:
-            start = self.i
-            while self.peek() and self.peek() not in ",]}#\n":
-                self.advance()
-            if self.i == start:
+            end = _PLAIN_VALUE_RE.match(self.s, self.i).end()  # type: ignore[union-attr]
+            if end == self.i:
                 raise _ScanError("missing value")
+            self.i = end
 
     def resolve(self, parts: list[str]) -> str:
         """Dotted path of a header, with the current index of each array of tables on it."""
@@ -794,36 +855,35 @@ class _KeyLineScanner:
 
     def header(self) -> str:
         line = self.line
-        self.advance()
+        self.i += 1
         is_array = self.peek() == "["
         if is_array:
-            self.advance()
+            self.i += 1
         parts = self.key()
         if is_array:
             if not (self.peek() == "]" and self.peek(1) == "]"):
                 raise _ScanError("bad header")
-            self.advance(2)
+            self.i += 2
             parent = self.resolve(parts[:-1])
             base = f"{parent}.{parts[-1]}" if parent else parts[-1]
             idx = self.arrays.get(base, -1) + 1
             self.arrays[base] = idx
-            if base not in self.lines:
-                self.lines[base] = line
+            self.lines.setdefault(base, line)
             prefix = f"{base}.{idx}"
             self.lines.setdefault(prefix, line)
         else:
             if self.peek() != "]":
                 raise _ScanError("bad header")
-            self.advance()
+            self.i += 1
             prefix = self.resolve(parts)
             for j in range(1, len(parts)):
                 self.lines.setdefault(self.resolve(parts[:j]), line)
             self.record(prefix, line)
-        return prefix
+        return self.check_depth(prefix)
 
     def run(self) -> None:
         prefix = ""
-        while self.i < len(self.s):
+        while self.i < self.n:
             start_line = self.line
             try:
                 self.skip_ws_nl_comments()
@@ -833,26 +893,32 @@ class _KeyLineScanner:
                     prefix = self.header()
                 else:
                     line = self.line
-                    parts = self.key()
+                    parts = self.key(prefix)
                     full = [prefix, *parts] if prefix else parts
+                    key = self.check_depth(".".join(full))
                     base = len(full) - len(parts)
                     for j in range(base + 1, len(full)):
                         self.lines.setdefault(".".join(full[:j]), line)
-                    self.record(".".join(full), line)
+                    self.record(key, line)
                     if self.peek() != "=":
                         raise _ScanError("expected =")
-                    self.advance()
-                    self.value(".".join(full), 0)
+                    self.i += 1
+                    self.value(key)
                 self.skip_ws()
-                self.skip_comment()
+                if self.peek() == "#":
+                    self.skip_line()
             except _ScanError:
                 if self.line == start_line or self.peek() != "\n":
                     self.skip_line()
 
 
 def _scan(text: str) -> _KeyLineScanner:
+    """Scan ``text``; too deep a nesting or too long an array stops it (``too_large`` set)."""
     scanner = _KeyLineScanner(text)
-    scanner.run()
+    try:
+        scanner.run()
+    except _TooLarge as exc:
+        scanner.too_large = exc
     return scanner
 
 
@@ -908,10 +974,7 @@ def flatten_values(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             out[key] = plain(v)
 
-    try:
-        walk(dict(data), prefix.rstrip("."), 0)
-    except RecursionError:  # pragma: no cover - bounded by _MAX_DEPTH
-        pass
+    walk(dict(data), prefix.rstrip("."), 0)  # depth bounded by _MAX_DEPTH
     return out
 
 
@@ -920,10 +983,8 @@ def flatten_values(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def _line_of(key: str | None, key_lines: Mapping[str, int] | None) -> int | None:
-    if not key_lines:
-        return None
-    return Source(path="", sha256="", key_lines=dict(key_lines)).line_of(key)
+#: Most problems listed in one error message (the count says how many there are).
+MAX_PROBLEMS_LISTED = 50
 
 
 def problems_to_error(
@@ -945,13 +1006,14 @@ def problems_to_error(
     >>> str(e)
     'd.toml:9: plant.N: expected a positive integer such as 8, got 8.5'
     """
+    lines_of = Source(path="", sha256="", key_lines=dict(key_lines or {})).line_of
     seen: set[tuple[str, str]] = set()
     items: list[tuple[float, int, str, str, int | None]] = []
     for order, (key, msg) in enumerate(problems):
         if (key, msg) in seen:
             continue
         seen.add((key, msg))
-        line = _line_of(key, key_lines)
+        line = lines_of(key)
         items.append((line if line is not None else math.inf, order, key, msg, line))
     if not items:
         raise ValueError("problems_to_error needs at least one problem")
@@ -960,12 +1022,15 @@ def problems_to_error(
     if len(items) == 1:
         return DesignFileError(msg0, path=path, key=key0 or None, line=line0)
     lines = [f"{len(items)} problems:"]
-    for _, _, key, msg, line in items:
+    for _, _, key, msg, line in items[:MAX_PROBLEMS_LISTED]:
         where = f" (line {line})" if line is not None else ""
         lines.append(f"  {key or '<file>'}: {msg}{where}")
+    if len(items) > MAX_PROBLEMS_LISTED:
+        lines.append(f"  ... and {len(items) - MAX_PROBLEMS_LISTED} more")
     return DesignFileError("\n".join(lines), path=path, key=key0 or None, line=line0)
 
 
+@functools.cache
 def _model_fields_by_alias(model: type[BaseModel]) -> dict[str, Any]:
     return {(f.alias or name): f for name, f in model.model_fields.items()}
 
@@ -977,6 +1042,16 @@ def _submodel(annotation: Any) -> type[BaseModel] | None:
         if isinstance(arg, type) and issubclass(arg, BaseModel):
             return arg
     return None
+
+
+def _lists_tables(annotation: Any) -> bool:
+    """True if ``annotation`` (or a member of its union) is a list of tables."""
+    for a in (annotation, *get_args(annotation)):
+        if get_origin(a) is list:
+            item = (get_args(a) or (None,))[0]
+            item = get_origin(item) or item
+            return isinstance(item, type) and issubclass(item, (dict, BaseModel))
+    return False
 
 
 def _walk(model: type[BaseModel] | None, loc: Sequence[Any]) -> tuple[Any, type | None]:
@@ -1001,7 +1076,9 @@ def _expect_of(field: Any) -> str | None:
     return None
 
 
-def _message(err: Mapping[str, Any], model: type[BaseModel] | None, key: str) -> str:
+def _message(
+    err: Mapping[str, Any], model: type[BaseModel] | None, key: str, hint: bool = True
+) -> str:
     etype = err.get("type", "")
     loc = tuple(err.get("loc", ()))
     value = err.get("input")
@@ -1020,10 +1097,10 @@ def _message(err: Mapping[str, Any], model: type[BaseModel] | None, key: str) ->
             parent = model
         allowed = sorted(_model_fields_by_alias(parent)) if parent is not None else []
         name = str(loc[-1]) if loc else ""
-        hint = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+        close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6) if hint else []
         msg = "unknown key"
-        if hint:
-            msg += f' (did you mean "{hint[0]}"?)'
+        if close:
+            msg += f' (did you mean "{close[0]}"?)'
         if allowed:
             msg += "; allowed here: " + ", ".join(allowed)
         return msg
@@ -1033,7 +1110,10 @@ def _message(err: Mapping[str, Any], model: type[BaseModel] | None, key: str) ->
             return f"expected a table [{key}], got {describe_value(value)}"
         return f"expected a table, got {describe_value(value)}"
     if etype == "list_type":
-        return f"expected an array of tables [[{key}]], got {describe_value(value)}"
+        field, _ = _walk(model, loc)
+        if field is not None and _lists_tables(field.annotation):
+            return f"expected an array of tables [[{key}]], got {describe_value(value)}"
+        return f"expected {_expect_of(field) or 'an array [...]'}, got {describe_value(value)}"
     msg = str(err.get("msg", "invalid value"))
     msg = msg[:1].lower() + msg[1:]
     return f"{msg}, got {describe_value(value)}"
@@ -1080,12 +1160,12 @@ def error_problems(
     else:
         prefix = [str(p) for p in key_prefix]
     out = []
-    for e in err.errors(include_url=False):
+    for i, e in enumerate(err.errors(include_url=False)):
         loc = [str(p) for p in e.get("loc", ())]
         sub = e.get("ctx", {}).get("subkey", "") if e.get("type") == "pamcert" else ""
         parts = prefix + loc + ([p for p in str(sub).split(".") if p] if sub else [])
         key = ".".join(parts)
-        out.append((key, _message(e, model, key)))
+        out.append((key, _message(e, model, key, hint=i < MAX_PROBLEMS_LISTED)))
     return out
 
 
@@ -1097,7 +1177,9 @@ _TOML_POS = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
 _TOML_END = re.compile(r"\s*\(at end of document\)\s*$")
 
 
-def _syntax_error(exc: Exception, text: str, path: str) -> DesignFileError:
+def _syntax_error(
+    exc: Exception, text: str, path: str, scan: _KeyLineScanner
+) -> DesignFileError:
     msg = str(exc)
     line = column = None
     m = _TOML_POS.search(msg)
@@ -1109,21 +1191,17 @@ def _syntax_error(exc: Exception, text: str, path: str) -> DesignFileError:
         msg = _TOML_END.sub("", msg) + " (at end of document)"
         lines = text.split("\n")
         line, column = len(lines), len(lines[-1]) + 1
-    key = None
-    try:
-        scan = _scan(text)
-        if msg.startswith(("Cannot overwrite", "Cannot declare")) and scan.duplicates:
-            key, line = scan.duplicates[0]
-            column = None
-        elif at_end and scan.lines:
-            last = max(scan.lines.values())
-            key = min((k for k, n in scan.lines.items() if n == last), key=len)
-        elif line is not None:
-            on_line = [k for k, n in scan.lines.items() if n == line]
-            if on_line:
-                key = max(on_line, key=len)
-    except Exception:  # noqa: BLE001 - the key is a best-effort hint on an error path
-        key = None
+    key = None  # a best-effort hint from the scanner: a duplicate, or a key on that line
+    if msg.startswith(("Cannot overwrite", "Cannot declare")) and scan.duplicates:
+        key, line = scan.duplicates[0]
+        column = None
+    elif at_end and scan.lines:
+        last = max(scan.lines.values())
+        key = min((k for k, n in scan.lines.items() if n == last), key=len)
+    elif line is not None:
+        on_line = [k for k, n in scan.lines.items() if n == line]
+        if on_line:
+            key = max(on_line, key=len)
     return DesignFileError(
         f"TOML syntax error: {msg}", path=path, key=key, line=line, column=column
     )
@@ -1138,8 +1216,14 @@ def _warnings(d: Design, written: Mapping[str, Any]) -> tuple[str, ...]:
         "constraints.eps_max.0": float(c.eps_max[0]),
         "requirements.tracking_error_max": d.requirements.tracking_error_max,
     }
+    for sc in d.scenarios:  # pamcert.scenario.Scenario
+        ref = sc.reference
+        angles[f"{sc.key}.reference.value"] = ref.value if ref.kind == "step" else None
+        angles[f"{sc.key}.reference.amplitude"] = ref.amplitude if ref.kind == "sine" else None
+        angles[f"{sc.key}.reference.offset"] = ref.offset
+        angles[f"{sc.key}.initial.s.0"] = sc.s0[0]
     for key, x in angles.items():
-        if x is None or x <= 2 * math.pi:
+        if x is None or abs(x) <= 2 * math.pi:
             continue
         raw = written.get(key)
         if _is_number(raw):
@@ -1148,9 +1232,10 @@ def _warnings(d: Design, written: Mapping[str, Any]) -> tuple[str, ...]:
                 f'did you mean "{raw} deg"?'
             )
         else:
+            hint = "" if "deg" in str(raw) else "; did you mean deg?"
             out.append(
-                f"{key} = {describe_value(raw)} is {x:.4g} rad, more than a full turn (2π rad); "
-                "did you mean deg?"
+                f"{key} = {describe_value(raw)} is {x:.4g} rad, more than a full turn (2π rad)"
+                f"{hint}"
             )
     rates = {
         "constraints.s2_max": ("deg/s", "rad/s"),
@@ -1191,13 +1276,17 @@ def _cross_checks(m: DesignFileModel) -> list[tuple[str, str]]:
 
 
 def _build(text: str, raw_bytes: bytes, path: str) -> Design:
+    scan = _scan(text)  # first: it bounds the nesting and arrays tomllib and pydantic see
+    if scan.too_large is not None:
+        big = scan.too_large
+        raise DesignFileError(big.message, path=path, key=big.key, line=big.line)
     try:
         data = tomllib.loads(text)
     except RecursionError:
         raise DesignFileError("TOML nesting too deep", path=path) from None
     except ValueError as exc:  # tomllib.TOMLDecodeError, or a huge integer literal
-        raise _syntax_error(exc, text, path) from None
-    key_lines = scan_key_lines(text)
+        raise _syntax_error(exc, text, path, scan) from None
+    key_lines = scan.lines
     try:
         model = DesignFileModel.model_validate(data)
     except ValidationError as exc:
@@ -1210,13 +1299,6 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
     if problems:
         raise problems_to_error(problems, path=path, key_lines=key_lines)
 
-    written = flatten_values(data)
-    source = Source(
-        path=path,
-        sha256=hashlib.sha256(raw_bytes).hexdigest(),
-        key_lines=key_lines,
-        as_written=written,
-    )
     c = model.constraints
     # [[scenario]] and [monte_carlo] are validated by pamcert.scenario (imported here: it
     # builds on this module's helpers)
@@ -1229,6 +1311,13 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         monte_carlo = parse_monte_carlo(dict(model.monte_carlo), scenarios, path=path,
                                         key_lines=key_lines)
 
+    written = flatten_values(data)
+    source = Source(
+        path=path,
+        sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        key_lines=key_lines,
+        as_written=written,
+    )
     design = Design(
         name=model.design.name,
         description=model.design.description,

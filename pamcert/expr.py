@@ -27,7 +27,7 @@ from __future__ import annotations
 import ast
 import math
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 
 from pamcert.errors import DesignFileError
 
@@ -52,9 +52,9 @@ def _guard(fn: Callable[[float], float]) -> Callable[[float], float]:
 
 
 FUNCTIONS: dict[str, Callable[[float], float]] = {
-    "sin": math.sin,
-    "cos": math.cos,
-    "tan": math.tan,
+    "sin": _guard(math.sin),  # sin, cos, tan: ValueError on ±inf
+    "cos": _guard(math.cos),
+    "tan": _guard(math.tan),
     "exp": _guard(math.exp),
     "log": _guard(math.log),
     "sqrt": _guard(math.sqrt),
@@ -62,8 +62,6 @@ FUNCTIONS: dict[str, Callable[[float], float]] = {
     "sign": _sign,
     "tanh": math.tanh,
 }
-for _name in ("sin", "cos", "tan"):  # ValueError on ±inf: guard them too
-    FUNCTIONS[_name] = _guard(FUNCTIONS[_name])
 
 _Fn = Callable[[float, float, float], float]
 
@@ -74,10 +72,8 @@ def _div(a: float, b: float) -> float:
 
 def _pow(a: float, b: float) -> float:
     try:
-        r = a**b
-    except ZeroDivisionError:
-        return math.inf
-    except OverflowError:
+        r = float(a) ** float(b)  # floats: an int argument must not give an exact 10**10**10
+    except (ZeroDivisionError, OverflowError):
         return math.inf
     if isinstance(r, complex):
         return math.nan
@@ -192,6 +188,9 @@ def parse_expression(
     stripped = text.strip()
     if not stripped:
         raise fail("expression is empty")
+    if not stripped.isascii():  # Python would fold look-alikes such as "𝐭" into "t"
+        c = next(c for c in stripped if not c.isascii())
+        raise fail(f"character {c!r} is not allowed in expression (ASCII only)")
     try:
         with warnings.catch_warnings():  # e.g. "invalid decimal literal": the error says it
             warnings.simplefilter("ignore")
@@ -304,14 +303,3 @@ def parse_expression(
     fn = build(tree.body)
     variables = tuple(v for v in allowed_vars if v in used)
     return Expression(stripped, variables, fn)
-
-
-def evaluate_checked(expr: Expression, values: Mapping[str, float], *, path: str | None = None,
-                     key: str | None = None) -> float:
-    """Evaluate ``expr`` and raise a :class:`DesignFileError` if the value is not finite."""
-    v = expr(values.get("t", 0.0), values.get("theta", 0.0), values.get("omega", 0.0))
-    if not math.isfinite(v):
-        at = ", ".join(f"{k} = {values[k]:.6g}" for k in ("t", "theta", "omega") if k in values)
-        raise DesignFileError(f"expression {expr.source!r} is not finite ({v}) at {at}",
-                              path=path, key=key)
-    return v

@@ -54,13 +54,16 @@ import numpy as np
 from pydantic import ValidationError, model_validator
 
 from pamcert.errors import DesignFileError
+from pamcert.expr import MAX_LENGTH as MAX_EXPRESSION_LENGTH
 from pamcert.expr import Expression, parse_expression
+from pamcert.units import NUMBER_TEXT, QuantityError, describe_value, finite_number, to_si
 
 CONTROLLERS: tuple[str, ...] = ("rh-eso-mpc", "adrc", "pd")
 PLANTS: tuple[str, ...] = ("model1", "model37", "design")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 MAX_DURATION = 3600.0
 MAX_RUNS = 100_000
+MAX_SCENARIOS = 1000
 
 
 @dataclass(frozen=True)
@@ -232,15 +235,7 @@ class MonteCarlo:
 # --------------------------------------------------------------------------------------------
 
 
-def _pyd_error(detail: str, subkey: tuple = ()):
-    from pydantic_core import PydanticCustomError
-
-    return PydanticCustomError(
-        "pamcert", "{detail}", {"detail": detail, "subkey": ".".join(str(s) for s in subkey)})
-
-
-_HZ_RE = re.compile(r"^\s*([+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)\s*"
-                    r"(Hz|hz|kHz|mHz)?\s*$")
+_HZ_RE = re.compile(rf"^\s*({NUMBER_TEXT})\s*(Hz|hz|kHz|mHz)?\s*$")
 
 
 def parse_frequency(value: Any) -> float:
@@ -253,8 +248,6 @@ def parse_frequency(value: Any) -> float:
     >>> round(parse_frequency("360 deg/s"), 12)
     1.0
     """
-    from pamcert.units import QuantityError, describe_value, to_si
-
     if isinstance(value, bool):
         raise QuantityError(f"expected a frequency such as \"0.06 Hz\", got {value}")
     if isinstance(value, int | float):
@@ -288,15 +281,17 @@ def _models():
     from pydantic import Field, PlainValidator, WithJsonSchema
 
     from pamcert.designfile import (
+        Expect,
         StrictModel,
         choice_type,
+        invalid_value,
         number_list_type,
         positive_int_type,
+        quantity_list,
         quantity_list_type,
         quantity_type,
         text_type,
     )
-    from pamcert.units import QuantityError
 
     AngleAny = quantity_type("angle", positive=False)
     DurationT = quantity_type("time", maximum=MAX_DURATION, maximum_text="3600 s")
@@ -305,7 +300,7 @@ def _models():
         try:
             return parse_frequency(value)
         except QuantityError as exc:
-            raise _pyd_error(exc.message) from None
+            raise invalid_value(exc.message) from None
 
     Frequency = Annotated[float, PlainValidator(freq),
                           WithJsonSchema({"anyOf": [{"type": "number", "minimum": 0},
@@ -313,20 +308,20 @@ def _models():
 
     def expression(value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, str | int | float):
-            raise _pyd_error(f"expected an expression such as \"2*sin(t/20)\" (a string) or a "
-                             f"number, got {type(value).__name__}")
+            raise invalid_value(f"expected an expression such as \"2*sin(t/20)\" (a string) or "
+                                f"a number, got {describe_value(value)}")
         return value  # vetted later by pamcert.expr, with the scenario's name
 
     ExprText = Annotated[Any, PlainValidator(expression),
-                         WithJsonSchema({"anyOf": [{"type": "string", "maxLength": 500},
+                         WithJsonSchema({"anyOf": [{"type": "string",
+                                                    "maxLength": MAX_EXPRESSION_LENGTH},
                                                    {"type": "number"}]})]
 
     def nonneg_number(value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise _pyd_error(f"expected a plain number >= 0, got {value!r}")
-        x = float(value)
-        if not math.isfinite(x) or x < 0:
-            raise _pyd_error(f"expected a finite number >= 0, got {value!r}")
+        x = finite_number(value)
+        if x is None or x < 0:
+            raise invalid_value(f"expected a finite plain number >= 0, got "
+                                f"{describe_value(value)}")
         return x
 
     Gain = Annotated[float, PlainValidator(nonneg_number),
@@ -335,7 +330,7 @@ def _models():
     def seed_value(value: Any) -> int:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
                 or value >= 2**63:
-            raise _pyd_error(f"expected an integer seed >= 0, got {value!r}")
+            raise invalid_value(f"expected an integer seed >= 0, got {describe_value(value)}")
         return int(value)
 
     Seed = Annotated[int, PlainValidator(seed_value),
@@ -355,39 +350,30 @@ def _models():
         def _kind_keys(self):
             if self.kind == "step":
                 if self.value is None:
-                    raise ValueError("a step reference needs value (an angle such as "
-                                     "\"10 deg\")")
+                    raise invalid_value("a step reference needs value (an angle such as "
+                                        "\"10 deg\")")
                 extra = [k for k in ("amplitude", "frequency") if getattr(self, k) is not None]
                 if extra:
-                    raise ValueError(f"{', '.join(extra)} belong to a sine reference, not to "
-                                     f"kind = \"step\"")
+                    verb = "belongs" if len(extra) == 1 else "belong"
+                    raise invalid_value(f"{' and '.join(extra)} {verb} to a sine reference, not "
+                                        f"to kind = \"step\"")
             else:
                 missing = [k for k in ("amplitude", "frequency") if getattr(self, k) is None]
                 if missing:
-                    raise ValueError(f"a sine reference needs {' and '.join(missing)}")
+                    raise invalid_value(f"a sine reference needs {' and '.join(missing)}")
                 if self.value is not None:
-                    raise ValueError("value belongs to a step reference; a sine reference has "
-                                     "amplitude, frequency, phase, offset")
+                    raise invalid_value("value belongs to a step reference; a sine reference "
+                                        "has amplitude, frequency, phase, offset")
             return self
 
     kinds3 = ("angle", "angular_rate", "angular_acceleration")
 
     def observer_start(value: Any) -> Any:
-        from pamcert.units import describe_value, to_si
-
         if value == "plant":
             return "plant"
         want = ('a list [angle, angular rate, angular acceleration] such as ["0 deg", '
                 '"0 deg/s", "0 rad/s^2"], or "plant" (start on the plant: eps(0) = 0)')
-        if not isinstance(value, list) or len(value) != 3:
-            raise _pyd_error(f"expected {want}, got {describe_value(value)}")
-        out = []
-        for j, (item, kind) in enumerate(zip(value, kinds3, strict=True)):
-            try:
-                out.append(to_si(item, kind))
-            except QuantityError as exc:
-                raise _pyd_error(exc.message, (j,)) from None
-        return tuple(out)
+        return quantity_list(value, kinds3, want, positive=False)
 
     ObserverStart = Annotated[Any, PlainValidator(observer_start),
                               WithJsonSchema({"anyOf": [{"type": "array", "minItems": 3,
@@ -425,7 +411,10 @@ def _models():
         substeps: positive_int_type(4, maximum=1000) = 4
         reference: ReferenceModel
         initial: InitialModel = Field(default_factory=InitialModel)
-        controllers: list[choice_type(CONTROLLERS)] = Field(default=["rh-eso-mpc"])
+        controllers: Annotated[
+            list[choice_type(CONTROLLERS)],
+            Expect('an array of controllers such as ["rh-eso-mpc", "adrc", "pd"]'),
+        ] = Field(default=["rh-eso-mpc"])
         adrc: AdrcModel | None = None
         pd: PdModel | None = None
         d: ExprText = None
@@ -439,9 +428,12 @@ def _models():
         runs: positive_int_type(20, maximum=MAX_RUNS)
         seed: Seed = 0
         scenario: text_type(max_length=64, nonempty=True) = None
-        initial_s: list[list[Any]] | None = None
-        initial_s_hat: list[list[Any]] | None = None
-        disturbance_scale: list[Any] | None = None
+        initial_s: Annotated[list[list[Any]] | None, Expect(
+            'ranges [[θ_lo, θ_hi], [ω_lo, ω_hi]] such as [["-1 deg", "1 deg"], [0, 0]]')] = None
+        initial_s_hat: Annotated[list[list[Any]] | None, Expect(
+            "ranges [[lo, hi], [lo, hi], [lo, hi]] for ŝ1, ŝ2, ŝ3")] = None
+        disturbance_scale: Annotated[list[Any] | None, Expect(
+            "a range [lo, hi] such as [0.5, 1.5]")] = None
 
     _MODELS = (ScenarioModel, MonteCarloModel)
     return _MODELS
@@ -464,13 +456,6 @@ def scenario_json_schemas() -> tuple[dict, dict, dict]:
     return scenario, monte_carlo, defs
 
 
-def _problems_error(problems: list[tuple[str, str]], *, path: str,
-                    key_lines: dict) -> DesignFileError:
-    from pamcert.designfile import problems_to_error
-
-    return problems_to_error(problems, path=path, key_lines=key_lines)
-
-
 def parse_scenarios(raw: list[dict], *, path: str, key_lines: dict) -> tuple[Scenario, ...]:
     """Validate the ``[[scenario]]`` tables; return :class:`Scenario` objects.
 
@@ -480,7 +465,7 @@ def parse_scenarios(raw: list[dict], *, path: str, key_lines: dict) -> tuple[Sce
         Every problem of every scenario in one error (key of the first), each naming the
         scenario, e.g. ``scenario.1.d: scenario "sec4-2": unknown name 'x' …``.
     """
-    from pamcert.designfile import error_problems
+    from pamcert.designfile import error_problems, problems_to_error
 
     ScenarioModel, _ = _models()
     problems: list[tuple[str, str]] = []
@@ -489,10 +474,14 @@ def parse_scenarios(raw: list[dict], *, path: str, key_lines: dict) -> tuple[Sce
     if not isinstance(raw, list):
         raise DesignFileError("[[scenario]] must be an array of tables", path=path,
                               key="scenario")
+    if len(raw) > MAX_SCENARIOS:
+        raise DesignFileError(f"{len(raw)} scenarios; at most {MAX_SCENARIOS} are accepted",
+                              path=path, key="scenario", line=key_lines.get("scenario"))
     for i, table in enumerate(raw):
         key = f"scenario.{i}"
         label = table.get("name") if isinstance(table, dict) else None
-        label = f'scenario "{label}"' if isinstance(label, str) else f"scenario {i}"
+        label = f"scenario {describe_value(label, 40)}" if isinstance(label, str) \
+            else f"scenario {i}"
         if not isinstance(table, dict):
             problems.append((key, f"{label}: expected a table"))
             continue
@@ -558,50 +547,54 @@ def parse_scenarios(raw: list[dict], *, path: str, key_lines: dict) -> tuple[Sce
             initial_state=m.initial_state,
         ))
     if problems:
-        raise _problems_error(problems, path=path, key_lines=key_lines)
+        raise problems_to_error(problems, path=path, key_lines=key_lines)
     return tuple(out)
+
+
+def _range(pair: Any, kind: str, key: str, problems: list[tuple[str, str]]
+           ) -> tuple[float, float] | None:
+    """One uniform range [lo, hi] of ``kind`` in SI, or None (with the problem recorded)."""
+    if not isinstance(pair, list) or len(pair) != 2:
+        problems.append((key, f"expected a range [lo, hi], got {describe_value(pair)}"))
+        return None
+    try:
+        lo, hi = (to_si(x, kind) for x in pair)
+    except QuantityError as exc:
+        problems.append((key, exc.message))
+        return None
+    if lo > hi:
+        problems.append((key, f"range [lo, hi] needs lo <= hi, got {describe_value(pair)}"))
+        return None
+    return lo, hi
 
 
 def _ranges(value: Any, kinds: tuple[str, ...], key: str, problems: list[tuple[str, str]]
             ) -> tuple[tuple[float, float], ...] | None:
-    from pamcert.units import QuantityError, to_si
-
+    """One range per state (``kinds``), or None if absent or wrong (problems recorded)."""
     if value is None:
         return None
     n = len(kinds)
     if not isinstance(value, list) or len(value) != n:
         problems.append((key, f"expected {n} ranges [[lo, hi], ...], one per state, got "
-                              f"{value!r}"))
+                              f"{describe_value(value)}"))
         return None
-    out = []
-    for j, (pair, kind) in enumerate(zip(value, kinds, strict=True)):
-        if not isinstance(pair, list) or len(pair) != 2:
-            problems.append((f"{key}.{j}", f"expected a range [lo, hi], got {pair!r}"))
-            continue
-        try:
-            lo, hi = (to_si(x, kind) for x in pair)
-        except QuantityError as exc:
-            problems.append((f"{key}.{j}", exc.message))
-            continue
-        if lo > hi:
-            problems.append((f"{key}.{j}", f"range [lo, hi] needs lo <= hi, got {pair!r}"))
-            continue
-        out.append((lo, hi))
-    return tuple(out) if len(out) == n else None
+    out = [_range(pair, kind, f"{key}.{j}", problems)
+           for j, (pair, kind) in enumerate(zip(value, kinds, strict=True))]
+    return None if None in out else tuple(out)  # type: ignore[arg-type]
 
 
 def parse_monte_carlo(raw: dict, scenarios: tuple, *, path: str, key_lines: dict
                       ) -> MonteCarlo:
     """Validate the ``[monte_carlo]`` table against the validated scenarios."""
-    from pamcert.designfile import error_problems
+    from pamcert.designfile import error_problems, problems_to_error
 
     _, MonteCarloModel = _models()
     try:
         m = MonteCarloModel.model_validate(raw)
     except ValidationError as exc:
-        raise _problems_error(error_problems(exc, key_prefix="monte_carlo",
-                                             model=MonteCarloModel),
-                              path=path, key_lines=key_lines) from None
+        raise problems_to_error(error_problems(exc, key_prefix="monte_carlo",
+                                               model=MonteCarloModel),
+                                path=path, key_lines=key_lines) from None
     problems: list[tuple[str, str]] = []
     names = [getattr(s, "name", None) for s in scenarios]
     target = m.scenario
@@ -628,18 +621,18 @@ def parse_monte_carlo(raw: dict, scenarios: tuple, *, path: str, key_lines: dict
                      "monte_carlo.initial_s_hat", problems)
     scale = None
     if m.disturbance_scale is not None:
-        ds = _ranges([m.disturbance_scale], ("dimensionless",), "monte_carlo.disturbance_scale",
-                     problems)
-        if ds is not None:
-            scale = ds[0]
+        scale = _range(m.disturbance_scale, "dimensionless", "monte_carlo.disturbance_scale",
+                       problems)
+        if scale is not None:
             if scale[0] < 0:
                 problems.append(("monte_carlo.disturbance_scale",
-                                 f"scales must be >= 0, got {m.disturbance_scale!r}"))
+                                 f"scales must be >= 0, got "
+                                 f"{describe_value(m.disturbance_scale)}"))
             if isinstance(scen, Scenario) and scen.d is None and scen.f is None:
                 problems.append(("monte_carlo.disturbance_scale",
                                  f"scenario {target!r} has no d or f to scale"))
     if problems:
-        raise _problems_error(problems, path=path, key_lines=key_lines)
+        raise problems_to_error(problems, path=path, key_lines=key_lines)
     return MonteCarlo(runs=m.runs, seed=m.seed, scenario=target, initial_s=s_rng,
                       initial_s_hat=sh_rng, disturbance_scale=scale)
 

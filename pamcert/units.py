@@ -83,10 +83,15 @@ _OTHER_NOUNS: dict[frozenset, str] = {
 #: Longest string accepted as a quantity.
 MAX_QUANTITY_CHARS = 100
 
+#: Largest absolute power of a unit name after parsing (``s^3`` is fine, ``(min^99)^99`` is
+#: not: converting it would compute 60**9801 exactly).
+MAX_UNIT_POWER = 12
+
+#: A decimal number as written in a quantity string (shared by the JSON Schema pattern).
+NUMBER_TEXT = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+
 _NUMBER_RE = re.compile(
-    r"^\s*(?P<num>[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
-    r"|(?i:nan|inf(?:inity)?)))"
-    r"\s*(?P<unit>.*?)\s*$",
+    rf"^\s*(?P<num>{NUMBER_TEXT}|[+-]?(?i:nan|inf(?:inity)?))\s*(?P<unit>.*?)\s*$",
     re.DOTALL,
 )
 # Unit expressions: names, * / ( ), whitespace, superscript digits, and small integer
@@ -121,6 +126,23 @@ def unit_registry() -> Any:
     import pint
 
     return pint.UnitRegistry()
+
+
+def finite_number(value: Any) -> float | None:
+    """``float(value)`` if ``value`` is a finite int or float (a boolean is not), else None.
+
+    Examples
+    --------
+    >>> finite_number(3), finite_number(True), finite_number(float("nan")), finite_number(10**400)
+    (3.0, None, None, None)
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        x = float(value)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
 
 
 def describe_value(value: Any, limit: int = 60) -> str:
@@ -190,10 +212,14 @@ def _unit_base(unit: str, kind: str, value: Any) -> tuple[float, dict[str, float
         raise _fail(kind, value, reason)
     ureg = unit_registry()
     try:
-        parsed = ureg.parse_units(unit)
-        base = (1.0 * parsed).to_base_units()
+        container = ureg.parse_units_as_container(unit)
+        if any(abs(p) > MAX_UNIT_POWER for _, p in container.items()):
+            raise _fail(kind, value, f"a unit power above {MAX_UNIT_POWER}")
+        base = (1.0 * ureg.Unit(container)).to_base_units()
         factor = float(base.magnitude)
         powers = {str(k): float(p) for k, p in base.unit_items()}
+    except QuantityError:
+        raise
     except Exception as exc:  # pint raises many types (UndefinedUnitError, TokenError, ...)
         names = getattr(exc, "unit_names", None)
         if names:
@@ -251,11 +277,8 @@ def to_si(value: Any, kind: str) -> float:
     if isinstance(value, bool):
         raise _fail(kind, value, "a boolean is not a number")
     if isinstance(value, (int, float)):
-        try:
-            x = float(value)
-        except OverflowError:
-            raise _fail(kind, value, "too large") from None
-        if not math.isfinite(x):
+        x = finite_number(value)
+        if x is None:
             raise _fail(kind, value, "not a finite number")
         return x
     if not isinstance(value, str):

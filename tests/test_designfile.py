@@ -26,6 +26,7 @@ from pamcert.designfile import (
     MAX_FILE_BYTES,
     StrictModel,
     design_json_schema,
+    flatten_values,
     load_design,
     parse_design_text,
     quantity_type,
@@ -33,7 +34,7 @@ from pamcert.designfile import (
     validation_error_to_design_error,
 )
 from pamcert.errors import DesignFileError
-from pamcert.units import parse_quantity
+from pamcert.units import KINDS, QuantityError, parse_quantity, to_si
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 DEG = math.pi / 180.0
@@ -593,6 +594,71 @@ def test_deep_nesting_is_a_design_file_error():
         parse_design_text("x = " + "9" * 5000 + "\n")
 
 
+# Each of these took from tens of seconds to hours before the limits (tomllib is quadratic in
+# the parts of a dotted key; the error list was quadratic in the number of problems).
+@pytest.mark.parametrize(
+    ("tail", "key", "why"),
+    [
+        ("a." * 200_000 + "a = 1\n", "mpc.a.a", "nested more than 64 levels"),
+        ("x = " + "{a = " * 100 + "1" + "}" * 100 + "\n", "mpc.x.a", "nested more than 64"),
+        ("x = " + "[" * 100 + "]" * 100 + "\n", "mpc.x.0", "nested more than 64"),
+        ("[" + ".".join(["t"] * 100) + "]\n", "t.t.t", "nested more than 64"),
+        ("x = [" + "1, " * 300_000 + "1]\n", "mpc.x", "more than 1000 items"),
+    ],
+)
+def test_deep_or_huge_structures_are_rejected_before_tomllib(tail, key, why):
+    with pytest.raises(DesignFileError) as exc:
+        parse_design_text(MINIMAL + tail, path="d.toml")
+    assert exc.value.key == key and why in exc.value.message
+    assert exc.value.line == MINIMAL.count("\n") + 1 and exc.value.path == "d.toml"
+
+
+def test_thousands_of_problems_list_the_first_fifty_and_count_the_rest():
+    n = 20_000
+    extra = "".join(f"k{i} = 1\n" for i in range(n))
+    text = MINIMAL.replace("[sampling]\n", "[sampling]\n" + extra)
+    first = line_no(MINIMAL, "[sampling]") + 1
+    with pytest.raises(DesignFileError) as exc:
+        parse_design_text(text, path="d.toml")
+    lines = exc.value.message.split("\n")
+    assert lines[0] == f"{n} problems:"
+    assert len(lines) == 1 + designfile.MAX_PROBLEMS_LISTED + 1
+    assert lines[-1] == f"  ... and {n - designfile.MAX_PROBLEMS_LISTED} more"
+    assert lines[1].startswith("  sampling.k0: unknown key") and f"(line {first})" in lines[1]
+    assert exc.value.key == "sampling.k0" and exc.value.line == first
+
+
+@pytest.mark.parametrize(
+    "unit", ["(((min^99)^99)^99)^99", "((((((((((min^9)^9)^9)^9)^9)^9)^9)^9)^9)^9)", "s^13",
+             "(km^99)^99"]
+)
+def test_huge_unit_powers_are_rejected_without_computing_them(unit):
+    # (min^99)^99... is minute^96059601: pint would compute 60**96059601 exactly (hours)
+    with pytest.raises(DesignFileError, match="unit power above 12") as exc:
+        parse_quantity(f"1 {unit}", "time", path="d.toml", key="sampling.T")
+    assert exc.value.key == "sampling.T"
+    assert parse_quantity("1 (min^2)^2/min^3", "time", path="d.toml", key="k") == 60.0
+
+
+_UNIT_TOKENS = st.sampled_from(
+    ["min", "km", "s", "deg", "rad", "Hz", "rpm", "ms", "(", ")", "^", "**", "*", "/", " ",
+     "99", "9", "2", "-3", "¹", "²", "⁻", "1", "x", ".", "e5"]
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False, width=32),
+       st.lists(_UNIT_TOKENS, max_size=25).map("".join),
+       st.sampled_from(sorted(KINDS)))
+def test_fuzz_unit_strings_give_a_float_or_a_quantity_error(number, unit, kind):
+    try:
+        x = to_si(f"{number} {unit}", kind)
+    except QuantityError as exc:
+        assert exc.message.startswith("expected ")
+        return
+    assert isinstance(x, float) and math.isfinite(x)
+
+
 # ------------------------------------------------------------------------------------------
 # Key lines and warnings
 # ------------------------------------------------------------------------------------------
@@ -648,6 +714,12 @@ name = "sine"
         "scenario.1.name": 19,
     }
     assert scan_key_lines(text) == expected
+
+
+def test_key_lines_decode_escaped_keys_like_tomllib():
+    text = '"\\u0041" = 1\n[t]\n"a\\tb".c = 2\n'
+    assert set(tomllib.loads(text)) == {"A", "t"}
+    assert scan_key_lines(text) == {"A": 1, "t": 2, "t.a\tb": 3, "t.a\tb.c": 3}
 
 
 def test_key_lines_of_a_loaded_design_point_at_their_lines():
@@ -940,3 +1012,12 @@ def test_fuzz_writer_round_trips_the_base_design():
     # the fuzz's TOML writer is itself checked: unmutated, it gives back a valid design
     assert tomllib.loads(dump_toml(BASE)) == BASE
     assert parse_design_text(dump_toml(BASE)).name == "paper-table2"
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.dictionaries(st.text(min_size=1, max_size=8), VALUES, max_size=5))
+def test_key_lines_cover_every_key_tomllib_reads(data):
+    text = dump_toml(data)
+    lines = scan_key_lines(text)
+    missing = [k for k in flatten_values(tomllib.loads(text)) if k not in lines]
+    assert missing == []

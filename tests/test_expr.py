@@ -160,3 +160,18 @@ def test_arbitrary_unicode_never_crashes(text):
     except DesignFileError:
         return
     assert isinstance(e(1.0, 0.5, 0.25), float)
+
+
+def test_integer_arguments_cannot_force_exact_big_integer_powers():
+    # 10**10**10 as Python ints never finishes; the evaluator works in floats
+    assert parse_expression("t**t**t")(10) == math.inf
+    assert parse_expression("theta**omega")(0, 2, 3) == 8.0
+    assert parse_expression("0**(-1)")() == math.inf
+
+
+@pytest.mark.parametrize("text", ["𝐭", "ｔ + 1", "ｓｉｎ(t)", "π", "t·2"])
+def test_non_ascii_look_alikes_are_rejected(text):
+    # Python's parser folds "𝐭" and "ｔ" into "t" (NFKC); the whitelist is ASCII
+    with pytest.raises(DesignFileError, match="is not allowed in expression") as exc:
+        parse_expression(text, key="scenario.0.d")
+    assert exc.value.key == "scenario.0.d"

@@ -204,3 +204,78 @@ def test_observer_started_on_the_plant_and_per_scenario_overrides():
         _load('\n[[scenario]]\nname = "a"\nduration = "1 s"\nreference = { kind = "step", '
               'value = 1 }\nformulation = "printed"\n')
     assert exc.value.key == "scenario.0.formulation"
+
+
+_STEP = '\n[[scenario]]\nname = "a"\nduration = "1 s"\nreference = { kind = "step", value = 1 }\n'
+
+
+def test_a_plain_array_is_not_called_an_array_of_tables():
+    # the message used to read 'expected an array of tables [[scenario.0.controllers]]'
+    for extra, key, want in (
+            ('controllers = "pd"\n', "scenario.0.controllers",
+             'expected an array of controllers such as ["rh-eso-mpc", "adrc", "pd"], got "pd"'),
+            ('[monte_carlo]\nruns = 2\ninitial_s = 5\n', "monte_carlo.initial_s",
+             'expected ranges [[θ_lo, θ_hi], [ω_lo, ω_hi]] such as [["-1 deg", "1 deg"], '
+             '[0, 0]], got 5'),
+            ('[monte_carlo]\nruns = 2\ndisturbance_scale = 1\n', "monte_carlo.disturbance_scale",
+             "expected a range [lo, hi] such as [0.5, 1.5], got 1")):
+        with pytest.raises(DesignFileError) as exc:
+            _load(_STEP + extra)
+        assert exc.value.key == key
+        assert exc.value.message.endswith(want)
+    with pytest.raises(DesignFileError, match=r"expected an array of tables \[\[scenario\]\]"):
+        parse_design_text(EXAMPLE_DESIGN.replace("[design]\n", "scenario = 3\n[design]\n", 1))
+
+
+def test_reference_rules_read_as_plain_messages():
+    with pytest.raises(DesignFileError) as exc:
+        _load(_STEP.replace("value = 1 }", "value = 1, amplitude = 2 }"))
+    assert exc.value.key == "scenario.0.reference"
+    assert exc.value.message == ('scenario "a": amplitude belongs to a sine reference, not to '
+                                 'kind = "step"')
+
+
+def test_monte_carlo_scale_range_is_reported_at_its_own_key():
+    with pytest.raises(DesignFileError) as exc:
+        _load(_STEP + '[monte_carlo]\nruns = 2\ndisturbance_scale = [1]\n')
+    assert exc.value.key == "monte_carlo.disturbance_scale"
+    assert "expected a range [lo, hi], got [1]" in exc.value.message
+
+
+def test_values_in_messages_are_quoted_like_toml_and_shortened():
+    with pytest.raises(DesignFileError) as exc:
+        _load(_STEP.replace("value = 1 }", "value = 1 }\ncontrollers = [\"pd\"]\n"
+                            "pd = { kp = \"x\", kd = 1 }"))
+    assert exc.value.message.endswith('got "x"')
+    with pytest.raises(DesignFileError) as exc:
+        _load(_STEP + '[monte_carlo]\nruns = 2\ninitial_s = [' + "[0, 1], " * 500 + "[0, 1]]\n")
+    assert len(exc.value.message) < 200
+    # a long name is shortened in each message (it used to be repeated whole, 11 MB here)
+    with pytest.raises(DesignFileError) as exc:
+        _load(_STEP.replace('"a"', '"' + "x" * 900_000 + '"') + "".join(
+            f"k{i} = 1\n" for i in range(10)))
+    assert len(exc.value.message) < 3000 and 'scenario "xxxxxxxx' in exc.value.message
+
+
+def test_more_than_max_scenarios_is_one_error():
+    from pamcert.scenario import MAX_SCENARIOS
+
+    tables = [_STEP.replace('"a"', f'"s{i}"') for i in range(MAX_SCENARIOS + 1)]
+    with pytest.raises(DesignFileError, match=f"at most {MAX_SCENARIOS}") as exc:
+        _load("".join(tables))
+    assert exc.value.key == "scenario" and exc.value.line is not None
+    assert len(_load("".join(tables[:MAX_SCENARIOS])).scenarios) == MAX_SCENARIOS
+
+
+def test_bare_scenario_angles_beyond_a_full_turn_warn():
+    d = _load('\n[[scenario]]\nname = "a"\nduration = "1 s"\nreference = { kind = "sine", '
+              'amplitude = 10, frequency = 0.06, offset = "-400 deg" }\n'
+              'initial = { s = [-7, 0] }\n')
+    assert d.warnings == (
+        'scenario.0.reference.amplitude = 10 is read as 10 rad (SI), more than a full turn; '
+        'did you mean "10 deg"?',
+        'scenario.0.reference.offset = "-400 deg" is -6.981 rad, more than a full turn (2π rad)',
+        'scenario.0.initial.s.0 = -7 is read as -7 rad (SI), more than a full turn; '
+        'did you mean "-7 deg"?',
+    )
+    assert _load(SCENARIOS).warnings == ()
