@@ -77,6 +77,10 @@ def _add_run_options(p: argparse.ArgumentParser, *, no_sim: bool = True,
     p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
                    help="QP solver of the simulated MPC (default clarabel; daqp is a "
                         "warm-started active-set solver, several times faster here)")
+    p.add_argument("--max-sim-steps", type=int, default=2_000_000, metavar="N",
+                   help="budget of closed-loop steps per design (default 2,000,000, about "
+                        "10 min); a design asking for more is not simulated (sim.budget is "
+                        "inconclusive); 0: no budget")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -309,8 +313,16 @@ def _monte_carlo_jobs(args: argparse.Namespace) -> int:
     return args.jobs if args.jobs is not None else (os.cpu_count() or 1)
 
 
-def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int,
-                    qp_solver: str = "clarabel"):
+def _certify_options(args: argparse.Namespace) -> dict:
+    """Keyword arguments of :func:`pamcert.pipeline.certify` from the run options."""
+    budget = args.max_sim_steps
+    if budget is not None and budget < 0:
+        raise UsageError("--max-sim-steps must be >= 0 (0: no budget)")
+    return {"simulate": not args.no_sim, "scenario": args.scenario,
+            "qp_solver": args.qp_solver, "max_sim_steps": budget or None}
+
+
+def _certify_worker(design, options: dict):
     """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""
     import traceback
 
@@ -318,8 +330,7 @@ def _certify_worker(design, simulate: bool, scenario: str | None, jobs: int,
     from pamcert.render.common import input_error
 
     try:
-        return ("ok", certify(design, simulate=simulate, scenario=scenario, jobs=jobs,
-                              qp_solver=qp_solver))
+        return ("ok", certify(design, jobs=1, **options))
     except Exception as exc:  # reported per design; the others still run
         return ("error", input_error(design.source.path, exc), traceback.format_exc())
 
@@ -348,7 +359,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
     from pamcert.pipeline import certify
     from pamcert.render.common import input_error
 
-    simulate = not args.no_sim
+    options = _certify_options(args)
     todo = [(i, d) for i, d in enumerate(designs)]
     if args.jobs is not None and args.jobs > 1 and len(todo) > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -357,8 +368,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
         workers = min(args.jobs, len(todo))
         try:
             with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
-                futures = [pool.submit(_certify_worker, d, simulate, args.scenario, 1,
-                                       args.qp_solver) for _, d in todo]
+                futures = [pool.submit(_certify_worker, d, options) for _, d in todo]
                 for n, ((i, d), fut) in enumerate(zip(todo, futures, strict=True)):
                     try:
                         out = fut.result()
@@ -380,9 +390,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
     for i, d in todo:
         progress = TerminalProgress()
         try:
-            result = certify(d, simulate=simulate, scenario=args.scenario,
-                             jobs=_monte_carlo_jobs(args),
-                             progress=progress, qp_solver=args.qp_solver)
+            result = certify(d, jobs=_monte_carlo_jobs(args), progress=progress, **options)
         except Exception as exc:
             if _debug(args):
                 raise

@@ -8,6 +8,7 @@ codes (that is :mod:`pamcert.cli`). Heavy modules are imported here, lazily, so 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -20,6 +21,28 @@ from pamcert.result import CertificationResult
 Progress = Callable[[str, int, int | None, str], None]
 """progress(stage, done, total, label): optional callback for long computations."""
 
+DEFAULT_MAX_SIM_STEPS = 2_000_000
+"""Closed-loop steps a check may simulate by default (about 10 min with Clarabel here): a
+design file from an untrusted pull request must not keep CI busy for days."""
+
+
+def simulation_steps(design: Design, scenario: str | None = None) -> int:
+    """Closed-loop steps the design's scenarios ask for (every controller, Monte Carlo runs).
+
+    A scenario of duration D simulates ⌈D/T⌉ steps per controller; the Monte Carlo table
+    adds ``runs`` runs of its base scenario (the proposed controller only).
+    """
+    steps = 0
+    for s in design.scenarios:
+        if scenario is None or s.name == scenario:
+            steps += math.ceil(s.duration / design.T) * len(s.controllers)
+    mc = design.monte_carlo
+    if mc is not None:
+        base = next((s for s in design.scenarios if s.name == mc.scenario), None)
+        if base is not None and (scenario is None or scenario == mc.scenario):
+            steps += mc.runs * math.ceil(base.duration / design.T)
+    return steps
+
 
 def certify(
     design: Design,
@@ -29,6 +52,7 @@ def certify(
     jobs: int = 1,
     progress: Progress | None = None,
     qp_solver: str = "clarabel",
+    max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
 ) -> CertificationResult:
     """Run every certificate stage (and, unless ``simulate=False``, the scenarios).
 
@@ -46,6 +70,9 @@ def certify(
         ``progress(stage, done, total, label)``.
     qp_solver : {"clarabel", "daqp"}
         QP solver of the simulated MPC (see :mod:`pamcert.mpc`).
+    max_sim_steps : int or None
+        Budget of closed-loop steps (:func:`simulation_steps`); a design asking for more is
+        not simulated and gets an inconclusive ``sim.budget`` check. None: no budget.
     """
     from pamcert.bound import ultimate_bound
     from pamcert.lmi import certify_lmi
@@ -98,7 +125,15 @@ def certify(
                             key="gains"))
 
     simulation = None
-    if simulate and design.scenarios:
+    wanted = simulation_steps(design, scenario) if simulate else 0
+    if simulate and design.scenarios and max_sim_steps is not None and wanted > max_sim_steps:
+        checks.append(Check(
+            "sim.budget", "inconclusive", float(max_sim_steps - wanted),
+            f"scenarios not simulated: they ask for {wanted:,} closed-loop steps (every "
+            f"controller and Monte Carlo run), more than the budget of {max_sim_steps:,}; "
+            f"shorten the scenarios or fewer Monte Carlo runs, or raise --max-sim-steps",
+            key="scenario"))
+    elif simulate and design.scenarios:
         if P is None:
             checks.append(Check("sim.all", "skip", None,
                                 "scenarios not simulated: the MPC needs the terminal weight P, "
