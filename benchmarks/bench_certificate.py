@@ -31,12 +31,12 @@ def _timed(fn):
 
 
 def bench_file(path: Path) -> None:
-    from pamcert.bound import ultimate_bound
-    from pamcert.designfile import load_design
-    from pamcert.lmi import certify_lmi
+    from pamcert.certificate.bound import ultimate_bound
+    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.terminal import terminal_sets
+    from pamcert.certificate.tightening import tighten
+    from pamcert.design.loader import load_design
     from pamcert.model import build_model
-    from pamcert.terminal import terminal_sets
-    from pamcert.tightening import tighten
 
     times: dict[str, float] = {}
     design, times["load"] = _timed(lambda: load_design(path))

@@ -5,7 +5,7 @@ the design of ``examples/certified.toml`` (the paper's Table 1 gains have an uns
 no terminal weight P exists for them and their MPC cannot be built). Every loop is the full
 closed loop (plant RK4, TD, RH-ESO, Prob 1 every step); only the QP back end differs:
 
-- ``clarabel``: pamcert.mpc — matrices built once, ``solver.update(q, b)`` per step;
+- ``clarabel``: pamcert.simulation.mpc — matrices built once, ``solver.update(q, b)`` per step;
 - ``daqp``: the same condensed QP in DAQP's workspace, warm-started active set;
 - ``cvxpy``: the same condensed QP as a cvxpy problem with Parameters, ``problem.solve`` per step
   (cvxpy caches the compiled problem; it is solved by Clarabel too).
@@ -30,14 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pamcert.designfile import load_design  # noqa: E402
-from pamcert.lmi import certify_lmi  # noqa: E402
+from pamcert.certificate.lmi import certify_lmi  # noqa: E402
+from pamcert.certificate.terminal import terminal_sets  # noqa: E402
+from pamcert.certificate.tightening import tighten  # noqa: E402
+from pamcert.design.loader import load_design  # noqa: E402
+from pamcert.design.scenario import parse_scenarios  # noqa: E402
 from pamcert.model import build_model  # noqa: E402
-from pamcert.mpc import CvxpyMPC, QPSolution  # noqa: E402
-from pamcert.scenario import parse_scenarios  # noqa: E402
-from pamcert.simulate import SimSetup, run_scenario  # noqa: E402
-from pamcert.terminal import terminal_sets  # noqa: E402
-from pamcert.tightening import tighten  # noqa: E402
+from pamcert.simulation.mpc import CvxpyMPC, QPSolution  # noqa: E402
+from pamcert.simulation.run import SimSetup, run_scenario  # noqa: E402
 
 
 class CvxpyLoopMPC:

@@ -7,7 +7,7 @@ Usage::
 For every design (default: examples/certified.toml and examples/paper_table2.toml) the
 certificate and the design's scenarios are computed once (not timed); then, in the same run:
 
-- ``first render``: the first :func:`pamcert.report.render_html` of the process (lazy imports
+- ``first render``: the first :func:`pamcert.render.html.context.render_html` of the process (lazy imports
   of matplotlib, scipy.optimize and jinja2 included);
 - ``render``: a fresh result object, so every figure is drawn (once) — the number the target is
   about (median and best of ``--repeat``);
@@ -15,7 +15,7 @@ certificate and the design's scenarios are computed once (not timed); then, in t
 - baseline ``naive 2x``: the naive path of drawing the figures on every template pass (two
   renders of one result without the cache);
 - baseline ``no reuse``: every scenario figure on a new matplotlib figure instead of one
-  reused canvas (:func:`pamcert.figures.scenario_figures`);
+  reused canvas (:func:`pamcert.render.html.figures.scenario_figures`);
 - projections of the terminal sets: the edge-refinement LPs used by the report against a
   64-direction support-function sweep (LP count and time).
 
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="add a 5 s step scenario to designs that have none")
     args = ap.parse_args(argv)
 
-    from pamcert.designfile import load_design, parse_design_text
+    from pamcert.design.loader import load_design, parse_design_text
     from pamcert.pipeline import certify
 
     results = []
@@ -95,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
               f"report time), {len(design.scenarios)} scenario(s), verdict {result.verdict}")
         results.append((path, result, text))
 
-    from pamcert import figures as F
-    from pamcert import report
+    from pamcert.render.html import context as report
+    from pamcert.render.html import figures as F
 
     t0 = time.perf_counter()
     first = report.render_html(replace(results[0][1]), design_text=results[0][2])

@@ -1,6 +1,6 @@
 """Plant coefficients, the lifted ESO error model and the closed-loop matrices (MATH.md §1–4).
 
-Everything here is a pure function of a :class:`~pamcert.design.Design` (or of plain numbers)
+Everything here is a pure function of a :class:`~pamcert.design.types.Design` (or of plain numbers)
 and returns numpy arrays. The lifted matrices are built from the re-derived coefficients
 m11..m36 (corrections 1–2 of MATH.md), never from the paper's printed B̃ε.
 """
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamcert.checks import Check
-from pamcert.design import Design, Plant
+from pamcert.design.types import Design, Plant
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,7 @@ def plant_coefficients(plant: Plant, s1_max: float, u_max: float) -> PlantCoeffi
 
     Examples
     --------
-    >>> from pamcert.design import Plant
+    >>> from pamcert.design.types import Plant
     >>> p = Plant(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8, k0=100.0, N=8)
     >>> c = plant_coefficients(p, s1_max=math.radians(15), u_max=1000.0)
     >>> round(c.b0, 7), round(c.b1, 6), round(c.w_max_model, 3)

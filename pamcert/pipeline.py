@@ -1,9 +1,9 @@
 """The certification pipeline: model → LMI → sets → terminal → bound → simulation.
 
-:func:`certify` is a pure function of a validated :class:`~pamcert.design.Design`; it returns
+:func:`certify` is a pure function of a validated :class:`~pamcert.design.types.Design`; it returns
 one :class:`~pamcert.result.CertificationResult`. It knows nothing of files, terminals or exit
-codes (that is :mod:`pamcert.cli`). Heavy modules are imported here, lazily, so that importing
-:mod:`pamcert.cli` stays fast.
+codes (that is :mod:`pamcert.cli.main`). Heavy modules are imported here, lazily, so that importing
+:mod:`pamcert.cli.main` stays fast.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from pamcert.checks import Check, verdict_of
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.model import build_model, check_consistency, check_stability
 from pamcert.result import CertificationResult
 
@@ -59,7 +59,7 @@ def certify(
     Parameters
     ----------
     design : Design
-        A validated design (:func:`pamcert.designfile.load_design`).
+        A validated design (:func:`pamcert.design.loader.load_design`).
     simulate : bool
         Run the closed-loop cross-checks of the design's ``[[scenario]]`` tables.
     scenario : str, optional
@@ -69,16 +69,16 @@ def certify(
     progress : callable, optional
         ``progress(stage, done, total, label)``.
     qp_solver : {"clarabel", "daqp"}
-        QP solver of the simulated MPC (see :mod:`pamcert.mpc`).
+        QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`).
     max_sim_steps : int or None
         Budget of closed-loop steps (:func:`simulation_steps`); a design asking for more is
         not simulated and gets an inconclusive ``sim.budget`` check. None: no budget.
     """
-    from pamcert.bound import ultimate_bound
-    from pamcert.lmi import certify_lmi
-    from pamcert.paper import paper_vs_derivation
-    from pamcert.terminal import terminal_sets
-    from pamcert.tightening import tighten
+    from pamcert.certificate.bound import ultimate_bound
+    from pamcert.certificate.ledger import paper_vs_derivation
+    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.terminal import terminal_sets
+    from pamcert.certificate.tightening import tighten
 
     timings: dict[str, float] = {}
     checks: list[Check] = []
@@ -139,7 +139,7 @@ def certify(
                                 "scenarios not simulated: the MPC needs the terminal weight P, "
                                 "and the LMI is infeasible", key="scenario"))
         else:
-            from pamcert.simulate import simulate_design
+            from pamcert.simulation.run import simulate_design
 
             def sim_progress(done: int, total: int, label: str) -> None:
                 if progress is not None:

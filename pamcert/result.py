@@ -11,26 +11,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pamcert import __version__
+from pamcert.certificate.ledger import PaperComparison
 from pamcert.checks import Check, Verdict, verdict_of
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.jsonutil import jsonable
 from pamcert.model import Model
 
 RESULT_SCHEMA = 1
-
-
-@dataclass(frozen=True)
-class PaperComparison:
-    """One line of the "paper vs. derivation" table: a printed formula or number and ours."""
-
-    item: str
-    paper: str
-    derived: str
-    note: str
-
-    def to_dict(self) -> dict:
-        return {"item": self.item, "paper": self.paper, "derived": self.derived,
-                "note": self.note}
 
 
 def model_section(model: Model) -> dict:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from conftest import DEG, make_design
 
-from pamcert.design import Design
+from pamcert.certificate.tightening import Tightening, tighten
+from pamcert.design.types import Design
 from pamcert.model import Model, build_model
-from pamcert.tightening import Tightening, tighten
 
 __all__ = ["DEG", "Stages", "lyapunov_P", "make_design", "stages"]
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 from conftest import make_design
 
 from pamcert.checks import Check
-from pamcert.design import Source
+from pamcert.design.types import Source
 from pamcert.model import build_model
 from pamcert.result import CertificationResult
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pamcert.design import (
+from pamcert.design.types import (
     Constraints,
     Design,
     Gains,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from _designs import DEG, lyapunov_P, make_design, stages
 
-from pamcert.bound import ultimate_bound
-from pamcert.design import Requirements
+from pamcert.certificate.bound import ultimate_bound
+from pamcert.design.types import Requirements
 
 
 def vertex_max_norm(half: np.ndarray) -> float:
@@ -141,7 +141,7 @@ def test_to_dict_keys(table2):
 
 def test_tracking_matrix_maps_zeta_to_the_tracking_error():
     """e_s = v − s = (v − ŝ) − (s − ŝ) = r − ε: M ζ reproduces it for a random state."""
-    from pamcert.bound import M_TRACKING
+    from pamcert.certificate.bound import M_TRACKING
 
     rng = np.random.default_rng(3)
     v, s, s_hat = rng.standard_normal(2), rng.standard_normal(2), rng.standard_normal(3)

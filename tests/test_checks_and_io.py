@@ -5,8 +5,8 @@ import os
 import pytest
 
 from pamcert.checks import Check, verdict_of
+from pamcert.cli.outputs import atomic_write_text
 from pamcert.errors import UsageError
-from pamcert.fsutil import atomic_write_text
 
 
 def c(status, id_="x.y"):

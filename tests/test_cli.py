@@ -1,6 +1,6 @@
 """The command line: exit codes, bad input (issue 2 item 5), many files, formats, outputs.
 
-Most tests call :func:`pamcert.cli.main` in-process (fast); a few run ``python -m pamcert`` in
+Most tests call :func:`pamcert.cli.main.main` in-process (fast); a few run ``python -m pamcert`` in
 a subprocess to see exactly what a user sees. Where only the CLI's bookkeeping is under test,
 ``pamcert.pipeline.certify`` is replaced by a stand-in that returns hand-built results.
 """
@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 import pamcert.pipeline
 from pamcert import __version__, cli
 from pamcert.checks import Check
-from pamcert.designfile import EXAMPLE_DESIGN, load_design
+from pamcert.design.loader import EXAMPLE_DESIGN, load_design
 from pamcert.model import build_model
 from pamcert.render.github import annotation
 from pamcert.result import CertificationResult
@@ -185,7 +185,7 @@ def test_version(capsys):
 def test_help_imports_nothing_heavy():
     code = textwrap.dedent("""
         import sys, contextlib, io
-        from pamcert.cli import main
+        from pamcert.cli.main import main
         for argv in (["--help"], ["check", "--help"], ["diff", "--help"]):
             with contextlib.redirect_stdout(io.StringIO()) as out:
                 try:
@@ -205,7 +205,7 @@ def test_help_imports_nothing_heavy():
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and "pamcert diff" in p.stdout
     imported = {ln.split("|")[-1].strip() for ln in p.stderr.splitlines() if "|" in ln}
-    assert "pamcert.cli" in imported
+    assert "pamcert.cli.main" in imported
     assert not imported & {"numpy", "cvxpy"}
 
 
@@ -495,15 +495,15 @@ KILLER = textwrap.dedent('''
         return fh
 
     os.fdopen = slow_fdopen
-    import pamcert.fsutil
+    import pamcert.cli.outputs
 
     if naive:  # control: a writer that is NOT atomic, to show the test can fail
         def naive_write(path, text, protected=()):
             fd = os.open(path, os.O_WRONLY | os.O_TRUNC | os.O_CREAT)
             with os.fdopen(fd, "w") as fh:
                 fh.write(text)
-        pamcert.fsutil.atomic_write_text = naive_write
-    from pamcert.cli import main
+        pamcert.cli.outputs.atomic_write_text = naive_write
+    from pamcert.cli.main import main
     sys.exit(main(sys.argv[3:]))
 ''')
 
@@ -550,12 +550,12 @@ def test_killed_mid_write_leaves_old_or_new(tmp_path):
 
 
 # ----------------------------------------------------------------------------------------
-# HTML reports (pamcert.report): check --report, pamcert report
+# HTML reports (pamcert.render.html.context): check --report, pamcert report
 # ----------------------------------------------------------------------------------------
 
 
 def test_check_report_folder_and_refusals(files, tmp_path, stand_in, capsys, monkeypatch):
-    import pamcert.report
+    import pamcert.render.html.context
 
     seen = []
 
@@ -563,7 +563,7 @@ def test_check_report_folder_and_refusals(files, tmp_path, stand_in, capsys, mon
         seen.append((result.design.name, design_text, git_commit))
         return f"<!doctype html><title>{result.design.name}</title>\n"
 
-    monkeypatch.setattr(pamcert.report, "render_html", fake_html)
+    monkeypatch.setattr(pamcert.render.html.context, "render_html", fake_html)
     out_dir = tmp_path / "reports"
     code, _, err = run(["check", files["good"], files["weak"], "--report", out_dir], capsys)
     assert code == 1, err
@@ -588,7 +588,7 @@ def test_check_report_skips_a_design_whose_certification_failed(files, tmp_path,
     """A design that loads but whose certification raises gets no report; the others get their
     own (before the fix, the next design's report was written under its name and the run then
     crashed on a zip of unequal lengths)."""
-    import pamcert.report
+    import pamcert.render.html.context
 
     def certify(design, **kw):
         if design.name == "good":
@@ -597,7 +597,7 @@ def test_check_report_skips_a_design_whose_certification_failed(files, tmp_path,
                                    model=build_model(design), timings={"model": 0.1})
 
     monkeypatch.setattr(pamcert.pipeline, "certify", certify)
-    monkeypatch.setattr(pamcert.report, "render_html",
+    monkeypatch.setattr(pamcert.render.html.context, "render_html",
                         lambda result, **kw: f"<title>{result.design.name}</title>\n")
     out_dir = tmp_path / "reports"
     code, out, err = run(["check", files["good"], files["weak"], "--report", out_dir, "-q"],
@@ -611,9 +611,9 @@ def test_check_report_skips_a_design_whose_certification_failed(files, tmp_path,
 
 def test_report_command_goes_on_after_a_bad_file(files, tmp_path, stand_in, monkeypatch,
                                                  capsys):
-    import pamcert.report
+    import pamcert.render.html.context
 
-    monkeypatch.setattr(pamcert.report, "render_html",
+    monkeypatch.setattr(pamcert.render.html.context, "render_html",
                         lambda result, **kw: f"<title>{result.design.name}</title>\n")
     bad = write(tmp_path, "bad.toml", TABLE2.replace("N = 8", "N = 8.5"))
     code, out, err = run(["report", bad, files["weak"], "-o", tmp_path / "r"], capsys)

@@ -8,9 +8,9 @@ import hashlib
 import pytest
 from conftest import EXAMPLES, ROOT
 
-from pamcert.designfile import load_design
+from pamcert.design.loader import load_design
 from pamcert.pipeline import certify
-from pamcert.report import read_report_metadata
+from pamcert.render.html.context import read_report_metadata
 
 REGENERATE = "regenerate with: pamcert report examples/*.toml"
 EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))

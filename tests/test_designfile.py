@@ -19,9 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-import pamcert.designfile as designfile
-from pamcert.design import Design
-from pamcert.designfile import (
+import pamcert.design.loader as designfile
+from pamcert.design.loader import (
     EXAMPLE_DESIGN,
     MAX_FILE_BYTES,
     StrictModel,
@@ -33,8 +32,9 @@ from pamcert.designfile import (
     scan_key_lines,
     validation_error_to_design_error,
 )
+from pamcert.design.types import Design
+from pamcert.design.units import KINDS, QuantityError, parse_quantity, to_si
 from pamcert.errors import DesignFileError
-from pamcert.units import KINDS, QuantityError, parse_quantity, to_si
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 DEG = math.pi / 180.0
@@ -565,7 +565,7 @@ def test_unreadable_file(tmp_path, monkeypatch):
     def deny(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    # module-level name shadows the builtin inside pamcert.designfile only
+    # module-level name shadows the builtin inside pamcert.design.loader only
     monkeypatch.setattr(designfile, "open", deny, raising=False)
     with pytest.raises(DesignFileError, match="Permission denied") as info:
         load_design(path)

@@ -17,12 +17,12 @@ import pytest
 from _results import make_result
 from conftest import EXAMPLES
 
-from pamcert import cli
 from pamcert.checks import Check
-from pamcert.designfile import parse_design_text
-from pamcert.diff import changed_parameters, compare_checks, diff_results, relative_margin_drop
+from pamcert.cli import main as cli
+from pamcert.cli.gitio import read_at_revision
+from pamcert.compare import changed_parameters, compare_checks, diff_results, relative_margin_drop
+from pamcert.design.loader import parse_design_text
 from pamcert.errors import DesignFileError, UsageError
-from pamcert.gitio import read_at_revision
 
 TABLE2 = (EXAMPLES / "paper_table2.toml").read_text()
 
@@ -200,12 +200,12 @@ def test_report_names_the_commit_of_the_design_file_only_when_it_holds_it(repo, 
     """The report's "git commit of the file" is HEAD only while the file is committed there as
     it is (before the fix, HEAD was given for a modified or an untracked file too)."""
     import pamcert.pipeline
-    import pamcert.report
+    import pamcert.render.html.context
 
     seen = []
     monkeypatch.setattr(pamcert.pipeline, "certify", lambda design, **kw: make_result(
         [C("model.stability", "pass", 0.1)], path=design.source.path))
-    monkeypatch.setattr(pamcert.report, "render_html", lambda result, *, design_text=None,
+    monkeypatch.setattr(pamcert.render.html.context, "render_html", lambda result, *, design_text=None,
                         git_commit=None: seen.append(git_commit) or "<title>r</title>\n")
     monkeypatch.chdir(repo)
     head = git(repo, "rev-parse", "HEAD").strip()

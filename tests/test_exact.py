@@ -1,4 +1,4 @@
-"""Exact rational verification (pamcert.exact): hand matrices, exactness, independent LDLᵀ."""
+"""Exact rational verification (pamcert.certificate.exact): hand matrices, exactness, independent LDLᵀ."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pamcert.exact import (
+from pamcert.certificate.exact import (
     is_positive_definite_exact,
     lmi_residual_exact,
     lmi_verify_exact,

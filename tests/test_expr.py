@@ -1,4 +1,4 @@
-"""The safe expression evaluator (pamcert.expr): whitelist, evaluation, robustness."""
+"""The safe expression evaluator (pamcert.design.expr): whitelist, evaluation, robustness."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pamcert.design.expr import parse_expression
 from pamcert.errors import DesignFileError
-from pamcert.expr import parse_expression
 
 
 @pytest.mark.parametrize(

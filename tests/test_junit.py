@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pamcert.checks import Check
-from pamcert.diff import diff_results
+from pamcert.compare import diff_results
 from pamcert.errors import DesignFileError
 from pamcert.render.common import input_error
 from pamcert.render.junit import render_diff_junit, render_junit

@@ -1,4 +1,4 @@
-"""Theorem 1 LMI certificate (pamcert.lmi): paper designs, soundness, fallbacks, properties."""
+"""Theorem 1 LMI certificate (pamcert.certificate.lmi): paper designs, soundness, fallbacks, properties."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import scipy.linalg
 from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 
-import pamcert.lmi as lmi
-from pamcert.design import Plant
-from pamcert.exact import lmi_verify_exact
-from pamcert.lmi import LmiResult, certify_lmi, lyapunov_solution
+import pamcert.certificate.lmi as lmi
+from pamcert.certificate.exact import lmi_verify_exact
+from pamcert.certificate.lmi import LmiResult, certify_lmi, lyapunov_solution
+from pamcert.design.types import Plant
 from pamcert.model import closed_loop, lifted_model, plant_coefficients
 
 PLANT = Plant(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8, k0=100.0, N=8)
@@ -43,7 +43,7 @@ def rho(A) -> float:
 
 
 def independent_exact_lmi(A, P, Q) -> bool:
-    """Exact check written independently of pamcert.exact: Fractions, plain LDLᵀ."""
+    """Exact check written independently of pamcert.certificate.exact: Fractions, plain LDLᵀ."""
     n = len(A)
     Af = [[Fraction(float(x)) for x in row] for row in A]
     Pf = [[Fraction(float(x)) for x in row] for row in P]
@@ -255,7 +255,7 @@ def test_to_dict_is_json_native_with_schema_keys():
 def test_try_sdp_false_does_not_import_cvxpy():
     code = (
         "import sys, numpy as np\n"
-        "from pamcert.lmi import certify_lmi\n"
+        "from pamcert.certificate.lmi import certify_lmi\n"
         "r, c = certify_lmi(np.array([[0.5, 1.0], [0.0, 0.25]]), np.eye(2), try_sdp=False)\n"
         "print(c[1].status, 'cvxpy' in sys.modules)\n"
     )

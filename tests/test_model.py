@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from pamcert.design import Plant
+from pamcert.design.types import Plant
 from pamcert.model import (
     closed_loop,
     consistency_error,

@@ -1,4 +1,4 @@
-"""Prob 1 as a QP (pamcert.mpc) against an independent cvxpy formulation (MATH.md §9).
+"""Prob 1 as a QP (pamcert.simulation.mpc) against an independent cvxpy formulation (MATH.md §9).
 
 The reference problem is written here from the definitions, not from pamcert's condensed
 matrices: state variables ζ̂(0..Ts) with the dynamics ζ̂(s+1) = A ζ̂(s) + B ĥ(s) + C l̂(s) as
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from _designs import lyapunov_P, make_design, stages
 
-from pamcert.mpc import NP, CvxpyMPC, l_history_maps, problem_from_certificate
-from pamcert.terminal import terminal_sets
+from pamcert.certificate.terminal import terminal_sets
+from pamcert.simulation.mpc import NP, CvxpyMPC, l_history_maps, problem_from_certificate
 
 
 @pytest.fixture(scope="module")

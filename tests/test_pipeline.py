@@ -4,7 +4,7 @@ import dataclasses
 
 from conftest import EXAMPLES
 
-from pamcert.designfile import load_design
+from pamcert.design.loader import load_design
 from pamcert.pipeline import certify, simulation_steps
 
 

@@ -1,4 +1,4 @@
-"""Simulated plants (pamcert.plant): eq. (3) exactly, eqs. (1)/(37) against scipy's ODE solver."""
+"""Simulated plants (pamcert.simulation.plant): eq. (3) exactly, eqs. (1)/(37) against scipy's ODE solver."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 from conftest import DEG, PAPER_PLANT
 from scipy.integrate import solve_ivp
 
+from pamcert.design.expr import parse_expression
 from pamcert.errors import DesignFileError
-from pamcert.expr import parse_expression
 from pamcert.model import plant_coefficients
-from pamcert.plant import PlantDiverged, make_plant
+from pamcert.simulation.plant import PlantDiverged, make_plant
 
 COEF = plant_coefficients(PAPER_PLANT, 15 * DEG, 1000.0)
 GL = PAPER_PLANT.g / PAPER_PLANT.l

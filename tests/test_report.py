@@ -14,12 +14,12 @@ import pytest
 from conftest import DEG, make_design
 from scipy.optimize import linprog
 
-from pamcert import report
 from pamcert.checks import Check
-from pamcert.design import Source
+from pamcert.design.types import Source
 from pamcert.model import build_model
 from pamcert.pipeline import certify
-from pamcert.report import project_polytope, render_html
+from pamcert.render.html import context as report
+from pamcert.render.html.context import project_polytope, render_html
 from pamcert.result import CertificationResult
 
 XSS_NAME = "<script>alert(1)</script>"
@@ -70,13 +70,13 @@ class Page(HTMLParser):
 
 def fake_simulation(design, *, scenario_names=("step to 10 deg", "sine"), n=400,
                     monte_carlo=True):
-    """A simulation section with the attributes the report reads (pamcert.simulate's shape).
+    """A simulation section with the attributes the report reads (pamcert.simulation.run's shape).
 
-    Trajectories are plausible but synthetic, so that names (which pamcert.scenario restricts
+    Trajectories are plausible but synthetic, so that names (which pamcert.design.scenario restricts
     to letters, digits and ``-_.``) can be anything here: the report is a pure function of
     them, and these tests check what it shows and how it escapes, not the closed loop. The
     first run keeps its trajectories in a ``trajectories`` namespace, the others flat as
-    :class:`pamcert.simulate.Run` does; the report reads both.
+    :class:`pamcert.simulation.run.Run` does; the report reads both.
     """
     T = design.T
     t = np.arange(n) * T
@@ -185,7 +185,7 @@ scenario = "step-10deg"
 
 def simulated_result():
     """SIMULATED_DESIGN certified and simulated (scenario and Monte Carlo runs)."""
-    from pamcert.designfile import parse_design_text
+    from pamcert.design.loader import parse_design_text
 
     design = parse_design_text(SIMULATED_DESIGN, path="tests/report-test.toml")
     return certify(design), SIMULATED_DESIGN
@@ -509,7 +509,7 @@ def test_svg_figures_are_well_formed_and_deterministic(certified):
 
 
 def test_decimate_keeps_extremes_and_alignment():
-    from pamcert.figures import decimate
+    from pamcert.render.html.figures import decimate
 
     rng = np.random.default_rng(3)
     t = np.arange(20_000) * 0.01
@@ -526,7 +526,7 @@ def test_decimate_keeps_extremes_and_alignment():
 
 
 def test_reused_scenario_canvas_draws_what_a_fresh_figure_draws(certified):
-    from pamcert import figures as F
+    from pamcert.render.html import figures as F
 
     sim = fake_simulation(certified.design, scenario_names=("a", "b", "c"))
     result = replace(certified, simulation=sim)

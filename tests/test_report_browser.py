@@ -20,7 +20,7 @@ from conftest import make_design
 from test_report import XSS_DESC, XSS_NAME, fake_simulation, simulated_result
 
 from pamcert.pipeline import certify
-from pamcert.report import figure_count, render_html
+from pamcert.render.html.context import figure_count, render_html
 
 pytestmark = pytest.mark.browser
 

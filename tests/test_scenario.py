@@ -1,4 +1,4 @@
-"""Validation of [[scenario]] and [monte_carlo] tables (pamcert.scenario), design-file hook."""
+"""Validation of [[scenario]] and [monte_carlo] tables (pamcert.design.scenario), design-file hook."""
 
 from __future__ import annotations
 
@@ -7,15 +7,15 @@ import math
 import pytest
 from conftest import DEG
 
-from pamcert.designfile import EXAMPLE_DESIGN, parse_design_text
-from pamcert.errors import DesignFileError
-from pamcert.scenario import (
+from pamcert.design.loader import EXAMPLE_DESIGN, parse_design_text
+from pamcert.design.scenario import (
     MonteCarlo,
     Scenario,
     parse_frequency,
     parse_monte_carlo,
     parse_scenarios,
 )
+from pamcert.errors import DesignFileError
 
 SCENARIOS = '''
 [[scenario]]
@@ -179,7 +179,7 @@ def test_frequency_forms():
     assert parse_frequency("0.06 Hz") == 0.06
     assert parse_frequency("2 mHz") == pytest.approx(0.002)
     assert parse_frequency("0.06 rad/s") == pytest.approx(0.06 / (2 * math.pi))
-    from pamcert.units import QuantityError
+    from pamcert.design.units import QuantityError
 
     for bad in ("-1 Hz", "1 m", True, "fast"):
         with pytest.raises(QuantityError):
@@ -258,7 +258,7 @@ def test_values_in_messages_are_quoted_like_toml_and_shortened():
 
 
 def test_more_than_max_scenarios_is_one_error():
-    from pamcert.scenario import MAX_SCENARIOS
+    from pamcert.design.scenario import MAX_SCENARIOS
 
     tables = [_STEP.replace('"a"', f'"s{i}"') for i in range(MAX_SCENARIOS + 1)]
     with pytest.raises(DesignFileError, match=f"at most {MAX_SCENARIOS}") as exc:

@@ -1,4 +1,4 @@
-"""Closed-loop simulation (pamcert.simulate): the simulator against the lifted model, the
+"""Closed-loop simulation (pamcert.simulation.run): the simulator against the lifted model, the
 reconstructed initial state, feasibility and the Lyapunov inequality, checks, baselines, Monte
 Carlo, CSV and JSON output.
 
@@ -19,13 +19,13 @@ import numpy as np
 import pytest
 from _designs import lyapunov_P, make_design, stages
 
-from pamcert.bound import ultimate_bound
-from pamcert.controllers import reconstruct_eps
+from pamcert.certificate.bound import ultimate_bound
+from pamcert.certificate.terminal import terminal_sets
+from pamcert.design.scenario import parse_monte_carlo, parse_scenarios
 from pamcert.model import eso_error_matrix, lifted_coefficients, simulate_eso_errors
-from pamcert.render.csv import trajectory_csv
-from pamcert.scenario import parse_monte_carlo, parse_scenarios
-from pamcert.simulate import SimSetup, run_scenario, scenario_checks, simulate_design
-from pamcert.terminal import terminal_sets
+from pamcert.render.csv_output import trajectory_csv
+from pamcert.simulation.controllers import reconstruct_eps
+from pamcert.simulation.run import SimSetup, run_scenario, scenario_checks, simulate_design
 
 DEG = math.pi / 180
 T = 0.01
@@ -306,8 +306,8 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
     """examples/certified.toml end to end (pipeline), with 1.5 s scenarios and 2 MC runs."""
     from conftest import EXAMPLES
 
-    from pamcert.design import Requirements
-    from pamcert.designfile import load_design
+    from pamcert.design.loader import load_design
+    from pamcert.design.types import Requirements
     from pamcert.pipeline import certify
 
     d = load_design(EXAMPLES / "certified.toml")
@@ -327,7 +327,7 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
 def test_metrics_agree_with_an_independent_computation_from_the_trajectories(cert):
     """Errors after the settle time, cost J, the Lyapunov slack, the time in {‖ζ‖²_Q ≤ σ} and
     the constraint violations, recomputed here from the kept trajectories."""
-    from pamcert.design import Requirements
+    from pamcert.design.types import Requirements
 
     st, _, _, sigma = cert
     setup = _setup(cert)

@@ -1,4 +1,4 @@
-"""Han's tracking differentiator (pamcert.td) against hand-computed fhan values (MATH.md §10)."""
+"""Han's tracking differentiator (pamcert.simulation.td) against hand-computed fhan values (MATH.md §10)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pamcert.td import fhan, td_step
+from pamcert.simulation.td import fhan, td_step
 
 
 @pytest.mark.parametrize(

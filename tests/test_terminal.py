@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st_
 from scipy.optimize import linprog
 
-from pamcert.terminal import sound_terminal, terminal_sets
+from pamcert.certificate.terminal import sound_terminal, terminal_sets
 
 Q_SIGNS = st_.lists(st_.one_of(st_.sampled_from([-1.0, 1.0]), st_.floats(-1.0, 1.0)),
                     min_size=50, max_size=50)
@@ -135,7 +135,7 @@ def test_truncated_set_is_not_invariant_and_cap_is_inconclusive(fast):
     assert left
 
     d = make_design("fast")
-    from pamcert.terminal import _sound_check
+    from pamcert.certificate.terminal import _sound_check
 
     c = _sound_check(capped, d.mpc.formulation, s.sound)
     assert c.status == "inconclusive" and c.margin is None

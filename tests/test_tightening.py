@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from _designs import DEG, make_design, stages
 
+from pamcert.certificate.tightening import DD_NEGLECTED, PAPER_ROWS, SOUND_ROWS, tighten
 from pamcert.model import simulate_eso_errors
-from pamcert.tightening import DD_NEGLECTED, PAPER_ROWS, SOUND_ROWS, tighten
 
 B0_TABLE1 = 0.0497359  # MATH.md §1
 B1_TABLE1 = 0.497359

@@ -26,7 +26,7 @@ VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
 def written_values(as_written: Mapping[str, Any]) -> dict[str, Any]:
     """The design file's keys and values as written, arrays shown once.
 
-    :attr:`pamcert.design.Source.as_written` has an entry for an array (``"gains.k"``) and
+    :attr:`pamcert.design.types.Source.as_written` has an entry for an array (``"gains.k"``) and
     one per element (``"gains.k.0"``, ...); the elements are dropped here, since a reader sees
     them in the array's value.
 

@@ -2,7 +2,7 @@
 
 GitHub shows an annotation on the pull request's "Files changed" tab at ``file`` and ``line``:
 here the line of the design-file key the check is about (:attr:`pamcert.checks.Check.key`,
-looked up with :meth:`pamcert.design.Source.line_of`). Escaping follows GitHub's toolkit
+looked up with :meth:`pamcert.design.types.Source.line_of`). Escaping follows GitHub's toolkit
 (``@actions/core`` ``command.ts``): in the message ``%`` → ``%25``, CR → ``%0D``, LF → ``%0A``;
 in property values also ``:`` → ``%3A`` and ``,`` → ``%2C``.
 
@@ -22,7 +22,7 @@ from pamcert.render.console import format_margin, summary_line
 from pamcert.result import CertificationResult
 
 if TYPE_CHECKING:
-    from pamcert.diff import DesignDiff
+    from pamcert.compare import DesignDiff
 
 
 def escape_data(text: str) -> str:
@@ -119,7 +119,7 @@ def render_github(results: Sequence[CertificationResult],
 def render_diff_github(diff: DesignDiff) -> str:
     """Annotations for a diff: an error per regressed check, a notice per changed parameter,
     at their lines in HEAD; then the console text of the diff."""
-    from pamcert.diff import format_value, render_diff_text
+    from pamcert.compare import format_value, render_diff_text
 
     src = diff.head.design.source
     lines = []

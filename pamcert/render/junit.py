@@ -37,7 +37,7 @@ from pamcert.render.console import format_margin
 from pamcert.result import CertificationResult
 
 if TYPE_CHECKING:
-    from pamcert.diff import DesignDiff
+    from pamcert.compare import DesignDiff
 
 # Characters XML 1.0 cannot carry at all (even escaped): C0 controls except TAB, LF, CR,
 # surrogates, U+FFFE and U+FFFF.
@@ -187,7 +187,7 @@ def render_diff_junit(diffs: Sequence[DesignDiff], errors: Sequence[InputError] 
 
 def diff_testsuite(diff: DesignDiff, index: int = 0) -> ET.Element:
     """The ``<testsuite>`` of one compared design."""
-    from pamcert.diff import format_value
+    from pamcert.compare import format_value
 
     head, base = diff.head, diff.base
     src = head.design.source

@@ -6,10 +6,24 @@ pamcert certifies with the derivation and shows the paper's printed number besid
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.model import Model, consistency_error, lifted_coefficients, lifted_model
-from pamcert.result import PaperComparison
+
+
+@dataclass(frozen=True)
+class PaperComparison:
+    """One line of the "paper vs. derivation" table: a printed formula or number and ours."""
+
+    item: str
+    paper: str
+    derived: str
+    note: str
+
+    def to_dict(self) -> dict:
+        return {"item": self.item, "paper": self.paper, "derived": self.derived,
+                "note": self.note}
 
 
 def _num(x: float | None) -> str:

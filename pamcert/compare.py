@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pamcert.checks import Check
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.result import CertificationResult, jsonable
 
 #: Default of ``--max-margin-drop``: a passing margin may shrink by at most half.

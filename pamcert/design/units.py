@@ -270,7 +270,7 @@ def to_si(value: Any, kind: str) -> float:
     >>> to_si("30 deg", "angular_rate")
     Traceback (most recent call last):
     ...
-    pamcert.units.QuantityError: expected an angular rate such as "30 deg/s", got "30 deg" (an angle)
+    pamcert.design.units.QuantityError: expected an angular rate such as "30 deg/s", got "30 deg" (an angle)
     """  # noqa: E501
     if kind not in KINDS:
         raise ValueError(f"unknown quantity kind {kind!r}")

@@ -1,14 +1,14 @@
 """Closed-loop simulation of the scenarios, metrics, cross-check checks and Monte Carlo.
 
 The simulation stage runs the real thing (issue 4, MATH.md §1, §2, §9, §10): the nonlinear
-plant (:mod:`pamcert.plant`), Han's TD (:mod:`pamcert.td`), the RH-ESO (9)–(11) with the
-decisions l(i), and Prob 1 solved every sampling period (:mod:`pamcert.mpc`), plus the ADRC and
-PD baselines (:mod:`pamcert.controllers`).
+plant (:mod:`pamcert.simulation.plant`), Han's TD (:mod:`pamcert.simulation.td`), the RH-ESO (9)–(11) with the
+decisions l(i), and Prob 1 solved every sampling period (:mod:`pamcert.simulation.mpc`), plus the ADRC and
+PD baselines (:mod:`pamcert.simulation.controllers`).
 
 One step i (t_i = iT), all SI, angles in radians:
 
 1. measure y = θ(t_i); e1 = y − ŝ1; v0 = reference(t_i); fhan(v1 − v0, v2); q = T fhan + T b1 ŝ1;
-2. r = (v1 − ŝ1, v2 − ŝ2); the controller returns (u, c, l) (:class:`~pamcert.controllers.RhEsoMpc`
+2. r = (v1 − ŝ1, v2 − ŝ2); the controller returns (u, c, l) (:class:`~pamcert.simulation.controllers.RhEsoMpc`
    builds ζ̂(0, i), solves Prob 1 and applies ĥ*(0, i));
 3. the plant applies clip(u, −ū, ū) over the period (a clip is a constraint violation);
 4. the ESO is updated with the *applied* input (so that the ESO error obeys (12)–(14) exactly on
@@ -25,7 +25,7 @@ rad²·s for the tracking part (u is dimensionless), integrated with the rectang
 sampling grid (u is held over the period).
 
 Start of a run: the TD starts at ``initial.v`` (default θ(0), θ'(0)); the MPC's history before
-i = 0 is the virtual past of :mod:`pamcert.controllers`. A scenario may override
+i = 0 is the virtual past of :mod:`pamcert.simulation.controllers`. A scenario may override
 ``[mpc].formulation`` and ``[mpc].initial_state`` (:meth:`SimSetup.for_scenario`); its checks
 then speak for that formulation, never for the design's certificate.
 
@@ -47,13 +47,13 @@ from typing import Any
 
 import numpy as np
 
-from pamcert.bound import M_TRACKING
+from pamcert.certificate.bound import M_TRACKING
 from pamcert.checks import Check
-from pamcert.controllers import Adrc, Pd, RhEsoMpc, eso_step, virtual_history
+from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import finite_or_none, jsonable
-from pamcert.plant import PlantDiverged, make_plant
-from pamcert.scenario import MonteCarlo, Scenario
-from pamcert.td import td_step
+from pamcert.simulation.controllers import Adrc, Pd, RhEsoMpc, eso_step, virtual_history
+from pamcert.simulation.plant import PlantDiverged, make_plant
+from pamcert.simulation.td import td_step
 
 COST_WEIGHT_TRACKING = 1.0  # Q of the paper's J (§4.2)
 COST_WEIGHT_INPUT = 0.01  # R of the paper's J
@@ -220,8 +220,8 @@ class SimSetup:
                                                                 initial_state=ist))
         if f == self.tightening.formulation:
             return dataclasses.replace(self, design=design)
-        from pamcert.bound import ultimate_bound
-        from pamcert.tightening import tighten
+        from pamcert.certificate.bound import ultimate_bound
+        from pamcert.certificate.tightening import tighten
 
         t, _ = tighten(design, self.model, formulation=f)
         sigma = ultimate_bound(design, self.model, t, self.P)[0].sigma
@@ -230,7 +230,7 @@ class SimSetup:
                                    sigma=float(sigma), certified=False)
 
     def build_mpc(self):
-        from pamcert.mpc import problem_from_certificate
+        from pamcert.simulation.mpc import problem_from_certificate
 
         d = self.design
         return problem_from_certificate(
@@ -254,7 +254,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     setup : SimSetup
     scenario : Scenario
     controller : {"rh-eso-mpc", "adrc", "pd"}
-    mpc : pamcert.mpc.MPCProblem, optional
+    mpc : pamcert.simulation.mpc.MPCProblem, optional
         Reused across runs (built from ``setup`` when None and needed).
     s0, s_hat0, disturbance_scale
         Monte Carlo perturbations (default: the scenario's).
@@ -1006,13 +1006,13 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     Parameters
     ----------
     design : Design
-        With validated :class:`~pamcert.scenario.Scenario` objects in ``design.scenarios``.
+        With validated :class:`~pamcert.design.scenario.Scenario` objects in ``design.scenarios``.
     model : pamcert.model.Model
     P : ndarray (8, 8)
         Terminal weight (LMI stage).
-    tightening : pamcert.tightening.Tightening
+    tightening : pamcert.certificate.tightening.Tightening
         For the design's formulation.
-    terminal : pamcert.terminal.TerminalSets or None
+    terminal : pamcert.certificate.terminal.TerminalSets or None
     sigma : float or None
         Ultimate bound σ (bound stage).
     jobs : int

@@ -56,7 +56,7 @@ def _column(a) -> list[str]:
 
 
 def trajectory_csv(run) -> str:
-    """The trajectories of ``run`` (:class:`pamcert.simulate.Run`) as CSV text.
+    """The trajectories of ``run`` (:class:`pamcert.simulation.run.Run`) as CSV text.
 
     Columns: time, reference, TD (v1, v2), θ, θ', the estimates ŝ1..ŝ3, the true ESO errors
     ε1..ε3, r1, r2, u (commanded) and u applied (saturated), c, l1..l3, J* and the QP status.

@@ -24,7 +24,7 @@ Table 2 gains with Q = I), so the certificate is built and checked with care:
    λmax(P); the SDP's P is slightly larger (S ⪰ δP₀ costs λmax(P) ≈ +0.03 % at δ = 1e-6).
 
 The certificate is the verified SDP P if there is one, else the verified Lyapunov P.
-Verification (:mod:`pamcert.exact`) reads A_ζ, P, Q exactly and proves P ≻ 0 and S ≻ 0 by
+Verification (:mod:`pamcert.certificate.exact`) reads A_ζ, P, Q exactly and proves P ≻ 0 and S ≻ 0 by
 exact LDLᵀ; it is one-sided, a failure means "not verified", never "infeasible".
 
 Timing (8×8 A_ζ, after imports): ~20–30 ms with the SDP, ~5–10 ms without. The first call
@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pamcert.certificate.exact import ExactPDResult, lmi_verify_exact
 from pamcert.checks import Check
-from pamcert.exact import ExactPDResult, lmi_verify_exact
 from pamcert.jsonutil import finite_or_none, jsonable
 
 __all__ = [

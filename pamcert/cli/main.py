@@ -3,7 +3,7 @@
 Exit codes: 0 certified, 1 not certified or inconclusive, 2 bad input, unusable arguments
 or internal error. With several design files the exit code is the worst over all of them
 (2 > 1 > 0); it never depends on the output format. ``pamcert diff`` exits 1 on a regression
-(:mod:`pamcert.diff`), 0 otherwise, 2 on bad input.
+(:mod:`pamcert.compare`), 0 otherwise, 2 on bad input.
 
 Nothing heavy (numpy, cvxpy) is imported at module level: ``pamcert --help`` stays fast.
 """
@@ -272,7 +272,7 @@ def _exit_code(items: list, errors: list) -> int:
 
 def _load(path: str, args: argparse.Namespace):
     """(Design, None) or (None, InputError); with --debug the exception propagates."""
-    from pamcert.designfile import load_design
+    from pamcert.design.loader import load_design
     from pamcert.render.common import input_error
 
     try:
@@ -343,7 +343,7 @@ def _pool_context():
     methods = multiprocessing.get_all_start_methods()
     if "forkserver" in methods:
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["pamcert.pipeline", "pamcert.lmi", "cvxpy"])
+        ctx.set_forkserver_preload(["pamcert.pipeline", "pamcert.certificate.lmi", "cvxpy"])
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -403,7 +403,7 @@ def _certify_all(designs: list, args: argparse.Namespace, provenance: dict):
 
 def _refuse_outputs(outputs: list[str], inputs: Sequence[str]) -> None:
     """Exit 2 before any work when an output path is an input file or used twice."""
-    from pamcert.fsutil import same_file
+    from pamcert.cli.outputs import same_file
 
     for i, out in enumerate(outputs):
         if any(same_file(out, src) for src in inputs):
@@ -471,11 +471,11 @@ def _design_text(design) -> str | None:
 
 
 def _write_report(result, path: str, inputs: Sequence[str]) -> None:
-    """The HTML design review of one result (:func:`pamcert.report.render_html`), written
+    """The HTML design review of one result (:func:`pamcert.render.html.context.render_html`), written
     atomically, never over an input."""
-    from pamcert.fsutil import atomic_write_text
-    from pamcert.gitio import design_commit
-    from pamcert.report import render_html
+    from pamcert.cli.gitio import design_commit
+    from pamcert.cli.outputs import atomic_write_text
+    from pamcert.render.html.context import render_html
 
     html = render_html(result, design_text=_design_text(result.design),
                        git_commit=design_commit(result.design.source.path))
@@ -485,9 +485,9 @@ def _write_report(result, path: str, inputs: Sequence[str]) -> None:
 def _cmd_check(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pathlib import Path
 
-    from pamcert.fsutil import atomic_write_text
+    from pamcert.cli.outputs import atomic_write_text
     from pamcert.render.common import InputError
-    from pamcert.render.json import render_error_json, render_json
+    from pamcert.render.json_output import render_error_json, render_json
 
     if args.json_dir and Path(args.json_dir).exists() and not Path(args.json_dir).is_dir():
         raise UsageError(f"--json-dir {args.json_dir}: exists and is not a folder")
@@ -574,7 +574,7 @@ def _diff_pairs(args: argparse.Namespace):
     """[(label, base Design | None, head Design | None, InputError | None)] per FILE."""
     from dataclasses import replace
 
-    from pamcert.designfile import parse_design_text
+    from pamcert.design.loader import parse_design_text
     from pamcert.render.common import input_error
 
     if args.rev is None:
@@ -582,7 +582,7 @@ def _diff_pairs(args: argparse.Namespace):
             raise UsageError("diff needs BASE and HEAD (two files), or --rev REV FILE...")
         pairs = [(args.files[1], args.files[0], args.files[1])]
     else:
-        from pamcert.gitio import check_revision_name
+        from pamcert.cli.gitio import check_revision_name
 
         check_revision_name(args.rev)
         pairs = [(f, None, f) for f in args.files]
@@ -599,7 +599,7 @@ def _diff_pairs(args: argparse.Namespace):
                     out.append((label, None, None, err))
                     continue
             else:
-                from pamcert.gitio import read_at_revision
+                from pamcert.cli.gitio import read_at_revision
 
                 text = read_at_revision(head_path, args.rev)
                 base = parse_design_text(text, path=f"{args.rev}:{head_path}")
@@ -619,8 +619,8 @@ def _diff_pairs(args: argparse.Namespace):
 def _cmd_diff(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from dataclasses import replace
 
-    from pamcert.diff import diff_results, render_diff_text
-    from pamcert.fsutil import atomic_write_text
+    from pamcert.cli.outputs import atomic_write_text
+    from pamcert.compare import diff_results, render_diff_text
     from pamcert.render.common import InputError
 
     if not args.max_margin_drop >= 0:
@@ -717,8 +717,8 @@ def _cmd_report(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pathlib import Path
 
-    from pamcert.fsutil import atomic_write_text
-    from pamcert.render.csv import trajectory_csv
+    from pamcert.cli.outputs import atomic_write_text
+    from pamcert.render.csv_output import trajectory_csv
     from pamcert.render.simtext import render_metrics
 
     design, error = _load(args.file, args)
@@ -746,8 +746,8 @@ def _cmd_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def _cmd_init(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pathlib import Path
 
-    from pamcert.designfile import EXAMPLE_DESIGN
-    from pamcert.fsutil import atomic_write_text
+    from pamcert.cli.outputs import atomic_write_text
+    from pamcert.design.loader import EXAMPLE_DESIGN
 
     path = Path(args.path)
     if path.exists() and not args.force:
@@ -760,7 +760,7 @@ def _cmd_init(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def _cmd_schema(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import json
 
-    from pamcert.designfile import design_json_schema
+    from pamcert.design.loader import design_json_schema
 
     print(json.dumps(design_json_schema(), indent=2))
     return 0

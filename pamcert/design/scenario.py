@@ -1,9 +1,9 @@
 """Simulation scenarios: validation of ``[[scenario]]`` and ``[monte_carlo]`` tables.
 
 :func:`parse_scenarios` and :func:`parse_monte_carlo` are the hooks that
-:func:`pamcert.designfile.load_design` calls; they apply the same rules as the rest of the
+:func:`pamcert.design.loader.load_design` calls; they apply the same rules as the rest of the
 design file (pydantic models that reject unknown keys, quantities with units read by
-:mod:`pamcert.units`, every problem reported as a :class:`~pamcert.errors.DesignFileError` with
+:mod:`pamcert.design.units`, every problem reported as a :class:`~pamcert.errors.DesignFileError` with
 the key, e.g. ``scenario.0.reference.value`` — indexes are 0-based, as in the key-line map —
 and the scenario's name in the message).
 
@@ -53,10 +53,10 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError, model_validator
 
+from pamcert.design.expr import MAX_LENGTH as MAX_EXPRESSION_LENGTH
+from pamcert.design.expr import Expression, parse_expression
+from pamcert.design.units import NUMBER_TEXT, QuantityError, describe_value, finite_number, to_si
 from pamcert.errors import DesignFileError
-from pamcert.expr import MAX_LENGTH as MAX_EXPRESSION_LENGTH
-from pamcert.expr import Expression, parse_expression
-from pamcert.units import NUMBER_TEXT, QuantityError, describe_value, finite_number, to_si
 
 CONTROLLERS: tuple[str, ...] = ("rh-eso-mpc", "adrc", "pd")
 PLANTS: tuple[str, ...] = ("model1", "model37", "design")
@@ -231,7 +231,7 @@ class MonteCarlo:
 
 
 # --------------------------------------------------------------------------------------------
-# pydantic models (built lazily: pamcert.designfile imports pydantic anyway)
+# pydantic models (built lazily: pamcert.design.loader imports pydantic anyway)
 # --------------------------------------------------------------------------------------------
 
 
@@ -280,7 +280,7 @@ def _models():
 
     from pydantic import Field, PlainValidator, WithJsonSchema
 
-    from pamcert.designfile import (
+    from pamcert.design.loader import (
         Expect,
         StrictModel,
         choice_type,
@@ -310,7 +310,7 @@ def _models():
         if isinstance(value, bool) or not isinstance(value, str | int | float):
             raise invalid_value(f"expected an expression such as \"2*sin(t/20)\" (a string) or "
                                 f"a number, got {describe_value(value)}")
-        return value  # vetted later by pamcert.expr, with the scenario's name
+        return value  # vetted later by pamcert.design.expr, with the scenario's name
 
     ExprText = Annotated[Any, PlainValidator(expression),
                          WithJsonSchema({"anyOf": [{"type": "string",
@@ -446,7 +446,7 @@ def scenario_json_schemas() -> tuple[dict, dict, dict]:
     """JSON Schemas of one ``[[scenario]]`` table and of ``[monte_carlo]``, and their $defs.
 
     The references point at ``#/$defs/…`` of the document the schemas are embedded in
-    (:func:`pamcert.designfile.design_json_schema`).
+    (:func:`pamcert.design.loader.design_json_schema`).
     """
     scenario_model, monte_carlo_model = _models()
     ref = "#/$defs/{model}"
@@ -465,7 +465,7 @@ def parse_scenarios(raw: list[dict], *, path: str, key_lines: dict) -> tuple[Sce
         Every problem of every scenario in one error (key of the first), each naming the
         scenario, e.g. ``scenario.1.d: scenario "sec4-2": unknown name 'x' …``.
     """
-    from pamcert.designfile import error_problems, problems_to_error
+    from pamcert.design.loader import error_problems, problems_to_error
 
     ScenarioModel, _ = _models()
     problems: list[tuple[str, str]] = []
@@ -586,7 +586,7 @@ def _ranges(value: Any, kinds: tuple[str, ...], key: str, problems: list[tuple[s
 def parse_monte_carlo(raw: dict, scenarios: tuple, *, path: str, key_lines: dict
                       ) -> MonteCarlo:
     """Validate the ``[monte_carlo]`` table against the validated scenarios."""
-    from pamcert.designfile import error_problems, problems_to_error
+    from pamcert.design.loader import error_problems, problems_to_error
 
     _, MonteCarloModel = _models()
     try:

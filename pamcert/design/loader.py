@@ -1,10 +1,10 @@
-"""Design files (schema 1): read, parse, validate -> :class:`pamcert.design.Design`.
+"""Design files (schema 1): read, parse, validate -> :class:`pamcert.design.types.Design`.
 
 The load & validate stage of the pipeline. A design file is TOML (read with :mod:`tomllib`),
 at most :data:`MAX_FILE_BYTES`, validated by pydantic v2 models that reject unknown keys.
 Every physical quantity is a number in SI units or a string with a unit (``"15 deg"``,
 ``"1 kPa"``, ``"10 ms"``, ``"30 deg/s"``, ``"100 deg/s^2"``) read by
-:func:`pamcert.units.to_si`; angles come out in radians. All problems of a file are reported
+:func:`pamcert.design.units.to_si`; angles come out in radians. All problems of a file are reported
 together in one :class:`~pamcert.errors.DesignFileError` whose message lists each one as
 ``key.path: expected ..., got ...``; its ``key`` and ``line`` are those of the first problem
 in the file.
@@ -52,7 +52,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError, WithJsonSchema
 from pydantic_core import PydanticCustomError
 
-from pamcert.design import (
+from pamcert.design.types import (
     Constraints,
     Design,
     Gains,
@@ -62,8 +62,7 @@ from pamcert.design import (
     Source,
     TrackingDifferentiator,
 )
-from pamcert.errors import DesignFileError
-from pamcert.units import (
+from pamcert.design.units import (
     KINDS,
     MAX_QUANTITY_CHARS,
     NUMBER_TEXT,
@@ -72,7 +71,8 @@ from pamcert.units import (
     expected_text,
     finite_number,
 )
-from pamcert.units import to_si as _to_si
+from pamcert.design.units import to_si as _to_si
+from pamcert.errors import DesignFileError
 
 __all__ = [
     "EXAMPLE_DESIGN",
@@ -182,7 +182,7 @@ def quantity_type(
     Parameters
     ----------
     kind : str
-        A :data:`pamcert.units.KINDS` key, e.g. ``"angular_rate"``.
+        A :data:`pamcert.design.units.KINDS` key, e.g. ``"angular_rate"``.
     positive : bool
         Require > 0 (the default: bounds and physical parameters are positive).
     maximum : float, optional
@@ -618,7 +618,7 @@ class DesignFileModel(StrictModel):
     scenario: list[dict[str, Any]] | None = Field(
         default=None,
         description="[[scenario]] tables (optional): simulation scenarios, validated by the "
-        "simulation stage (pamcert.scenario).",
+        "simulation stage (pamcert.design.scenario).",
     )
     monte_carlo: dict[str, Any] | None = Field(
         default=None,
@@ -1216,7 +1216,7 @@ def _warnings(d: Design, written: Mapping[str, Any]) -> tuple[str, ...]:
         "constraints.eps_max.0": float(c.eps_max[0]),
         "requirements.tracking_error_max": d.requirements.tracking_error_max,
     }
-    for sc in d.scenarios:  # pamcert.scenario.Scenario
+    for sc in d.scenarios:  # pamcert.design.scenario.Scenario
         ref = sc.reference
         angles[f"{sc.key}.reference.value"] = ref.value if ref.kind == "step" else None
         angles[f"{sc.key}.reference.amplitude"] = ref.amplitude if ref.kind == "sine" else None
@@ -1300,9 +1300,9 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         raise problems_to_error(problems, path=path, key_lines=key_lines)
 
     c = model.constraints
-    # [[scenario]] and [monte_carlo] are validated by pamcert.scenario (imported here: it
+    # [[scenario]] and [monte_carlo] are validated by pamcert.design.scenario (imported here: it
     # builds on this module's helpers)
-    from pamcert.scenario import parse_monte_carlo, parse_scenarios
+    from pamcert.design.scenario import parse_monte_carlo, parse_scenarios
 
     raw_scenarios = [dict(s) for s in (model.scenario or [])]
     scenarios = tuple(parse_scenarios(raw_scenarios, path=path, key_lines=key_lines))
@@ -1474,8 +1474,8 @@ def design_json_schema() -> dict[str, Any]:
         **schema,
     }
     schema["title"] = "pamcert design file, schema 1"
-    # the [[scenario]] and [monte_carlo] tables are validated by pamcert.scenario's models
-    from pamcert.scenario import scenario_json_schemas
+    # the [[scenario]] and [monte_carlo] tables are validated by pamcert.design.scenario's models
+    from pamcert.design.scenario import scenario_json_schemas
 
     scenario, monte_carlo, defs = scenario_json_schemas()
     schema.setdefault("$defs", {}).update(defs)

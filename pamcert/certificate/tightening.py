@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamcert.checks import Check
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.errors import DesignFileError
 from pamcert.model import Model
 

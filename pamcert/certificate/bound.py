@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamcert.certificate.tightening import Tightening
 from pamcert.checks import Check
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
-from pamcert.tightening import Tightening
 
 M_TRACKING = np.array([[1.0, 0, -1, 0, 0, 0, 0, 0], [0, 1.0, 0, -1, 0, 0, 0, 0]])
 """e_s = (v1 − s1, v2 − s2) = r − ε = M ζ (Theorem 1). MATH.md §8 and the paper print M with

@@ -1,6 +1,6 @@
 """The report's figures: matplotlib drawn into inline SVG strings (issue 5 item 3).
 
-Every function here takes plain numbers and numpy arrays (prepared by :mod:`pamcert.report`)
+Every function here takes plain numbers and numpy arrays (prepared by :mod:`pamcert.render.html.context`)
 and returns one ``<svg>`` element as a string, ready to be inlined in HTML:
 
 - no XML declaration, DOCTYPE or metadata block (no date: the same data gives the same bytes);

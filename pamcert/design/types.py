@@ -1,6 +1,6 @@
 """The typed, validated design: every quantity in SI units, angles in radians.
 
-A :class:`Design` is what :func:`pamcert.designfile.load_design` returns and what every later
+A :class:`Design` is what :func:`pamcert.design.loader.load_design` returns and what every later
 stage consumes. It is immutable; numpy arrays are read-only.
 """
 

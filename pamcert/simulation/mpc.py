@@ -586,9 +586,9 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
     model : pamcert.model.Model
     P : ndarray (8, 8)
         Terminal weight (the LMI stage's P).
-    tightening : pamcert.tightening.Tightening
+    tightening : pamcert.certificate.tightening.Tightening
         Its formulation must be ``formulation``.
-    terminal : pamcert.terminal.TerminalSets or None
+    terminal : pamcert.certificate.terminal.TerminalSets or None
         ``terminal.sound`` (G, g) for "sound", ``terminal.paper`` for "paper". When the
         needed set is missing, the tightened box at Ts (with the input row for "paper") is used
         and a note says so.
@@ -612,7 +612,7 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
         notes.append("the sound terminal set is empty: Prob 1 is infeasible at every step")
     elif G_T is None or len(np.atleast_2d(G_T)) == 0:
         # the tightened set at Ts, input pair included: the shifted candidate of Lemma 1 applies
-        # ĉ = 0 from ζ̂(Ts) (the base set of both terminal sets, pamcert.terminal)
+        # ĉ = 0 from ζ̂(Ts) (the base set of both terminal sets, pamcert.certificate.terminal)
         G_T, g_T, box_names = t.one_sided(N, with_input=True)
         tnames = tuple(f"terminal box {name}" for name in box_names)
         notes.append(f"no {formulation} terminal set given: the tightened box at Ts (with its "

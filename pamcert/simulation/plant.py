@@ -18,8 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+from pamcert.design.expr import Expression
 from pamcert.errors import DesignFileError
-from pamcert.expr import Expression
 
 PlantKind = Literal["model1", "model37", "design"]
 PLANT_KINDS: tuple[str, ...] = ("model1", "model37", "design")

@@ -5,7 +5,7 @@ Shifting the optimal sequence of time i and appending h = 0 gives the candidate 
     ζ̃(Ts, i+1) = A ζ̂*(Ts, i) + A^{Ts} E w(i),     |w_m| ≤ w̄_m
 
 (E = D_ζ, w = q without Δd; with ``constraints.dw_max`` the Δd columns of
-:func:`pamcert.tightening.disturbance_generator`), once the MPC imposes l̂(Ts−2) = l̂(Ts−1) = 0 so
+:func:`pamcert.certificate.tightening.disturbance_generator`), once the MPC imposes l̂(Ts−2) = l̂(Ts−1) = 0 so
 that the delayed-l term C_ζ[l̂(Ts−1); l̂(Ts−2)] vanishes (correction 5). Recursive feasibility
 therefore needs a terminal set X_T that is robustly positively invariant (RPI) under that map
 and contained in the tightened constraints at Ts. Two sets are examined:
@@ -30,12 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamcert.certificate.tightening import Tightening, tighten
 from pamcert.checks import Check
-from pamcert.design import Design
+from pamcert.design.types import Design
 from pamcert.errors import SolverError
 from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
-from pamcert.tightening import Tightening, tighten
 
 Progress = Callable[[int, int], None]
 """progress(iteration, rows): called once per Kolmanovsky–Gilbert iteration."""

@@ -5,7 +5,7 @@ draws the figures once (cached per result object, see :func:`report_figures`), b
 context of strings and numbers (:func:`build_context`) and renders the jinja2 template
 ``pamcert/templates/report.html.j2`` with autoescaping on. Every string that comes from the
 design file reaches the page through the template's escaping; the only markup inserted
-verbatim is the SVG that :mod:`pamcert.figures` produced from numbers and fixed labels.
+verbatim is the SVG that :mod:`pamcert.render.html.figures` produced from numbers and fixed labels.
 
 The page fetches nothing: CSS is inline, figures are inline SVG, there is no script and no
 web font, and it prints to PDF with figures kept whole (``@media print``).
@@ -373,7 +373,7 @@ def draw_figures(result: CertificationResult) -> ReportFigures:
 
 
 def _draw_figures(result: CertificationResult) -> ReportFigures:
-    from pamcert import figures as F
+    from pamcert.render.html import figures as F
 
     model = result.model
     design = result.design
@@ -516,7 +516,7 @@ _NO_SOUND_SET = {"empty": "empty", "not_schur": "not computed: A_ζ is not Schur
 
 
 def _terminal_planes(result: CertificationResult) -> list[Any]:
-    from pamcert import figures as F
+    from pamcert.render.html import figures as F
 
     term = result.terminal
     box = _box_bounds(result.tightening if result.tightening is not None
@@ -581,7 +581,7 @@ def _worst(values: np.ndarray | None) -> float | None:
 
 def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | None, str]],
                                                        list[str]]:
-    from pamcert.figures import controller_style
+    from pamcert.render.html.figures import controller_style
 
     d = result.design
     b = result.bound
@@ -613,7 +613,7 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
 
 
 def _run_series(run: Any) -> Any:
-    from pamcert.figures import RunSeries
+    from pamcert.render.html.figures import RunSeries
 
     metrics = _get(run, "metrics", {}) or {}
     t = _series(run, "t")
@@ -839,7 +839,7 @@ def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
 
 
 def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[dict]:
-    from pamcert.figures import controller_style
+    from pamcert.render.html.figures import controller_style
 
     fig_by_name = dict(figs.scenarios)
     out = []
@@ -1142,14 +1142,14 @@ def environment() -> Any:
 
 
 def _svg_markup(svg: str | None) -> Any:
-    """Mark an SVG produced by :mod:`pamcert.figures` safe for inlining (only those)."""
+    """Mark an SVG produced by :mod:`pamcert.render.html.figures` safe for inlining (only those)."""
     from markupsafe import Markup
 
     if svg is None:
         return ""
     if not svg.startswith("<svg") or "<script" in svg.lower() or "<foreignobject" in \
             svg.lower():
-        raise ValueError("refusing to inline an SVG that pamcert.figures did not produce")
+        raise ValueError("refusing to inline an SVG that pamcert.render.html.figures did not produce")
     return Markup(svg)
 
 

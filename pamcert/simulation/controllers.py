@@ -9,7 +9,7 @@ Shared pieces (MATH.md §2, §4):
 
 Controllers (each keeps its own history and per-step records):
 
-- :class:`RhEsoMpc` — Prob 1 solved every step (:class:`pamcert.mpc.MPCProblem`); on an
+- :class:`RhEsoMpc` — Prob 1 solved every step (:class:`pamcert.simulation.mpc.MPCProblem`); on an
   infeasible or failed solve the shifted previous plan is used (h = 0 once it is used up, or
   when there is none) and the step is recorded with its status;
 - :class:`Adrc` — the same ESO and control law with l = 0 and c = 0;
@@ -145,7 +145,7 @@ class RhEsoMpc:
 
     Parameters
     ----------
-    mpc : pamcert.mpc.MPCProblem
+    mpc : pamcert.simulation.mpc.MPCProblem
     k, beta : gains (the design's)
     T, b0, b1 : floats
     initial_state : {"reconstructed", "oracle"}

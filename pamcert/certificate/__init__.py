@@ -1,0 +1,4 @@
+"""The certificate layer: LMI and its exact proof, tightened sets, terminal sets, bounds.
+
+Each stage is a pure function ``stage(design, model, ...) -> (result, [Check])``.
+"""

@@ -1,0 +1,1 @@
+"""The HTML certification report: context, figures and templates."""
