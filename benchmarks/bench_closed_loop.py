@@ -1,6 +1,7 @@
 """Closed-loop MPC steps per second: direct Clarabel loop vs a cvxpy Parameter loop (and DAQP).
 
-Issue 4 item 9. The §4.1 scenario (step to 10 deg on the plant of eq. 1, T = 10 ms) is run with
+The closed loop must be fast enough for long scenarios and Monte Carlo tables in CI. The §4.1
+scenario (step to 10 deg on the plant of eq. 1, T = 10 ms) is run with
 the design of ``examples/certified.toml`` (the paper's Table 1 gains have an unstable ESO, so
 no terminal weight P exists for them and their MPC cannot be built). Every loop is the full
 closed loop (plant RK4, TD, RH-ESO, Prob 1 every step); only the QP back end differs:
@@ -8,7 +9,7 @@ closed loop (plant RK4, TD, RH-ESO, Prob 1 every step); only the QP back end dif
 - ``clarabel``: pamcert.simulation.mpc — matrices built once, ``solver.update(q, b)`` per step;
 - ``daqp``: the same condensed QP in DAQP's workspace, warm-started active set;
 - ``cvxpy``: the same condensed QP as a cvxpy problem with Parameters, ``problem.solve`` per step
-  (cvxpy caches the compiled problem; it is solved by Clarabel too).
+  (cvxpy caches the compiled problem; it is solved by Clarabel too; ``benchmarks/cvxpy_mpc.py``).
 
 Targets on this machine: >= 3000 closed-loop steps/s on one core, >= 5x the cvxpy loop, and the
 5000-step (50 s) scenario in under 2 s.
@@ -29,6 +30,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from cvxpy_mpc import CvxpyMPC  # noqa: E402
 
 from pamcert.certificate.lmi import certify_lmi  # noqa: E402
 from pamcert.certificate.terminal import terminal_sets  # noqa: E402
@@ -36,7 +40,7 @@ from pamcert.certificate.tightening import tighten  # noqa: E402
 from pamcert.design.loader import load_design  # noqa: E402
 from pamcert.design.scenario import parse_scenarios  # noqa: E402
 from pamcert.model import build_model  # noqa: E402
-from pamcert.simulation.mpc import CvxpyMPC, QPSolution  # noqa: E402
+from pamcert.simulation.mpc import QPSolution  # noqa: E402
 from pamcert.simulation.run import SimSetup, run_scenario  # noqa: E402
 
 
@@ -103,9 +107,9 @@ def main() -> int:
                                keep_trajectories=False)
             best = min(best, time.perf_counter() - t0)
         results[solver] = (args.steps / best, best, run)
-        q = run.metrics["qp"]
+        q = run.metrics.qp
         rows.append((f"direct {solver}", args.steps, best, args.steps / best,
-                     q["solve_time_mean_s"], q["not_solved_steps"]))
+                     q.solve_time_mean_s, q.not_solved_steps))
     setup, mpc = setups["clarabel"], mpcs["clarabel"]
     cvx = CvxpyLoopMPC(setup.build_mpc())
     run_scenario(setup, scenario(5), "rh-eso-mpc", mpc=cvx)  # compile + warm-up
@@ -113,10 +117,10 @@ def main() -> int:
     run = run_scenario(setup, scenario(args.cvxpy_steps), "rh-eso-mpc", mpc=cvx,
                        keep_trajectories=False)
     wall = time.perf_counter() - t0
-    q = run.metrics["qp"]
+    q = run.metrics.qp
     cvx_rate = args.cvxpy_steps / wall
     rows.append(("cvxpy Parameter (Clarabel)", args.cvxpy_steps, wall, cvx_rate,
-                 q["solve_time_mean_s"], q["not_solved_steps"]))
+                 q.solve_time_mean_s, q.not_solved_steps))
 
     # the same problem: the first steps of the three loops agree
     short = scenario(200)

@@ -1,4 +1,4 @@
-"""Time to render the HTML report from an in-memory result (issue 5 item 7; target < 1 s).
+"""Time to render the HTML report from an in-memory result (target < 1 s).
 
 Usage::
 
@@ -7,7 +7,7 @@ Usage::
 For every design (default: examples/certified.toml and examples/paper_table2.toml) the
 certificate and the design's scenarios are computed once (not timed); then, in the same run:
 
-- ``first render``: the first :func:`pamcert.render.html.context.render_html` of the process (lazy imports
+- ``first render``: the first :func:`pamcert.render_html` of the process (lazy imports
   of matplotlib, scipy.optimize and jinja2 included);
 - ``render``: a fresh result object, so every figure is drawn (once) — the number the target is
   about (median and best of ``--repeat``);
@@ -95,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
               f"report time), {len(design.scenarios)} scenario(s), verdict {result.verdict}")
         results.append((path, result, text))
 
+    from pamcert.certificate import geometry
     from pamcert.render.html import context as report
     from pamcert.render.html import figures as F
 
@@ -148,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         lps = 0
         for _, G, g in sets:
             for axes in report.TERMINAL_PLANES:
-                lps += report.project_polytope(G, g, axes).lp_count
+                lps += geometry.project_polytope(G, g, axes).lp_count
         t_ref = time.perf_counter() - t0
         t0 = time.perf_counter()
         for _, G, g in sets:

@@ -2,7 +2,7 @@
 
 import sys
 
-from pamcert.cli.main import main
+from pamcert.cli.app import main
 
 if __name__ == "__main__":
     sys.exit(main())

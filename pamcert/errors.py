@@ -7,6 +7,8 @@ either.
 
 from __future__ import annotations
 
+__all__ = ["DesignFileError", "PamcertError", "SolverError", "UsageError"]
+
 
 class PamcertError(Exception):
     """Base class of every error pamcert raises on purpose."""
@@ -44,13 +46,9 @@ class DesignFileError(PamcertError, ValueError):
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        where = self.path or "<design>"
-        if self.line is not None:
-            where += f":{self.line}"
-            if self.column is not None:
-                where += f":{self.column}"
-        key = f" {self.key}:" if self.key else ""
-        return f"{where}:{key} {self.message}"
+        from pamcert.formatting import location
+
+        return f"{location(self.path, self.line, self.column, self.key)} {self.message}"
 
 
 class UsageError(PamcertError, ValueError):

@@ -1,8 +1,10 @@
-"""Plant coefficients, the lifted ESO error model and the closed-loop matrices (MATH.md §1–4).
+"""Plant coefficients, the lifted ESO error model and the closed-loop matrices.
+
+The derivation is in docs/derivation.md §1–4.
 
 Everything here is a pure function of a :class:`~pamcert.design.types.Design` (or of plain numbers)
 and returns numpy arrays. The lifted matrices are built from the re-derived coefficients
-m11..m36 (corrections 1–2 of MATH.md), never from the paper's printed B̃ε.
+m11..m36 (deviations D1–D2 of docs/derivation.md), never from the paper's printed B̃ε.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pamcert.design.types import Design, Plant
 
 @dataclass(frozen=True)
 class PlantCoefficients:
-    """b0, b1, kw of eq. (2) and the disturbance bound w̄d (MATH.md §1)."""
+    """b0, b1, kw of eq. (2) and the disturbance bound w̄d (docs/derivation.md §1)."""
 
     b0: float
     b1: float
@@ -85,7 +87,7 @@ def lifted_coefficients(T: float, b1: float, beta: np.ndarray) -> dict[str, floa
 
 @dataclass(frozen=True)
 class LiftedModel:
-    """ε_s(i+1) = A_ε ε_s(i) + B_ε l(i) + D_ε l̄(i) + F_e J(i)  (eq. 22 with correction 1–2)."""
+    """ε_s(i+1) = A_ε ε_s(i) + B_ε l(i) + D_ε l̄(i) + F_e J(i)  (eq. 22 with deviations D1–D2)."""
 
     G: np.ndarray  # 6×6
     A_tilde: np.ndarray  # 6×6
@@ -99,13 +101,13 @@ class LiftedModel:
 
 def lifted_model(T: float, b1: float, beta: np.ndarray, *,
                  paper_printed_B: bool = False) -> LiftedModel:
-    """Build the lifted ESO error model of MATH.md §3.
+    """Build the lifted ESO error model of docs/derivation.md §3.
 
     Parameters
     ----------
     paper_printed_B : bool
         Use the paper's printed B̃ε row 2 = [m24 0 0] instead of the derived [m24 m26 0].
-        Only for demonstrating that :func:`consistency_error` detects it (correction 1).
+        Only for demonstrating that :func:`consistency_error` detects it (deviation D1).
     """
     m = lifted_coefficients(T, b1, beta)
     G = np.zeros((6, 6))
@@ -185,7 +187,7 @@ class ClosedLoop:
 
 def closed_loop(T: float, b0: float, k: np.ndarray, lifted: LiftedModel,
                 beta: np.ndarray) -> ClosedLoop:
-    """Assemble A_ζ, B_ζ, C_ζ, D_ζ of eq. (26) (MATH.md §4)."""
+    """Assemble A_ζ, B_ζ, C_ζ, D_ζ of eq. (26) (docs/derivation.md §4)."""
     k1, k2 = (float(x) for x in k)
     A_r = np.array([[1.0, T], [-T * b0 * k1, 1 - T * b0 * k2]])
     B_r = np.zeros((2, 6))
@@ -232,7 +234,7 @@ def _sorted(z: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Model:
-    """Everything the certificate needs from a design (MATH.md §1–4)."""
+    """Everything the certificate needs from a design (docs/derivation.md §1–4)."""
 
     T: float
     coefficients: PlantCoefficients

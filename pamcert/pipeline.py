@@ -1,51 +1,70 @@
 """The certification pipeline: model → LMI → sets → terminal → bound → simulation.
 
-:func:`certify` is a pure function of a validated :class:`~pamcert.design.types.Design`; it returns
-one :class:`~pamcert.result.CertificationResult`. It knows nothing of files, terminals or exit
-codes (that is :mod:`pamcert.cli.main`). Heavy modules are imported here, lazily, so that importing
-:mod:`pamcert.cli.main` stays fast.
+:func:`certify` runs every stage on one design and returns one
+:class:`~pamcert.result.CertificationResult`; :func:`simulate` returns only the closed-loop
+part. Both accept a validated :class:`~pamcert.design.Design` or the path of a design file.
+They know nothing of terminals or exit codes (that is :mod:`pamcert.cli`). Heavy modules are
+imported here lazily, so that ``import pamcert`` stays fast.
+
+Examples
+--------
+>>> import pamcert
+>>> result = pamcert.certify("examples/certified.toml", simulate=False)  # doctest: +SKIP
+>>> result.verdict, [c.id for c in result.failing()]                       # doctest: +SKIP
+('certified', [])
 """
 
 from __future__ import annotations
 
-import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
 
+from pamcert.budget import DEFAULT_MAX_SIM_STEPS
 from pamcert.checks import Check, verdict_of
 from pamcert.design.types import Design
 from pamcert.model import build_model, check_consistency, check_stability
+from pamcert.progress import Progress
 from pamcert.result import CertificationResult
 
-Progress = Callable[[str, int, int | None, str], None]
-"""progress(stage, done, total, label): optional callback for long computations."""
+__all__ = ["DEFAULT_MAX_SIM_STEPS", "certify", "simulate", "simulation_steps"]
 
-DEFAULT_MAX_SIM_STEPS = 2_000_000
-"""Closed-loop steps a check may simulate by default (about 10 min with Clarabel here): a
-design file from an untrusted pull request must not keep CI busy for days."""
+
+def _as_design(design_or_path: Design | str | os.PathLike[str]) -> Design:
+    if isinstance(design_or_path, Design):
+        return design_or_path
+    if isinstance(design_or_path, str | os.PathLike):
+        from pamcert.design.loader import load_design
+
+        return load_design(design_or_path)
+    raise TypeError(f"expected a Design or the path of a design file, got "
+                    f"{type(design_or_path).__name__}")
 
 
 def simulation_steps(design: Design, scenario: str | None = None) -> int:
     """Closed-loop steps the design's scenarios ask for (every controller, Monte Carlo runs).
 
-    A scenario of duration D simulates ⌈D/T⌉ steps per controller; the Monte Carlo table
-    adds ``runs`` runs of its base scenario (the proposed controller only).
+    A scenario of duration D simulates :func:`~pamcert.simulation.steps.steps_of` (D, T)
+    steps per controller (D/T rounded half up, at least one: the count the runs use); the
+    Monte Carlo table adds ``runs`` runs of its base scenario (the proposed controller only).
     """
+    from pamcert.simulation.steps import steps_of
+
     steps = 0
     for s in design.scenarios:
         if scenario is None or s.name == scenario:
-            steps += math.ceil(s.duration / design.T) * len(s.controllers)
+            steps += steps_of(s.duration, design.T) * len(s.controllers)
     mc = design.monte_carlo
     if mc is not None:
         base = next((s for s in design.scenarios if s.name == mc.scenario), None)
         if base is not None and (scenario is None or scenario == mc.scenario):
-            steps += mc.runs * math.ceil(base.duration / design.T)
+            steps += mc.runs * steps_of(base.duration, design.T)
     return steps
 
 
 def certify(
-    design: Design,
+    design: Design | str | os.PathLike[str],
     *,
     simulate: bool = True,
     scenario: str | None = None,
@@ -58,8 +77,8 @@ def certify(
 
     Parameters
     ----------
-    design : Design
-        A validated design (:func:`pamcert.design.loader.load_design`).
+    design : Design or path
+        A validated design (:func:`pamcert.load_design`) or the path of a design file.
     simulate : bool
         Run the closed-loop cross-checks of the design's ``[[scenario]]`` tables.
     scenario : str, optional
@@ -67,13 +86,14 @@ def certify(
     jobs : int
         Worker processes for Monte Carlo runs.
     progress : callable, optional
-        ``progress(stage, done, total, label)``.
+        ``progress(stage, done, total, label)`` (:class:`pamcert.progress.Progress`).
     qp_solver : {"clarabel", "daqp"}
         QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`).
     max_sim_steps : int or None
         Budget of closed-loop steps (:func:`simulation_steps`); a design asking for more is
         not simulated and gets an inconclusive ``sim.budget`` check. None: no budget.
     """
+    design = _as_design(design)
     from pamcert.certificate.bound import ultimate_bound
     from pamcert.certificate.ledger import paper_vs_derivation
     from pamcert.certificate.lmi import certify_lmi
@@ -169,3 +189,27 @@ def certify(
         paper_vs_derivation=tuple(comparisons),
         timings=timings,
     )
+
+
+def simulate(
+    design: Design | str | os.PathLike[str],
+    *,
+    scenario: str | None = None,
+    jobs: int = 1,
+    progress: Progress | None = None,
+    qp_solver: str = "clarabel",
+    max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
+):
+    """Closed-loop runs of the design's scenarios (the certificate stages run first: the MPC
+    needs the terminal weight P and the terminal set).
+
+    Parameters are those of :func:`certify`.
+
+    Returns
+    -------
+    pamcert.simulation.SimulationResult or None
+        None when nothing was simulated (no scenario, no P, or over the budget); the
+        certification result's checks say why (:func:`certify` returns them).
+    """
+    return certify(design, simulate=True, scenario=scenario, jobs=jobs, progress=progress,
+                   qp_solver=qp_solver, max_sim_steps=max_sim_steps).simulation

@@ -8,16 +8,27 @@ JSON, JUnit, HTML) are pure functions of it. Sections added by later stages (``s
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from pamcert import __version__
+from pamcert._version import __version__
 from pamcert.certificate.ledger import PaperComparison
 from pamcert.checks import Check, Verdict, verdict_of
 from pamcert.design.types import Design
 from pamcert.jsonutil import jsonable
 from pamcert.model import Model
 
+if TYPE_CHECKING:
+    from pamcert.certificate.bound import UltimateBound
+    from pamcert.certificate.lmi import LmiResult
+    from pamcert.certificate.terminal import TerminalSets
+    from pamcert.certificate.tightening import Tightening
+    from pamcert.simulation.run import SimulationResult
+
+__all__ = ["RESULT_SCHEMA", "CertificationResult", "model_section"]
+
 RESULT_SCHEMA = 1
+"""The version of the JSON result (:meth:`CertificationResult.to_dict`); it changes only when
+a key changes meaning or disappears."""
 
 
 def model_section(model: Model) -> dict:
@@ -62,12 +73,12 @@ class CertificationResult:
     design: Design
     checks: tuple[Check, ...]
     model: Model
-    lmi: Any = None
-    tightening: Any = None
-    tightening_other: Any = None
-    terminal: Any = None
-    bound: Any = None
-    simulation: Any = None
+    lmi: LmiResult | None = None
+    tightening: Tightening | None = None
+    tightening_other: Tightening | None = None
+    terminal: TerminalSets | None = None
+    bound: UltimateBound | None = None
+    simulation: SimulationResult | None = None
     paper_vs_derivation: tuple[PaperComparison, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
@@ -77,10 +88,14 @@ class CertificationResult:
         """certified / not_certified / inconclusive (see :func:`pamcert.checks.verdict_of`)."""
         return verdict_of(self.checks)
 
-    @property
-    def exit_code(self) -> int:
-        """0 when certified, 1 otherwise (bad input never produces a result)."""
-        return 0 if self.verdict == "certified" else 1
+    def __repr__(self) -> str:
+        counts: dict[str, int] = {}
+        for c in self.checks:
+            counts[c.status] = counts.get(c.status, 0) + 1
+        tally = ", ".join(f"{n} {s}" for s, n in counts.items())
+        sim = "simulated" if self.simulation is not None else "not simulated"
+        return (f"<CertificationResult {self.design.name!r} {self.verdict}: "
+                f"{len(self.checks)} checks ({tally}), {sim}>")
 
     def failing(self) -> list[Check]:
         """Checks that decide against certification (fail first, then inconclusive)."""

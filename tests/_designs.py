@@ -1,7 +1,8 @@
 """Shared helpers of the certificate-stage tests (tightening, terminal sets, ultimate bound).
 
 Designs come from :func:`conftest.make_design` (the paper's plant, Table 1 bounds in degrees);
-the Lyapunov matrix P is the discrete Lyapunov solution with (1 + 1e-4) Q (MATH.md §5), which is
+the Lyapunov matrix P is the discrete Lyapunov solution with (1 + 1e-4) Q (docs/derivation.md §5),
+which is
 what the LMI stage certifies for these designs.
 """
 

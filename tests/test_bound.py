@@ -1,4 +1,4 @@
-"""Ultimate bound (MATH.md §8): Θ, Ω, σ, σ_paper (correction 6), tracking-error bound."""
+"""Ultimate bound (docs/derivation.md §8): Θ, Ω, σ, σ_paper (deviation D6), tracking-error bound."""
 
 import dataclasses
 import itertools

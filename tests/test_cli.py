@@ -1,6 +1,6 @@
-"""The command line: exit codes, bad input (issue 2 item 5), many files, formats, outputs.
+"""The command line: exit codes, bad input, many files, formats, outputs.
 
-Most tests call :func:`pamcert.cli.main.main` in-process (fast); a few run ``python -m pamcert`` in
+Most tests call :func:`pamcert.cli.app.main` in-process (fast); a few run ``python -m pamcert`` in
 a subprocess to see exactly what a user sees. Where only the CLI's bookkeeping is under test,
 ``pamcert.pipeline.certify`` is replaced by a stand-in that returns hand-built results.
 """
@@ -64,7 +64,7 @@ def line_of(text: str, start: str) -> int:
 
 
 # ----------------------------------------------------------------------------------------
-# Bad input: exit 2, one line naming the key, no traceback (issue 2 item 5 / 8)
+# Bad input: exit 2, one line naming the key, no traceback
 # ----------------------------------------------------------------------------------------
 
 BAD_INPUTS = {
@@ -148,7 +148,7 @@ def test_internal_error_message_no_traceback(tmp_path, capsys, monkeypatch):
     def broken(*a, **k):
         raise ZeroDivisionError("division by zero in a stage")
 
-    monkeypatch.setattr(pamcert.pipeline, "certify", broken)
+    monkeypatch.setattr(pamcert, "certify", broken)
     f = write(tmp_path, "g.toml", TABLE2)
     code, out, err = run(["check", f], capsys)
     assert code == 2
@@ -185,7 +185,7 @@ def test_version(capsys):
 def test_help_imports_nothing_heavy():
     code = textwrap.dedent("""
         import sys, contextlib, io
-        from pamcert.cli.main import main
+        from pamcert.cli.app import main
         for argv in (["--help"], ["check", "--help"], ["diff", "--help"]):
             with contextlib.redirect_stdout(io.StringIO()) as out:
                 try:
@@ -205,7 +205,7 @@ def test_help_imports_nothing_heavy():
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and "pamcert diff" in p.stdout
     imported = {ln.split("|")[-1].strip() for ln in p.stderr.splitlines() if "|" in ln}
-    assert "pamcert.cli.main" in imported
+    assert "pamcert.cli.app" in imported
     assert not imported & {"numpy", "cvxpy"}
 
 
@@ -233,7 +233,7 @@ def test_check_table2_json_schema_1(tmp_path, capsys):
     assert {"method", "solver_status", "delta", "P", "lambda_max_P", "lambda_min_P",
             "max_eig_residual", "exact_verified"} <= set(data["lmi"])
     lmi_exact = next(c for c in data["checks"] if c["id"] == "lmi.exact")
-    assert lmi_exact["status"] == "pass"  # issue 2 item 7
+    assert lmi_exact["status"] == "pass"  # the exact proof carries the certificate
 
 
 def comparable(x):
@@ -312,7 +312,7 @@ def stand_in(monkeypatch):
         return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
                                    model=build_model(design), timings={"model": 0.1})
 
-    monkeypatch.setattr(pamcert.pipeline, "certify", certify)
+    monkeypatch.setattr(pamcert, "certify", certify)
     return calls
 
 
@@ -503,7 +503,7 @@ KILLER = textwrap.dedent('''
             with os.fdopen(fd, "w") as fh:
                 fh.write(text)
         pamcert.cli.outputs.atomic_write_text = naive_write
-    from pamcert.cli.main import main
+    from pamcert.cli.app import main
     sys.exit(main(sys.argv[3:]))
 ''')
 
@@ -563,7 +563,7 @@ def test_check_report_folder_and_refusals(files, tmp_path, stand_in, capsys, mon
         seen.append((result.design.name, design_text, git_commit))
         return f"<!doctype html><title>{result.design.name}</title>\n"
 
-    monkeypatch.setattr(pamcert.render.html.context, "render_html", fake_html)
+    monkeypatch.setattr(pamcert, "render_html", fake_html)
     out_dir = tmp_path / "reports"
     code, _, err = run(["check", files["good"], files["weak"], "--report", out_dir], capsys)
     assert code == 1, err
@@ -596,8 +596,8 @@ def test_check_report_skips_a_design_whose_certification_failed(files, tmp_path,
         return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
                                    model=build_model(design), timings={"model": 0.1})
 
-    monkeypatch.setattr(pamcert.pipeline, "certify", certify)
-    monkeypatch.setattr(pamcert.render.html.context, "render_html",
+    monkeypatch.setattr(pamcert, "certify", certify)
+    monkeypatch.setattr(pamcert, "render_html",
                         lambda result, **kw: f"<title>{result.design.name}</title>\n")
     out_dir = tmp_path / "reports"
     code, out, err = run(["check", files["good"], files["weak"], "--report", out_dir, "-q"],
@@ -613,7 +613,7 @@ def test_report_command_goes_on_after_a_bad_file(files, tmp_path, stand_in, monk
                                                  capsys):
     import pamcert.render.html.context
 
-    monkeypatch.setattr(pamcert.render.html.context, "render_html",
+    monkeypatch.setattr(pamcert, "render_html",
                         lambda result, **kw: f"<title>{result.design.name}</title>\n")
     bad = write(tmp_path, "bad.toml", TABLE2.replace("N = 8", "N = 8.5"))
     code, out, err = run(["report", bad, files["weak"], "-o", tmp_path / "r"], capsys)

@@ -1,7 +1,7 @@
 """Tests of the design-file stage: units, loading, validation, key lines, schema, fuzz.
 
 Reference values are hand conversions (15 deg = 15·π/180 rad, 1 kPa = 1000 Pa, ...) and the
-paper's Tables 1-3 as listed in the issue; no value is taken from the code under test.
+paper's Tables 1-3 (Xu et al. 2025); no value is taken from the code under test.
 """
 
 from __future__ import annotations
@@ -20,22 +20,17 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 import pamcert.design.loader as designfile
-from pamcert.design.loader import (
-    EXAMPLE_DESIGN,
-    MAX_FILE_BYTES,
-    StrictModel,
-    design_json_schema,
-    flatten_values,
-    load_design,
-    parse_design_text,
-    quantity_type,
-    scan_key_lines,
-    validation_error_to_design_error,
-)
+from pamcert.design.example import example_design_text
+from pamcert.design.fields import StrictModel, quantity_type
+from pamcert.design.keylines import flatten_values, scan_key_lines
+from pamcert.design.loader import MAX_FILE_BYTES, load_design, parse_design_text
+from pamcert.design.problems import MAX_PROBLEMS_LISTED, validation_error_to_design_error
+from pamcert.design.schema import design_json_schema
 from pamcert.design.types import Design
 from pamcert.design.units import KINDS, QuantityError, parse_quantity, to_si
 from pamcert.errors import DesignFileError
 
+EXAMPLE_DESIGN = example_design_text()
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 DEG = math.pi / 180.0
 
@@ -622,8 +617,8 @@ def test_thousands_of_problems_list_the_first_fifty_and_count_the_rest():
         parse_design_text(text, path="d.toml")
     lines = exc.value.message.split("\n")
     assert lines[0] == f"{n} problems:"
-    assert len(lines) == 1 + designfile.MAX_PROBLEMS_LISTED + 1
-    assert lines[-1] == f"  ... and {n - designfile.MAX_PROBLEMS_LISTED} more"
+    assert len(lines) == 1 + MAX_PROBLEMS_LISTED + 1
+    assert lines[-1] == f"  ... and {n - MAX_PROBLEMS_LISTED} more"
     assert lines[1].startswith("  sampling.k0: unknown key") and f"(line {first})" in lines[1]
     assert exc.value.key == "sampling.k0" and exc.value.line == first
 

@@ -1,6 +1,6 @@
 """pamcert diff: the regression rule, changed parameters, git revisions, and the CLI.
 
-The git scenario of issue 6: a repository with a design file, a commit that worsens the gains
+The CI scenario: a repository with a design file, a commit that worsens the gains
 (k2 = 10 -> 3 pushes a tracking pole towards |z| = 1: the model.stability margin
 1 - rho falls from 0.00192 to 0.00057, a 70 % drop > 50 %) and one that restores them.
 """
@@ -18,9 +18,10 @@ from _results import make_result
 from conftest import EXAMPLES
 
 from pamcert.checks import Check
-from pamcert.cli import main as cli
+from pamcert.cli import app as cli
+from pamcert.cli.exitcodes import diff_exit_code
 from pamcert.cli.gitio import read_at_revision
-from pamcert.compare import changed_parameters, compare_checks, diff_results, relative_margin_drop
+from pamcert.comparison import changed_parameters, compare_checks, diff_results, relative_margin_drop
 from pamcert.design.loader import parse_design_text
 from pamcert.errors import DesignFileError, UsageError
 
@@ -99,12 +100,13 @@ def test_diff_exit_code_and_json():
     base = make_result([C("lmi.exact", "pass", 0.02, "gains.k")])
     head = make_result([C("lmi.exact", "pass", 0.001, "gains.k")])
     d = diff_results(base, head)
-    assert d.exit_code == 1 and [c.id for c in d.regressions] == ["lmi.exact"]
+    assert diff_exit_code(d) == 1 and [c.id for c in d.regressions] == ["lmi.exact"]
     payload = d.to_dict()
+    assert payload["regression"] is True
     json.dumps(payload, allow_nan=False)
     assert payload["checks"][0]["before"] == {"status": "pass", "margin": 0.02}
     assert payload["checks"][0]["relative_margin_drop"] == pytest.approx(0.95)
-    assert diff_results(base, base).exit_code == 0
+    assert diff_exit_code(diff_results(base, base)) == 0
 
 
 # ----------------------------------------------------------------------------------------
@@ -203,9 +205,9 @@ def test_report_names_the_commit_of_the_design_file_only_when_it_holds_it(repo, 
     import pamcert.render.html.context
 
     seen = []
-    monkeypatch.setattr(pamcert.pipeline, "certify", lambda design, **kw: make_result(
+    monkeypatch.setattr(pamcert, "certify", lambda design, **kw: make_result(
         [C("model.stability", "pass", 0.1)], path=design.source.path))
-    monkeypatch.setattr(pamcert.render.html.context, "render_html", lambda result, *, design_text=None,
+    monkeypatch.setattr(pamcert, "render_html", lambda result, *, design_text=None,
                         git_commit=None: seen.append(git_commit) or "<title>r</title>\n")
     monkeypatch.chdir(repo)
     head = git(repo, "rev-parse", "HEAD").strip()
@@ -227,7 +229,7 @@ def run_cli(argv, capsys):
 
 
 def test_issue_scenario_worsen_then_improve(repo, capsys, monkeypatch):
-    """Done-when of issue 6: diff --rev HEAD~1 exits 1 after a worse commit, 0 after a fix."""
+    """The CI gate end to end: diff --rev HEAD~1 exits 1 after a worse commit, 0 after a fix."""
     monkeypatch.chdir(repo)
     f = Path("designs/gains.toml")
     f.write_text(TABLE2.replace("k = [70, 10]", "k = [70, 3]"))
@@ -264,7 +266,7 @@ def memo_certify(monkeypatch):
             cache[key] = real(design, **{k: v for k, v in kw.items() if k != "progress"})
         return cache[key]
 
-    monkeypatch.setattr(pamcert.pipeline, "certify", certify)
+    monkeypatch.setattr(pamcert, "certify", certify)
     return cache
 
 

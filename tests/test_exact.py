@@ -1,4 +1,4 @@
-"""Exact rational verification (pamcert.certificate.exact): hand matrices, exactness, independent LDLᵀ."""
+"""Exact rational verification: hand matrices, exactness, an independent LDLᵀ."""
 
 from __future__ import annotations
 

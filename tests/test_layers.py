@@ -1,7 +1,9 @@
 """The folder layout is the architecture: each layer imports only the layers before it.
 
 design → model → certificate → simulation → result → render → cli, on top of a small
-foundation (errors, checks, number formatting, JSON conversion). The test reads every
+foundation (errors, checks, number formatting, JSON conversion, progress, budgets). The
+package itself (``import pamcert``) is the public API, a lazy facade over the layers that the
+command line uses. The test reads every
 module's import statements (also those inside functions, which are lazy imports, not
 exemptions) and fails on an import of a later layer.
 """
@@ -15,16 +17,19 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "pamcert"
 
-LAYERS = ("foundation", "design", "model", "certificate", "simulation", "result", "render", "cli")
-FOUNDATION = {"pamcert", "pamcert.errors", "pamcert.checks", "pamcert.jsonutil",
-              "pamcert.formatting", "pamcert.workers"}
-RESULT = {"pamcert.result", "pamcert.pipeline", "pamcert.compare"}
+LAYERS = ("foundation", "design", "model", "certificate", "simulation", "result", "render", "api",
+          "cli")
+FOUNDATION = {"pamcert._version", "pamcert.errors", "pamcert.checks", "pamcert.jsonutil",
+              "pamcert.formatting", "pamcert.progress", "pamcert.budget", "pamcert.workers"}
+RESULT = {"pamcert.result", "pamcert.pipeline", "pamcert.comparison"}
 
 
 def layer_of(module: str) -> str:
     """The layer of a dotted module name inside the package."""
     if module in FOUNDATION:
         return "foundation"
+    if module == "pamcert":  # the public API: a lazy facade over every layer, for the CLI
+        return "api"
     if module in RESULT:
         return "result"
     if module == "pamcert.model":

@@ -1,4 +1,4 @@
-"""Theorem 1 LMI certificate (pamcert.certificate.lmi): paper designs, soundness, fallbacks, properties."""
+"""Theorem 1 LMI certificate: paper designs, soundness, fallbacks, properties."""
 
 from __future__ import annotations
 
@@ -77,14 +77,14 @@ def by_id(checks):
 
 def test_table2_certified_with_reference_numbers():
     A = a_zeta(*TABLE2)
-    np.testing.assert_allclose(rho(A), 0.998084, atol=1e-6)  # MATH.md §4
+    np.testing.assert_allclose(rho(A), 0.998084, atol=1e-6)  # docs/derivation.md §4
     res, checks = certify_lmi(A, np.eye(8))
     c = by_id(checks)
     assert c["lmi.feasible"].status == "pass" and c["lmi.feasible"].margin > 0
     assert c["lmi.exact"].status == "pass" and c["lmi.exact"].margin > 0
     assert res.exact_verified
     assert independent_exact_lmi(A, res.P, np.eye(8))
-    # MATH.md §5: lambda_max(P) ≈ 5.8e10 with Q = I; independent solve (bilinear method)
+    # docs/derivation.md §5: lambda_max(P) ≈ 5.8e10 with Q = I; independent solve (bilinear method)
     P_ref = scipy.linalg.solve_discrete_lyapunov(A.T, np.eye(8), method="bilinear")
     lam_ref = np.linalg.eigvalsh((P_ref + P_ref.T) / 2)[-1]
     np.testing.assert_allclose(lam_ref, 5.8e10, rtol=0.02)
@@ -92,7 +92,7 @@ def test_table2_certified_with_reference_numbers():
     assert res.lambda_max_P >= lam_ref * (1 - 1e-9)  # the Lyapunov P is Loewner-minimal
     np.testing.assert_allclose(res.cond_P, res.lambda_max_P / res.lambda_min_P, rtol=1e-12)
     assert res.cond_P > 1e10
-    # MATH.md §5: the Lyapunov fallback needs delta = 1e-4 (within a decade)
+    # docs/derivation.md §5: the Lyapunov fallback needs delta = 1e-4 (within a decade)
     assert 1e-5 <= res.lyapunov_attempt["verified_delta"] <= 1e-3
     assert res.max_eig_residual < 0 and res.min_eig_S == -res.max_eig_residual
     assert "lambda_max(P)" in c["lmi.exact"].message and "cond(P)" in c["lmi.exact"].message
@@ -116,7 +116,7 @@ def test_table3_and_fast_design_certified(design):
 
 def test_table1_not_schur_no_solver(monkeypatch):
     A = a_zeta(*TABLE1)
-    np.testing.assert_allclose(rho(A), 1.745226, atol=1e-6)  # MATH.md §2
+    np.testing.assert_allclose(rho(A), 1.745226, atol=1e-6)  # docs/derivation.md §2
 
     def forbidden(*args, **kwargs):
         raise AssertionError("no solver may run for a non-Schur A_zeta")
@@ -271,7 +271,7 @@ def test_bad_shapes_raise():
         certify_lmi(np.array([[np.nan]]), np.eye(1))
 
 
-# --- hypothesis property (issue 2, item 8) ---------------------------------------------------
+# --- hypothesis property: random gains -----------------------------------------------------------
 
 
 @st.composite

@@ -1,4 +1,4 @@
-"""Model stage: reference numbers of MATH.md §1–4 and independent computations."""
+"""Model stage: reference numbers of docs/derivation.md §1–4 and independent computations."""
 
 import math
 

@@ -1,4 +1,6 @@
-"""Prob 1 as a QP (pamcert.simulation.mpc) against an independent cvxpy formulation (MATH.md §9).
+"""Prob 1 as a QP (pamcert.simulation.mpc) against an independent cvxpy formulation.
+
+Derivation: docs/derivation.md §9.
 
 The reference problem is written here from the definitions, not from pamcert's condensed
 matrices: state variables ζ̂(0..Ts) with the dynamics ζ̂(s+1) = A ζ̂(s) + B ĥ(s) + C l̂(s) as
@@ -9,13 +11,19 @@ objects. Tolerances: objective relative 1e-6, decisions ‖H − H_ref‖∞ ≤
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import cvxpy as cp
 import numpy as np
 import pytest
 from _designs import lyapunov_P, make_design, stages
 
 from pamcert.certificate.terminal import terminal_sets
-from pamcert.simulation.mpc import NP, CvxpyMPC, l_history_maps, problem_from_certificate
+from pamcert.simulation.mpc import NP, l_history_maps, problem_from_certificate
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from cvxpy_mpc import CvxpyMPC  # noqa: E402 - the benchmark's baseline, benchmarks/cvxpy_mpc.py
 
 
 @pytest.fixture(scope="module")

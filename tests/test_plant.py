@@ -1,4 +1,5 @@
-"""Simulated plants (pamcert.simulation.plant): eq. (3) exactly, eqs. (1)/(37) against scipy's ODE solver."""
+"""Simulated plants (pamcert.simulation.plant): eq. (3) exactly, eqs. (1)/(37) against
+scipy's ODE solver."""
 
 from __future__ import annotations
 

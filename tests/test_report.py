@@ -1,4 +1,4 @@
-"""The HTML report (issue 5): content, escaping, graceful degradation, figures, polytopes."""
+"""The HTML report: content, escaping, graceful degradation, figures, polytopes."""
 
 from __future__ import annotations
 
@@ -14,12 +14,13 @@ import pytest
 from conftest import DEG, make_design
 from scipy.optimize import linprog
 
+from pamcert.certificate.geometry import project_polytope
 from pamcert.checks import Check
 from pamcert.design.types import Source
 from pamcert.model import build_model
 from pamcert.pipeline import certify
 from pamcert.render.html import context as report
-from pamcert.render.html.context import project_polytope, render_html
+from pamcert.render.html.context import render_html
 from pamcert.result import CertificationResult
 
 XSS_NAME = "<script>alert(1)</script>"
@@ -125,7 +126,8 @@ def fake_simulation(design, *, scenario_names=("step to 10 deg", "sine"), n=400,
 
 
 SIMULATED_DESIGN = """\
-# MATH.md §7's fast design with the paper's Table 1 bounds, a 1 s step and 2 Monte Carlo runs
+# the fast design of docs/derivation.md §7 with the paper's Table 1 bounds,
+#, a 1 s step and 2 Monte Carlo runs
 schema = 1
 
 [design]
@@ -289,7 +291,7 @@ def test_report_structure(request, which, verdict_text):
     assert page.tags("style")  # CSS is inline
     text = page.all_text
     assert "@media print" in text and "break-inside: avoid" in text
-    # sections in the order of issue 5 item 3
+    # sections in the order a design review reads them
     order = ["verdict", "design", "checks", "figures", "simulation", "paper", "assumptions",
              "provenance"]
     ids = [a["id"] for t, a in page.elements if t == "section"]
@@ -330,7 +332,7 @@ def test_design_summary_shows_values_as_written_and_si(certified):
     assert "[20 deg, 50 deg/s]" in row
     assert "scenario.0.name" in text  # keys outside the table are still listed
     assert "cd" * 32 in text and "ex/fast.toml" in text and "0123456789abcdef" in text
-    # derived b0, b1, kw from MATH.md §1 reference numbers
+    # derived b0, b1, kw from docs/derivation.md §1 reference numbers
     for ref in ("0.0497359", "0.497359", "0.00828932"):
         assert ref in text
     q_max = 0.01 * 100 * DEG + 0.01 * 0.497359 * (15 * DEG + 20 * DEG)  # T r_s + T b1 (..)
@@ -372,7 +374,7 @@ def test_vacuous_bound_is_said_with_orders_of_magnitude(table2):
     assert table2.bound is not None and table2.bound.vacuous
     page = Page(render_html(table2))
     orders = math.log10(table2.bound.tracking_bound / (15 * DEG))
-    assert orders > 3  # MATH.md §8: ~1e5 rad against 0.26 rad
+    assert orders > 3  # docs/derivation.md §8: ~1e5 rad against 0.26 rad
     text = page.all_text
     assert f"by {orders:.1f} orders of magnitude" in text
     assert "vacuous" in text.lower()

@@ -1,10 +1,13 @@
-"""The HTML report in a real browser: headless Chromium driven by Playwright (issue 5 item 5).
+"""The HTML report in a real browser: headless Chromium driven by Playwright.
 
 Chromium is the Debian package (``/usr/bin/chromium``, or ``$PAMCERT_CHROMIUM``); Playwright
 drives that binary through ``executable_path`` and downloads nothing. Network access is blocked:
 every request that is not for the report's own ``file://`` URL is aborted and recorded, and
-the test fails if there is any. The test does not skip when Chromium is missing: it fails
-with a message saying how to install it (``.ci/run`` does).
+the test fails if there is any.
+
+Without Chromium the tests are skipped with a reason that says how to install it, so the
+README's test command passes on a fresh machine; when the environment variable ``CI`` is set
+they fail instead, so a CI run can never pass without running them.
 """
 
 from __future__ import annotations
@@ -37,9 +40,16 @@ def chromium_path() -> str:
     for c in candidates:
         if c and Path(c).is_file() and os.access(c, os.X_OK):
             return c
-    pytest.fail("headless Chromium is needed by the report's browser test and was not found: "
-                "install Debian's package (`apt-get install chromium`, as .ci/run does) or set "
-                "PAMCERT_CHROMIUM to the binary", pytrace=False)
+    missing("headless Chromium was not found: install Debian's package "
+            "(`apt-get install chromium`, as .ci/run does) or set PAMCERT_CHROMIUM to the "
+            "binary")
+
+
+def missing(reason: str) -> None:
+    """Skip for a missing browser tool, or fail when running in CI (``CI`` is set)."""
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI is set, so the browser tests must run)", pytrace=False)
+    pytest.skip(reason)
 
 
 def inspect_report(path: Path, screenshot: Path) -> dict:
@@ -52,8 +62,8 @@ def inspect_report(path: Path, screenshot: Path) -> dict:
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:  # pragma: no cover - the test extra installs it
-        pytest.fail("the browser test needs the `playwright` Python package "
-                    "(pip install -e '.[test]')", pytrace=False)
+        missing("the browser test needs the `playwright` Python package "
+                "(pip install -e '.[test]')")
     url = path.resolve().as_uri()
     out: dict = {"console_errors": [], "page_errors": [], "blocked": [], "failed": []}
     with sync_playwright() as p:
@@ -151,3 +161,15 @@ def test_report_in_headless_chromium(results, name, tmp_path):
     if name == "simulated":
         assert len(seen["figures"]) == 6  # 4 certificate figures, the scenario, the costs
         shutil.copyfile(shot, SHARED_SCREENSHOT)
+
+
+def test_without_chromium_it_skips_locally_and_fails_in_ci(monkeypatch, tmp_path):
+    monkeypatch.setenv("PAMCERT_CHROMIUM", str(tmp_path / "no-such-chromium"))
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.setattr(Path, "is_file", lambda self: False)
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install chromium"):
+        chromium_path()
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI is set"):
+        chromium_path()

@@ -1,4 +1,4 @@
-"""Validation of [[scenario]] and [monte_carlo] tables (pamcert.design.scenario), design-file hook."""
+"""Validation of [[scenario]] and [monte_carlo] tables (pamcert.design.scenario) in design files."""
 
 from __future__ import annotations
 
@@ -7,15 +7,18 @@ import math
 import pytest
 from conftest import DEG
 
-from pamcert.design.loader import EXAMPLE_DESIGN, parse_design_text
+from pamcert.design.example import example_design_text
+from pamcert.design.loader import parse_design_text
 from pamcert.design.scenario import (
     MonteCarlo,
     Scenario,
-    parse_frequency,
     parse_monte_carlo,
     parse_scenarios,
 )
+from pamcert.design.units import parse_frequency
 from pamcert.errors import DesignFileError
+
+EXAMPLE_DESIGN = example_design_text()
 
 SCENARIOS = '''
 [[scenario]]

@@ -1,10 +1,10 @@
-"""Closed-loop simulation (pamcert.simulation.run): the simulator against the lifted model, the
+"""Closed-loop simulation (pamcert.simulation): the simulator against the lifted model, the
 reconstructed initial state, feasibility and the Lyapunov inequality, checks, baselines, Monte
-Carlo, CSV and JSON output.
+Carlo, CSV and JSON output, the step count shared with the budget.
 
-Design: the fast design of MATH.md §7 (k = 2217, 422; β = 90, 2700, 27000) with the Table 1
-plant and bounds read in degrees; P = Lyapunov solution with (1 + 1e-6) Q (what the LMI stage
-certifies for it); the real tightening, terminal-set and bound stages.
+Design: the fast design of docs/derivation.md §7 (k = 2217, 422; β = 90, 2700, 27000) with the
+Table 1 plant and bounds read in degrees; P = Lyapunov solution with (1 + 1e-6) Q (what the LMI
+stage certifies for it); the real tightening, terminal-set and bound stages.
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ from pamcert.certificate.terminal import terminal_sets
 from pamcert.design.scenario import parse_monte_carlo, parse_scenarios
 from pamcert.model import eso_error_matrix, lifted_coefficients, simulate_eso_errors
 from pamcert.render.csv_output import trajectory_csv
+from pamcert.simulation import simulate_design
+from pamcert.simulation.checks import scenario_checks
 from pamcert.simulation.controllers import reconstruct_eps
-from pamcert.simulation.run import SimSetup, run_scenario, scenario_checks, simulate_design
+from pamcert.simulation.run import SimSetup, run_scenario
 
 DEG = math.pi / 180
 T = 0.01
@@ -88,7 +90,7 @@ def test_eso_errors_from_the_simulator_follow_the_lifted_model_step_by_step(cert
     loop = st.model.loop
     zeta = np.column_stack([run.r, es])
     h = np.column_stack([run.c, ll])
-    assert run.metrics["saturated_steps"] == 0
+    assert run.metrics.saturated_steps == 0
     for i in range(3, n - 1):
         J = np.array([T**3 * dd[i - 2], T**2 * dd[i - 1], T * dd[i], 0, 0, 0])
         pred = (loop.A @ zeta[i] + loop.B @ h[i] + loop.C @ np.concatenate([ll[i - 1],
@@ -203,21 +205,21 @@ def test_baselines_follow_their_laws(cert):
     # the paper's cost, recomputed from the trajectories (rad² s + 0.01 u² s)
     for run in (adrc, pd):
         J = T * np.sum((run.theta - run.reference) ** 2 + 0.01 * run.u_applied**2)
-        assert run.metrics["cost_J"] == pytest.approx(J, rel=1e-12)
+        assert run.metrics.cost_J == pytest.approx(J, rel=1e-12)
 
 
 def test_saturation_and_divergence_are_recorded_not_hidden(cert):
     setup = _setup(cert)
     sc = _scen(duration="0.5 s", controllers=["pd"], pd={"kp": 1e6, "kd": 0})
     run = run_scenario(setup, sc, "pd")
-    assert run.metrics["saturated_steps"] > 0
+    assert run.metrics.saturated_steps > 0
     assert np.abs(run.u_applied).max() == 1000.0 and np.abs(run.u).max() > 1000.0
-    assert run.metrics["constraints"]["rows"]["u"]["violations"] > 0
+    assert run.metrics.constraints.rows["u"].violations > 0
     # Table 1's β1 = 300 makes the Euler ESO unstable (T β1 = 3 > 2): the ADRC diverges
     sc = _scen(duration="10 s", controllers=["adrc"], adrc={"beta": [300, 7000, 1750]})
     run = run_scenario(setup, sc, "adrc")
     assert run.info["diverged_at_step"] is not None
-    assert run.metrics["steps_simulated"] < 1000
+    assert run.metrics.steps_simulated < 1000
 
 
 def test_simulate_design_outputs_csv_json_and_monte_carlo_independent_of_jobs(cert):
@@ -299,7 +301,7 @@ def test_observer_on_the_plant_and_formulation_override(cert):
     assert "contradicted" not in by["sim.paper-rows.feasible"].message
     # the paper's rows leave the delayed copies unbounded: σ = inf, nothing to compare
     assert by["sim.paper-rows.lyapunov"].status == "inconclusive"
-    assert b.metrics["lyapunov"]["worst_decrease"] is not None
+    assert b.metrics.lyapunov.worst_decrease is not None
 
 
 def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenarios():
@@ -339,10 +341,10 @@ def test_metrics_agree_with_an_independent_computation_from_the_trajectories(cer
     m = run.metrics
     e = np.abs(run.theta - run.reference)[run.t >= 0.4 - 1e-12]
     assert len(e) == 60
-    assert m["max_tracking_error"] == pytest.approx(e.max(), rel=1e-12)
-    assert m["rms_tracking_error"] == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-12)
+    assert m.max_tracking_error == pytest.approx(e.max(), rel=1e-12)
+    assert m.rms_tracking_error == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-12)
     J = T * np.sum((run.theta - run.reference) ** 2 + 0.01 * run.u_applied**2)
-    assert m["cost_J"] == pytest.approx(J, rel=1e-12)
+    assert m.cost_J == pytest.approx(J, rel=1e-12)
     # Lyapunov slack: J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ
     Q, R = np.asarray(st.design.mpc.Q), np.asarray(st.design.mpc.R)
     h = np.column_stack([run.c, run.l])
@@ -359,17 +361,17 @@ def test_metrics_agree_with_an_independent_computation_from_the_trajectories(cer
     zeta = np.column_stack([run.r, es])
     znq = np.einsum("ij,jk,ik->i", zeta, Q, zeta)
     np.testing.assert_allclose(run.zeta_norm_Q, znq, rtol=1e-12, atol=0)
-    assert m["time_in_set"] == pytest.approx(T * np.sum(znq <= sigma), abs=1e-12)
+    assert m.invariant_set.time_in_set == pytest.approx(T * np.sum(znq <= sigma), abs=1e-12)
     # violations (count, first step) of a saturating PD loop, rows θ, θ', u
     sc = _scen(duration="0.5 s", controllers=["pd"], pd={"kp": 1e6, "kd": 0})
     pd = run_scenario(setup, sc, "pd")
     c = st.design.constraints
     X = np.abs(np.column_stack([pd.theta, pd.omega, pd.u]))
     bad = np.any(X > np.array([c.s1_max, c.s2_max, c.u_max]) * (1 + 1e-9), axis=1)
-    cm = pd.metrics["constraints"]
-    assert bad.sum() > 0 and cm["violation_steps"] == int(bad.sum())
-    assert cm["first_violation_step"] == int(np.flatnonzero(bad)[0])
-    assert pd.metrics["saturated_steps"] == int(np.sum(np.abs(pd.u) > c.u_max))
+    cm = pd.metrics.constraints
+    assert bad.sum() > 0 and cm.violation_steps == int(bad.sum())
+    assert cm.first_violation_step == int(np.flatnonzero(bad)[0])
+    assert pd.metrics.saturated_steps == int(np.sum(np.abs(pd.u) > c.u_max))
 
 
 def test_reconstruction_at_step_0_returns_the_virtual_past_state(cert):
@@ -386,3 +388,78 @@ def test_reconstruction_at_step_0_returns_the_virtual_past_state(cert):
     np.testing.assert_allclose(run.zeta_hat[0, 5:], past, rtol=1e-9, atol=0)
     np.testing.assert_allclose(run.zeta_hat[0, 3:5], [0.0, 0.0], rtol=0,
                                atol=1e-9 * np.abs(past).max() / T**2)
+
+
+@pytest.mark.parametrize("duration, steps", [("0.014 s", 1), ("0.015 s", 2), ("0.025 s", 3),
+                                             ("0.3 s", 30), ("1 ms", 1)])
+def test_the_budget_counts_the_steps_that_are_run(cert, duration, steps):
+    """One rule (steps_of: D/T rounded half up, at least 1) for the budget and the run."""
+    from pamcert.pipeline import simulation_steps
+    from pamcert.simulation.steps import steps_of
+
+    st = cert[0]
+    sc = _scen(duration=duration, controllers=["rh-eso-mpc", "adrc"])
+    d = dataclasses.replace(st.design, scenarios=(sc,), monte_carlo=None)
+    run = run_scenario(_setup(cert), sc, "adrc")
+    assert steps_of(sc.duration, T) == steps == run.info["steps"] == len(run.t)
+    assert simulation_steps(d) == 2 * steps
+
+
+def test_controllers_are_made_once_from_their_names(cert):
+    from pamcert.simulation.controllers import Adrc, Pd, RhEsoMpc, make_controller
+
+    setup = _setup(cert)
+    sc = _scen(controllers=["rh-eso-mpc", "adrc", "pd"], pd={"kp": 100, "kd": 2},
+               adrc={"k": [130, 10], "beta": [90, 2700, 27000]})
+    mpc = setup.build_mpc()
+    made = {n: make_controller(n, setup, sc, mpc) for n in sc.controllers}
+    assert isinstance(made["rh-eso-mpc"], RhEsoMpc) and made["rh-eso-mpc"].mpc is mpc
+    assert isinstance(made["adrc"], Adrc) and made["adrc"].k == (130.0, 10.0)
+    assert isinstance(made["pd"], Pd) and made["pd"].gains() == {"kp": 100.0, "kd": 2.0}
+    assert [c.uses_eso for c in made.values()] == [True, True, False]
+    with pytest.raises(ValueError, match="unknown controller"):
+        make_controller("lqr", setup, sc)
+    with pytest.raises(ValueError, match="no pd gains"):
+        make_controller("pd", setup, _scen())
+
+
+def test_metrics_json_keys_per_controller(cert):
+    sc = _scen(duration="0.2 s", controllers=["rh-eso-mpc", "adrc", "pd"],
+               pd={"kp": 100, "kd": 2})
+    setup = _setup(cert)
+    keys = {c: list(run_scenario(setup, sc, c, keep_trajectories=False).to_dict()["metrics"])
+            for c in sc.controllers}
+    common = ["cost_J", "cost_J_tracking", "cost_J_input", "settle_time_s",
+              "max_tracking_error", "rms_tracking_error", "final_tracking_error", "max_abs_u",
+              "saturated_steps", "max_abs_theta", "max_abs_omega", "max_abs_w_d",
+              "steps_simulated", "max_abs_dd", "constraints"]
+    eso = ["max_abs_q", "set_first_entry_time", "time_in_set",
+           "time_in_set_after_entry_fraction", "max_tracking_norm_after_entry",
+           "max_zeta_norm_Q"]
+    timing = ["wall_time_s", "steps_per_second"]
+    assert keys["pd"] == common + timing
+    assert keys["adrc"] == common + eso + timing
+    assert keys["rh-eso-mpc"] == common + eso + ["qp", "lyapunov"] + timing
+
+
+def test_monte_carlo_runs_through_a_given_map(cert):
+    """A caller's ordered map (here the built-in one) serves the Monte Carlo runs."""
+    st, term, P, sigma = cert
+    scen = parse_scenarios([{"name": "sine", "duration": "0.2 s",
+                             "reference": {"kind": "sine", "amplitude": "5 deg",
+                                           "frequency": 0.06}}], path="t.toml", key_lines={})
+    mc = parse_monte_carlo({"runs": 2, "seed": 7, "scenario": "sine",
+                            "initial_s": [["-0.2 deg", "0.2 deg"], [0, 0]]}, scen,
+                           path="t.toml", key_lines={})
+    d = dataclasses.replace(st.design, scenarios=scen, monte_carlo=mc)
+    calls = []
+
+    def my_map(fn, items):
+        calls.append(len(items))
+        return map(fn, items)
+
+    kw = dict(P=P, tightening=st.sound, terminal=term, sigma=sigma, keep_trajectories=False)
+    res, _ = simulate_design(d, st.model, map_fn=my_map, **kw)
+    ref, _ = simulate_design(d, st.model, **kw)
+    assert calls == [2]
+    assert res.monte_carlo["per_run"] == ref.monte_carlo["per_run"]

@@ -1,4 +1,5 @@
-"""Han's tracking differentiator (pamcert.simulation.td) against hand-computed fhan values (MATH.md §10)."""
+"""Han's tracking differentiator (pamcert.simulation.td) against hand-computed fhan values
+(docs/derivation.md §10)."""
 
 from __future__ import annotations
 

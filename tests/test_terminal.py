@@ -1,6 +1,6 @@
-"""Terminal sets (MATH.md §7): the paper's X_T invariance test and the sound maximal RPI set.
+"""Terminal sets (docs/derivation.md §7): the paper's X_T invariance test, the sound maximal RPI set.
 
-Reference numbers from MATH.md §7: with the Table 1 bounds in degrees, the fast design
+Reference numbers from docs/derivation.md §7: with the Table 1 bounds in degrees, the fast design
 (k = 2217, 422; β = 90, 2700, 27000) converges at j = 15 with 68 rows; the Table 2 gains empty
 out at j = 57; the paper's box terminal set fails invariance on the ε3 row.
 """
@@ -181,7 +181,7 @@ def test_paper_formulation_decides_on_paper_set_and_reports_sound_set():
 
 
 def test_table1_not_schur_is_not_iterated_and_fails():
-    s = stages(make_design("table1"))  # ESO pole −1.745 (MATH.md §2)
+    s = stages(make_design("table1"))  # ESO pole −1.745 (docs/derivation.md §2)
     ts, checks = terminal_sets(s.design, s.model, s.sound, s.paper)
     assert ts.sound.status == "not_schur" and ts.sound.G.shape == (0, 8)
     c = {c.id: c for c in checks}["terminal.sound"]

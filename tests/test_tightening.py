@@ -1,4 +1,4 @@
-"""Tightening stage (MATH.md §6): q̄, φ(s), χ(s), input room, non-emptiness checks.
+"""Tightening stage (docs/derivation.md §6): q̄, φ(s), χ(s), input room, non-emptiness checks.
 
 φ and χ are compared with brute force: the worst case over every sign sequence of the
 disturbance, propagated through A_ζ step by step (no support-function formula involved).
@@ -15,12 +15,12 @@ from _designs import DEG, make_design, stages
 from pamcert.certificate.tightening import DD_NEGLECTED, PAPER_ROWS, SOUND_ROWS, tighten
 from pamcert.model import simulate_eso_errors
 
-B0_TABLE1 = 0.0497359  # MATH.md §1
+B0_TABLE1 = 0.0497359  # docs/derivation.md §1
 B1_TABLE1 = 0.497359
 
 
 def q_max_reference() -> float:
-    """q̄ = T r_s + T b1 (s̄1 + r̄1) with the Table 1 numbers of MATH.md."""
+    """q̄ = T r_s + T b1 (s̄1 + r̄1) with the Table 1 numbers of docs/derivation.md §4."""
     return 0.01 * 100 * DEG + 0.01 * B1_TABLE1 * (15 * DEG + 20 * DEG)
 
 
@@ -60,7 +60,7 @@ def test_input_room_formulas_sound_and_paper():
     st = stages(make_design("fast"))
     t = st.sound
     k2 = 422.0
-    offset = (10.0 + 100 * DEG) / B0_TABLE1  # (w̄d + hε3)/b0 with the MATH.md b0
+    offset = (10.0 + 100 * DEG) / B0_TABLE1  # (w̄d + hε3)/b0, reference b0 of derivation §1
     np.testing.assert_allclose(t.input_offset, offset, rtol=1e-6)
     np.testing.assert_allclose(t.chi[1], q_max_reference() * k2, rtol=1e-6)  # K_u D = k2
     np.testing.assert_allclose(t.input_room[1:], 1000.0 - offset - t.chi[1:], rtol=1e-6)
@@ -119,7 +119,7 @@ def test_input_room_empty_in_sound_form_but_not_in_paper_form():
     c = {c.id: c for c in tighten(d, st.model)[1]}["sets.input_nonempty"]
     assert c.status == "fail" and "s = 1" in c.message and c.margin < 0
     c = {c.id: c for c in tighten(d, st.model, formulation="paper")[1]}["sets.input_nonempty"]
-    assert c.status == "pass"  # the paper's loosening (correction 4) hides it
+    assert c.status == "pass"  # the paper's loosening (deviation D4) hides it
 
 
 def test_delta_d_neglected_is_recorded():

@@ -1,4 +1,4 @@
-"""Ultimate bound σ of Theorem 1 and the tracking-error bound (MATH.md §8, correction 6).
+"""Ultimate bound σ of Theorem 1 and the tracking-error bound (docs/derivation.md §8, deviation D6).
 
 With V(i) = J*(i) the optimal cost of Prob 1 and the shifted candidate of Lemma 1,
 
@@ -24,13 +24,13 @@ from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 
 M_TRACKING = np.array([[1.0, 0, -1, 0, 0, 0, 0, 0], [0, 1.0, 0, -1, 0, 0, 0, 0]])
-"""e_s = (v1 − s1, v2 − s2) = r − ε = M ζ (Theorem 1). MATH.md §8 and the paper print M with
+"""e_s = (v1 − s1, v2 − s2) = r − ε = M ζ (Theorem 1). The paper prints M with
 +1 entries (the extraction lost the signs); ‖M‖₂ = √2 either way, so the bound is the same."""
 
 
 @dataclass(frozen=True)
 class UltimateBound:
-    """Θ, Ω, σ and the tracking-error bound (MATH.md §8).
+    """Θ, Ω, σ and the tracking-error bound (docs/derivation.md §8).
 
     Attributes
     ----------
@@ -43,7 +43,7 @@ class UltimateBound:
     sigma : float
         σ with λ̄(P), λ̄(Q) (derived).
     sigma_paper : float
-        The paper's printed form with λ̄²(P), λ̄²(Q) (correction 6).
+        The paper's printed form with λ̄²(P), λ̄²(Q) (deviation D6).
     tracking_bound : float
         ‖M‖₂ λ_min(Q)^{−1/2} σ^{1/2} [rad, rad/s mixed: ‖(e_s1, e_s2)‖₂].
     vacuous : bool
@@ -182,12 +182,12 @@ def _finite_check(b: UltimateBound, t: Tightening) -> Check:
     if math.isfinite(b.sigma):
         return Check("bound.finite", "pass", None,
                      f"sigma = {b.sigma:.4g} (with lambda_max(P) = {b.lambda_max_P:.4g}; the "
-                     f"paper's lambda_max^2 form gives {b.sigma_paper:.4g}, correction 6); "
+                     f"paper's lambda_max^2 form gives {b.sigma_paper:.4g}, deviation D6); "
                      f"Theta({t.horizon}) = {b.Theta[-1]:.4g}, Omega({t.horizon}) = "
                      f"{b.Omega[-1]:.4g}", key="mpc")
     unbounded = [i for i in range(8) if not np.any(t.G[:, i])]
     why = (f"Theta(s) is unbounded: the {t.formulation} rows do not bound zeta coordinates "
-           f"{unbounded} (eps1(i-1..i-3): correction 3); use mpc.formulation = \"sound\""
+           f"{unbounded} (eps1(i-1..i-3): deviation D3); use mpc.formulation = \"sound\""
            if unbounded else "Theta or Omega is not finite")
     return Check("bound.finite", "fail", None, f"sigma is infinite: {why}",
                  key="mpc.formulation")

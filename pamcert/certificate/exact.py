@@ -1,4 +1,4 @@
-"""Exact rational verification of the Theorem 1 LMI (MATH.md §5).
+"""Exact rational verification of the Theorem 1 LMI (docs/derivation.md §5).
 
 Every IEEE double is a dyadic rational m·2^e, so a float matrix can be read *exactly*. This module
 reads A_ζ, P and Q exactly, forms S = P − A_ζᵀ P A_ζ − Q with no rounding and decides positive

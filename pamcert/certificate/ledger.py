@@ -1,14 +1,16 @@
-"""The "paper vs. derivation" comparison: every correction of MATH.md that affects a design.
+"""The "paper vs. derivation" comparison: every deviation from the paper that affects a design.
+
+The deviations are listed in docs/derivation.md ("Deviations from the paper").
 
 pamcert certifies with the derivation and shows the paper's printed number beside it.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from pamcert.design.types import Design
+from pamcert.formatting import format_number
 from pamcert.model import Model, consistency_error, lifted_coefficients, lifted_model
 
 
@@ -27,27 +29,25 @@ class PaperComparison:
 
 
 def _num(x: float | None) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "unbounded"
-    return f"{x:.6g}"
+    return format_number(x, 6, missing="unbounded")
 
 
 def paper_vs_derivation(design: Design, model: Model, *, lmi=None, tightening_sound=None,
                         tightening_paper=None, terminal=None,
                         bound=None) -> list[PaperComparison]:
-    """The comparison lines for this design (MATH.md corrections 1–6 and §1's w̄d)."""
+    """The comparison lines for this design (deviations D1–D6 of docs/derivation.md and §1's w̄d)."""
     T, b1, beta = design.T, model.coefficients.b1, design.gains.beta
     m = lifted_coefficients(T, b1, beta)
     err_paper = consistency_error(lifted_model(T, b1, beta, paper_printed_B=True), T, b1, beta)
     err_ours = consistency_error(model.lifted, T, b1, beta)
     out = [PaperComparison(
-        "B~eps row 2 (correction 1)",
+        "B~eps row 2 (deviation D1)",
         f"[m24 0 0]: lifted model off by {err_paper:.2e} (relative)",
         f"[m24 m26 0] = [{m['m24']:g}, {m['m26']:g}, 0]: off by {err_ours:.1e}",
         "the paper's own eq. (22) for eps2 contains m26 l2(i)")]
     dd = design.constraints.dw_max
     out.append(PaperComparison(
-        "disturbance rate Delta d (correction 2)",
+        "disturbance rate Delta d (deviation D2)",
         "F_e J(i) dropped from the zeta model (26)",
         f"bounded by dw_max = {dd:g} rad/s^3, enters the tightening" if dd is not None
         else "neglected, as in the paper; reported as an assumption and measured in simulation",
@@ -62,13 +62,13 @@ def paper_vs_derivation(design: Design, model: Model, *, lmi=None, tightening_so
     if tightening_sound is not None and tightening_paper is not None:
         Ts = design.mpc.horizon
         out.append(PaperComparison(
-            "state rows of the tightened set (correction 3)",
+            "state rows of the tightened set (deviation D3)",
             f"{2 * len(tightening_paper.row_names)} one-sided rows (no delayed eps1 copies)",
             f"{2 * len(tightening_sound.row_names)} one-sided rows incl. |eps1(i-k)| <= h_eps1,"
             f" k = 1..3",
             "without the delayed rows Theta(s) and sigma are unbounded"))
         out.append(PaperComparison(
-            f"input room at s = Ts = {Ts} (correction 4)",
+            f"input room at s = Ts = {Ts} (deviation D4)",
             "u_max + (w_max + h_eps3) - chi = "
             f"{_num(float(tightening_paper.input_room_paper[Ts]))}",
             "u_max - (w_max + h_eps3)/b0 - chi = "
@@ -79,7 +79,7 @@ def paper_vs_derivation(design: Design, model: Model, *, lmi=None, tightening_so
     if terminal is not None:
         p, s = terminal.paper, terminal.sound
         out.append(PaperComparison(
-            "terminal set (correction 5)",
+            "terminal set (deviation D5)",
             "tightened box at Ts: " + ("invariant" if p.invariant else
                                        f"NOT invariant (row {p.worst_row}, slack "
                                        f"{p.worst_slack:.3g})"),
@@ -89,7 +89,7 @@ def paper_vs_derivation(design: Design, model: Model, *, lmi=None, tightening_so
             "requires l(Ts-2) = l(Ts-1) = 0"))
     if bound is not None:
         out.append(PaperComparison(
-            "ultimate bound sigma (correction 6)",
+            "ultimate bound sigma (deviation D6)",
             f"with lambda_max(P)^2, lambda_max(Q)^2: {_num(bound.sigma_paper)}",
             f"with lambda_max(P), lambda_max(Q): {_num(bound.sigma)}",
             f"tracking bound ||e_s|| <= {_num(bound.tracking_bound)} rad"))

@@ -1,4 +1,4 @@
-"""The Lyapunov LMI of Theorem 1 and its certificate (MATH.md §5).
+"""The Lyapunov LMI of Theorem 1 and its certificate (docs/derivation.md §5).
 
 Find P = Pᵀ ≻ 0 with A_ζᵀ P A_ζ − P + Q ≺ 0, i.e. S = P − A_ζᵀ P A_ζ − Q ≻ 0.
 
@@ -14,7 +14,7 @@ Table 2 gains with Q = I), so the certificate is built and checked with care:
    upward. The margin is relative to P₀ on purpose: a margin δQ becomes δQ̃ in the scaled
    problem, whose smallest eigenvalue is δ/λmax(P₀) ≈ 1e-11·δ, far below interior-point
    accuracy (~1e-8) — that is why an SDP with margin δQ or δI returns P that fail the exact
-   check (MATH.md §5). Only solver status "optimal" can lead to a pass, and only after the
+   check (docs/derivation.md §5). Only solver status "optimal" can lead to a pass, and only after the
    returned P (transformed back, symmetrised) passes the floating-point and the exact check.
 3. Discrete Lyapunov solution of A_ζᵀ P A_ζ − P + (1 + δ) Q = 0 (scipy), symmetrised, with δ
    searched upward over 1e-8, 1e-7, …, 1e-1 until the floating-point and the exact check both
@@ -327,7 +327,8 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         whether the solvers are skipped (ρ ≥ 1): a pass always rests on the exact check, so a
         wrong value can never produce a wrong pass.
     try_sdp : bool
-        Attempt the SDP (default, as issue 2 requires). The Lyapunov search always runs.
+        Attempt the SDP (default: a design review asks for the LMI solved by cvxpy and
+        Clarabel). The Lyapunov search always runs.
     lyapunov_deltas, sdp_deltas : tuple of float
         Margins searched, in order (see the module docstring).
 

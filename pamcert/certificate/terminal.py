@@ -1,4 +1,4 @@
-"""Terminal sets of Prob 1 and recursive feasibility (MATH.md §7, Lemma 1, correction 5).
+"""Terminal sets of Prob 1 and recursive feasibility (docs/derivation.md §7, Lemma 1, deviation D5).
 
 Shifting the optimal sequence of time i and appending h = 0 gives the candidate at i+1 with
 
@@ -6,7 +6,7 @@ Shifting the optimal sequence of time i and appending h = 0 gives the candidate 
 
 (E = D_ζ, w = q without Δd; with ``constraints.dw_max`` the Δd columns of
 :func:`pamcert.certificate.tightening.disturbance_generator`), once the MPC imposes l̂(Ts−2) = l̂(Ts−1) = 0 so
-that the delayed-l term C_ζ[l̂(Ts−1); l̂(Ts−2)] vanishes (correction 5). Recursive feasibility
+that the delayed-l term C_ζ[l̂(Ts−1); l̂(Ts−2)] vanishes (deviation D5). Recursive feasibility
 therefore needs a terminal set X_T that is robustly positively invariant (RPI) under that map
 and contained in the tightened constraints at Ts. Two sets are examined:
 
@@ -43,10 +43,10 @@ Progress = Callable[[int, int], None]
 
 @dataclass(frozen=True)
 class PaperTerminal:
-    """Invariance test of the paper's terminal set X_T (MATH.md §7).
+    """Invariance test of the paper's terminal set X_T (docs/derivation.md §7).
 
     X_T = {ζ : |g_kᵀ ζ| ≤ bound_k − φ_k(Ts), k ∈ PAPER_ROWS} ∩ {ζ : |K_u ζ| ≤ ū + (w̄d + hε3)
-    − χ(Ts)}, the paper's 10 state rows and its (literal, correction 4) input rows at Ts, is
+    − χ(Ts)}, the paper's 10 state rows and its (literal, deviation D4) input rows at Ts, is
     returned as the one-sided rows ``G ζ ≤ g`` (12 rows; names in ``row_names``).
 
     The test is, for every row (g_k, c_k) of X_T: max_{ζ ∈ X'} g_kᵀ A ζ + Σ_m w̄_m
@@ -105,7 +105,7 @@ class PaperTerminal:
 
 @dataclass(frozen=True)
 class SoundTerminal:
-    """The maximal RPI subset O_∞ of the sound tightened set at Ts (correction 5).
+    """The maximal RPI subset O_∞ of the sound tightened set at Ts (deviation D5).
 
     The constraint set is X = {ζ : |g_kᵀ ζ| ≤ bound_k − φ_k(Ts), k ∈ SOUND_ROWS} ∩
     {ζ : |K_u ζ| ≤ ū − (w̄d + hε3)/b0 − χ(Ts)} (the 8 sound state rows and the sound input room
@@ -176,7 +176,7 @@ class SoundTerminal:
 
 @dataclass(frozen=True)
 class TerminalSets:
-    """Both terminal sets (issue 3 item 2)."""
+    """Both terminal sets: the paper's box set and the sound maximal RPI set."""
 
     paper: PaperTerminal
     sound: SoundTerminal
@@ -257,7 +257,7 @@ def _base_set(t: Tightening) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
                    progress: Progress | None = None) -> SoundTerminal:
-    """Kolmanovsky–Gilbert iteration for O_∞ of the sound tightened set (MATH.md §7).
+    """Kolmanovsky–Gilbert iteration for O_∞ of the sound tightened set (docs/derivation.md §7).
 
     O_0 = X, O_j = O_{j−1} ∩ {ζ : |g_kᵀ A^j ζ| ≤ c_k − Σ_{t<j} Σ_m w̄_m |g_kᵀ A^t A^{Ts} E_m|}
     for every row (g_k, c_k) of X. Only the new rows of iteration j are tested, against
@@ -450,7 +450,7 @@ def _paper_check(p: PaperTerminal, formulation: str, Ts: int) -> Check:
         msg = (f"{what} is not positively invariant under zeta+ = A zeta + A^Ts D q: row "
                f"{p.worst_row} exceeds its bound by {-p.worst_slack:.4g} "
                f"({-100 * p.worst_relative_slack:.3g} % of it)")
-        msg += ("; use mpc.formulation = \"sound\" (maximal RPI terminal set, correction 5)"
+        msg += ("; use mpc.formulation = \"sound\" (maximal RPI terminal set, deviation D5)"
                 if deciding else "")
     if not deciding:
         msg += "; informational: the sound formulation uses terminal.sound"
@@ -467,7 +467,7 @@ def _sound_check(s: SoundTerminal, formulation: str, t: Tightening) -> Check:
         msg = (f"maximal RPI terminal set converged at iteration {s.iterations} with "
                f"{s.G.shape[0]} one-sided rows; contains 0 with Chebyshev radius "
                f"{s.chebyshev_radius:.4g} ({100 * margin:.3g} % of the tightened set's)"
-               f"{lps}; needs l(Ts-2) = l(Ts-1) = 0 in the MPC (correction 5){lmi}")
+               f"{lps}; needs l(Ts-2) = l(Ts-1) = 0 in the MPC (deviation D5){lmi}")
         if deciding:
             return Check("terminal.sound", "pass", margin, msg, key="gains")
         return Check("terminal.sound", "skip", margin,

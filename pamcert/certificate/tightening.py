@@ -1,4 +1,4 @@
-"""Constraint tightening of Prob 1 (MATH.md §6, eqs. 27–28).
+"""Constraint tightening of Prob 1 (docs/derivation.md §6, eqs. 27–28).
 
 The MPC predicts ζ̂(s) with the unknown q(i) = T fhan + T b1 ŝ1 (and, optionally, the disturbance
 rate Δd) set to zero. The true state differs from the prediction by the response to those
@@ -7,7 +7,7 @@ disturbances, so the constraints on ζ̂(s) are tightened by the support functio
     φ_k(s) = Σ_{j=0}^{s−1} Σ_m w̄_m |g_kᵀ A_ζ^j E_m|,   χ(s) = Σ_{j=0}^{s−1} Σ_m w̄_m |K_u A_ζ^j E_m|
 
 with the disturbance generator E = [D_ζ] and w̄ = [q̄] (the paper's φ, χ), extended by the three
-Δd columns of F_e J when ``constraints.dw_max`` is given (correction 2).
+Δd columns of F_e J when ``constraints.dw_max`` is given (deviation D2).
 
 Two row sets exist (:data:`SOUND_ROWS`, :data:`PAPER_ROWS`). Every row is *symmetric*,
 |g_kᵀ ζ| ≤ bound_k; the paper writes them one-sided (its "10 rows" are the 5 symmetric pairs of
@@ -40,14 +40,14 @@ DD_NEGLECTED = "Δd neglected, as in the paper (constraints.dw_max not given)"
 
 @dataclass(frozen=True)
 class Tightening:
-    """Tightened state and input constraints of Prob 1 for s = 0..Ts (MATH.md §6).
+    """Tightened state and input constraints of Prob 1 for s = 0..Ts (docs/derivation.md §6).
 
     Attributes
     ----------
     formulation : {"sound", "paper"}
         "sound": the 8 symmetric rows of :data:`SOUND_ROWS` (16 one-sided rows: the paper's 10
-        plus the delayed ε1 copies, correction 3) and the input room with (w̄d + hε3)/b0
-        (correction 4). "paper": the 5 symmetric rows of :data:`PAPER_ROWS` (the paper's 10).
+        plus the delayed ε1 copies, deviation D3) and the input room with (w̄d + hε3)/b0
+        (deviation D4). "paper": the 5 symmetric rows of :data:`PAPER_ROWS` (the paper's 10).
     q_max : float
         q̄ = T r_s + T b1 (s̄1 + r̄1), the bound on |q| (|fhan| ≤ r_s, |ŝ1| ≤ s̄1 + r̄1).
     row_names : tuple of str
@@ -67,7 +67,7 @@ class Tightening:
         at s = 0 the input row |K_u ζ + c − ŝ3/b0| ≤ ū is exact (ŝ3(i) is known), so it is
         not of the form |K_u ζ + c| ≤ room and the MPC must impose it with ŝ3.
     input_room_paper : ndarray, shape (Ts+1,)
-        The paper's literal ū + (w̄d + hε3) − χ(s) (correction 4: a loosening, without 1/b0).
+        The paper's literal ū + (w̄d + hε3) − χ(s) (deviation D4: a loosening, without 1/b0).
     dd_max : float or None
         Bound Δ̄d on |Δd| used [rad/s³]; None when Δd is neglected (as in the paper).
     disturbance : ndarray, shape (8, nw)
@@ -132,7 +132,7 @@ class Tightening:
         return H, h, names
 
     def to_dict(self) -> dict:
-        """The ``"sets"`` JSON section (issue 3 item 5, plus extras); JSON-native types."""
+        """The ``"sets"`` JSON section, in JSON-native types."""
         return {
             "formulation": self.formulation,
             "q_max": float(self.q_max),
@@ -155,7 +155,7 @@ class Tightening:
 
 
 def q_bound(design: Design, model: Model) -> float:
-    """q̄ = T r_s + T b1 (s̄1 + r̄1) (MATH.md §4).
+    """q̄ = T r_s + T b1 (s̄1 + r̄1) (docs/derivation.md §4).
 
     Examples
     --------
@@ -171,7 +171,7 @@ def q_bound(design: Design, model: Model) -> float:
 def disturbance_generator(design: Design, model: Model) -> tuple[np.ndarray, np.ndarray]:
     """(E, w̄): the one-step disturbance of the ζ model (26) is E w with |w_m| ≤ w̄_m.
 
-    Without ``constraints.dw_max``: E = D_ζ, w̄ = q̄. With it (correction 2), F_e J(i) is
+    Without ``constraints.dw_max``: E = D_ζ, w̄ = q̄. With it (deviation D2), F_e J(i) is
     added: J(i) = [T³Δd(i−2), T²Δd(i−1), TΔd(i), 0, 0, 0] enters ε_s through F_e, so E gains the
     columns [0₂; F_e e_1], [0₂; F_e e_2], [0₂; F_e e_3] with bounds T³Δ̄d, T²Δ̄d, TΔ̄d. Treating
     the three entries (and successive steps) as independent is a sound over-approximation: the
@@ -264,17 +264,17 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
     else:
         assumptions.append(
             f"|Δd| <= dw_max = {c.dw_max:.6g} rad/s^3 enters through F_e J like q "
-            f"(correction 2); the entries T^3 Δd(i-2), T^2 Δd(i-1), T Δd(i) of J are treated "
+            f"(deviation D2); the entries T^3 Δd(i-2), T^2 Δd(i-1), T Δd(i) of J are treated "
             f"as independent bounded inputs (a sound over-approximation)")
     if formulation == "sound":
-        assumptions.append("delayed copies eps1(i-1..i-3) bounded by h_eps1 (correction 3)")
+        assumptions.append("delayed copies eps1(i-1..i-3) bounded by h_eps1 (deviation D3)")
         assumptions.append(
             f"input rows for s >= 1 use |s3_hat| <= w_max + h_eps3 = {s3_bound:.6g}, i.e. room "
             f"u_max - (w_max + h_eps3)/b0 - chi(s) with (w_max + h_eps3)/b0 = {offset:.6g} "
-            f"(correction 4); at s = 0 the input row is exact")
+            f"(deviation D4); at s = 0 the input row is exact")
     else:
         assumptions.append(
-            "paper's input room u_max + (w_max + h_eps3) - chi(s) (correction 4: a loosening "
+            "paper's input room u_max + (w_max + h_eps3) - chi(s) (deviation D4: a loosening "
             "without 1/b0, not sound)")
         assumptions.append("delayed copies eps1(i-1..i-3) unconstrained (as in the paper)")
 
@@ -333,7 +333,7 @@ def _input_check(t: Tightening, model: Model) -> Check:
     else:
         steps = np.arange(0, t.horizon + 1)
         rooms = t.input_room_paper
-        what = "u_max + (w_max + h_eps3) - chi(s) (paper, correction 4)"
+        what = "u_max + (w_max + h_eps3) - chi(s) (paper, deviation D4)"
     i = int(np.argmin(rooms))
     margin = float(rooms[i] / t.u_max)
     detail = (f"(w_max + h_eps3)/b0 = {t.input_offset:.4g} vs u_max = {t.u_max:.4g} "

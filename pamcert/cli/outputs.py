@@ -1,12 +1,22 @@
-"""Atomic file output: write to a temporary file in the target folder, then rename."""
+"""Where outputs go and how they are written.
+
+Every output is written atomically (a temporary file in the target folder, then a rename), so
+a killed run leaves the old file or the new one, never half of one; an output path that is an
+input design file is refused before any work.
+"""
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
+from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 
 from pamcert.errors import UsageError
+
+__all__ = ["atomic_write_text", "json_dir_names", "refuse_outputs", "report_paths", "same_file"]
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
@@ -60,3 +70,47 @@ def atomic_write_text(path: str | os.PathLike, text: str, *,
             pass
         raise
     return target
+
+
+def refuse_outputs(outputs: list[str], inputs: Sequence[str]) -> None:
+    """Exit 2 before any work when an output path is an input file or used twice."""
+    for i, out in enumerate(outputs):
+        if any(same_file(out, src) for src in inputs):
+            raise UsageError(f"refusing to write {out}: it is an input file")
+        if any(same_file(out, other) for other in outputs[:i]):
+            raise UsageError(f"{out} is given as two outputs")
+
+def json_dir_names(paths: list[str]) -> list[str]:
+    """File names in --json-dir: the design file's stem, or its path when stems collide."""
+
+    stems = [Path(p).stem for p in paths]
+    counts = Counter(stems)
+    names = []
+    for p, stem in zip(paths, stems, strict=True):
+        if counts[stem] == 1:
+            names.append(f"{stem}.json")
+        else:
+            rel = os.path.splitext(os.path.normpath(p))[0].lstrip(os.sep)
+            names.append(rel.replace(os.sep, "__").replace("..", "_") + ".json")
+    return names
+
+def report_paths(target: str, names: list[str], option: str = "--report") -> list[str]:
+    """HTML report paths: TARGET itself (.html, one design) or TARGET/<design-name>.html."""
+
+    if target.lower().endswith((".html", ".htm")):
+        if len(names) > 1:
+            raise UsageError(f"{option} {target}: several designs need a folder, "
+                             f"e.g. {option} reports")
+        return [target]
+    if Path(target).exists() and not Path(target).is_dir():
+        raise UsageError(f"{option} {target}: is a file; give a folder or a path ending "
+                         f"in .html")
+    safe = [re.sub(r"[^A-Za-z0-9._-]+", "-", n).strip("-.") or "design" for n in names]
+    out, seen = [], set()
+    for n in safe:
+        name, k = n, 2
+        while name in seen:
+            name, k = f"{n}-{k}", k + 1
+        seen.add(name)
+        out.append(str(Path(target) / f"{name}.html"))
+    return out

@@ -31,6 +31,16 @@ from collections.abc import Callable
 
 from pamcert.errors import DesignFileError
 
+__all__ = [
+    "CONSTANTS",
+    "FUNCTIONS",
+    "MAX_LENGTH",
+    "MAX_NODES",
+    "VARIABLES",
+    "Expression",
+    "parse_expression",
+]
+
 VARIABLES: tuple[str, ...] = ("t", "theta", "omega")
 CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
 MAX_LENGTH = 500

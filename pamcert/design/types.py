@@ -1,18 +1,68 @@
 """The typed, validated design: every quantity in SI units, angles in radians.
 
 A :class:`Design` is what :func:`pamcert.design.loader.load_design` returns and what every later
-stage consumes. It is immutable; numpy arrays are read-only.
+stage consumes; its ``scenarios`` are :class:`Scenario` objects and its ``monte_carlo`` a
+:class:`MonteCarlo` (or None). Every object is immutable; numpy arrays are read-only.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal, TypeAlias, TypedDict, get_args
 
 import numpy as np
 
+from pamcert.design.expr import Expression
 
-def _frozen(a: Any) -> np.ndarray:
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+__all__ = [
+    "CONTROLLERS",
+    "PLANTS",
+    "AdrcGains",
+    "Constraints",
+    "Controller",
+    "Design",
+    "Formulation",
+    "Gains",
+    "InitialState",
+    "MPCSettings",
+    "MonteCarlo",
+    "PdGains",
+    "Perturbation",
+    "Plant",
+    "PlantModel",
+    "Reference",
+    "ReferenceKind",
+    "Requirements",
+    "Scenario",
+    "Source",
+    "TomlValue",
+    "TrackingDifferentiator",
+]
+
+#: MPC constraint rows: the sound ones (deviations D3-D5, docs/derivation.md) or as printed.
+Formulation: TypeAlias = Literal["sound", "paper"]
+#: Initial ζ of the MPC: reconstructed from the observer (implementable) or the true ε.
+InitialState: TypeAlias = Literal["reconstructed", "oracle"]
+#: A controller a scenario simulates.
+Controller: TypeAlias = Literal["rh-eso-mpc", "adrc", "pd"]
+#: The plant a scenario simulates: eq. (1), eq. (37), or the design model eq. (3).
+PlantModel: TypeAlias = Literal["model1", "model37", "design"]
+#: The shape of a scenario's reference.
+ReferenceKind: TypeAlias = Literal["step", "sine"]
+#: A value as written in a TOML file (dates and times as ISO strings).
+TomlValue: TypeAlias = "str | int | float | bool | list[TomlValue] | dict[str, TomlValue]"
+
+#: Every controller, in report order.
+CONTROLLERS: tuple[Controller, ...] = get_args(Controller)
+#: Every plant a scenario may name.
+PLANTS: tuple[PlantModel, ...] = get_args(PlantModel)
+
+
+def _frozen(a: ArrayLike) -> np.ndarray:
     arr = np.array(a, dtype=float)
     arr.setflags(write=False)
     return arr
@@ -20,7 +70,7 @@ def _frozen(a: Any) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Plant:
-    """Plant parameters of eq. (1) (MATH.md §1), SI."""
+    """Plant parameters of eq. (1) (docs/derivation.md §1), SI."""
 
     R: float  # moment arm R̃ [m]
     l: float  # noqa: E741 - driving-link length l̃ [m], the paper's name
@@ -35,15 +85,16 @@ class Plant:
 
 @dataclass(frozen=True)
 class Constraints:
-    """Constraint bounds (MATH.md §1, §6), SI/radians."""
+    """Constraint bounds (docs/derivation.md §1, §6), SI/radians."""
 
     s1_max: float  # |θ| bound [rad]
     s2_max: float  # |θ'| bound [rad/s]
     u_max: float  # |u| bound [-]
-    w_max: float | None  # w̄d [rad/s²]; None: derived from the model (MATH.md §1)
+    w_max: float | None  # w̄d [rad/s²]; None: derived from the model (docs/derivation.md §1)
     r_max: np.ndarray  # (r̄1 [rad], r̄2 [rad/s])
     eps_max: np.ndarray  # (hε1 [rad], hε2 [rad/s], hε3 [rad/s²])
-    dw_max: float | None  # bound on |Δd| [rad/s³]; None: Δd neglected (correction 2)
+    # bound on |Δd| [rad/s³]; None: Δd neglected (deviation D2, docs/derivation.md)
+    dw_max: float | None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "r_max", _frozen(self.r_max))
@@ -64,7 +115,7 @@ class Gains:
 
 @dataclass(frozen=True)
 class TrackingDifferentiator:
-    """Han's TD (MATH.md §10): speed r_s [rad/s²] and filter step h0 [s]."""
+    """Han's TD (docs/derivation.md §10): speed r_s [rad/s²] and filter step h0 [s]."""
 
     r: float
     h0: float
@@ -72,13 +123,13 @@ class TrackingDifferentiator:
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """MPC settings (MATH.md §9): horizon Ts, weights Q (8×8) and R (4×4)."""
+    """MPC settings (docs/derivation.md §9): horizon Ts, weights Q (8×8) and R (4×4)."""
 
     horizon: int
     Q: np.ndarray
     R: np.ndarray
-    formulation: Literal["sound", "paper"] = "sound"
-    initial_state: Literal["reconstructed", "oracle"] = "reconstructed"
+    formulation: Formulation = "sound"
+    initial_state: InitialState = "reconstructed"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "Q", _frozen(self.Q))
@@ -95,20 +146,213 @@ class Requirements:
 
 @dataclass(frozen=True)
 class Source:
-    """Where a design came from: path, sha256 of the bytes, and a key → line map."""
+    """Where a design came from: path, sha256 of the bytes, key → line, and values as written."""
 
     path: str
     sha256: str
     key_lines: dict[str, int] = field(default_factory=dict)
-    as_written: dict[str, Any] = field(default_factory=dict)
+    as_written: dict[str, TomlValue] = field(default_factory=dict)
 
     def line_of(self, key: str | None) -> int | None:
-        """Line of ``key`` in the file, or of its nearest parent table; None if unknown."""
+        """Line of ``key`` in the file, or of its nearest parent table; None if unknown.
+
+        Examples
+        --------
+        >>> Source("d.toml", "", key_lines={"plant": 3}).line_of("plant.R")
+        3
+        """
         while key:
             if key in self.key_lines:
                 return self.key_lines[key]
             key = key.rpartition(".")[0]
         return None
+
+
+# --------------------------------------------------------------------------------------------
+# Simulation scenarios ([[scenario]], [monte_carlo])
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference v0(t) [rad]: a step ``value`` or ``offset + amplitude sin(2π f t + φ)``.
+
+    Examples
+    --------
+    >>> r = Reference("sine", amplitude=1.0, frequency=0.25, phase=0.0)
+    >>> round(r(1.0), 12)
+    1.0
+    """
+
+    kind: ReferenceKind
+    value: float = 0.0
+    amplitude: float = 0.0
+    frequency: float = 0.0  # Hz
+    phase: float = 0.0  # rad
+    offset: float = 0.0  # rad
+
+    def __call__(self, t: float) -> float:
+        if self.kind == "step":
+            return self.value
+        return self.offset + self.amplitude * math.sin(
+            2 * math.pi * self.frequency * t + self.phase)
+
+    def to_dict(self) -> dict[str, str | float]:
+        """The reference as JSON-ready data, SI units in the key names."""
+        if self.kind == "step":
+            return {"kind": "step", "value_rad": self.value}
+        return {"kind": "sine", "amplitude_rad": self.amplitude, "frequency_hz": self.frequency,
+                "phase_rad": self.phase, "offset_rad": self.offset}
+
+
+@dataclass(frozen=True)
+class AdrcGains:
+    """Gains of the ADRC baseline: tracking k = (k1, k2), ESO β = (β1, β2, β3).
+
+    A None entry stands for the design's own ``[gains]``.
+    """
+
+    k: tuple[float, float] | None
+    beta: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class PdGains:
+    """PD baseline u = k_p e + k_d ė, e = v0 − θ [rad]."""
+
+    kp: float
+    kd: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated ``[[scenario]]`` table (SI, radians).
+
+    Attributes
+    ----------
+    name, description : str
+    index : int
+        Position in the file (0-based); ``key`` is ``"scenario.<index>"``.
+    duration : float [s]
+    plant : {"model1", "model37", "design"}
+    substeps : int
+    reference : Reference
+    s0 : tuple (θ(0) [rad], θ'(0) [rad/s])
+    s_hat0 : tuple (ŝ1(0) [rad], ŝ2(0) [rad/s], ŝ3(0) [rad/s²]) or "plant"
+        "plant": ŝ(0) = (θ(0), θ'(0), w_d(0)) (ε(0) = 0).
+    v0 : tuple or None
+        TD initial state (v1, v2); None: equal to s0.
+    controllers : tuple of str
+    adrc : AdrcGains or None
+        None: the design's [gains].
+    pd : PdGains or None
+    d, f : Expression or None
+    formulation, initial_state : str or None
+        Overrides of ``[mpc].formulation`` / ``[mpc].initial_state`` for this scenario (None:
+        the design's). A scenario with another formulation than the design's is simulated with
+        that formulation's rows; its checks then do not speak for the design's certificate.
+    """
+
+    name: str
+    index: int
+    duration: float
+    plant: PlantModel
+    reference: Reference
+    s0: tuple[float, float] = (0.0, 0.0)
+    s_hat0: tuple[float, float, float] | Literal["plant"] = (0.0, 0.0, 0.0)
+    v0: tuple[float, float] | None = None
+    controllers: tuple[Controller, ...] = ("rh-eso-mpc",)
+    adrc: AdrcGains | None = None
+    pd: PdGains | None = None
+    d: Expression | None = None
+    f: Expression | None = None
+    substeps: int = 4
+    description: str = ""
+    formulation: Formulation | None = None
+    initial_state: InitialState | None = None
+
+    @property
+    def key(self) -> str:
+        """The key path of the table in the design file, ``"scenario.<index>"``."""
+        return f"scenario.{self.index}"
+
+    def to_dict(self) -> dict[str, object]:
+        """The scenario as JSON-ready data (expressions as their text)."""
+        adrc = None
+        if self.adrc is not None:
+            adrc = {"k": None if self.adrc.k is None else list(self.adrc.k),
+                    "beta": None if self.adrc.beta is None else list(self.adrc.beta)}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "duration_s": self.duration,
+            "plant": self.plant,
+            "substeps": self.substeps,
+            "reference": self.reference.to_dict(),
+            "initial_s": list(self.s0),
+            "initial_s_hat": (self.s_hat0 if isinstance(self.s_hat0, str)
+                              else list(self.s_hat0)),
+            "initial_v": None if self.v0 is None else list(self.v0),
+            "controllers": list(self.controllers),
+            "adrc": adrc,
+            "pd": None if self.pd is None else {"kp": self.pd.kp, "kd": self.pd.kd},
+            "d": None if self.d is None else self.d.source,
+            "f": None if self.f is None else self.f.source,
+            "formulation": self.formulation,
+            "initial_state": self.initial_state,
+        }
+
+
+class Perturbation(TypedDict):
+    """The initial states and disturbance scale of one Monte Carlo run."""
+
+    s0: tuple[float, ...]
+    s_hat0: tuple[float, ...] | Literal["plant"]
+    disturbance_scale: float
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """A validated ``[monte_carlo]`` table: uniform ranges, SI.
+
+    ``initial_s`` is ((θ_lo, θ_hi), (ω_lo, ω_hi)) or None (keep the scenario's); likewise
+    ``initial_s_hat`` (3 ranges) and ``disturbance_scale`` (lo, hi).
+    """
+
+    runs: int
+    seed: int
+    scenario: str
+    initial_s: tuple[tuple[float, float], ...] | None = None
+    initial_s_hat: tuple[tuple[float, float], ...] | None = None
+    disturbance_scale: tuple[float, float] | None = None
+
+    def run_seeds(self) -> list[int]:
+        """One independent seed per run, from ``seed`` (same whatever the number of workers)."""
+        return [int(x) for x in
+                np.random.SeedSequence(self.seed).generate_state(self.runs, dtype=np.uint32)]
+
+    def sample(self, run_seed: int, scenario: Scenario) -> Perturbation:
+        """The perturbation of one run: ``{"s0", "s_hat0", "disturbance_scale"}``."""
+        rng = np.random.default_rng(run_seed)
+        out = Perturbation(s0=scenario.s0, s_hat0=scenario.s_hat0, disturbance_scale=1.0)
+        if self.initial_s is not None:
+            out["s0"] = tuple(float(rng.uniform(lo, hi)) for lo, hi in self.initial_s)
+        if self.initial_s_hat is not None:
+            out["s_hat0"] = tuple(float(rng.uniform(lo, hi)) for lo, hi in self.initial_s_hat)
+        if self.disturbance_scale is not None:
+            lo, hi = self.disturbance_scale
+            out["disturbance_scale"] = float(rng.uniform(lo, hi))
+        return out
+
+    def to_dict(self) -> dict[str, object]:
+        """The table as JSON-ready data (ranges as lists)."""
+        def ranges(x: tuple[tuple[float, float], ...] | None) -> list[list[float]] | None:
+            return None if x is None else [list(r) for r in x]
+
+        return {"runs": self.runs, "seed": self.seed, "scenario": self.scenario,
+                "initial_s": ranges(self.initial_s), "initial_s_hat": ranges(self.initial_s_hat),
+                "disturbance_scale": None if self.disturbance_scale is None
+                else list(self.disturbance_scale)}
 
 
 @dataclass(frozen=True)
@@ -124,7 +368,7 @@ class Design:
     td: TrackingDifferentiator
     mpc: MPCSettings
     requirements: Requirements
-    scenarios: tuple[Any, ...] = ()
-    monte_carlo: Any = None
+    scenarios: tuple[Scenario, ...] = ()
+    monte_carlo: MonteCarlo | None = None
     source: Source = field(default_factory=lambda: Source(path="<memory>", sha256=""))
     warnings: tuple[str, ...] = ()

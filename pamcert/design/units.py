@@ -31,6 +31,22 @@ from typing import Any, Literal
 
 from pamcert.errors import DesignFileError
 
+__all__ = [
+    "KINDS",
+    "MAX_QUANTITY_CHARS",
+    "MAX_UNIT_POWER",
+    "NUMBER_TEXT",
+    "Kind",
+    "QuantityError",
+    "describe_value",
+    "expected_text",
+    "finite_number",
+    "parse_frequency",
+    "parse_quantity",
+    "to_si",
+    "unit_registry",
+]
+
 Kind = Literal[
     "length",
     "pressure",
@@ -353,4 +369,55 @@ def parse_quantity(
         raise DesignFileError(
             f"must be > 0, got {describe_value(value)}", path=path, key=key
         )
+    return x
+
+
+_HZ_RE = re.compile(rf"^\s*({NUMBER_TEXT})\s*(Hz|hz|kHz|mHz)?\s*$")
+
+
+def parse_frequency(value: Any) -> float:
+    """A frequency in Hz: a bare number (Hz), ``"0.06 Hz"``, or ``"0.377 rad/s"`` (÷ 2π).
+
+    Parameters
+    ----------
+    value : int, float or str
+        A number in Hz, a string in Hz, kHz or mHz, or an angular frequency with its unit.
+
+    Returns
+    -------
+    float
+        The frequency in Hz, finite and >= 0.
+
+    Raises
+    ------
+    QuantityError
+        Not a frequency, not finite, or negative.
+
+    Examples
+    --------
+    >>> parse_frequency("0.06 Hz"), parse_frequency(0.5)
+    (0.06, 0.5)
+    >>> round(parse_frequency("360 deg/s"), 12)
+    1.0
+    """
+    if isinstance(value, bool):
+        raise QuantityError(f"expected a frequency such as \"0.06 Hz\", got {value}")
+    if isinstance(value, int | float):
+        x = float(value)
+    elif isinstance(value, str):
+        m = _HZ_RE.match(value)
+        if m:
+            x = float(m.group(1)) * {"kHz": 1e3, "mHz": 1e-3}.get(m.group(2) or "", 1.0)
+        else:
+            try:
+                x = to_si(value, "angular_rate") / (2 * math.pi)
+            except QuantityError:
+                raise QuantityError(
+                    f"expected a frequency such as \"0.06 Hz\" (or an angular frequency such "
+                    f"as \"0.377 rad/s\"), got {describe_value(value)}") from None
+    else:
+        raise QuantityError(f"expected a frequency such as \"0.06 Hz\", got "
+                            f"{describe_value(value)}")
+    if not math.isfinite(x) or x < 0:
+        raise QuantityError(f"frequency must be finite and >= 0, got {describe_value(value)}")
     return x

@@ -7,11 +7,13 @@ results of the good ones.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal
 
-from pamcert.errors import DesignFileError, PamcertError
+from pamcert.formatting import location, written_values
+
+__all__ = ["VERDICT_TEXT", "InputError", "total_line", "written_values"]
 
 if TYPE_CHECKING:
     from pamcert.result import CertificationResult
@@ -21,22 +23,6 @@ ErrorKind = Literal["bad_input", "internal"]
 #: How every renderer spells a verdict.
 VERDICT_TEXT = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
                 "inconclusive": "INCONCLUSIVE"}
-
-
-def written_values(as_written: Mapping[str, Any]) -> dict[str, Any]:
-    """The design file's keys and values as written, arrays shown once.
-
-    :attr:`pamcert.design.types.Source.as_written` has an entry for an array (``"gains.k"``) and
-    one per element (``"gains.k.0"``, ...); the elements are dropped here, since a reader sees
-    them in the array's value.
-
-    Examples
-    --------
-    >>> written_values({"gains.k": [70, 10], "gains.k.0": 70, "gains.k.1": 10, "td.r": "1"})
-    {'gains.k': [70, 10], 'td.r': '1'}
-    """
-    return {key: value for key, value in as_written.items()
-            if not isinstance(as_written.get(key.rpartition(".")[0]), list)}
 
 
 @dataclass(frozen=True)
@@ -58,9 +44,7 @@ class InputError:
 
     Examples
     --------
-    >>> from pamcert.errors import DesignFileError
-    >>> e = input_error("g.toml", DesignFileError("expected a time", path="g.toml",
-    ...                                            key="sampling.T", line=7))
+    >>> e = InputError("g.toml", "expected a time", key="sampling.T", line=7)
     >>> e.one_line()
     'g.toml:7: sampling.T: expected a time'
     """
@@ -79,12 +63,7 @@ class InputError:
 
     def location(self) -> str:
         """``path[:line[:column]]:[ key:]``."""
-        where = self.path
-        if self.line is not None:
-            where += f":{self.line}"
-            if self.column is not None:
-                where += f":{self.column}"
-        return f"{where}:" + (f" {self.key}:" if self.key else "")
+        return location(self.path, self.line, self.column, self.key)
 
     def text(self) -> str:
         """The full message after the location; a multi-problem message keeps its lines."""
@@ -104,20 +83,6 @@ class InputError:
 
 def _flat(text: str) -> str:
     return " ".join(text.split())
-
-
-def input_error(path: str, exc: BaseException) -> InputError:
-    """The :class:`InputError` for an exception raised while loading or checking ``path``.
-
-    A :class:`~pamcert.errors.DesignFileError` keeps its key and line; any other
-    :class:`~pamcert.errors.PamcertError` is bad input; anything else is an internal error.
-    """
-    if isinstance(exc, DesignFileError):
-        return InputError(path=exc.path or path, message=exc.message, key=exc.key,
-                          line=exc.line, column=exc.column)
-    if isinstance(exc, PamcertError):
-        return InputError(path=path, message=str(exc))
-    return InputError(path=path, message=f"{type(exc).__name__}: {exc}", kind="internal")
 
 
 def total_line(results: Sequence[CertificationResult], errors: Sequence[InputError] = ()) -> str:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 from pamcert.checks import Check
+from pamcert.formatting import format_margin
 from pamcert.render.common import VERDICT_TEXT
 from pamcert.result import CertificationResult
+
+__all__ = ["paint", "render_text", "summary_line"]
 
 _COLOURS = {"pass": "32", "fail": "31", "warn": "33", "inconclusive": "35", "skip": "90",
             "certified": "1;32", "not_certified": "1;31", "inconclusive_v": "1;35"}
@@ -13,19 +16,6 @@ _COLOURS = {"pass": "32", "fail": "31", "warn": "33", "inconclusive": "35", "ski
 def paint(text: str, code: str, color: bool) -> str:
     """``text`` in ANSI colour ``code`` (e.g. ``"1;31"``) when ``color``, else unchanged."""
     return f"\x1b[{code}m{text}\x1b[0m" if color else text
-
-
-def format_margin(margin: float | None, missing: str = "-") -> str:
-    """A margin as a short signed number, or ``missing`` when the check has none.
-
-    Examples
-    --------
-    >>> format_margin(0.00192), format_margin(-574.0), format_margin(None)
-    ('+0.00192', '-574', '-')
-    """
-    if margin is None:
-        return missing
-    return f"{margin:+.3g}"
 
 
 def summary_line(result: CertificationResult, *, color: bool = False) -> str:

@@ -17,12 +17,13 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from pamcert.checks import Check
+from pamcert.formatting import format_margin
 from pamcert.render.common import InputError, total_line
-from pamcert.render.console import format_margin, summary_line
+from pamcert.render.console import summary_line
 from pamcert.result import CertificationResult
 
 if TYPE_CHECKING:
-    from pamcert.compare import DesignDiff
+    from pamcert.comparison import DesignDiff
 
 
 def escape_data(text: str) -> str:
@@ -119,7 +120,8 @@ def render_github(results: Sequence[CertificationResult],
 def render_diff_github(diff: DesignDiff) -> str:
     """Annotations for a diff: an error per regressed check, a notice per changed parameter,
     at their lines in HEAD; then the console text of the diff."""
-    from pamcert.compare import format_value, render_diff_text
+    from pamcert.formatting import format_value
+    from pamcert.render.diff_text import render_diff_text
 
     src = diff.head.design.source
     lines = []

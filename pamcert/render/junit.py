@@ -30,14 +30,14 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from pamcert import __version__
+from pamcert._version import __version__
 from pamcert.checks import Check
+from pamcert.formatting import format_margin
 from pamcert.render.common import InputError
-from pamcert.render.console import format_margin
 from pamcert.result import CertificationResult
 
 if TYPE_CHECKING:
-    from pamcert.compare import DesignDiff
+    from pamcert.comparison import DesignDiff
 
 # Characters XML 1.0 cannot carry at all (even escaped): C0 controls except TAB, LF, CR,
 # surrogates, U+FFFE and U+FFFF.
@@ -187,7 +187,7 @@ def render_diff_junit(diffs: Sequence[DesignDiff], errors: Sequence[InputError] 
 
 def diff_testsuite(diff: DesignDiff, index: int = 0) -> ET.Element:
     """The ``<testsuite>`` of one compared design."""
-    from pamcert.compare import format_value
+    from pamcert.formatting import format_value
 
     head, base = diff.head, diff.base
     src = head.design.source

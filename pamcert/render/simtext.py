@@ -28,15 +28,15 @@ def render_metrics(result: CertificationResult) -> str:
             f"{'rms e deg':>10} {'max|u|':>8} {'viol.':>6} {'QP fail':>7} {'QP ms':>7}")
     lines = [head, "-" * len(head)]
     for run in sim.runs:
-        m = run.metrics
-        qp = m.get("qp") or {}
-        cons = m.get("constraints") or {}
-        mean = qp.get("solve_time_mean_s")
+        m = run.metrics  # pamcert.simulation.metrics.RunMetrics
+        qp = m.qp
+        mean = None if qp is None else qp.solve_time_mean_s
         lines.append(
-            f"{run.scenario[:24]:<24} {run.controller:<11} {_fmt(m.get('cost_J')):>10} "
-            f"{_fmt(m.get('max_tracking_error'), DEG):>11} "
-            f"{_fmt(m.get('rms_tracking_error'), DEG):>10} {_fmt(m.get('max_abs_u')):>8} "
-            f"{cons.get('violation_steps', '-'):>6} {qp.get('not_solved_steps', '-'):>7} "
+            f"{run.scenario[:24]:<24} {run.controller:<11} {_fmt(m.cost_J):>10} "
+            f"{_fmt(m.max_tracking_error, DEG):>11} "
+            f"{_fmt(m.rms_tracking_error, DEG):>10} {_fmt(m.max_abs_u):>8} "
+            f"{m.constraints.violation_steps:>6} "
+            f"{'-' if qp is None else qp.not_solved_steps:>7} "
             f"{_fmt(mean, 1e3, '.3f') if mean is not None else '-':>7}")
     for c in sim.checks:
         lines.append(f"  {c.status.upper():<12} {c.id}: {c.message}")

@@ -1,17 +1,19 @@
 """The controllers of the closed loop: RH-ESO + MPC (the paper's), ADRC and PD (§4.2).
 
-Shared pieces (MATH.md §2, §4):
+Shared pieces (docs/derivation.md §2, §4):
 
 - the RH-ESO (9)–(11), :func:`eso_step`, with e1 = y − ŝ1 and the decision l(i);
 - the control law (25), u = k1 r1 + k2 r2 + c − ŝ3/b0 with r = (v1 − ŝ1, v2 − ŝ2);
 - the reconstruction of ε2(i), ε3(i) from the measured ε1 history and the applied l's by
   rows 2–3 of the lifted model (18)–(22) with Δd = 0, :func:`reconstruct_eps`.
 
-Controllers (each keeps its own history and per-step records):
+Every controller satisfies the :class:`Controller` protocol, and :func:`make_controller` maps
+a scenario's controller name to one, once per run, so that the run loop
+(:func:`pamcert.simulation.run.run_scenario`) calls ``decide`` without knowing which it is:
 
-- :class:`RhEsoMpc` — Prob 1 solved every step (:class:`pamcert.simulation.mpc.MPCProblem`); on an
-  infeasible or failed solve the shifted previous plan is used (h = 0 once it is used up, or
-  when there is none) and the step is recorded with its status;
+- :class:`RhEsoMpc` — Prob 1 solved every step (:class:`pamcert.simulation.mpc.MPCProblem`); on
+  an infeasible or failed solve the shifted previous plan is used (h = 0 once it is used up, or
+  when there is none) and the step is recorded with its status (:class:`QPRecords`);
 - :class:`Adrc` — the same ESO and control law with l = 0 and c = 0;
 - :class:`Pd` — u = k_p e + k_d ė with e = v0 − θ and ė the backward difference of e
   (e(−1) = e(0)); no observer.
@@ -26,15 +28,59 @@ only measured history.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+
 import numpy as np
 
 from pamcert.model import eso_error_matrix, lifted_coefficients
 
+if TYPE_CHECKING:
+    from pamcert.design.scenario import Scenario
+    from pamcert.simulation.mpc import MPCProblem
 
-def eso_step(s_hat: tuple[float, float, float], e1: float, u: float,
-             lv: tuple[float, float, float], T: float, b0: float, b1: float,
-             beta: tuple[float, float, float]) -> tuple[float, float, float]:
-    """One RH-ESO step (9)–(11): returns ŝ(i+1).
+__all__ = [
+    "CONTROLLER_NAMES",
+    "Adrc",
+    "Controller",
+    "Observation",
+    "Pd",
+    "QPRecords",
+    "RhEsoMpc",
+    "eso_step",
+    "make_controller",
+    "reconstruct_eps",
+    "virtual_history",
+]
+
+Vec3 = tuple[float, float, float]
+
+CONTROLLER_NAMES: tuple[str, ...] = ("rh-eso-mpc", "adrc", "pd")
+"""The names a scenario's ``controllers`` list may use (:func:`make_controller`)."""
+
+
+def eso_step(s_hat: Vec3, e1: float, u: float, lv: Vec3, T: float, b0: float, b1: float,
+             beta: Vec3) -> Vec3:
+    """One RH-ESO step (9)–(11).
+
+    Parameters
+    ----------
+    s_hat : (ŝ1, ŝ2, ŝ3)
+        Estimates at step i.
+    e1 : float
+        Output error y(i) − ŝ1(i) [rad].
+    u : float
+        Applied (saturated) input u(i).
+    lv : (l1, l2, l3)
+        The decision l(i) (zero for the ADRC).
+    T, b0, b1 : float
+        Sampling period [s] and the coefficients of eq. (2).
+    beta : (β1, β2, β3)
+        Observer gains.
+
+    Returns
+    -------
+    (ŝ1, ŝ2, ŝ3) at step i + 1.
 
     Examples
     --------
@@ -49,8 +95,7 @@ def eso_step(s_hat: tuple[float, float, float], e1: float, u: float,
     )
 
 
-def reconstruct_eps(e1: tuple[float, float, float], l1: tuple[float, float, float],
-                    l2: tuple[float, float, float], m: dict[str, float]) -> tuple[float, float]:
+def reconstruct_eps(e1: Vec3, l1: Vec3, l2: Vec3, m: dict[str, float]) -> tuple[float, float]:
     """ε2(i), ε3(i) from rows 2–3 of the lifted model (18)–(22) with Δd = 0.
 
     Parameters
@@ -78,11 +123,21 @@ def reconstruct_eps(e1: tuple[float, float, float], l1: tuple[float, float, floa
     return eps2, eps3
 
 
-def virtual_history(eps0: tuple[float, float, float], T: float, b1: float,
-                    beta: tuple[float, float, float], n: int = 3) -> list[float]:
+def virtual_history(eps0: Vec3, T: float, b1: float, beta: Vec3, n: int = 3) -> list[float]:
     """ε1(−1), …, ε1(−n) of the virtual past ε(−j) = A_e^{−j} ε(0) (l = 0, Δd = 0).
 
-    Falls back to zeros when A_e is singular (det A_e = m13 = 0).
+    Parameters
+    ----------
+    eps0 : (ε1(0), ε2(0), ε3(0))
+    T, b1 : float
+    beta : (β1, β2, β3)
+    n : int
+        How many past values.
+
+    Returns
+    -------
+    list of float
+        Zeros when A_e is singular (det A_e = m13 = 0) or not finite.
     """
     Ae = eso_error_matrix(T, b1, np.asarray(beta, dtype=float))
     det = float(np.linalg.det(Ae))
@@ -97,47 +152,165 @@ def virtual_history(eps0: tuple[float, float, float], T: float, b1: float,
     return out
 
 
+class Observation(NamedTuple):
+    """What a controller may use at step i (SI, angles in radians).
+
+    ``v0`` the reference, ``v1``, ``v2`` the TD outputs, ``theta`` the measured angle,
+    ``s_hat`` the ESO estimates (ŝ1, ŝ2, ŝ3) (meaningless without an observer) and
+    ``eps_oracle`` the true (ε2(i), ε3(i)) with ε3 at u(i−1), given only to a controller with
+    ``needs_oracle`` (None otherwise).
+    """
+
+    v0: float
+    v1: float
+    v2: float
+    theta: float
+    s_hat: Vec3
+    eps_oracle: tuple[float, float] | None
+
+
+@dataclass
+class QPRecords:
+    """Per-step records of a controller that solves Prob 1 every step (arrays of length n).
+
+    ``J_star`` (NaN when not solved), ``status`` (QP status, None for a step not reached),
+    ``solver_status`` (the solver's text), ``solve_time`` [s], ``iterations``, ``zeta_hat``
+    (n, 8) the ζ̂(0, i) given to the QP, ``h`` (n, 4) the applied ĥ(0, i) = [c; l]; ``notes``
+    of the QP.
+    """
+
+    J_star: np.ndarray
+    status: np.ndarray
+    solver_status: np.ndarray
+    solve_time: np.ndarray
+    iterations: np.ndarray
+    zeta_hat: np.ndarray
+    h: np.ndarray
+    notes: tuple[str, ...] = ()
+
+    @classmethod
+    def empty(cls, n: int, notes: tuple[str, ...] = ()) -> QPRecords:
+        """Records for a run of ``n`` steps, nothing recorded yet."""
+        return cls(J_star=np.full(n, np.nan), status=np.empty(n, dtype=object),
+                   solver_status=np.empty(n, dtype=object), solve_time=np.full(n, np.nan),
+                   iterations=np.zeros(n, dtype=int), zeta_hat=np.full((n, 8), np.nan),
+                   h=np.zeros((n, 4)), notes=tuple(notes))
+
+
+class Controller(Protocol):
+    """What the run loop needs of a controller.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name for it (``"rh-eso-mpc"``, ``"adrc"``, ``"pd"``).
+    uses_eso : bool
+        The loop runs the RH-ESO (9)–(11) with the controller's ``beta`` and its decisions l;
+        False: no observer (the estimates are recorded as NaN).
+    beta : (β1, β2, β3)
+        ESO gains (used only when ``uses_eso``).
+    needs_oracle : bool
+        ``decide`` wants the true (ε2, ε3) in :attr:`Observation.eps_oracle` (an extra
+        evaluation of the disturbance per step).
+    qp : QPRecords or None
+        After :meth:`start`: the per-step QP records, None for a controller without a QP.
+    """
+
+    name: str
+    uses_eso: bool
+    beta: Vec3
+    needs_oracle: bool
+    qp: QPRecords | None
+
+    def start(self, n: int, eps0_true: Vec3) -> None:
+        """Reset for a run of ``n`` steps; ``eps0_true`` is the true ε(0)."""
+        ...
+
+    def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
+        """(u, c, l) for step i: the commanded input, the MPC's c and its l (zeros if none)."""
+        ...
+
+    def gains(self) -> dict[str, Any]:
+        """The gains for the run's info (``{"k", "beta"}`` or ``{"kp", "kd"}``)."""
+        ...
+
+
+_NO_L: Vec3 = (0.0, 0.0, 0.0)
+
+
 class Adrc:
-    """ADRC baseline: the ESO (9)–(11) with l = 0 and the law (25) with c = 0."""
+    """ADRC baseline: the ESO (9)–(11) with l = 0 and the law (25) with c = 0.
+
+    Parameters
+    ----------
+    k : (k1, k2)
+        Tracking gains.
+    beta : (β1, β2, β3)
+        ESO gains.
+    b0 : float
+    """
 
     name = "adrc"
     uses_eso = True
+    needs_oracle = False
+    qp = None
 
-    def __init__(self, *, k: tuple[float, float], beta: tuple[float, float, float],
-                 b0: float) -> None:
+    def __init__(self, *, k: tuple[float, float], beta: Vec3, b0: float) -> None:
         self.k = (float(k[0]), float(k[1]))
-        self.beta = tuple(float(b) for b in beta)
+        self.beta = (float(beta[0]), float(beta[1]), float(beta[2]))
         self.b0 = float(b0)
 
-    def start(self, n: int, **_: object) -> None:
-        """Prepare for a run of ``n`` steps."""
+    def start(self, n: int, eps0_true: Vec3) -> None:
+        """Nothing to reset: the ADRC keeps no history."""
 
-    def decide(self, i: int, r1: float, r2: float, e1: float, s3_hat: float,
-               eps_oracle: tuple[float, float] | None
-               ) -> tuple[float, float, tuple[float, float, float]]:
-        """Return (u, c, l) for step i (``eps_oracle`` is not used)."""
-        u = self.k[0] * r1 + self.k[1] * r2 - s3_hat / self.b0
-        return u, 0.0, (0.0, 0.0, 0.0)
+    def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
+        """u = k1 r1 + k2 r2 − ŝ3/b0, c = 0, l = 0."""
+        sh = obs.s_hat
+        u = self.k[0] * (obs.v1 - sh[0]) + self.k[1] * (obs.v2 - sh[1]) - sh[2] / self.b0
+        return u, 0.0, _NO_L
+
+    def gains(self) -> dict[str, Any]:
+        """``{"k": [k1, k2], "beta": [β1, β2, β3]}``."""
+        return {"k": list(self.k), "beta": list(self.beta)}
 
 
 class Pd:
-    """PD baseline u = k_p e + k_d ė, e = v0 − θ, ė = (e(i) − e(i−1))/T (e(−1) = e(0))."""
+    """PD baseline u = k_p e + k_d ė, e = v0 − θ, ė = (e(i) − e(i−1))/T (e(−1) = e(0)).
+
+    Parameters
+    ----------
+    kp, kd : float
+        Gains (u per rad, u per rad/s).
+    T : float
+        Sampling period [s].
+    beta : (β1, β2, β3)
+        Not used (the PD has no observer); kept for the :class:`Controller` protocol.
+    """
 
     name = "pd"
     uses_eso = False
+    needs_oracle = False
+    qp = None
 
-    def __init__(self, *, kp: float, kd: float, T: float) -> None:
+    def __init__(self, *, kp: float, kd: float, T: float, beta: Vec3 = (0.0, 0.0, 0.0)) -> None:
         self.kp, self.kd, self.T = float(kp), float(kd), float(T)
+        self.beta = beta
         self._e_prev: float | None = None
 
-    def start(self, n: int, **_: object) -> None:
+    def start(self, n: int, eps0_true: Vec3) -> None:
+        """Forget the previous error (ė(0) = 0)."""
         self._e_prev = None
 
-    def pd(self, e: float) -> float:
-        """u for the tracking error e(i) [rad]."""
+    def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
+        """u for the tracking error e(i) = v0 − θ [rad]; c = 0, l = 0."""
+        e = obs.v0 - obs.theta
         de = 0.0 if self._e_prev is None else (e - self._e_prev) / self.T
         self._e_prev = e
-        return self.kp * e + self.kd * de
+        return self.kp * e + self.kd * de, 0.0, _NO_L
+
+    def gains(self) -> dict[str, Any]:
+        """``{"kp": k_p, "kd": k_d}``."""
+        return {"kp": self.kp, "kd": self.kd}
 
 
 class RhEsoMpc:
@@ -146,72 +319,72 @@ class RhEsoMpc:
     Parameters
     ----------
     mpc : pamcert.simulation.mpc.MPCProblem
+        Or any object with ``horizon``, ``notes`` and ``solve(x0, lbar, s3_hat)`` returning a
+        :class:`~pamcert.simulation.mpc.QPSolution` (the benchmark's cvxpy loop).
     k, beta : gains (the design's)
     T, b0, b1 : floats
     initial_state : {"reconstructed", "oracle"}
-        Where ζ̂(0, i) comes from (MATH.md §9).
+        Where ζ̂(0, i) comes from (docs/derivation.md §9).
 
-    Per-step records (arrays of length n after :meth:`start`): ``J_star``, ``status``
-    (QP status per step), ``solve_time``, ``zeta_hat`` (ζ̂(0, i) given to the MPC), ``h``.
+    After :meth:`start`, :attr:`qp` holds the per-step records (:class:`QPRecords`).
     """
 
     name = "rh-eso-mpc"
     uses_eso = True
 
-    def __init__(self, mpc, *, k: tuple[float, float], beta: tuple[float, float, float],
-                 T: float, b0: float, b1: float, initial_state: str = "reconstructed") -> None:
+    def __init__(self, mpc: MPCProblem, *, k: tuple[float, float], beta: Vec3, T: float,
+                 b0: float, b1: float, initial_state: str = "reconstructed") -> None:
         if initial_state not in ("reconstructed", "oracle"):
             raise ValueError(f"unknown initial_state {initial_state!r}")
         self.mpc = mpc
         self.k = (float(k[0]), float(k[1]))
-        self.beta = tuple(float(b) for b in beta)
+        self.beta = (float(beta[0]), float(beta[1]), float(beta[2]))
         self.T, self.b0, self.b1 = float(T), float(b0), float(b1)
         self.initial_state = initial_state
+        self.needs_oracle = initial_state == "oracle"
         self.m = lifted_coefficients(self.T, self.b1, np.asarray(self.beta))
         self.N = mpc.horizon
+        self.qp: QPRecords | None = None
 
-    def start(self, n: int, *, eps0_true: tuple[float, float, float]) -> None:
+    def start(self, n: int, eps0_true: Vec3) -> None:
         """Reset the history for a run of ``n`` steps (virtual past, see the module doc)."""
         e1 = eps0_true[0]
-        eps0 = eps0_true if self.initial_state == "oracle" else (e1, 0.0, 0.0)
+        eps0 = eps0_true if self.needs_oracle else (e1, 0.0, 0.0)
         past = virtual_history(eps0, self.T, self.b1, self.beta, 3)
         self._e1 = [e1, *past]  # ε1(i), ε1(i−1), ε1(i−2), ε1(i−3) (index 0 refreshed in decide)
-        self._l1 = (0.0, 0.0, 0.0)  # l(i−1)
-        self._l2 = (0.0, 0.0, 0.0)  # l(i−2)
+        self._l1: Vec3 = _NO_L  # l(i−1)
+        self._l2: Vec3 = _NO_L  # l(i−2)
         self._plan: np.ndarray | None = None
         self._plan_age = 0
-        self.J_star = np.full(n, np.nan)
-        self.status = np.empty(n, dtype=object)
-        self.solver_status = np.empty(n, dtype=object)
-        self.solve_time = np.full(n, np.nan)
-        self.iterations = np.zeros(n, dtype=int)
-        self.zeta_hat = np.full((n, 8), np.nan)
-        self.h = np.zeros((n, 4))
+        self.qp = QPRecords.empty(n, tuple(self.mpc.notes))
 
-    def decide(self, i: int, r1: float, r2: float, e1: float, s3_hat: float,
-               eps_oracle: tuple[float, float] | None
-               ) -> tuple[float, float, tuple[float, float, float]]:
+    def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """Solve Prob 1 for step i and return (u, c, l).
 
-        ``eps_oracle`` is the true (ε2(i), ε3(i)), needed only when ``initial_state`` is
-        ``"oracle"`` (None otherwise).
+        ζ̂(0, i) = [r1, r2, ε1(i), ε2, ε3, ε1(i−1..i−3)] with (ε2, ε3) reconstructed from the
+        history, or ``obs.eps_oracle`` for the oracle initial state.
         """
+        sh = obs.s_hat
+        r1 = obs.v1 - sh[0]
+        r2 = obs.v2 - sh[1]
+        s3_hat = sh[2]
         e = self._e1
-        e[0] = e1
-        if self.initial_state == "oracle":
-            eps2, eps3 = eps_oracle
+        e[0] = obs.theta - sh[0]
+        if self.needs_oracle:
+            eps2, eps3 = obs.eps_oracle
         else:
             eps2, eps3 = reconstruct_eps((e[0], e[1], e[2]), self._l1, self._l2, self.m)
         x0 = np.array([r1, r2, e[0], eps2, eps3, e[1], e[2], e[3]])
         lbar = np.array([*self._l1, *self._l2])
         sol = self.mpc.solve(x0, lbar, s3_hat)
-        self.zeta_hat[i] = x0
-        self.status[i] = sol.status
-        self.solver_status[i] = sol.solver_status
-        self.solve_time[i] = sol.solve_time
-        self.iterations[i] = sol.iterations
+        rec = self.qp
+        rec.zeta_hat[i] = x0
+        rec.status[i] = sol.status
+        rec.solver_status[i] = sol.solver_status
+        rec.solve_time[i] = sol.solve_time
+        rec.iterations[i] = sol.iterations
         if sol.status == "solved":
-            self.J_star[i] = sol.J
+            rec.J_star[i] = sol.J
             self._plan = sol.H
             self._plan_age = 0
             h = sol.H[0:4]
@@ -221,7 +394,7 @@ class RhEsoMpc:
                 h = self._plan[4 * self._plan_age: 4 * self._plan_age + 4]
             else:
                 h = np.zeros(4)
-        self.h[i] = h
+        rec.h[i] = h
         c, l1, l2, l3 = h.tolist()
         lv = (l1, l2, l3)
         u = self.k[0] * r1 + self.k[1] * r2 + c - s3_hat / self.b0
@@ -229,3 +402,49 @@ class RhEsoMpc:
         e[3], e[2], e[1] = e[2], e[1], e[0]
         self._l2, self._l1 = self._l1, lv
         return u, c, lv
+
+    def gains(self) -> dict[str, Any]:
+        """``{"k": [k1, k2], "beta": [β1, β2, β3]}``."""
+        return {"k": list(self.k), "beta": list(self.beta)}
+
+
+def make_controller(name: str, setup: Any, scenario: Scenario,
+                    mpc: MPCProblem | None = None) -> Controller:
+    """The controller a scenario names, built from the design and the scenario's gains.
+
+    Parameters
+    ----------
+    name : {"rh-eso-mpc", "adrc", "pd"}
+    setup : pamcert.simulation.run.SimSetup
+        Already specialised for the scenario
+        (:meth:`~pamcert.simulation.run.SimSetup.for_scenario`).
+    scenario : Scenario
+        Its ``adrc`` gains override the design's for the ADRC; ``pd`` gives the PD's.
+    mpc : pamcert.simulation.mpc.MPCProblem, optional
+        The QP of ``rh-eso-mpc`` (built from ``setup`` when None).
+
+    Returns
+    -------
+    Controller
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or ``"pd"`` for a scenario without pd gains.
+    """
+    d = setup.design
+    coef = setup.model.coefficients
+    k = (float(d.gains.k[0]), float(d.gains.k[1]))
+    beta = (float(d.gains.beta[0]), float(d.gains.beta[1]), float(d.gains.beta[2]))
+    if name == "rh-eso-mpc":
+        return RhEsoMpc(setup.build_mpc() if mpc is None else mpc, k=k, beta=beta, T=d.T,
+                        b0=coef.b0, b1=coef.b1, initial_state=d.mpc.initial_state)
+    if name == "adrc":
+        a = scenario.adrc
+        return Adrc(k=k if a is None or a.k is None else tuple(a.k),
+                    beta=beta if a is None or a.beta is None else tuple(a.beta), b0=coef.b0)
+    if name == "pd":
+        if scenario.pd is None:
+            raise ValueError(f"scenario {scenario.name!r} has no pd gains")
+        return Pd(kp=scenario.pd.kp, kd=scenario.pd.kd, T=d.T, beta=beta)
+    raise ValueError(f"unknown controller {name!r} (one of {', '.join(CONTROLLER_NAMES)})")

@@ -1,4 +1,4 @@
-"""Prob 1 as a quadratic program in the stacked decisions H (MATH.md §9).
+"""Prob 1 as a quadratic program in the stacked decisions H (docs/derivation.md §9).
 
 The decision is H = [h(0); …; h(Ts−1)] ∈ R^{4Ts}, h(s) = [c(s); l(s)]. The prediction model
 is the nominal ζ model (26),
@@ -15,12 +15,12 @@ cost term and the constraint bounds change (``solver.update(q=…, b=…)`` in C
 
 Cost: Σ_{s<Ts} ‖ζ̂(s)‖²_Q + ‖ĥ(s)‖²_R + ‖ζ̂(Ts)‖²_P.
 
-Constraints (formulation "sound", corrections 3–5):
+Constraints (formulation "sound", deviations D3–D5 of docs/derivation.md):
 
 - state rows |g_kᵀ ζ̂(s)| ≤ bound_k − φ_k(s) for s = 1..Ts−1 (all 8 rows of the tightening);
 - input: exact at s = 0, |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū; |K_u ζ̂(s) + ĉ(s)| ≤ input_room(s)
   for s = 1..Ts−1;
-- l̂-part of ĥ(Ts−2) and ĥ(Ts−1) equal to zero (correction 5);
+- l̂-part of ĥ(Ts−2) and ĥ(Ts−1) equal to zero (deviation D5 (docs/derivation.md));
 - terminal set (the maximal RPI set) G_T ζ̂(Ts) ≤ g_T.
 
 Formulation "paper": the printed rows literally — state rows for s = 0..Ts−1 (at s = 0 they
@@ -45,6 +45,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pamcert.errors import SolverError
+
+__all__ = [
+    "FEAS_TOL",
+    "NP",
+    "SOLVERS",
+    "MPCProblem",
+    "OneSided",
+    "QPData",
+    "QPSolution",
+    "build_qp",
+    "l_history_maps",
+    "prediction_maps",
+    "problem_from_certificate",
+]
 
 NZ, NH, NL = 8, 4, 3  # ζ, h = [c; l], l
 NP = NZ + 2 * NL + 1  # parameters p = [ζ̂(0); l̄; ŝ3]
@@ -95,9 +109,10 @@ class QPData:
         minimize ½ zᵀ P_qp z + (F p)ᵀ z     subject to  lo0 + E p ≤ A z ≤ hi0 + E p
 
     (±inf where a row has one side only). Decisions fixed to zero (the l-parts of ĥ(Ts−2),
-    ĥ(Ts−1) in the sound formulation, correction 5) are eliminated: H = ``expand(z)``. Rows that
-    do not depend on H at all (the paper's s = 0 state rows, and the delayed ε1 copies at
-    s = 1..3, which are measured past values) are kept apart as parameter-only rows
+    ĥ(Ts−1) in the sound formulation, deviation D5 (docs/derivation.md)) are eliminated:
+    H = ``expand(z)``. Rows that do not depend on H at all (the paper's s = 0 state rows, and
+    the delayed ε1 copies at s = 1..3, which are measured past values) are kept apart as
+    parameter-only rows
     ``lo_p ≤ M0 p ≤ hi_p``: when one is violated the problem is infeasible whatever H.
 
     ``Z_H`` (columns of the full H), ``Z_p`` give the stacked predictions
@@ -131,7 +146,17 @@ class QPData:
 
 
 def l_history_maps(horizon: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Maps (LH[s], Lp[s]) with l̂(s) = LH[s] H + Lp[s] l̄(i) for s = 0..Ts−1 (MATH.md §9)."""
+    """Maps (LH[s], Lp[s]) with l̂(s) = LH[s] H + Lp[s] l̄(i) (docs/derivation.md §9).
+
+    Parameters
+    ----------
+    horizon : int
+        Ts.
+
+    Returns
+    -------
+    (LH, Lp) : lists of Ts arrays (6, 4 Ts) and (6, 6), for s = 0..Ts−1
+    """
     n = NH * horizon
     LH, Lp = [], []
     for s in range(horizon):
@@ -150,7 +175,19 @@ def l_history_maps(horizon: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 def prediction_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: int
                     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """(XH[s], Xp[s]) with ζ̂(s) = XH[s] H + Xp[s] p for s = 0..Ts (nominal model (26))."""
+    """(XH[s], Xp[s]) with ζ̂(s) = XH[s] H + Xp[s] p for s = 0..Ts (nominal model (26)).
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        A_ζ (8×8), B_ζ (8×4), C_ζ (8×6) of eq. (26).
+    horizon : int
+        Ts.
+
+    Returns
+    -------
+    (XH, Xp) : lists of Ts + 1 arrays (8, 4 Ts) and (8, 15)
+    """
     N = int(horizon)
     n = NH * N
     LH, Lp = l_history_maps(N)
@@ -592,6 +629,24 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
         ``terminal.sound`` (G, g) for "sound", ``terminal.paper`` for "paper". When the
         needed set is missing, the tightened box at Ts (with the input row for "paper") is used
         and a note says so.
+    Q, R : ndarray (8, 8), (4, 4)
+        Stage weights of Prob 1.
+    horizon : int
+        Ts.
+    formulation : {"sound", "paper"}
+    u_max : float
+        ū.
+    solver, feas_tol, solver_settings
+        As in :class:`MPCProblem`.
+
+    Returns
+    -------
+    MPCProblem
+
+    Raises
+    ------
+    ValueError
+        An unknown formulation, or a tightening of another formulation.
     """
     if formulation not in ("sound", "paper"):
         raise ValueError(f"unknown formulation {formulation!r}")
@@ -643,37 +698,3 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
     return MPCProblem(data, N, solver=solver, feas_tol=feas_tol,
                       solver_settings=solver_settings, formulation=formulation,
                       notes=tuple(notes))
-
-
-class CvxpyMPC:
-    """The same condensed QP as a cvxpy problem with Parameters (the benchmark's baseline).
-
-    ``minimize ½HᵀP_qp H + (F p)ᵀH  s.t.  lo0 + E p ≤ A H ≤ hi0 + E p`` with p a cvxpy
-    Parameter, solved with Clarabel through cvxpy (the compiled problem is cached by cvxpy
-    between solves). Only the benchmark and the tests use it.
-    """
-
-    def __init__(self, mpc: MPCProblem) -> None:
-        import cvxpy as cp
-
-        d = mpc.data
-        self._p = cp.Parameter(NP)
-        H = cp.Variable(mpc.n)
-        cost = 0.5 * cp.quad_form(H, cp.psd_wrap(d.P_qp)) + (d.F @ self._p) @ H
-        AH = d.A @ H
-        fin_hi = np.flatnonzero(np.isfinite(d.hi0))
-        fin_lo = np.flatnonzero(np.isfinite(d.lo0))
-        cons = [AH[fin_hi] <= d.hi0[fin_hi] + d.E[fin_hi] @ self._p,
-                AH[fin_lo] >= d.lo0[fin_lo] + d.E[fin_lo] @ self._p]
-        self._H = H
-        self._mpc = mpc
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
-
-    def solve(self, x0: np.ndarray, lbar: np.ndarray, s3_hat: float
-              ) -> tuple[str, np.ndarray | None]:
-        """Solve for the given parameters; returns (cvxpy status, full H or None)."""
-        self._p.value = self._mpc.parameters(x0, lbar, s3_hat)
-        self.problem.solve(solver="CLARABEL")
-        z = self._H.value
-        return str(self.problem.status), (None if z is None
-                                          else self._mpc.data.expand(np.asarray(z)))

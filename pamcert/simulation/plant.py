@@ -1,4 +1,4 @@
-"""The simulated plants: eq. (1), eq. (37) and the Euler design model (3) (MATH.md §1).
+"""The simulated plants: eq. (1), eq. (37) and the Euler design model (3) (docs/derivation.md §1).
 
     model1 :  θ'' = b0 u − b1 θ + w_d,   w_d = kw θ² u − (g/l̃) sin θ                    (1)
     model37:  θ'' = b0 u − b1 θ + w_d,   w_d = kw θ² u − (g/l̃) sin θ + d(t) + f(θ, θ')  (37)
@@ -20,6 +20,8 @@ from typing import Literal
 
 from pamcert.design.expr import Expression
 from pamcert.errors import DesignFileError
+
+__all__ = ["PLANT_KINDS", "PlantDiverged", "PlantKind", "SimPlant", "make_plant"]
 
 PlantKind = Literal["model1", "model37", "design"]
 PLANT_KINDS: tuple[str, ...] = ("model1", "model37", "design")
@@ -169,6 +171,23 @@ def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l
                substeps: int = 4, disturbance_scale: float = 1.0, path: str | None = None,
                key: str | None = None) -> SimPlant:
     """Build a :class:`SimPlant`, checking that the kind and the disturbance terms fit.
+
+    Parameters
+    ----------
+    kind : {"model1", "model37", "design"}
+    T, b0, b1, kw, g_over_l, u_max, d, f, substeps, disturbance_scale
+        As the attributes of :class:`SimPlant`.
+    path, key : str, optional
+        Design file and key of the scenario, for the error messages.
+
+    Returns
+    -------
+    SimPlant
+
+    Raises
+    ------
+    DesignFileError
+        An unknown kind, d or f on ``model1``, or fewer than one substep.
 
     Examples
     --------

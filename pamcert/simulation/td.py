@@ -1,4 +1,6 @@
-"""Han's tracking differentiator (TD) with the nonlinear function fhan (MATH.md §10, §2.3).
+"""Han's tracking differentiator (TD) with the nonlinear function fhan.
+
+Derivation: docs/derivation.md §10, §2.3.
 
 The TD turns the reference v0 into a smooth tracked signal v1 and its derivative v2:
 
@@ -11,9 +13,11 @@ from __future__ import annotations
 
 import math
 
+__all__ = ["fhan", "td_step"]
+
 
 def fhan(x1: float, x2: float, r: float, h0: float) -> float:
-    """Han's time-optimal synthesis function fhan(x1, x2, r, h0) (MATH.md §10).
+    """Han's time-optimal synthesis function fhan(x1, x2, r, h0) (docs/derivation.md §10).
 
     With x1 = v1 − v0 and x2 = v2:
 
@@ -58,7 +62,22 @@ def fhan(x1: float, x2: float, r: float, h0: float) -> float:
 
 def td_step(v1: float, v2: float, v0: float, r: float, h0: float, T: float
             ) -> tuple[float, float, float]:
-    """One TD step: returns (v1(i+1), v2(i+1), fhan(i)).
+    """One TD step.
+
+    Parameters
+    ----------
+    v1, v2 : float
+        TD state at step i [rad], [rad/s].
+    v0 : float
+        Reference at step i [rad].
+    r, h0 : float
+        Speed factor [rad/s²] and filter step [s] of :func:`fhan`.
+    T : float
+        Sampling period [s].
+
+    Returns
+    -------
+    (v1(i+1), v2(i+1), fhan(i))
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""The self-contained HTML certification report (issue 5).
+"""The self-contained HTML certification report.
 
 :func:`render_html` is a pure function of a :class:`~pamcert.result.CertificationResult`: it
 draws the figures once (cached per result object, see :func:`report_figures`), builds a plain
@@ -27,10 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from pamcert import __version__
+from pamcert._version import __version__
+from pamcert.certificate.geometry import project_polytope
+from pamcert.formatting import format_margin, format_number
 from pamcert.jsonutil import finite_or_none
 from pamcert.render.common import VERDICT_TEXT, written_values
-from pamcert.render.console import format_margin
 from pamcert.result import CertificationResult
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
@@ -38,15 +39,15 @@ TEMPLATE_NAME = "report.html.j2"
 
 #: Pipeline stages in report order, with their headings.
 STAGES: tuple[tuple[str, str], ...] = (
-    ("model", "Model (MATH.md §1–4)"),
-    ("lmi", "LMI certificate (Theorem 1, MATH.md §5)"),
-    ("sets", "Tightened sets (eqs. 27–28, MATH.md §6)"),
-    ("terminal", "Terminal set (Lemma 1, MATH.md §7)"),
-    ("bound", "Ultimate bound σ (Theorem 1, MATH.md §8)"),
+    ("model", "Model (docs/derivation.md §1–4)"),
+    ("lmi", "LMI certificate (Theorem 1, docs/derivation.md §5)"),
+    ("sets", "Tightened sets (eqs. 27–28, docs/derivation.md §6)"),
+    ("terminal", "Terminal set (Lemma 1, docs/derivation.md §7)"),
+    ("bound", "Ultimate bound σ (Theorem 1, docs/derivation.md §8)"),
     ("sim", "Closed-loop simulation (cross-checks)"),
 )
 
-#: ζ coordinates, their names and SI units (MATH.md §4: ζ = [r; ε_s]).
+#: ζ coordinates, their names and SI units (docs/derivation.md §4: ζ = [r; ε_s]).
 ZETA_NAMES = ("r1", "r2", "ε1", "ε2", "ε3", "ε1(i−1)", "ε1(i−2)", "ε1(i−3)")
 ZETA_UNITS = ("rad", "rad/s", "rad", "rad/s", "rad/s²", "rad", "rad", "rad")
 _ROW_UNITS = {"r1": "rad", "r2": "rad/s", "eps1": "rad", "eps2": "rad/s", "eps3": "rad/s²"}
@@ -78,7 +79,7 @@ def fmt(x: Any, digits: int = 6) -> str:
             return "NaN"
         if math.isinf(x):
             return "∞" if x > 0 else "−∞"
-        return f"{x:.{digits}g}"
+        return format_number(x, digits)
     if isinstance(x, complex):
         return f"{x.real:.{digits}g}{x.imag:+.{digits}g}j"
     if isinstance(x, np.ndarray):
@@ -99,147 +100,6 @@ def _written(x: Any) -> str:
     if isinstance(x, float):
         return repr(x)
     return str(x)
-
-
-# --------------------------------------------------------------------------- polytopes
-
-
-@dataclass(frozen=True)
-class Projection:
-    """The projection of a polytope {z : G z ≤ g} onto two coordinates.
-
-    Attributes
-    ----------
-    status : {"ok", "empty", "unbounded", "failed"}
-    vertices : ndarray, shape (m, 2)
-        Counter-clockwise vertices (status "ok"); each is the projection of an LP optimum,
-        so the polygon lies inside the true projection, and it equals it when ``exact``.
-    exact : bool
-        Every edge was confirmed as a facet of the projection (see :func:`project_polytope`).
-    lp_count : int
-    """
-
-    status: str
-    vertices: np.ndarray
-    exact: bool
-    lp_count: int
-
-
-class _LPStop(Exception):
-    def __init__(self, status: str) -> None:
-        self.status = status
-
-
-def project_polytope(G: np.ndarray, g: np.ndarray, axes: tuple[int, int] = (0, 1), *,
-                     max_lps: int = 160) -> Projection:
-    """Projection of {z : G z ≤ g} onto coordinates ``axes``, by LPs in chosen directions.
-
-    The support function h(d) = max{dᵀ z_axes : G z ≤ g} is evaluated (scipy HiGHS) in eight
-    directions; then every edge p → q of the current polygon is tested with its outward normal
-    n: if h(n) > nᵀp the optimum is a new vertex between p and q, otherwise the edge is a facet
-    of the projection. This finds the exact projection with one LP per vertex and per edge
-    (up to ``max_lps``; beyond that the polygon is an inner approximation, ``exact=False``).
-    When the rows come in ± pairs (every terminal set here) the set is centrally symmetric and
-    only the directions of a half-plane are solved; the other half is the mirror image.
-
-    Examples
-    --------
-    The unit box of R³ projects onto its first two coordinates as the unit square:
-
-    >>> G = np.vstack([np.eye(3), -np.eye(3)]); g = np.ones(6)
-    >>> p = project_polytope(G, g, (0, 1))
-    >>> p.status, p.exact, sorted(map(tuple, np.round(p.vertices, 9).tolist()))
-    ('ok', True, [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)])
-    """
-    from scipy.optimize import linprog
-
-    G = np.asarray(G, dtype=float)
-    g = np.asarray(g, dtype=float)
-    n = G.shape[1] if G.ndim == 2 else 0
-    i, j = axes
-    if G.ndim != 2 or G.shape[0] == 0:
-        return Projection("unbounded", np.zeros((0, 2)), False, 0)
-    count = 0
-
-    def support(d: np.ndarray) -> np.ndarray:
-        nonlocal count
-        c = np.zeros(n)
-        c[i], c[j] = -d[0], -d[1]
-        count += 1
-        res = linprog(c, A_ub=G, b_ub=g, bounds=(None, None), method="highs",
-                      options={"presolve": False})  # tiny LPs: presolve only costs time
-        if res.status == 2:
-            raise _LPStop("empty")
-        if res.status == 3:
-            raise _LPStop("unbounded")
-        if res.status != 0:
-            raise _LPStop("failed")
-        return np.array([res.x[i], res.x[j]])
-
-    symmetric = _is_symmetric(G, g)
-    try:
-        if symmetric:  # h(−d) = h(d): trace the half chain P(0) … P(π) = −P(0), mirror it
-            verts = [support(np.array([math.cos(a), math.sin(a)]))
-                     for a in np.arange(4) * (np.pi / 4)]
-            verts.append(-verts[0])
-        else:
-            verts = [support(np.array([math.cos(a), math.sin(a)]))
-                     for a in np.arange(8) * (np.pi / 4)]
-        verts = _dedupe(verts, closed=not symmetric)
-        span = max(float(np.ptp(np.array(verts), axis=0).max()), 1e-300)
-        tol = 1e-6 * span  # a polygon edge within 1e-6 of the span is a facet (invisible)
-        final = [False] * len(verts)
-        k = 0
-        exact = True
-        while k < (len(verts) if not symmetric else len(verts) - 1):
-            if final[k]:
-                k += 1
-                continue
-            p, q = verts[k], verts[(k + 1) % len(verts)]
-            e = q - p
-            length = float(np.hypot(*e))
-            if length <= tol:
-                final[k] = True
-                k += 1
-                continue
-            if count >= max_lps:
-                exact = False
-                break
-            normal = np.array([e[1], -e[0]]) / length
-            x = support(normal)
-            if float(normal @ x) > float(normal @ p) + tol:
-                verts.insert(k + 1, x)
-                final.insert(k + 1, False)
-            else:
-                final[k] = True
-                k += 1
-    except _LPStop as stop:
-        return Projection(stop.status, np.zeros((0, 2)), False, count)
-    if symmetric:
-        verts = verts[:-1] + [-v for v in verts[:-1]]
-    return Projection("ok", np.array(_dedupe(verts)), exact, count)
-
-
-def _is_symmetric(G: np.ndarray, g: np.ndarray) -> bool:
-    """Whether the rows come in pairs (g_k, b), (−g_k, b): then the set is centrally symmetric."""
-    rows = np.hstack([G, g[:, None]]) + 0.0  # + 0.0 turns −0.0 into 0.0
-    mirrored = np.hstack([-G, g[:, None]]) + 0.0
-    have = {r.tobytes() for r in rows}
-    return all(r.tobytes() in have for r in mirrored)
-
-
-def _dedupe(points: list[np.ndarray], *, closed: bool = True) -> list[np.ndarray]:
-    """Drop consecutive repeated points (cyclically when ``closed``)."""
-    if not points:
-        return points
-    span = max(float(np.ptp(np.array(points), axis=0).max()), 1e-300)
-    out: list[np.ndarray] = []
-    for p in points:
-        if not out or float(np.max(np.abs(p - out[-1]))) > 1e-9 * span:
-            out.append(p)
-    while closed and len(out) > 1 and float(np.max(np.abs(out[0] - out[-1]))) <= 1e-9 * span:
-        out.pop()
-    return out
 
 
 # --------------------------------------------------------------------------- result access
@@ -281,9 +141,11 @@ def _scenario_groups(result: CertificationResult) -> list[tuple[str, list[Any]]]
     return list(groups.items())
 
 
-def _cost(metrics: Mapping[str, Any]) -> float | None:
-    """The paper's cost J of a run (``metrics["cost_J"]``), None when missing or not finite."""
-    v = metrics.get("cost_J")
+def _cost(metrics: Any) -> float | None:
+    """The paper's cost J of a run (``metrics.cost_J`` of a
+    :class:`~pamcert.simulation.metrics.RunMetrics`, or ``metrics["cost_J"]`` of a mapping),
+    None when missing or not finite."""
+    v = _get(metrics, "cost_J")
     if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
         return float(v)
     return None
@@ -406,7 +268,7 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             + ("" if t.dd_max is None else f", and Δd, |Δd| ≤ {t.dd_max:.4g}")
             + ") may take, as a share of the bound, s = 0..Ts; a row is empty where its line "
             "reaches 100 % (numbers in the table below). Right: χ(s) and the input room at "
-            "s ≥ 1 of this formulation and of the other one (correction 4), against 0 and ū.",
+            "s ≥ 1 of this formulation and of the other one (deviation D4), against 0 and ū.",
             svg=F.tightening_figure(
                 [_row_label(n) for n in t.row_names], t.bounds, t.phi, chi=t.chi,
                 input_room=_room_of(t), input_room_other=other_room, other_label=other_label,
@@ -553,7 +415,8 @@ def _tracking_error(run: Any) -> np.ndarray | None:
 
 
 def _es_norm(run: Any) -> np.ndarray | None:
-    """‖e_s‖ = ‖(v1 − θ, v2 − θ')‖, the quantity the certified bound is about (MATH.md §8).
+    """‖e_s‖ = ‖(v1 − θ, v2 − θ')‖, the quantity the certified bound is about
+    (docs/derivation.md §8).
 
     Falls back to |θ − reference| when the run does not record the TD outputs.
     """
@@ -632,7 +495,7 @@ def _run_series(run: Any) -> Any:
         l_decisions=_series(run, "l") if mpc else None,
         J_star=_series(run, "J_star") if mpc else None,
         lyapunov_slack=_series(run, "lyapunov_slack") if mpc else None,
-        cost=_cost(metrics) if isinstance(metrics, Mapping) else None,
+        cost=_cost(metrics),
     )
 
 
@@ -709,15 +572,17 @@ def _derived(result: CertificationResult) -> list[dict]:
         ("b0", "input gain of eq. (2): R̃ k0 (3L0² − b²) / (2π N² m l̃²)", coef.b0, "rad/s²"),
         ("b1", "stiffness of eq. (2): 3 R̃² L0 p0 / (π N² m l̃²)", coef.b1, "1/s²"),
         ("kw", "coupling of w_d = kw θ² u − (g/l̃) sin θ", coef.kw, "1/s²"),
-        ("w̄d (model)", "kw s̄1² ū + (g/l̃) sin s̄1 (MATH.md §1)", coef.w_max_model, "rad/s²"),
+        ("w̄d (model)", "kw s̄1² ū + (g/l̃) sin s̄1 (derivation §1)", coef.w_max_model,
+         "rad/s²"),
         ("w̄d (used)", "the certificate's bound on |w_d|"
          + (" (design file)" if d.constraints.w_max is not None else " (derived)"),
          m.w_max, "rad/s²"),
     ]
     t = result.tightening
     if t is not None:
-        rows.append(("q̄", "T r_s + T b1 (s̄1 + r̄1), bound on |q| (MATH.md §4)", t.q_max, "rad/s"))
-        rows.append(("(w̄d + hε3)/b0", "input room the unknown ŝ3/b0 needs (correction 4)",
+        rows.append(("q̄", "T r_s + T b1 (s̄1 + r̄1), bound on |q| (derivation §4)", t.q_max,
+                     "rad/s"))
+        rows.append(("(w̄d + hε3)/b0", "input room the unknown ŝ3/b0 needs (deviation D4)",
                      t.input_offset, "—"))
     else:
         rows.append(("q̄", "bound on |q| (tightening not run)", None, "rad/s"))
@@ -992,7 +857,7 @@ def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
     elif c.dw_max is None:
         assumed.append("Δd neglected, as in the paper (constraints.dw_max not given).")
     if c.dw_max is None:
-        unproven.append("The disturbance rate Δd is neglected (as in the paper, correction 2):"
+        unproven.append("The disturbance rate Δd is neglected (as in the paper, deviation D2):"
                         " the certificate says nothing about its effect; set "
                         "constraints.dw_max to include it.")
     assumed.append("Recursive feasibility (Lemma 1) starts from a feasible first MPC problem; "
@@ -1020,7 +885,7 @@ def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
     if d.mpc.formulation == "paper":
         unproven.append("Formulation “paper”: the paper's terminal set is used; its "
                         "invariance is asserted in the paper, not proven, and its input room "
-                        "is a loosening (correction 4).")
+                        "is a loosening (deviation D4).")
     term = result.terminal
     if term is not None and term.sound.status != "converged":
         unproven.append(f"The sound terminal set did not converge (status "
@@ -1149,7 +1014,8 @@ def _svg_markup(svg: str | None) -> Any:
         return ""
     if not svg.startswith("<svg") or "<script" in svg.lower() or "<foreignobject" in \
             svg.lower():
-        raise ValueError("refusing to inline an SVG that pamcert.render.html.figures did not produce")
+        raise ValueError("refusing to inline an SVG that pamcert.render.html.figures did "
+                         "not produce")
     return Markup(svg)
 
 

@@ -1,6 +1,7 @@
-"""The report's figures: matplotlib drawn into inline SVG strings (issue 5 item 3).
+"""The report's figures: matplotlib drawn into inline SVG strings.
 
-Every function here takes plain numbers and numpy arrays (prepared by :mod:`pamcert.render.html.context`)
+Every function here takes plain numbers and numpy arrays (prepared by
+:mod:`pamcert.render.html.context`)
 and returns one ``<svg>`` element as a string, ready to be inlined in HTML:
 
 - no XML declaration, DOCTYPE or metadata block (no date: the same data gives the same bytes);
@@ -498,7 +499,7 @@ class ScenarioPlot:
 
 
 def scenario_figures(plots: Sequence[ScenarioPlot], *, reuse: bool = True) -> list[str]:
-    """The six panels of every scenario (issue 5 item 3), all controllers overlaid.
+    """The six panels of every scenario, all controllers overlaid.
 
     θ and the reference; the tracking error (log) with the certified bound and the
     requirement band; u with ±ū; ε1, ε2, ε3 of every controller divided by hε1, hε2, hε3, with

@@ -29,7 +29,13 @@ from typing import Any
 
 from pamcert.checks import Check
 from pamcert.design.types import Design
-from pamcert.result import CertificationResult, jsonable
+from pamcert.formatting import format_value, written_values
+from pamcert.jsonutil import jsonable
+from pamcert.result import RESULT_SCHEMA, CertificationResult
+
+__all__ = ["DEFAULT_MAX_MARGIN_DROP", "CheckChange", "DesignDiff", "ParameterChange",
+           "changed_parameters", "compare", "compare_checks", "diff_results",
+           "relative_margin_drop", "typed_values"]
 
 #: Default of ``--max-margin-drop``: a passing margin may shrink by at most half.
 DEFAULT_MAX_MARGIN_DROP = 0.5
@@ -132,14 +138,9 @@ class DesignDiff:
     def regressions(self) -> list[CheckChange]:
         return [c for c in self.checks if c.regression]
 
-    @property
-    def exit_code(self) -> int:
-        """1 when any check regressed, else 0."""
-        return 1 if self.regressions else 0
-
     def to_dict(self) -> dict:
-        """JSON form: ``{"schema": 1, "kind": "diff", "base", "head", "parameters",
-        "checks", "regression", "exit_code", "max_margin_drop"}``."""
+        """JSON form: ``{"schema": RESULT_SCHEMA, "kind": "diff", "base", "head", "parameters",
+        "checks", "regression", "max_margin_drop"}``."""
 
         def side(r: CertificationResult) -> dict:
             s = r.design.source
@@ -147,42 +148,17 @@ class DesignDiff:
                     "verdict": r.verdict}
 
         return jsonable({
-            "schema": 1, "kind": "diff",
+            "schema": RESULT_SCHEMA, "kind": "diff",
             "base": side(self.base), "head": side(self.head),
             "max_margin_drop": self.max_margin_drop,
-            "regression": bool(self.regressions), "exit_code": self.exit_code,
+            "regression": bool(self.regressions),
             "parameters": [p.to_dict() for p in self.parameters],
             "checks": [c.to_dict() for c in self.checks],
         })
 
 
-def format_value(value: Any) -> str:
-    """A design-file value the way TOML writes it (strings quoted, lists bracketed).
-
-    Examples
-    --------
-    >>> format_value("15 deg"), format_value(0.01), format_value([1, "2 s"]), format_value(None)
-    ('"15 deg"', '0.01', '[1, "2 s"]', '(absent)')
-    """
-    if value is None:
-        return "(absent)"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(format_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {format_value(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
 def _written(design: Design) -> dict[str, Any]:
     """Key → value as written, arrays once (a design built in memory: its SI values)."""
-    from pamcert.render.common import written_values
-
     return written_values(design.source.as_written) or typed_values(design)
 
 
@@ -314,46 +290,29 @@ def diff_results(base: CertificationResult, head: CertificationResult, *,
     )
 
 
-def _side(status: str | None, margin: float | None) -> str:
-    from pamcert.render.console import format_margin
+def compare(base: Any, head: Any, *, max_margin_drop: float = DEFAULT_MAX_MARGIN_DROP,
+            **certify_options: Any) -> DesignDiff:
+    """What a change did: BASE and HEAD compared check by check (the regression rule above).
 
-    if status is None:
-        return "(not run)"
-    return f"{status} {format_margin(margin)}"
+    Parameters
+    ----------
+    base, head : CertificationResult, Design or path
+        Results are compared as they are; a design (or design-file path) is certified first
+        with :func:`pamcert.certify` and ``certify_options`` (e.g. ``simulate=False``).
+    max_margin_drop : float
+        Largest tolerated relative drop of a passing margin.
 
+    Examples
+    --------
+    >>> import pamcert
+    >>> d = pamcert.compare("examples/paper_table2.toml", "examples/certified.toml",
+    ...                     simulate=False)                                    # doctest: +SKIP
+    >>> d.regressions, len(d.parameters) > 0                                   # doctest: +SKIP
+    ([], True)
+    """
+    from pamcert.pipeline import certify
 
-def render_diff_text(diff: DesignDiff, *, color: bool = False) -> str:
-    """The console form of a diff: verdicts, changed parameters, checks before → after."""
-    from pamcert.render.common import VERDICT_TEXT
-    from pamcert.render.console import paint
+    def result_of(x: Any) -> CertificationResult:
+        return x if isinstance(x, CertificationResult) else certify(x, **certify_options)
 
-    b, h = diff.base, diff.head
-    lines = [f"pamcert diff  {b.design.source.path}  ->  {h.design.source.path}",
-             f"verdict: {VERDICT_TEXT[b.verdict]} -> {VERDICT_TEXT[h.verdict]}"]
-    if diff.parameters:
-        lines.append(f"changed parameters ({len(diff.parameters)}):")
-        width = max(len(p.key) for p in diff.parameters)
-        for p in diff.parameters:
-            lines.append(f"  {p.key:<{width}}  {format_value(p.old)} -> {format_value(p.new)}")
-    else:
-        lines.append("changed parameters: none")
-    if diff.checks:
-        width = max(len(c.id) for c in diff.checks)
-        lines.append(f"checks ({len(diff.checks)}):")
-        lines.append(f"  {'CHANGE':<10} {'CHECK':<{width}}  {'BEFORE':<22} AFTER")
-        codes = {"regressed": "1;31", "improved": "32", "changed": "33", "new": "36",
-                 "gone": "33", "same": "0"}
-        for c in diff.checks:
-            change = paint(f"{c.change:<10}", codes[c.change], color)
-            text = (f"  {change} {c.id:<{width}}  {_side(c.old_status, c.old_margin):<22} "
-                    f"{_side(c.new_status, c.new_margin):<22}")
-            lines.append((text + "  " + c.reason).rstrip())
-    reg = diff.regressions
-    if reg:
-        lines.append(paint(f"REGRESSION: {len(reg)} check{'s' if len(reg) != 1 else ''} "
-                           f"got worse", "1;31", color))
-        for c in reg:
-            lines.append(f"  {c.id}: {c.reason}")
-    else:
-        lines.append(paint("no regression", "1;32", color))
-    return "\n".join(lines) + "\n"
+    return diff_results(result_of(base), result_of(head), max_margin_drop=max_margin_drop)

@@ -1,0 +1,450 @@
+"""The pydantic models of a design file (schema 1), and its JSON Schema.
+
+:class:`DesignFileModel` is the whole file; its section models (:class:`PlantSection`, ...)
+validate the quantities to SI floats with the field types of :mod:`pamcert.design.fields`.
+The ``[[scenario]]`` and ``[monte_carlo]`` tables are kept as raw tables by
+:class:`DesignFileModel` and validated one by one with :class:`ScenarioModel` and
+:class:`MonteCarloModel` (:mod:`pamcert.design.scenario`), so that every message can name its
+scenario. :func:`design_json_schema` is the JSON Schema of the whole file, for editors.
+
+Examples
+--------
+>>> PlantSection.model_fields["R"].description.split(":")[0]
+'Moment arm R̃'
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, get_args
+
+from pydantic import Field, PlainValidator, WithJsonSchema, model_validator
+
+from pamcert.design.expr import MAX_LENGTH as MAX_EXPRESSION_LENGTH
+from pamcert.design.fields import (
+    Expect,
+    StrictModel,
+    choice_type,
+    described,
+    expression_type,
+    frequency_type,
+    invalid_value,
+    nonnegative_number_type,
+    number_list_type,
+    positive_int_type,
+    quantity_list,
+    quantity_list_type,
+    quantity_type,
+    seed_type,
+    text_type,
+    weight_matrix_type,
+)
+from pamcert.design.types import CONTROLLERS, PLANTS, Formulation, InitialState, ReferenceKind
+from pamcert.design.units import describe_value
+
+__all__ = [
+    "MAX_DURATION",
+    "MAX_RUNS",
+    "SCHEMA_VERSION",
+    "AdrcModel",
+    "ConstraintsSection",
+    "DesignFileModel",
+    "DesignSection",
+    "GainsSection",
+    "InitialModel",
+    "MPCSection",
+    "MonteCarloModel",
+    "PdModel",
+    "PlantSection",
+    "ReferenceModel",
+    "RequirementsSection",
+    "SamplingSection",
+    "ScenarioModel",
+    "TDSection",
+    "design_json_schema",
+]
+
+#: The design-file format version this module reads.
+SCHEMA_VERSION = 1
+#: Longest scenario accepted [s].
+MAX_DURATION = 3600.0
+#: Most Monte Carlo runs accepted.
+MAX_RUNS = 100_000
+
+
+def _schema_version(value: Any) -> int:
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise invalid_value(f"expected the integer {SCHEMA_VERSION}, got {describe_value(value)}")
+    if value != SCHEMA_VERSION:
+        raise invalid_value(
+            f"unsupported schema {value}: this version of pamcert reads schema {SCHEMA_VERSION}"
+        )
+    return value
+
+
+Length = quantity_type("length")
+Pressure = quantity_type("pressure")
+Mass = quantity_type("mass")
+Acceleration = quantity_type("acceleration")
+Time = quantity_type("time")
+Angle = quantity_type("angle")
+AngularRate = quantity_type("angular_rate")
+AngularAcceleration = quantity_type("angular_acceleration")
+AngularJerk = quantity_type("angular_jerk")
+PositiveNumber = quantity_type("dimensionless")
+SamplingPeriod = quantity_type("time", maximum=1.0, maximum_text="1 s")
+TrackingBounds = quantity_list_type(("angle", "angular_rate"), ["20 deg", "50 deg/s"])
+ESOBounds = quantity_list_type(
+    ("angle", "angular_rate", "angular_acceleration"), ["1 deg", "10 deg/s", "100 deg/s^2"]
+)
+TrackingGains = number_list_type(2, [70, 10])
+ESOGains = number_list_type(3, [150, 550, 100])
+PositiveInteger = positive_int_type(8)
+Horizon = positive_int_type(5, maximum=50)
+StateWeight = weight_matrix_type(8, "1")
+InputWeight = weight_matrix_type(4, "0.5")
+FormulationChoice = choice_type(get_args(Formulation))
+InitialStateChoice = choice_type(get_args(InitialState))
+Name = text_type(max_length=200, nonempty=True)
+Text = text_type()
+
+
+class DesignSection(StrictModel):
+    """[design]: what the design is."""
+
+    name: Name = described(
+        "Short name of the design, used in reports.", "paper-table2"
+    )
+    description: Text = described(
+        "Free text (optional).", "Table 2 gains of Xu et al. 2025", default=""
+    )
+
+
+class PlantSection(StrictModel):
+    """[plant]: parameters of the pneumatic-muscle manipulator, eq. (1) (docs/derivation.md §1)."""
+
+    R: Length = described(
+        "Moment arm R̃: a length (SI: m). Number in m or string with unit.", "0.1 m"
+    )
+    l: Length = described("Driving-link length l̃: a length (SI: m).", "0.3 m")  # noqa: E741
+    L0: Length = described("PAM rest length L0: a length (SI: m).", "0.3 m")
+    b: Length = described(
+        "Rayon (fibre) length b: a length (SI: m); 3 L0² − b² must be > 0.", "0.3 m"
+    )
+    p0: Pressure = described("Preload pressure p0: a pressure (SI: Pa).", "1 kPa")
+    m: Mass = described("Mass m: a mass (SI: kg).", "1 kg")
+    g: Acceleration = described(
+        "Gravitational acceleration g (SI: m/s^2); optional, default 9.8.", "9.8 m/s^2", default=9.8
+    )
+    k0: PositiveNumber = described("Valve gain k0: a plain number > 0.", 100)
+    N: PositiveInteger = described("Number of fibre turns N: a positive integer.", 8)
+
+
+class SamplingSection(StrictModel):
+    """[sampling]: the discrete-time controller."""
+
+    T: SamplingPeriod = described("Sampling period T: a time (SI: s), 0 < T <= 1 s.", "10 ms")
+
+
+class ConstraintsSection(StrictModel):
+    """[constraints]: bounds of docs/derivation.md §1 and §6 (all > 0)."""
+
+    s1_max: Angle = described("Bound s̄1 on |θ|: an angle (SI: rad).", "15 deg")
+    s2_max: AngularRate = described("Bound s̄2 on |θ'|: an angular rate (SI: rad/s).", "30 deg/s")
+    u_max: PositiveNumber = described("Bound ū on |u|: a plain number (valve command).", 1000)
+    w_max: AngularAcceleration = described(
+        "Bound w̄d on |w_d|: an angular acceleration (SI: rad/s^2); optional, default: "
+        "kw s̄1² ū + (g/l̃) sin s̄1 from the model (docs/derivation.md §1).",
+        10,
+        default=None,
+    )
+    r_max: TrackingBounds = described(
+        "Bounds [r̄1, r̄2] on the tracking error r = (v1 − ŝ1, v2 − ŝ2): "
+        "[angle (rad), angular rate (rad/s)].",
+        ["20 deg", "50 deg/s"],
+    )
+    eps_max: ESOBounds = described(
+        "Bounds [hε1, hε2, hε3] on the ESO errors ε: "
+        "[angle (rad), angular rate (rad/s), angular acceleration (rad/s^2)].",
+        ["1 deg", "10 deg/s", "100 deg/s^2"],
+    )
+    dw_max: AngularJerk = described(
+        "Bound Δ̄d on the disturbance rate |Δd|: an angular jerk (SI: rad/s^3); optional: "
+        "when absent Δd is neglected, as in the paper (deviation D2, docs/derivation.md).",
+        "1000 deg/s^3",
+        default=None,
+    )
+
+
+class GainsSection(StrictModel):
+    """[gains]: the candidate gains (plain numbers, SI)."""
+
+    k: TrackingGains = described(
+        "Tracking gains [k1, k2] (SI: per rad, per rad/s).", [70, 10]
+    )
+    beta: ESOGains = described(
+        "ESO gains [β1, β2, β3] (SI: 1/s, 1/s^2, 1/s^3).", [150, 550, 100]
+    )
+
+
+class TDSection(StrictModel):
+    """[td]: Han's tracking differentiator (docs/derivation.md §10)."""
+
+    r: AngularAcceleration = described(
+        "TD speed r_s: an angular acceleration (SI: rad/s^2).", "100 deg/s^2"
+    )
+    h0: Time = described(
+        "TD filter step h0: a time (SI: s); optional, default T.", "10 ms", default=None
+    )
+
+
+class MPCSection(StrictModel):
+    """[mpc]: the receding-horizon problem (docs/derivation.md §9)."""
+
+    horizon: Horizon = described(
+        "Prediction horizon Ts: an integer, 1 <= Ts <= 50.", 5
+    )
+    Q: StateWeight = described(
+        "State weight Q (8x8, symmetric positive definite): a scalar s (s·I8), "
+        "8 diagonal entries, or 8 rows of 8.",
+        1,
+    )
+    R: InputWeight = described(
+        "Input weight R (4x4, symmetric positive definite): a scalar s (s·I4), "
+        "4 diagonal entries, or 4 rows of 4.",
+        0.5,
+    )
+    formulation: FormulationChoice = described(
+        'MPC constraint rows: "sound" (deviations D3-D5, docs/derivation.md) or "paper" '
+        '(as printed); default "sound".',
+        "sound",
+        default="sound",
+    )
+    initial_state: InitialStateChoice = described(
+        'Initial ζ of the MPC: "reconstructed" (implementable) or "oracle" (true ε, as the '
+        'paper assumes); default "reconstructed".',
+        "reconstructed",
+        default="reconstructed",
+    )
+
+
+class RequirementsSection(StrictModel):
+    """[requirements]: optional performance requirements, used by later stages."""
+
+    tracking_error_max: Angle = described(
+        "Largest acceptable |tracking error|: an angle (SI: rad); optional.",
+        "0.05 deg",
+        default=None,
+    )
+    settle_time: Time = described(
+        "Time after which the tracking requirement applies: a time (SI: s); optional.",
+        "10 s",
+        default=None,
+    )
+
+
+class DesignFileModel(StrictModel):
+    """A pamcert design file, schema 1 (TOML). Quantities: SI numbers or strings with a unit."""
+
+    schema_version: Annotated[
+        int,
+        PlainValidator(_schema_version),
+        WithJsonSchema({"type": "integer", "const": SCHEMA_VERSION}),
+        Expect(f"schema = {SCHEMA_VERSION} (the design-file format version)"),
+    ] = Field(alias="schema", description="Design-file format version: 1.", examples=[1])
+    design: DesignSection = described("[design] table: name and description.")
+    plant: PlantSection = described("[plant] table: plant parameters of eq. (1).")
+    sampling: SamplingSection = described("[sampling] table: sampling period.")
+    constraints: ConstraintsSection = described("[constraints] table: bounds.")
+    gains: GainsSection = described("[gains] table: candidate gains.")
+    td: TDSection = described("[td] table: tracking differentiator.")
+    mpc: MPCSection = described("[mpc] table: MPC settings.")
+    requirements: RequirementsSection = Field(
+        default_factory=RequirementsSection,
+        description="[requirements] table (optional): performance requirements.",
+    )
+    scenario: list[dict[str, Any]] | None = Field(
+        default=None,
+        description="[[scenario]] tables (optional): simulation scenarios, validated by the "
+        "simulation stage (pamcert.design.scenario).",
+    )
+    monte_carlo: dict[str, Any] | None = Field(
+        default=None,
+        description="[monte_carlo] table (optional): validated by the simulation stage.",
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# [[scenario]] and [monte_carlo]
+# --------------------------------------------------------------------------------------------
+
+AngleAny = quantity_type("angle", positive=False)
+Duration = quantity_type("time", maximum=MAX_DURATION, maximum_text="3600 s")
+Frequency = frequency_type()
+ExpressionText = expression_type(MAX_EXPRESSION_LENGTH)
+Gain = nonnegative_number_type()
+Seed = seed_type()
+ScenarioName = text_type(max_length=64, nonempty=True)
+PlantChoice = choice_type(PLANTS)
+ControllerChoice = choice_type(CONTROLLERS)
+ReferenceKindChoice = choice_type(get_args(ReferenceKind))
+Substeps = positive_int_type(4, maximum=1000)
+Runs = positive_int_type(20, maximum=MAX_RUNS)
+InitialS = quantity_list_type(("angle", "angular_rate"), ["0 deg", "0 deg/s"], positive=False)
+
+_OBSERVER_KINDS = ("angle", "angular_rate", "angular_acceleration")
+_OBSERVER_WANT = ('a list [angle, angular rate, angular acceleration] such as ["0 deg", '
+                  '"0 deg/s", "0 rad/s^2"], or "plant" (start on the plant: eps(0) = 0)')
+
+
+def _observer_start(value: Any) -> Any:
+    if value == "plant":
+        return "plant"
+    return quantity_list(value, _OBSERVER_KINDS, _OBSERVER_WANT, positive=False)
+
+
+ObserverStart = Annotated[Any, PlainValidator(_observer_start),
+                          WithJsonSchema({"anyOf": [{"type": "array", "minItems": 3,
+                                                     "maxItems": 3},
+                                                    {"const": "plant"}]})]
+
+
+class ReferenceModel(StrictModel):
+    """reference = { kind = "step", value } or { kind = "sine", amplitude, frequency, … }."""
+
+    kind: ReferenceKindChoice = Field(description='"step" or "sine"')
+    value: AngleAny = Field(default=None, description="step value: an angle")
+    amplitude: AngleAny = Field(default=None, description="sine amplitude: an angle")
+    frequency: Frequency = Field(default=None, description="sine frequency [Hz]")
+    phase: AngleAny = Field(default=0.0, description="sine phase: an angle")
+    offset: AngleAny = Field(default=0.0, description="sine offset: an angle")
+
+    @model_validator(mode="after")
+    def _kind_keys(self) -> ReferenceModel:
+        if self.kind == "step":
+            if self.value is None:
+                raise invalid_value("a step reference needs value (an angle such as "
+                                    "\"10 deg\")")
+            extra = [k for k in ("amplitude", "frequency") if getattr(self, k) is not None]
+            if extra:
+                verb = "belongs" if len(extra) == 1 else "belong"
+                raise invalid_value(f"{' and '.join(extra)} {verb} to a sine reference, not "
+                                    f"to kind = \"step\"")
+        else:
+            missing = [k for k in ("amplitude", "frequency") if getattr(self, k) is None]
+            if missing:
+                raise invalid_value(f"a sine reference needs {' and '.join(missing)}")
+            if self.value is not None:
+                raise invalid_value("value belongs to a step reference; a sine reference "
+                                    "has amplitude, frequency, phase, offset")
+        return self
+
+
+class InitialModel(StrictModel):
+    """initial = { s = [θ, θ'], s_hat = [ŝ1, ŝ2, ŝ3], v = [v1, v2] }."""
+
+    s: InitialS = Field(default=(0.0, 0.0))
+    s_hat: ObserverStart = Field(default=(0.0, 0.0, 0.0))
+    v: InitialS = Field(default=None)
+
+
+class AdrcModel(StrictModel):
+    """adrc = { k = [k1, k2], beta = [β1, β2, β3] } (defaults: the design's gains)."""
+
+    k: TrackingGains = Field(default=None)
+    beta: ESOGains = Field(default=None)
+
+
+class PdModel(StrictModel):
+    """pd = { kp, kd }."""
+
+    kp: Gain
+    kd: Gain
+
+
+class ScenarioModel(StrictModel):
+    """One [[scenario]] table."""
+
+    name: ScenarioName
+    description: Text = ""
+    duration: Duration
+    plant: PlantChoice = "model1"
+    substeps: Substeps = 4
+    reference: ReferenceModel
+    initial: InitialModel = Field(default_factory=InitialModel)
+    controllers: Annotated[
+        list[ControllerChoice],
+        Expect('an array of controllers such as ["rh-eso-mpc", "adrc", "pd"]'),
+    ] = Field(default=["rh-eso-mpc"])
+    adrc: AdrcModel | None = None
+    pd: PdModel | None = None
+    d: ExpressionText = None
+    f: ExpressionText = None
+    formulation: FormulationChoice = None
+    initial_state: InitialStateChoice = None
+
+
+class MonteCarloModel(StrictModel):
+    """The [monte_carlo] table."""
+
+    runs: Runs
+    seed: Seed = 0
+    scenario: ScenarioName = None
+    initial_s: Annotated[list[list[Any]] | None, Expect(
+        'ranges [[θ_lo, θ_hi], [ω_lo, ω_hi]] such as [["-1 deg", "1 deg"], [0, 0]]')] = None
+    initial_s_hat: Annotated[list[list[Any]] | None, Expect(
+        "ranges [[lo, hi], [lo, hi], [lo, hi]] for ŝ1, ŝ2, ŝ3")] = None
+    disturbance_scale: Annotated[list[Any] | None, Expect(
+        "a range [lo, hi] such as [0.5, 1.5]")] = None
+
+
+# --------------------------------------------------------------------------------------------
+# JSON Schema
+# --------------------------------------------------------------------------------------------
+
+
+def _scenario_json_schemas() -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """JSON Schemas of one ``[[scenario]]`` table and of ``[monte_carlo]``, and their $defs.
+
+    The references point at ``#/$defs/…`` of the document the schemas are embedded in.
+    """
+    ref = "#/$defs/{model}"
+    scenario = ScenarioModel.model_json_schema(by_alias=True, ref_template=ref)
+    monte_carlo = MonteCarloModel.model_json_schema(by_alias=True, ref_template=ref)
+    defs = {**scenario.pop("$defs", {}), **monte_carlo.pop("$defs", {})}
+    return scenario, monte_carlo, defs
+
+
+def design_json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a schema-1 design file, for editor validation.
+
+    Generated from the pydantic models: every key has a description with its unit and an
+    example; objects have ``"additionalProperties": false``.
+
+    Returns
+    -------
+    dict
+        The schema, JSON-ready; ``[[scenario]]`` and ``[monte_carlo]`` are described by
+        :class:`ScenarioModel` and :class:`MonteCarloModel`.
+
+    Examples
+    --------
+    >>> s = design_json_schema()
+    >>> s["additionalProperties"], "plant" in s["properties"], s["required"][0]
+    (False, True, 'schema')
+    """
+    schema = DesignFileModel.model_json_schema(by_alias=True)
+    schema = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": "https://pamcert.invalid/schema/design-1.json",
+        **schema,
+    }
+    schema["title"] = "pamcert design file, schema 1"
+    scenario, monte_carlo, defs = _scenario_json_schemas()
+    schema.setdefault("$defs", {}).update(defs)
+    schema["properties"]["scenario"] = {
+        "type": "array", "items": scenario,
+        "description": schema["properties"]["scenario"].get("description", "")}
+    schema["properties"]["monte_carlo"] = {
+        **monte_carlo,
+        "description": schema["properties"]["monte_carlo"].get("description", "")}
+    return schema

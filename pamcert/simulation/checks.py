@@ -1,0 +1,396 @@
+"""The cross-checks of one scenario: six ``sim.<name>.<kind>`` checks from its rh-eso-mpc run.
+
+One function per kind, each ``check_<kind>(setup, scenario, run, pre) -> Check`` with
+``setup`` already specialised for the scenario (:meth:`SimSetup.for_scenario`) and ``pre``
+the id prefix (``"sim.<name>"``, or ``"mc"`` inside Monte Carlo); :func:`scenario_checks` calls
+them in the order of :data:`CHECK_KINDS`. Margins are positive when the condition holds:
+
+- ``feasible``: None (a count; the message gives the steps and statuses);
+- ``constraints``: −(largest relative excess |x|/bound − 1) over rows and steps;
+- ``assumptions``: min over (w̄d − max|w_d|)/w̄d, (q̄ − max|q|)/q̄ [, (Δ̄d − max|Δd|)/Δ̄d];
+- ``lyapunov``: −(worst slack)/σ, slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
+- ``bound``: (bound − max ‖e_s‖ after first entry)/bound;
+- ``requirement``: (tracking_error_max − max error after settle_time)/tracking_error_max.
+
+The baselines' runs are informational: they decide no check.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from pamcert.checks import Check
+from pamcert.design.scenario import Scenario
+from pamcert.jsonutil import finite_or_none
+from pamcert.simulation.metrics import LYAPUNOV_REL_TOL, RunMetrics
+from pamcert.simulation.run import Run, SimSetup
+
+__all__ = [
+    "CHECK_KINDS",
+    "CHECKS",
+    "assumptions_hold",
+    "check_assumptions",
+    "check_bound",
+    "check_constraints",
+    "check_feasible",
+    "check_lyapunov",
+    "check_requirement",
+    "scenario_checks",
+]
+
+CHECK_KINDS = ("feasible", "constraints", "assumptions", "lyapunov", "bound", "requirement")
+"""The kinds of cross-check, in report order."""
+
+
+def _fmt(x: Any) -> str:
+    return "n/a" if x is None or not math.isfinite(float(x)) else f"{float(x):.4g}"
+
+
+def _label(scenario: Scenario) -> str:
+    return f"scenario {scenario.name!r}"
+
+
+def _diverged(run: Run) -> str:
+    """" The run diverged: …." or ""."""
+    div = run.info.get("diverged")
+    return f" The run diverged: {div}." if div else ""
+
+
+def _contradiction(setup: SimSetup, assumptions_ok: bool) -> str:
+    if setup.certified and assumptions_ok:
+        return (" This is a certified certificate contradicted by the simulation: the "
+                "certificate's assumptions held in this run.")
+    if setup.certified is None and assumptions_ok:
+        return (" The certificate's assumptions held in this run: if the certificate stages "
+                "pass, this is a certified certificate contradicted by the simulation.")
+    if not assumptions_ok:
+        return " (The certificate's assumptions were violated in this run, see .assumptions.)"
+    return ""
+
+
+def _contradiction_of(setup: SimSetup, run: Run) -> str:
+    return _contradiction(setup, assumptions_hold(setup, run.metrics)[0])
+
+
+def assumptions_hold(setup: SimSetup, m: RunMetrics) -> tuple[bool, list[str], float]:
+    """Whether the certificate's assumptions held in a run: |w_d| ≤ w̄d, |q| ≤ q̄, |Δd| ≤ Δ̄d.
+
+    Parameters
+    ----------
+    setup : SimSetup
+    m : RunMetrics
+
+    Returns
+    -------
+    (all hold, descriptions, margin)
+        The margin is the smallest relative room (NaN when nothing was measured); |Δd| is
+        only described when ``constraints.dw_max`` is not given (neglected, as in the paper).
+    """
+    model, t = setup.model, setup.tightening
+    items = []
+    margins = []
+    ok = True
+    wmax = float(model.w_max)
+    wd = m.max_abs_w_d
+    if wd is not None:
+        margins.append((wmax - wd) / wmax)
+        ok &= wd <= wmax
+        items.append(f"max |w_d| = {wd:.4g} {'<=' if wd <= wmax else '>'} w_max = "
+                     f"{wmax:.4g} rad/s^2")
+    qm = m.max_abs_q
+    if qm is not None:
+        margins.append((t.q_max - qm) / t.q_max)
+        ok &= qm <= t.q_max
+        items.append(f"max |q| = {qm:.4g} {'<=' if qm <= t.q_max else '>'} q_max = "
+                     f"{t.q_max:.4g}")
+    ddm = m.max_abs_dd
+    dw = setup.design.constraints.dw_max
+    if dw is not None and ddm is not None:
+        margins.append((dw - ddm) / dw)
+        ok &= ddm <= dw
+        items.append(f"max |Δd| = {ddm:.4g} {'<=' if ddm <= dw else '>'} dw_max = {dw:.4g} "
+                     f"rad/s^3")
+    elif ddm is not None:
+        items.append(f"Δd neglected, as in the paper: largest |Δd| seen = {ddm:.4g} rad/s^3 "
+                     f"(give constraints.dw_max to include it in the tightening)")
+    return bool(ok), items, (min(margins) if margins else math.nan)
+
+
+def check_feasible(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.feasible``: Prob 1 solved (and verified) at every step, no divergence.
+
+    Parameters
+    ----------
+    setup : SimSetup
+        Specialised for the scenario.
+    scenario : Scenario
+    run : Run
+        The scenario's rh-eso-mpc run.
+    pre : str
+        Id prefix.
+
+    Returns
+    -------
+    Check
+    """
+    qp = run.metrics.qp
+    label = _label(scenario)
+    d = setup.design
+    if qp.not_solved_steps == 0 and not run.info.get("diverged"):
+        return Check(f"{pre}.feasible", "pass", None,
+                     f"{label}: Prob 1 solved and verified at every one of the {qp.steps} "
+                     f"steps ({setup.tightening.formulation} formulation, "
+                     f"{d.mpc.initial_state} initial state)", key="mpc")
+    fb = qp.first_not_solved_step
+    counts = ", ".join(f"{k}: {v}" for k, v in qp.status_counts.items())
+    first = ("" if fb is None else
+             f"; first at step {fb} (t = {fb * d.T:.4g} s): {qp.first_not_solved_status} "
+             f"({qp.first_not_solved_detail})")
+    detail = str(qp.first_not_solved_detail or "")
+    if "terminal set" in detail and "empty" in detail:
+        hint = (" The sound terminal set is empty (terminal.sound): no state satisfies "
+                "Prob 1's terminal constraint; change the gains or the bounds.")
+    elif fb == 0:
+        hint = (" The initial state is outside Prob 1's rows (e.g. |eps1(0)| > h_eps1, "
+                "or the delayed eps1 copies): start the observer closer to the plant, or "
+                "enlarge constraints.eps_max.")
+    else:
+        hint = (" Prob 1 was feasible at step 0 and lost feasibility later: recursive "
+                "feasibility (Lemma 1 with deviation D5 of docs/derivation.md) did not hold in "
+                "this run." + _contradiction_of(setup, run))
+    return Check(
+        f"{pre}.feasible", "fail", None,
+        f"{label}: Prob 1 not solved at {qp.not_solved_steps} of {qp.steps} steps "
+        f"({counts}){first}; those steps used the shifted previous plan (or h = 0).{hint}"
+        f"{_diverged(run)}", key="mpc")
+
+
+def check_constraints(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.constraints``: every constraint row holds on the true state at every step.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    m = run.metrics
+    cm = m.constraints
+    label = _label(scenario)
+    worst = cm.worst_relative_excess
+    margin = None if worst is None else -worst
+    if cm.violation_steps == 0 and not run.info.get("diverged"):
+        return Check(f"{pre}.constraints", "pass", margin,
+                     f"{label}: |theta| <= s1_max, |theta'| <= s2_max, |u| <= u_max, "
+                     f"|r| <= r_max, |eps| <= h_eps at every step on the true state; "
+                     f"tightest row {cm.worst_row} at {100 * (1 + worst):.1f} % of "
+                     f"its bound (step {cm.worst_step})", key="constraints")
+    row = cm.worst_row
+    rowinfo = cm.rows.get(row) if row else None
+    first = cm.first_violation_step
+    bad_rows = [k for k, v in cm.rows.items() if v.violations]
+    covered = [k for k in bad_rows if k not in ("theta", "omega")]
+    if first == 0:
+        why = (" The violation starts at step 0: the scenario's initial state is outside "
+               "the constraints.")
+    elif not covered:
+        why = (" Only theta/theta' rows are violated; they are not rows of Prob 1 (the "
+               "certificate bounds r, eps and u, not the plant state directly): keep the "
+               "reference and the TD (td.r) inside s1_max, s2_max, e.g. a smaller step "
+               "or a slower TD.")
+    elif m.qp.not_solved_steps:
+        why = (f" Prob 1 was not solved at {m.qp.not_solved_steps} steps (see .feasible): "
+               f"the fallback plan is not covered by the certificate.")
+    else:
+        why = _contradiction_of(setup, run)
+    return Check(
+        f"{pre}.constraints", "fail", margin,
+        f"{label}: constraints violated at {cm.violation_steps} steps (first at step "
+        f"{first}, t = {cm.first_violation_time} s; rows {', '.join(bad_rows)}); worst "
+        f"row {row}: max |.| = {_fmt(None if rowinfo is None else rowinfo.max_abs)} vs bound "
+        f"{_fmt(None if rowinfo is None else rowinfo.bound)} ({_fmt(100 * worst)} % over) at "
+        f"step {cm.worst_step}; input saturated at {m.saturated_steps} steps."
+        f"{_diverged(run)}{why}", key="constraints")
+
+
+def check_assumptions(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.assumptions``: the certificate's assumptions (:func:`assumptions_hold`) held.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    ok, items, margin = assumptions_hold(setup, run.metrics)
+    label = _label(scenario)
+    txt = "; ".join(items)
+    if ok and not run.info.get("diverged"):
+        return Check(f"{pre}.assumptions", "pass", finite_or_none(margin),
+                     f"{label}: the certificate's assumptions hold in simulation: {txt}",
+                     key="constraints.w_max")
+    return Check(
+        f"{pre}.assumptions", "fail", finite_or_none(margin),
+        f"{label}: an assumption of the certificate is violated in this scenario, so the "
+        f"certificate does not cover it: {txt}.{_diverged(run)} Increase constraints.w_max (or "
+        f"r_max / s1_max for q_max), or reduce the disturbance of the scenario",
+        key="constraints.w_max")
+
+
+def check_lyapunov(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.lyapunov``: Theorem 1's decrease holds on consecutive solved steps.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    m = run.metrics
+    ly = m.lyapunov
+    label = _label(scenario)
+    sigma = setup.sigma
+    if sigma is None or not math.isfinite(sigma):
+        return Check(f"{pre}.lyapunov", "inconclusive", None,
+                     f"{label}: no finite ultimate bound sigma, the Lyapunov inequality "
+                     f"J*(i+1) - J*(i) <= -|zeta|_Q^2 - |h|_R^2 + sigma cannot be "
+                     f"checked (largest J*(i+1) - J*(i) + |zeta|_Q^2 + |h|_R^2 seen: "
+                     f"{_fmt(ly.worst_decrease)})", key="mpc")
+    if ly.steps_checked == 0:
+        return Check(f"{pre}.lyapunov", "fail" if m.qp.not_solved_steps else "inconclusive",
+                     None, f"{label}: no two consecutive solved steps: the Lyapunov "
+                     f"inequality could not be checked", key="mpc")
+    ws = ly.worst_slack
+    margin = -ws / sigma if sigma > 0 else -ws
+    if ly.violations == 0:
+        return Check(
+            f"{pre}.lyapunov", "pass", margin,
+            f"{label}: J*(i+1) - J*(i) <= -|zeta_hat(0,i)|_Q^2 - |h*(0,i)|_R^2 + sigma at "
+            f"all {ly.steps_checked} consecutive solved steps (sigma = {sigma:.4g}; "
+            f"worst slack {ws:.4g} at step {ly.worst_step}; accepted QP accuracy "
+            f"{LYAPUNOV_REL_TOL:.0e} x J*)", key="mpc")
+    return Check(
+        f"{pre}.lyapunov", "fail", margin,
+        f"{label}: the Lyapunov inequality of Theorem 1 fails at {ly.violations} of "
+        f"{ly.steps_checked} steps: worst J*(i+1) - J*(i) + |zeta|_Q^2 + |h|_R^2 "
+        f"exceeds sigma = {sigma:.4g} by {ws:.4g} at step {ly.worst_step} "
+        f"(t = {ly.worst_step * setup.design.T:.4g} s).{_diverged(run)}"
+        + _contradiction_of(setup, run), key="mpc")
+
+
+def check_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.bound``: after entering {‖ζ‖²_Q ≤ σ}, ‖e_s‖ stays within the tracking bound.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    label = _label(scenario)
+    tb = setup.tracking_bound
+    if tb is None:
+        return Check(f"{pre}.bound", "inconclusive", None,
+                     f"{label}: no finite ultimate bound: the tracking-error bound "
+                     f"cannot be compared", key="mpc.Q")
+    inv = run.metrics.invariant_set
+    entry = None if inv is None else inv.first_entry_time
+    es = None if inv is None else inv.max_tracking_norm_after_entry
+    vac = " (vacuous: larger than the constraint box)" if tb > setup.design.constraints.s1_max \
+        else ""
+    if entry is None or es is None:
+        return Check(
+            f"{pre}.bound", "inconclusive", None,
+            f"{label}: the true zeta never entered {{|zeta|_Q^2 <= sigma = {setup.sigma:.4g}}} "
+            f"(smallest |zeta|_Q^2 seen: see metrics); the bound {tb:.4g}{vac} is not "
+            f"tested by this run", key="mpc.Q")
+    margin = (tb - es) / tb if tb > 0 else -es
+    if es <= tb:
+        return Check(
+            f"{pre}.bound", "pass", margin,
+            f"{label}: after first entry into {{|zeta|_Q^2 <= sigma}} at t = {entry:.4g} s "
+            f"the largest |e_s| = {es:.4g} <= certified bound {tb:.4g}{vac}", key="mpc.Q")
+    return Check(
+        f"{pre}.bound", "fail", margin,
+        f"{label}: after first entry into {{|zeta|_Q^2 <= sigma}} at t = {entry:.4g} s "
+        f"the tracking error reaches |e_s| = {es:.4g} > certified bound {tb:.4g}."
+        + _contradiction_of(setup, run), key="mpc.Q")
+
+
+def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.requirement``: |θ − v0| after the settle time within ``tracking_error_max``.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    label = _label(scenario)
+    r = setup.design.requirements
+    req = r.tracking_error_max
+    err = run.metrics.max_tracking_error
+    st = r.settle_time or 0.0
+    if req is None:
+        return Check(f"{pre}.requirement", "skip", None,
+                     f"{label}: no requirements.tracking_error_max given (largest "
+                     f"|theta - v0| after t = {st:g} s: {_fmt(err)} rad)",
+                     key="requirements.tracking_error_max")
+    if err is None:
+        return Check(f"{pre}.requirement", "inconclusive", None,
+                     f"{label}: the run is shorter than requirements.settle_time = "
+                     f"{st:g} s", key="requirements.settle_time")
+    if err <= req and not run.info.get("diverged"):
+        return Check(f"{pre}.requirement", "pass", (req - err) / req,
+                     f"{label}: |theta - v0| <= {err:.4g} rad ({math.degrees(err):.4g} "
+                     f"deg) after t = {st:g} s, within tracking_error_max = {req:.4g} "
+                     f"rad ({math.degrees(req):.4g} deg)",
+                     key="requirements.tracking_error_max")
+    return Check(f"{pre}.requirement", "fail", (req - err) / req,
+                 f"{label}: |theta - v0| reaches {err:.4g} rad "
+                 f"({math.degrees(err):.4g} deg) after t = {st:g} s, more than "
+                 f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)."
+                 f"{_diverged(run)} Increase the tracking gains k, the settle time, or the "
+                 f"requirement", key="requirements.tracking_error_max")
+
+
+CHECKS: tuple[tuple[str, Callable[[SimSetup, Scenario, Run, str], Check]], ...] = (
+    ("feasible", check_feasible),
+    ("constraints", check_constraints),
+    ("assumptions", check_assumptions),
+    ("lyapunov", check_lyapunov),
+    ("bound", check_bound),
+    ("requirement", check_requirement),
+)
+"""(kind, check function) in the order of :data:`CHECK_KINDS`."""
+
+
+def scenario_checks(setup: SimSetup, scenario: Scenario, run: Run | None,
+                    prefix: str | None = None) -> list[Check]:
+    """The six ``sim.<name>.*`` checks from the scenario's rh-eso-mpc run.
+
+    Parameters
+    ----------
+    setup : SimSetup
+        The design's setup (specialised here for the scenario).
+    scenario : Scenario
+    run : Run or None
+        The scenario's rh-eso-mpc run; None (no such controller): six skipped checks.
+    prefix : str, optional
+        Id prefix, default ``"sim.<name>"``.
+
+    Returns
+    -------
+    list of Check
+        In the order of :data:`CHECK_KINDS`; margins as in the module docstring.
+    """
+    setup = setup.for_scenario(scenario)
+    pre = prefix or f"sim.{scenario.name}"
+    if run is None:
+        return [Check(f"{pre}.{k}", "skip", None,
+                      f"scenario {scenario.name!r} has no rh-eso-mpc run (controllers: "
+                      f"{', '.join(scenario.controllers)}): nothing to cross-check",
+                      key=f"{scenario.key}.controllers") for k in CHECK_KINDS]
+    return [check(setup, scenario, run, pre) for _, check in CHECKS]
