@@ -159,7 +159,7 @@ def certify(
                                 "scenarios not simulated: the MPC needs the terminal weight P, "
                                 "and the LMI is infeasible", key="scenario"))
         else:
-            from pamcert.simulation.run import simulate_design
+            from pamcert.simulation import simulate_design
 
             def sim_progress(done: int, total: int, label: str) -> None:
                 if progress is not None:

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from pamcert.certificate.lmi import LmiResult
     from pamcert.certificate.terminal import TerminalSets
     from pamcert.certificate.tightening import Tightening
-    from pamcert.simulation.run import SimulationResult
+    from pamcert.simulation.stage import SimulationResult
 
 __all__ = ["RESULT_SCHEMA", "CertificationResult", "model_section"]
 

@@ -21,7 +21,12 @@ from pamcert.checks import Check
 from pamcert.cli import app as cli
 from pamcert.cli.exitcodes import diff_exit_code
 from pamcert.cli.gitio import read_at_revision
-from pamcert.comparison import changed_parameters, compare_checks, diff_results, relative_margin_drop
+from pamcert.comparison import (
+    changed_parameters,
+    compare_checks,
+    diff_results,
+    relative_margin_drop,
+)
 from pamcert.design.loader import parse_design_text
 from pamcert.errors import DesignFileError, UsageError
 

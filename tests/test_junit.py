@@ -17,9 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pamcert.checks import Check
+from pamcert.cli.errors import input_error
 from pamcert.comparison import diff_results
 from pamcert.errors import DesignFileError
-from pamcert.cli.errors import input_error
 from pamcert.render.junit import render_diff_junit, render_junit
 
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")

@@ -457,7 +457,7 @@ def test_report_of_a_real_simulation():
     mc = result.simulation.monte_carlo
     worst = mc["worst"]["max_tracking_error"]
     assert fmt4(worst["value"]) in body and str(worst["seed"]) in body
-    cost = result.simulation.run("step-10deg", "adrc").metrics["cost_J"]
+    cost = result.simulation.run("step-10deg", "adrc").metrics.cost_J
     assert fmt4(cost) in body
     assert 'name = "report-test"' in body  # the design file, as read
     assert "15 deg" in body and "0.261799" in body  # as written and in SI

@@ -2,9 +2,10 @@
 reconstructed initial state, feasibility and the Lyapunov inequality, checks, baselines, Monte
 Carlo, CSV and JSON output, the step count shared with the budget.
 
-Design: the fast design of docs/derivation.md §7 (k = 2217, 422; β = 90, 2700, 27000) with the
-Table 1 plant and bounds read in degrees; P = Lyapunov solution with (1 + 1e-6) Q (what the LMI
-stage certifies for it); the real tightening, terminal-set and bound stages.
+Design: the fast design of docs/derivation.md's reference designs (k = 2217, 422; β = 90, 2700,
+27000) with the Table 1 plant and bounds read in degrees; P = Lyapunov solution with
+(1 + 1e-6) Q (what the LMI stage certifies for it); the real tightening, terminal-set and bound
+stages.
 """
 
 from __future__ import annotations

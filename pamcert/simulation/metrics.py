@@ -272,11 +272,6 @@ class RunMetrics:
         s = self.invariant_set
         return None if s is None else s.max_tracking_norm_after_entry
 
-    def __getitem__(self, key: str) -> Any:
-        """``metrics[key]``: a top-level entry of :meth:`to_dict`, for code written against
-        the JSON-shaped metrics (prefer the attributes)."""
-        return self.to_dict()[key]
-
     def to_dict(self) -> dict[str, Any]:
         """The run's JSON ``"metrics"`` object (a group that is None leaves its keys out)."""
         out: dict[str, Any] = {

@@ -416,13 +416,3 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         lyapunov_slack=slack, w_d=A_wd, q=A_q, dd=dd,
         zeta_hat=rec.zeta_hat if rec is not None else np.full((n, 8), np.nan),
         zeta_norm_Q=znq)
-
-
-def __getattr__(name: str) -> Any:
-    # the stage entry moved to pamcert.simulation.stage; pamcert.pipeline still imports it from
-    # here (its import line belongs to another change)
-    if name == "simulate_design":
-        from pamcert.simulation.stage import simulate_design
-
-        return simulate_design
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
