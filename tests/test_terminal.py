@@ -1,4 +1,4 @@
-"""Terminal sets (docs/derivation.md §7): the paper's X_T invariance test, the sound maximal RPI set.
+"""Terminal sets (docs/derivation.md §7): the paper's X_T invariance test, the sound MRPI set.
 
 Reference numbers from docs/derivation.md §7: with the Table 1 bounds in degrees, the fast design
 (k = 2217, 422; β = 90, 2700, 27000) converges at j = 15 with 68 rows; the Table 2 gains empty

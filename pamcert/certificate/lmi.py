@@ -14,8 +14,9 @@ Table 2 gains with Q = I), so the certificate is built and checked with care:
    upward. The margin is relative to P₀ on purpose: a margin δQ becomes δQ̃ in the scaled
    problem, whose smallest eigenvalue is δ/λmax(P₀) ≈ 1e-11·δ, far below interior-point
    accuracy (~1e-8) — that is why an SDP with margin δQ or δI returns P that fail the exact
-   check (docs/derivation.md §5). Only solver status "optimal" can lead to a pass, and only after the
-   returned P (transformed back, symmetrised) passes the floating-point and the exact check.
+   check (docs/derivation.md §5). Only solver status "optimal" can lead to a pass, and only
+   after the returned P (transformed back, symmetrised) passes the floating-point and the
+   exact check.
 3. Discrete Lyapunov solution of A_ζᵀ P A_ζ − P + (1 + δ) Q = 0 (scipy), symmetrised, with δ
    searched upward over 1e-8, 1e-7, …, 1e-1 until the floating-point and the exact check both
    pass (the naive float S has rounding errors ~1e-6 for Table 2, so for small δ the two can
@@ -24,8 +25,8 @@ Table 2 gains with Q = I), so the certificate is built and checked with care:
    λmax(P); the SDP's P is slightly larger (S ⪰ δP₀ costs λmax(P) ≈ +0.03 % at δ = 1e-6).
 
 The certificate is the verified SDP P if there is one, else the verified Lyapunov P.
-Verification (:mod:`pamcert.certificate.exact`) reads A_ζ, P, Q exactly and proves P ≻ 0 and S ≻ 0 by
-exact LDLᵀ; it is one-sided, a failure means "not verified", never "infeasible".
+Verification (:mod:`pamcert.certificate.exact`) reads A_ζ, P, Q exactly and proves P ≻ 0 and
+S ≻ 0 by exact LDLᵀ; it is one-sided, a failure means "not verified", never "infeasible".
 
 Timing (8×8 A_ζ, after imports): ~20–30 ms with the SDP, ~5–10 ms without. The first call
 in a process also pays the imports: scipy.linalg ~0.2 s, cvxpy ~0.8–1 s (imported lazily, only

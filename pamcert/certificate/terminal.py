@@ -5,8 +5,9 @@ Shifting the optimal sequence of time i and appending h = 0 gives the candidate 
     ζ̃(Ts, i+1) = A ζ̂*(Ts, i) + A^{Ts} E w(i),     |w_m| ≤ w̄_m
 
 (E = D_ζ, w = q without Δd; with ``constraints.dw_max`` the Δd columns of
-:func:`pamcert.certificate.tightening.disturbance_generator`), once the MPC imposes l̂(Ts−2) = l̂(Ts−1) = 0 so
-that the delayed-l term C_ζ[l̂(Ts−1); l̂(Ts−2)] vanishes (deviation D5). Recursive feasibility
+:func:`pamcert.certificate.tightening.disturbance_generator`), once the MPC imposes
+l̂(Ts−2) = l̂(Ts−1) = 0 so that the delayed-l term C_ζ[l̂(Ts−1); l̂(Ts−2)] vanishes
+(deviation D5). Recursive feasibility
 therefore needs a terminal set X_T that is robustly positively invariant (RPI) under that map
 and contained in the tightened constraints at Ts. Two sets are examined:
 
