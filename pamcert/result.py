@@ -7,6 +7,7 @@ JSON, JUnit, HTML) are pure functions of it. Sections added by later stages (``s
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -96,6 +97,13 @@ class CertificationResult:
         sim = "simulated" if self.simulation is not None else "not simulated"
         return (f"<CertificationResult {self.design.name!r} {self.verdict}: "
                 f"{len(self.checks)} checks ({tally}), {sim}>")
+
+    def without_wall_clock(self) -> CertificationResult:
+        """This result without wall-clock measurements (stage times, simulation loop and QP
+        solve times): two runs on the same design give the same outputs from it, which is what
+        ``SOURCE_DATE_EPOCH`` (reproducible outputs) asks for."""
+        sim = None if self.simulation is None else self.simulation.without_wall_clock()
+        return dataclasses.replace(self, timings={}, simulation=sim)
 
     def failing(self) -> list[Check]:
         """Checks that decide against certification (fail first, then inconclusive)."""

@@ -306,8 +306,9 @@ def _fmt_sdp(info: dict) -> str:
     if status == "not run":
         return "SDP not run"
     verdict = "verified" if info.get("verified") else "not verified"
-    return f"SDP (cvxpy+Clarabel, scaled) status {status}, {verdict}, " \
-           f"{1e3 * info.get('time_s', 0.0):.0f} ms"
+    # no solve time here: a check's message is a function of the design (times are in the
+    # JSON's "lmi" section and "timings")
+    return f"SDP (cvxpy+Clarabel, scaled) status {status}, {verdict}"
 
 
 def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None = None,

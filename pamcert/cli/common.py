@@ -238,11 +238,19 @@ def design_text(design) -> str | None:
 
 def write_report(result, path: str, inputs: Sequence[str]) -> None:
     """The HTML design review of one result (:func:`pamcert.render_html`), written atomically,
-    never over an input."""
+    never over an input.
+
+    With ``SOURCE_DATE_EPOCH`` set the report is reproducible: the same design and software
+    give the same bytes (its time stamp is that epoch; wall-clock measurements and the state of
+    the git work tree, which are not inputs, are left out).
+    """
     from pamcert import render_html
     from pamcert.cli.gitio import design_commit
     from pamcert.cli.outputs import atomic_write_text
 
-    html = render_html(result, design_text=design_text(result.design),
-                       git_commit=design_commit(result.design.source.path))
+    if reproducible():
+        result, commit = result.without_wall_clock(), None
+    else:
+        commit = design_commit(result.design.source.path)
+    html = render_html(result, design_text=design_text(result.design), git_commit=commit)
     atomic_write_text(path, html, protected=tuple(inputs))

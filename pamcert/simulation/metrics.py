@@ -18,6 +18,8 @@ controller, and r, ε for the controllers with an ESO; a step violates a row whe
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -255,6 +257,13 @@ class RunMetrics:
     lyapunov: LyapunovMetrics | None = None
     wall_time_s: float | None = None
     steps_per_second: float | None = None
+
+    def without_wall_clock(self) -> RunMetrics:
+        """These metrics without the wall-clock measurements (loop time, steps/s, QP solve
+        times), which differ from run to run: what a reproducible output shows."""
+        qp = None if self.qp is None else dataclasses.replace(
+            self.qp, solve_time_mean_s=None, solve_time_p99_s=None, solve_time_max_s=None)
+        return dataclasses.replace(self, qp=qp, wall_time_s=None, steps_per_second=None)
 
     @property
     def max_abs_q(self) -> float | None:

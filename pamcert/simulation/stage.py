@@ -15,6 +15,8 @@ runs (worst case with its seed).
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +70,29 @@ class SimulationResult:
             if r.scenario == scenario and r.controller == controller:
                 return r
         raise KeyError((scenario, controller))
+
+    def without_wall_clock(self) -> SimulationResult:
+        """This result without wall-clock measurements (per-run loop times, QP solve times and
+        their statistics, the Monte Carlo worst solve time): what a reproducible output shows.
+        Every number that remains is a function of the design and the software."""
+        timing_keys = ("solve_time_mean_s", "solve_time_p99_s", "solve_time_max_s")
+        runs = tuple(dataclasses.replace(r, metrics=r.metrics.without_wall_clock(),
+                                         qp_solve_time=None) for r in self.runs)
+
+        def drop(stats: dict) -> dict:
+            out = {k: v for k, v in stats.items() if k not in timing_keys}
+            if isinstance(out.get("other_formulations"), dict):
+                out["other_formulations"] = {f: drop(v)
+                                             for f, v in out["other_formulations"].items()}
+            return out
+
+        mc = self.monte_carlo
+        if mc is not None:
+            worst = {k: v for k, v in mc.get("worst", {}).items()
+                     if not k.endswith(timing_keys)}
+            mc = {**mc, "worst": worst}
+        return dataclasses.replace(self, runs=runs, qp_stats=drop(self.qp_stats),
+                                   monte_carlo=mc)
 
     def to_dict(self, include_trajectories: bool = False) -> dict:
         """The JSON ``"simulation"`` section."""
