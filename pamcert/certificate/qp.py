@@ -1,0 +1,335 @@
+"""Prob 1 as a condensed quadratic program (docs/derivation.md §9): the pure construction.
+
+The decision is H = [h(0); …; h(Ts−1)] ∈ R^{4Ts}, h(s) = [c(s); l(s)], and the parameter
+vector p = [ζ̂(0, i) (8); l̄(i) (6); ŝ3(i) (1)] ∈ R^15. :func:`build_qp` condenses the cost and
+every row of Prob 1 into :class:`QPData` (affine in p); :func:`qp_from_certificate` picks the
+rows of a formulation from the certificate stages (tightening, terminal set). This module
+holds no solver: the simulated MPC (:mod:`pamcert.simulation.mpc`) and the local bound of
+docs/derivation.md §15 (:mod:`pamcert.certificate.local_bound`) use the same construction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "NH",
+    "NL",
+    "NP",
+    "NZ",
+    "QPData",
+    "build_qp",
+    "l_history_maps",
+    "prediction_maps",
+    "qp_from_certificate",
+]
+
+NZ, NH, NL = 8, 4, 3  # ζ, h = [c; l], l
+NP = NZ + 2 * NL + 1  # parameters p = [ζ̂(0); l̄; ŝ3]
+
+
+@dataclass(frozen=True)
+class QPData:
+    """The condensed QP in the free decisions z = H[free]:
+
+        minimize ½ zᵀ P_qp z + (F p)ᵀ z     subject to  lo0 + E p ≤ A z ≤ hi0 + E p
+
+    (±inf where a row has one side only). Decisions fixed to zero (the l-parts of ĥ(Ts−2),
+    ĥ(Ts−1) in the sound formulation, deviation D5 (docs/derivation.md)) are eliminated:
+    H = ``expand(z)``. Rows that do not depend on H at all (the paper's s = 0 state rows, and
+    the delayed ε1 copies at s = 1..3, which are measured past values) are kept apart as
+    parameter-only rows
+    ``lo_p ≤ M0 p ≤ hi_p``: when one is violated the problem is infeasible whatever H.
+
+    ``Z_H`` (columns of the full H), ``Z_p`` give the stacked predictions
+    [ζ̂(0); …; ζ̂(Ts)] = Z_H H + Z_p p; ``W`` is blkdiag(Q, …, Q, P) and ``Rbar`` = I ⊗ R, so the
+    cost of Prob 1 is ‖Z_H H + Z_p p‖²_W + ‖H‖²_Rbar.
+    """
+
+    P_qp: np.ndarray
+    F: np.ndarray
+    A: np.ndarray
+    lo0: np.ndarray
+    hi0: np.ndarray
+    E: np.ndarray
+    row_names: tuple[str, ...]
+    free: np.ndarray  # indices of the free entries of H
+    n_full: int
+    Z_H: np.ndarray
+    Z_p: np.ndarray
+    W: np.ndarray
+    Rbar: np.ndarray
+    M0: np.ndarray
+    lo_p: np.ndarray
+    hi_p: np.ndarray
+    names_p: tuple[str, ...]
+
+    def expand(self, z: np.ndarray) -> np.ndarray:
+        """The full H (4 Ts,) from the free decisions z."""
+        H = np.zeros(self.n_full)
+        H[self.free] = z
+        return H
+
+
+def l_history_maps(horizon: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Maps (LH[s], Lp[s]) with l̂(s) = LH[s] H + Lp[s] l̄(i) (docs/derivation.md §9).
+
+    Parameters
+    ----------
+    horizon : int
+        Ts.
+
+    Returns
+    -------
+    (LH, Lp) : lists of Ts arrays (6, 4 Ts) and (6, 6), for s = 0..Ts−1
+    """
+    n = NH * horizon
+    LH, Lp = [], []
+    for s in range(horizon):
+        mh = np.zeros((2 * NL, n))
+        mp = np.zeros((2 * NL, 2 * NL))
+        for blk, j in enumerate((s - 1, s - 2)):  # l̂(s) = [l(j=s−1); l(j=s−2)]
+            rows = slice(NL * blk, NL * blk + NL)
+            if j >= 0:
+                mh[rows, NH * j + 1: NH * j + 4] = np.eye(NL)
+            else:  # l(i−1) is l̄[0:3], l(i−2) is l̄[3:6]
+                mp[rows, NL * (-j - 1): NL * (-j - 1) + NL] = np.eye(NL)
+        LH.append(mh)
+        Lp.append(mp)
+    return LH, Lp
+
+
+def prediction_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: int
+                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(XH[s], Xp[s]) with ζ̂(s) = XH[s] H + Xp[s] p for s = 0..Ts (nominal model (26)).
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        A_ζ (8×8), B_ζ (8×4), C_ζ (8×6) of eq. (26).
+    horizon : int
+        Ts.
+
+    Returns
+    -------
+    (XH, Xp) : lists of Ts + 1 arrays (8, 4 Ts) and (8, 15)
+    """
+    N = int(horizon)
+    n = NH * N
+    LH, Lp = l_history_maps(N)
+    XH = [np.zeros((NZ, n))]
+    Xp = [np.hstack([np.eye(NZ), np.zeros((NZ, NP - NZ))])]
+    for s in range(N):
+        Es = np.zeros((NH, n))
+        Es[:, NH * s: NH * s + NH] = np.eye(NH)
+        LpS = np.zeros((2 * NL, NP))
+        LpS[:, NZ: NZ + 2 * NL] = Lp[s]
+        XH.append(A @ XH[s] + B @ Es + C @ LH[s])
+        Xp.append(A @ Xp[s] + C @ LpS)
+    return XH, Xp
+
+
+def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: np.ndarray,
+             P: np.ndarray, horizon: int, G: np.ndarray, state_bounds: np.ndarray,
+             state_steps: tuple[int, ...], K_u: np.ndarray, b0: float, u_max: float,
+             input_room: np.ndarray, exact_input_at_0: bool, G_T: np.ndarray, g_T: np.ndarray,
+             zero_l_steps: tuple[int, ...], row_names: tuple[str, ...] | None = None,
+             terminal_names: tuple[str, ...] | None = None) -> QPData:
+    """Condense Prob 1 into :class:`QPData`.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        A_ζ (8×8), B_ζ (8×4), C_ζ (8×6) of eq. (26).
+    Q, R, P : ndarray
+        Stage weights (8×8, 4×4) and terminal weight (8×8).
+    horizon : int
+        Ts ≥ 1.
+    G : ndarray (nrows, 8)
+        Symmetric state rows |G ζ̂(s)| ≤ state_bounds[s].
+    state_bounds : ndarray (Ts+1, nrows)
+        bound − φ(s).
+    state_steps : tuple of int
+        Steps s at which the state rows are imposed.
+    K_u, b0, u_max : ndarray, float, float
+        Input u = K_u ζ + c − ŝ3/b0.
+    input_room : ndarray (Ts+1,)
+        Room for |K_u ζ̂(s) + ĉ(s)| at s ≥ 1 (and at s = 0 when not ``exact_input_at_0``).
+    exact_input_at_0 : bool
+        Impose |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū at s = 0 (sound) instead of the room.
+    G_T, g_T : ndarray
+        Terminal rows G_T ζ̂(Ts) ≤ g_T (one-sided).
+    zero_l_steps : tuple of int
+        Steps s whose l-part of ĥ(s) is fixed to 0 (sound: Ts−2, Ts−1).
+    """
+    N = int(horizon)
+    if N < 1:
+        raise ValueError("horizon must be >= 1")
+    n = NH * N
+    XH, Xp = prediction_maps(A, B, C, N)
+    Z_H = np.vstack(XH)
+    Z_p = np.vstack(Xp)
+    W = np.zeros(((N + 1) * NZ, (N + 1) * NZ))
+    for s in range(N):
+        W[NZ * s: NZ * s + NZ, NZ * s: NZ * s + NZ] = Q
+    W[NZ * N:, NZ * N:] = P
+    Rbar = np.kron(np.eye(N), R)
+
+    fixed = set()
+    for s in zero_l_steps:
+        if 0 <= s < N:
+            fixed.update(NH * s + 1 + m for m in range(NL))
+    free = np.array([j for j in range(n) if j not in fixed], dtype=int)
+
+    hess = Z_H.T @ W @ Z_H + Rbar
+    hess = 0.5 * (hess + hess.T)
+    P_qp = 2.0 * hess[np.ix_(free, free)]
+    F = 2.0 * (Z_H.T @ W @ Z_p)[free]
+
+    rows_A: list[np.ndarray] = []
+    lo0: list[float] = []
+    hi0: list[float] = []
+    Ep: list[np.ndarray] = []
+    names: list[str] = []
+    M0: list[np.ndarray] = []
+    lo_p: list[float] = []
+    hi_p: list[float] = []
+    names_p: list[str] = []
+    rn = row_names or tuple(f"row{k}" for k in range(G.shape[0]))
+
+    def add(a_h: np.ndarray, a_p: np.ndarray, lo: float, hi: float, name: str) -> None:
+        # lo ≤ a_h H + a_p p ≤ hi  ⇔  lo − a_p p ≤ a_h H ≤ hi − a_p p
+        a = a_h[free]
+        if not np.any(a):
+            M0.append(a_p)
+            lo_p.append(lo)
+            hi_p.append(hi)
+            names_p.append(name)
+            return
+        rows_A.append(a)
+        lo0.append(lo)
+        hi0.append(hi)
+        Ep.append(-a_p)
+        names.append(name)
+
+    for s in state_steps:
+        for k in range(G.shape[0]):
+            b = float(state_bounds[s, k])
+            add(G[k] @ XH[s], G[k] @ Xp[s], -b, b, f"{rn[k]}@s={s}")
+    for s in range(N):
+        a_h = (K_u @ XH[s]).copy()
+        a_h[NH * s] += 1.0  # + ĉ(s)
+        a_p = (K_u @ Xp[s]).copy()
+        if s == 0 and exact_input_at_0:
+            a_p[NP - 1] -= 1.0 / b0  # − ŝ3/b0
+            add(a_h, a_p, -u_max, u_max, "u@s=0")
+        else:
+            room = float(input_room[s])
+            add(a_h, a_p, -room, room, f"u@s={s}")
+    for k in range(G_T.shape[0]):
+        tname = terminal_names[k] if terminal_names else f"terminal{k}"
+        add(G_T[k] @ XH[N], G_T[k] @ Xp[N], -math.inf, float(g_T[k]), tname)
+
+    nf = len(free)
+
+    def arr(x: list, width: int) -> np.ndarray:
+        return np.array(x, dtype=float).reshape(len(x), width)
+
+    E = arr(Ep, NP)
+    return QPData(
+        P_qp=P_qp, F=F, A=arr(rows_A, nf), lo0=np.array(lo0, dtype=float),
+        hi0=np.array(hi0, dtype=float), E=E, row_names=tuple(names),
+        free=free, n_full=n, Z_H=Z_H, Z_p=Z_p, W=W, Rbar=Rbar, M0=arr(M0, NP),
+        lo_p=np.array(lo_p, dtype=float), hi_p=np.array(hi_p, dtype=float),
+        names_p=tuple(names_p),
+    )
+
+
+def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.ndarray,
+                        R: np.ndarray, horizon: int, formulation: str, u_max: float
+                        ) -> tuple[QPData, tuple[str, ...]]:
+    """The rows of Prob 1 of a formulation from the certificate stages, condensed.
+
+    Parameters
+    ----------
+    model : pamcert.model.Model
+    P : ndarray (8, 8)
+        Terminal weight (the LMI stage's P).
+    tightening : pamcert.certificate.tightening.Tightening
+        Its formulation must be ``formulation``.
+    terminal : pamcert.certificate.terminal.TerminalSets or None
+        ``terminal.sound`` (G, g) for "sound", ``terminal.paper`` for "paper". When the
+        needed set is missing, the tightened box at Ts (with the input row for "paper") is used
+        and a note says so. Terminal rows are named ``"terminal <row of the set>"``.
+    Q, R : ndarray (8, 8), (4, 4)
+        Stage weights of Prob 1.
+    horizon : int
+        Ts.
+    formulation : {"sound", "paper"}
+    u_max : float
+        ū.
+
+    Returns
+    -------
+    (QPData, notes)
+        ``notes`` say which terminal constraint replaced a missing or unconverged set.
+
+    Raises
+    ------
+    ValueError
+        An unknown formulation, or a tightening of another formulation.
+    """
+    if formulation not in ("sound", "paper"):
+        raise ValueError(f"unknown formulation {formulation!r}")
+    N = int(horizon)
+    t = tightening
+    if t.formulation != formulation:
+        raise ValueError(f"tightening is for {t.formulation!r}, MPC formulation {formulation!r}")
+    bounds = np.vstack([t.state_bounds(s) for s in range(N + 1)])
+    notes: list[str] = []
+    term = None if terminal is None else getattr(terminal, formulation, None)
+    G_T = None if term is None else getattr(term, "G", None)
+    status = getattr(term, "status", None)
+    tnames = None
+    if status == "empty":
+        # the maximal RPI set is empty: no ζ̂(Ts) can satisfy it, Prob 1 is infeasible
+        G_T, g_T = np.zeros((1, NZ)), np.array([-1.0])
+        tnames = ("terminal set (maximal RPI subset) is empty",)
+        notes.append("the sound terminal set is empty: Prob 1 is infeasible at every step")
+    elif G_T is None or len(np.atleast_2d(G_T)) == 0:
+        # the tightened set at Ts, input pair included: the shifted candidate of Lemma 1 applies
+        # ĉ = 0 from ζ̂(Ts) (the base set of both terminal sets, pamcert.certificate.terminal)
+        G_T, g_T, box_names = t.one_sided(N, with_input=True)
+        tnames = tuple(f"terminal box {name}" for name in box_names)
+        notes.append(f"no {formulation} terminal set given: the tightened box at Ts (with its "
+                     f"input rows) is used as terminal constraint")
+    else:
+        G_T = np.atleast_2d(np.asarray(G_T, dtype=float))
+        g_T = np.asarray(term.g, dtype=float).ravel()
+        rn = tuple(getattr(term, "row_names", ()) or ())
+        if len(rn) == len(g_T):
+            tnames = tuple(f"terminal {name}" for name in rn)
+        if status not in (None, "converged"):
+            notes.append(f"{formulation} terminal set status: {status} (the rows used are "
+                         f"those of the last iteration)")
+    if formulation == "sound":
+        steps = tuple(range(1, N))
+        room = t.input_room
+        zero_l = tuple(s for s in (N - 2, N - 1) if s >= 0)
+        exact0 = True
+    else:
+        steps = tuple(range(0, N))
+        room = t.input_room_paper
+        zero_l = ()
+        exact0 = False
+    loop = model.loop
+    data = build_qp(loop.A, loop.B, loop.C, Q=np.asarray(Q, float), R=np.asarray(R, float),
+                    P=np.asarray(P, float), horizon=N, G=np.asarray(t.G, float),
+                    state_bounds=bounds, state_steps=steps, K_u=np.asarray(t.K_u, float),
+                    b0=model.coefficients.b0, u_max=float(u_max), input_room=room,
+                    exact_input_at_0=exact0, G_T=G_T, g_T=g_T, zero_l_steps=zero_l,
+                    row_names=tuple(t.row_names), terminal_names=tnames)
+    return data, tuple(notes)
