@@ -1,4 +1,4 @@
-"""The certification pipeline: model → LMI → sets → terminal → bound → simulation.
+"""The certification pipeline: model → LMI → sets → terminal → bounds → simulation.
 
 :func:`certify` runs every stage on one design and returns one
 :class:`~pamcert.result.CertificationResult`; :func:`simulate` returns only the closed-loop
@@ -144,6 +144,29 @@ def certify(
                             "no ultimate bound: there is no Lyapunov matrix P (LMI infeasible)",
                             key="gains"))
 
+    local = None
+    term_sound = None if terminal is None else terminal.sound
+    if P is None:
+        why = "there is no Lyapunov matrix P (LMI infeasible): no MPC law to linearise"
+    elif formulation != "sound":
+        why = ("the local bound is derived for the sound formulation's QP (the paper's rows "
+               "leave eps1(i-1..i-3) unbounded and its terminal box is not a certified RPI set)")
+    elif term_sound is None or term_sound.status != "converged":
+        why = (f"the sound terminal set did not converge (status "
+               f"{getattr(term_sound, 'status', None)!r}): the QP's terminal rows are not final")
+    else:
+        why = ""
+    if why:
+        checks += [Check("bound.local_invariant", "skip", None, f"no local bound: {why}",
+                         key="mpc"),
+                   Check("bound.local", "skip", None, f"no local bound: {why}", key="mpc")]
+    else:
+        from pamcert.certificate.local_bound import local_bound
+
+        local, local_checks = timed("local_bound", lambda: local_bound(
+            design, model, tight, terminal, P))
+        checks += local_checks
+
     simulation = None
     wanted = simulation_steps(design, scenario) if simulate else 0
     if simulate and design.scenarios and max_sim_steps is not None and wanted > max_sim_steps:
@@ -168,7 +191,7 @@ def certify(
             certificate_verdict = verdict_of(checks)
             simulation, sim_checks = timed("simulation", lambda: simulate_design(
                 design, model, P=P, tightening=tight, terminal=terminal,
-                sigma=None if bound is None else bound.sigma, jobs=jobs,
+                sigma=None if bound is None else bound.sigma, local=local, jobs=jobs,
                 progress=sim_progress, scenario=scenario,
                 certified=certificate_verdict == "certified", qp_solver=qp_solver))
             checks += sim_checks
@@ -185,6 +208,7 @@ def certify(
         tightening_other=tight_other,
         terminal=terminal,
         bound=bound,
+        local_bound=local,
         simulation=simulation,
         paper_vs_derivation=tuple(comparisons),
         timings=timings,

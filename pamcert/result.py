@@ -20,6 +20,7 @@ from pamcert.model import Model
 if TYPE_CHECKING:
     from pamcert.certificate.bound import UltimateBound
     from pamcert.certificate.lmi import LmiResult
+    from pamcert.certificate.local_bound import LocalBoundResult
     from pamcert.certificate.terminal import TerminalSets
     from pamcert.certificate.tightening import Tightening
     from pamcert.simulation.stage import SimulationResult
@@ -61,8 +62,9 @@ class CertificationResult:
         The validated input.
     checks : tuple of Check
         Every check of every stage, in pipeline order.
-    model, lmi, tightening, terminal, bound, simulation
-        Stage results (None when the stage did not run).
+    model, lmi, tightening, terminal, bound, local_bound, simulation
+        Stage results (None when the stage did not run); ``local_bound`` is the invariant
+        set of the unconstrained MPC loop (docs/derivation.md §15), JSON ``bound.local``.
     paper_vs_derivation : tuple of PaperComparison
     timings : dict
         Wall time of each stage in seconds.
@@ -78,6 +80,7 @@ class CertificationResult:
     tightening_other: Tightening | None = None
     terminal: TerminalSets | None = None
     bound: UltimateBound | None = None
+    local_bound: LocalBoundResult | None = None
     simulation: SimulationResult | None = None
     paper_vs_derivation: tuple[PaperComparison, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
@@ -124,6 +127,8 @@ class CertificationResult:
             out["terminal"] = self.terminal.to_dict()
         if self.bound is not None:
             out["bound"] = self.bound.to_dict()
+        if self.local_bound is not None:
+            out.setdefault("bound", {})["local"] = self.local_bound.to_dict()
         if self.simulation is not None:
             out["simulation"] = self.simulation.to_dict(
                 include_trajectories=include_trajectories)

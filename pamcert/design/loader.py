@@ -110,6 +110,7 @@ def _warnings(d: Design, written: Mapping[str, TomlValue]) -> tuple[str, ...]:
         "constraints.r_max.0": float(c.r_max[0]),
         "constraints.eps_max.0": float(c.eps_max[0]),
         "requirements.tracking_error_max": d.requirements.tracking_error_max,
+        "requirements.tracking_error_max_moving": d.requirements.tracking_error_max_moving,
     }
     for sc in d.scenarios:
         ref = sc.reference
@@ -246,6 +247,7 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         ),
         requirements=Requirements(
             tracking_error_max=model.requirements.tracking_error_max,
+            tracking_error_max_moving=model.requirements.tracking_error_max_moving,
             settle_time=model.requirements.settle_time,
         ),
         scenarios=scenarios,

@@ -235,6 +235,12 @@ class RequirementsSection(StrictModel):
         "0.05 deg",
         default=None,
     )
+    tracking_error_max_moving: Angle = described(
+        "Largest acceptable |θ − v1| for any reference the TD can produce (compared with the "
+        "local bound at q_max, docs/derivation.md §15): an angle (SI: rad); optional.",
+        "1.5 deg",
+        default=None,
+    )
     settle_time: Time = described(
         "Time after which the tracking requirement applies: a time (SI: s); optional.",
         "10 s",

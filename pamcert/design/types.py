@@ -141,6 +141,7 @@ class Requirements:
     """Optional performance requirements."""
 
     tracking_error_max: float | None = None  # [rad]
+    tracking_error_max_moving: float | None = None  # [rad], any reference (local bound, q̄)
     settle_time: float | None = None  # [s]
 
 

@@ -10,7 +10,7 @@ Modules, in dependency order:
   ADRC and PD;
 - :mod:`~pamcert.simulation.metrics` — the typed metrics of a run;
 - :mod:`~pamcert.simulation.run` — one closed-loop run;
-- :mod:`~pamcert.simulation.checks` — the six cross-checks of a scenario;
+- :mod:`~pamcert.simulation.checks` — the seven cross-checks of a scenario;
 - :mod:`~pamcert.simulation.montecarlo` — the perturbed runs and their summary;
 - :mod:`~pamcert.simulation.stage` — the stage entry :func:`simulate_design`.
 

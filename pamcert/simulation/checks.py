@@ -1,4 +1,4 @@
-"""The cross-checks of one scenario: six ``sim.<name>.<kind>`` checks from its rh-eso-mpc run.
+"""The cross-checks of one scenario: seven ``sim.<name>.<kind>`` checks from its rh-eso-mpc run.
 
 One function per kind, each ``check_<kind>(setup, scenario, run, pre) -> Check`` with
 ``setup`` already specialised for the scenario (:meth:`SimSetup.for_scenario`) and ``pre``
@@ -10,7 +10,9 @@ them in the order of :data:`CHECK_KINDS`. Margins are positive when the conditio
 - ``assumptions``: min over (w̄d − max|w_d|)/w̄d, (q̄ − max|q|)/q̄ [, (Δ̄d − max|Δd|)/Δ̄d];
 - ``lyapunov``: −(worst slack)/σ, slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
 - ``bound``: (bound − max ‖e_s‖ after first entry)/bound;
-- ``requirement``: (tracking_error_max − max error after settle_time)/tracking_error_max.
+- ``requirement``: (tracking_error_max − max error after settle_time)/tracking_error_max;
+- ``local_bound``: 1 − max |quantity(i)|/B_{i−entry} after the first entry into the polytope O
+  of the local bound (docs/derivation.md §15), −(row excess) when a step leaves O.
 
 The baselines' runs are informational: they decide no check.
 """
@@ -35,12 +37,14 @@ __all__ = [
     "check_bound",
     "check_constraints",
     "check_feasible",
+    "check_local_bound",
     "check_lyapunov",
     "check_requirement",
     "scenario_checks",
 ]
 
-CHECK_KINDS = ("feasible", "constraints", "assumptions", "lyapunov", "bound", "requirement")
+CHECK_KINDS = ("feasible", "constraints", "assumptions", "lyapunov", "bound", "requirement",
+               "local_bound")
 """The kinds of cross-check, in report order."""
 
 
@@ -356,6 +360,77 @@ def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
                  f"requirement", key="requirements.tracking_error_max")
 
 
+_QUANTITY_TEXT = {"theta-v1": "|theta - v1|", "dtheta-v2": "|theta' - v2|", "r1": "|r1|",
+                  "r2": "|r2|", "eps1": "|eps1|", "eps2": "|eps2|", "eps3": "|eps3|"}
+
+
+def check_local_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
+    """``<pre>.local_bound``: after entering O, the run stays in O and within B_k.
+
+    O is the local bound's polytope (docs/derivation.md §15), tested exactly on the true
+    x = [ζ; l̄]; B_k the transient bound k steps after entry. A step outside O, or a tracking
+    quantity above its transient bound, disproves the certificate when its assumptions held.
+
+    Parameters are those of :func:`check_feasible`.
+
+    Returns
+    -------
+    Check
+    """
+    label = _label(scenario)
+    m = run.metrics.local_bound
+    key = "requirements.tracking_error_max"
+    if setup.local is None or m is None:
+        why = ("the certificate claims no local bound for this formulation (see "
+               "bound.local_invariant)" if setup.local is None else "no rh-eso-mpc record")
+        return Check(f"{pre}.local_bound", "skip", None, f"{label}: {why}", key="mpc")
+    if m.entry_step is None:
+        return Check(f"{pre}.local_bound", "inconclusive", None,
+                     f"{label}: the true state x = [zeta; lbar] never entered O (the maximal "
+                     f"RPI set where every QP row is inactive); the local bound is not "
+                     f"tested by this run", key=key)
+    b = m.bounds.get("theta-v1", math.nan)
+    seen = m.max_after_entry.get("theta-v1", math.nan)
+    head = (f"{label}: x entered O at t = {m.entry_time:.4g} s (step {m.entry_step}); over "
+            f"the {m.steps_after_entry} steps from there")
+    held, items, _ = assumptions_hold(setup, run.metrics)
+    outside = [] if held else [i for i in items if " > " in i]
+    ddm = run.metrics.max_abs_dd
+    if setup.design.constraints.dw_max is None and ddm is not None and ddm > 0.0:
+        outside.append(f"Δd, which the certificate neglects (no constraints.dw_max), reached "
+                       f"{ddm:.4g} rad/s^3")
+    if scenario.plant != "design":
+        outside.append(f"the plant is {scenario.plant!r}, not the Euler design model (3): the "
+                       f"sampled-data residual eta1 (docs/derivation.md §14) is not in the "
+                       f"certificate's disturbances")
+    # outside its assumptions a run cannot disprove the local bound: the result is a warning
+    status = "warn" if outside else "fail"
+    why = ("" if not outside else
+           " The run is outside the local bound's assumptions (" + "; ".join(outside)
+           + "), so this does not contradict the certificate (constraints.dw_max includes Δd "
+           "in F and O; only the design plant has no sampled-data residual).")
+    contra = ("" if outside else
+              " This contradicts the certificate: its assumptions held in this run.")
+    if m.exits:
+        return Check(f"{pre}.local_bound", status, -float(m.worst_row_excess),
+                     f"{head} it left O at {m.exits} steps (first at step "
+                     f"{m.first_exit_step}, worst row excess {m.worst_row_excess:.3g}), although "
+                     f"O is invariant for the MPC loop under the certificate's disturbances."
+                     + why + contra, key=key)
+    ratio = float(m.worst_ratio)
+    q = _QUANTITY_TEXT.get(m.worst_quantity or "", m.worst_quantity)
+    if m.transient_violations:
+        return Check(f"{pre}.local_bound", status, 1.0 - ratio,
+                     f"{head} {q} exceeds its transient bound by a factor {ratio:.4g} at step "
+                     f"{m.worst_step} ({m.transient_violations} step/quantity pairs over)."
+                     + why + contra, key=key)
+    return Check(f"{pre}.local_bound", "pass", 1.0 - ratio,
+                 f"{head} every step stayed in O and every tracking quantity within its "
+                 f"transient bound (tightest: {q} at {ratio:.3g} of it, step {m.worst_step}); "
+                 f"largest |theta - v1| after entry {seen:.4g} rad against the local bound "
+                 f"{b:.4g} rad", key=key)
+
+
 CHECKS: tuple[tuple[str, Callable[[SimSetup, Scenario, Run, str], Check]], ...] = (
     ("feasible", check_feasible),
     ("constraints", check_constraints),
@@ -363,13 +438,14 @@ CHECKS: tuple[tuple[str, Callable[[SimSetup, Scenario, Run, str], Check]], ...] 
     ("lyapunov", check_lyapunov),
     ("bound", check_bound),
     ("requirement", check_requirement),
+    ("local_bound", check_local_bound),
 )
 """(kind, check function) in the order of :data:`CHECK_KINDS`."""
 
 
 def scenario_checks(setup: SimSetup, scenario: Scenario, run: Run | None,
                     prefix: str | None = None) -> list[Check]:
-    """The six ``sim.<name>.*`` checks from the scenario's rh-eso-mpc run.
+    """The seven ``sim.<name>.*`` checks from the scenario's rh-eso-mpc run.
 
     Parameters
     ----------
@@ -377,7 +453,7 @@ def scenario_checks(setup: SimSetup, scenario: Scenario, run: Run | None,
         The design's setup (specialised here for the scenario).
     scenario : Scenario
     run : Run or None
-        The scenario's rh-eso-mpc run; None (no such controller): six skipped checks.
+        The scenario's rh-eso-mpc run; None (no such controller): seven skipped checks.
     prefix : str, optional
         Id prefix, default ``"sim.<name>"``.
 

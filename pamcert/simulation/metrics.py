@@ -231,6 +231,9 @@ class RunMetrics:
     observer : ObserverMetrics or None
     qp : QPMetrics or None
     lyapunov : LyapunovMetrics or None
+    local_bound : pamcert.simulation.local.LocalBoundMetrics or None
+        The run against the local bound's polytope O (rh-eso-mpc, when the certificate
+        claims a local bound).
     wall_time_s, steps_per_second : float or None
         Wall-clock time of the loop.
     """
@@ -253,6 +256,7 @@ class RunMetrics:
     observer: ObserverMetrics | None = None
     qp: QPMetrics | None = None
     lyapunov: LyapunovMetrics | None = None
+    local_bound: Any = None
     wall_time_s: float | None = None
     steps_per_second: float | None = None
 
@@ -305,6 +309,8 @@ class RunMetrics:
             out["qp"] = self.qp.to_dict()
         if self.lyapunov is not None:
             out["lyapunov"] = self.lyapunov.to_dict()
+        if self.local_bound is not None:
+            out["local_bound"] = self.local_bound.to_dict()
         out["wall_time_s"] = self.wall_time_s
         out["steps_per_second"] = self.steps_per_second
         return out

@@ -50,6 +50,9 @@ WORST_METRICS: tuple[tuple[str, Callable[[RunMetrics], float | int | None]], ...
     ("qp.solve_time_max_s", lambda m: None if m.qp is None else m.qp.solve_time_max_s),
     ("lyapunov.worst_slack", lambda m: None if m.lyapunov is None else m.lyapunov.worst_slack),
     ("max_tracking_norm_after_entry", lambda m: m.max_tracking_norm_after_entry),
+    ("local_bound.worst_ratio",
+     lambda m: None if m.local_bound is None else m.local_bound.worst_ratio),
+    ("local_bound.exits", lambda m: None if m.local_bound is None else m.local_bound.exits),
 )
 """(name in the summary's ``"worst"`` table, metric of a run); the largest value is the worst."""
 
@@ -168,7 +171,7 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
     -------
     (summary, checks)
         The JSON-native summary (``runs``, ``seed``, ``scenario``, ``settings``, ``worst``,
-        ``checks``, ``per_run``) and the six ``sim.monte_carlo.<kind>`` checks.
+        ``checks``, ``per_run``) and the seven ``sim.monte_carlo.<kind>`` checks.
     """
     tasks = list(enumerate(mc.run_seeds()))
     total = total if total is not None else len(tasks)

@@ -44,6 +44,7 @@ from pamcert.certificate.bound import M_TRACKING
 from pamcert.design.scenario import Scenario
 from pamcert.jsonutil import jsonable
 from pamcert.simulation.controllers import Observation, eso_step, make_controller, virtual_history
+from pamcert.simulation.local import local_bound_metrics, state_history
 from pamcert.simulation.metrics import (
     RunMetrics,
     constraint_metrics,
@@ -168,6 +169,9 @@ class SimSetup:
     certified : bool or None
         Whether the certificate stages certified the design (None: not known), for the
         wording of a failed cross-check.
+    local : pamcert.simulation.local.LocalBoundTest or None
+        O and the transient bounds of the local bound (docs/derivation.md §15); None when
+        the certificate claims none. Dropped for a scenario of another formulation.
     """
 
     design: Any
@@ -178,6 +182,7 @@ class SimSetup:
     sigma: float | None
     solver: str = "clarabel"
     certified: bool | None = None
+    local: Any = None
 
     @property
     def tracking_bound(self) -> float | None:
@@ -210,7 +215,7 @@ class SimSetup:
         t, _ = tighten(design, self.model, formulation=f)
         sigma = ultimate_bound(design, self.model, t, self.P)[0].sigma
         return dataclasses.replace(self, design=design, tightening=t,
-                                   sigma=float(sigma), certified=False)
+                                   sigma=float(sigma), certified=False, local=None)
 
     def build_mpc(self):
         """Prob 1 of this setup (:func:`pamcert.simulation.mpc.problem_from_certificate`)."""
@@ -386,6 +391,9 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
                               solve_time=rec.solve_time, iterations=rec.iterations, last=last)
         kw["lyapunov"] = lyapunov_metrics(slack=slack, J_star=J_star, sigma=setup.sigma,
                                           worst_decrease=worst_dec, last=last)
+        if setup.local is not None:
+            kw["local_bound"] = local_bound_metrics(
+                setup.local, state_history(zeta, A_l), T=T, last=last)
     metrics = RunMetrics(**kw, wall_time_s=wall,
                          steps_per_second=last / wall if wall > 0 else None)
     is_mpc = rec is not None

@@ -9,7 +9,7 @@ reused by every run of it.
 
 Checks: ``sim.<name>.feasible``, ``.constraints``, ``.assumptions``, ``.lyapunov``, ``.bound``,
 ``.requirement`` per scenario (decided by its ``rh-eso-mpc`` run; baselines are
-informational); with ``[monte_carlo]`` the same six as ``sim.monte_carlo.<kind>`` over all
+informational); with ``[monte_carlo]`` the same seven as ``sim.monte_carlo.<kind>`` over all
 runs (worst case with its seed).
 """
 
@@ -24,6 +24,7 @@ from pamcert.checks import Check
 from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import jsonable
 from pamcert.simulation.checks import scenario_checks
+from pamcert.simulation.local import LocalBoundTest
 from pamcert.simulation.montecarlo import MapFn, Progress, run_monte_carlo
 from pamcert.simulation.run import Run, SimSetup, run_scenario
 
@@ -116,7 +117,8 @@ def _qp_stats(mpc: Any, runs: list[Run]) -> dict:
     }
 
 
-def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int = 1,
+def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None,
+                    jobs: int = 1,
                     progress: Progress | None = None, scenario: str | None = None,
                     keep_trajectories: bool = True, qp_solver: str = "clarabel",
                     certified: bool | None = None, map_fn: MapFn | None = None
@@ -136,6 +138,9 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     terminal : pamcert.certificate.terminal.TerminalSets or None
     sigma : float or None
         Ultimate bound σ (bound stage).
+    local : pamcert.certificate.local_bound.LocalBoundResult, optional
+        The local bound (docs/derivation.md §15); its polytope O and transient bounds are
+        tested on every rh-eso-mpc run (``sim.<name>.local_bound``).
     jobs : int
         Worker processes for the Monte Carlo runs (:func:`pamcert.workers.process_map`).
     progress : callable, optional
@@ -167,7 +172,7 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     setup = SimSetup(design=design, model=model, P=np.asarray(P, dtype=float),
                      tightening=tightening, terminal=terminal,
                      sigma=None if sigma is None else float(sigma), solver=qp_solver,
-                     certified=certified)
+                     certified=certified, local=LocalBoundTest.of(local))
     mpcs: dict[str, Any] = {}
 
     def mpc_for(s: Scenario):
