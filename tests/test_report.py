@@ -465,8 +465,17 @@ def test_report_of_a_real_simulation():
     run = result.simulation.run("step-10deg", "rh-eso-mpc")
     es = np.hypot(run.v1 - run.theta, run.v2 - run.omega)
     items, _ = report._bound_items(result)
-    np.testing.assert_allclose(items[3][1], np.nanmax(es), rtol=1e-12)
-    assert items[3][0] == "sim. 1, RH-ESO + MPC"
+    sims = [it for it in items if it[2] == "sim"]
+    np.testing.assert_allclose(sims[0][1], np.nanmax(es), rtol=1e-12)
+    assert sims[0][0] == "sim. 1, RH-ESO + MPC"
+    # the local bounds (docs/derivation.md §15) stand beside σ's bound when claimed
+    local = [it for it in items if it[2] == "local"]
+    lb = result.local_bound
+    if lb is not None and lb.invariant:
+        assert [v for _, v, _ in local] == [lb.bound("theta-v1", "q_max"),
+                                            lb.bound("theta-v1", "q_ss")]
+    else:
+        assert local == []
 
 
 def fmt4(x: float) -> str:

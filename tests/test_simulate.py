@@ -244,7 +244,7 @@ def test_simulate_design_outputs_csv_json_and_monte_carlo_independent_of_jobs(ce
         ("step", "rh-eso-mpc"), ("step", "adrc"), ("sine", "rh-eso-mpc"), ("sine", "pd")]
     ids = [c.id for c in checks]
     assert "sim.step.feasible" in ids and "sim.sine.lyapunov" in ids
-    assert "sim.monte_carlo.feasible" in ids and len(ids) == 18
+    assert "sim.monte_carlo.feasible" in ids and len(ids) == 21  # 3 × 7 kinds
     assert seen[-1] == (7, 7)
     text = json.dumps(res.to_dict(include_trajectories=True), allow_nan=False)
     assert '"trajectories"' in text
@@ -321,7 +321,15 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
                             monte_carlo=dataclasses.replace(d.monte_carlo, runs=2))
     res = certify(d)
     sim = [c for c in res.checks if c.id.startswith("sim.")]
-    assert len(sim) == 6 * (len(short) + 1)
+    assert len(sim) == 7 * (len(short) + 1)
+    # the example neglects Δd (as the paper does), but gravity makes Δd nonzero in every run,
+    # and three of its plants are continuous: every run is outside the local bound's
+    # assumptions, which its check says (a warning, not a contradiction)
+    local = [c for c in sim if c.id.endswith(".local_bound")]
+    assert len(local) == len(short) + 1
+    assert all(c.status == "warn" and "outside the local bound's assumptions" in c.message
+               for c in local)
+    sim = [c for c in sim if not c.id.endswith(".local_bound")]
     bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")]
     assert bad == []
     assert all(c.status == "pass" for c in sim if not c.id.endswith(".requirement"))

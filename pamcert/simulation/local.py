@@ -12,6 +12,7 @@ that every later |quantity| is within its transient bound B_{i−entry}.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -105,6 +106,9 @@ class LocalBoundMetrics:
     worst_quantity, worst_step : str or None, int or None
     max_after_entry : dict of str to float
         Largest |quantity| from the entry on.
+    max_settled : dict of str to float
+        Largest |quantity| from K steps after the entry on, K the length of its transient
+        bound (where B_K ≤ (1 + 1e-3) h_F): the number comparable with the local bound.
     bounds : dict of str to float
         h_F at the q̄ level, for the table.
     """
@@ -121,6 +125,7 @@ class LocalBoundMetrics:
     worst_step: int | None
     max_after_entry: dict[str, float]
     bounds: dict[str, float]
+    max_settled: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-native."""
@@ -137,6 +142,7 @@ class LocalBoundMetrics:
             "worst_step": self.worst_step,
             "max_after_entry": {k: finite_or_none(v) for k, v in self.max_after_entry.items()},
             "bounds": {k: finite_or_none(v) for k, v in self.bounds.items()},
+            "max_settled": {k: finite_or_none(v) for k, v in self.max_settled.items()},
         }
 
 
@@ -179,11 +185,15 @@ def local_bound_metrics(test: LocalBoundTest, x: np.ndarray, *, T: float, last: 
     k = np.arange(len(xa))
     worst_ratio, worst_q, worst_step, viol = -math.inf, None, None, 0
     max_after: dict[str, float] = {}
+    settled: dict[str, float] = {}
     for name in names:
         vals = np.abs(xa @ test.directions[name])
         B = test.transient[name]
         Bk = B[np.minimum(k, len(B) - 1)]
         max_after[name] = float(np.nanmax(vals)) if np.any(np.isfinite(vals)) else math.nan
+        late = vals[len(B) - 1:]
+        if late.size and np.any(np.isfinite(late)):
+            settled[name] = float(np.nanmax(late))
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(np.isfinite(Bk), vals / Bk, 0.0)
         ratio = np.where(np.isfinite(vals), ratio, np.inf)
@@ -195,4 +205,5 @@ def local_bound_metrics(test: LocalBoundTest, x: np.ndarray, *, T: float, last: 
         entry_step=j, entry_time=j * T, steps_after_entry=int(len(xa)), exits=exits,
         first_exit_step=first_exit, worst_row_excess=float(row_ex.max()),
         transient_violations=viol, worst_ratio=worst_ratio, worst_quantity=worst_q,
-        worst_step=worst_step, max_after_entry=max_after, bounds=dict(test.bounds))
+        worst_step=worst_step, max_after_entry=max_after, bounds=dict(test.bounds),
+        max_settled=settled)

@@ -142,6 +142,11 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
         return table, Check(cid, "pass", margin, base + extra, key="monte_carlo")
     if all(s == "skip" for s in statuses):
         return table, Check(cid, "skip", None, base, key="monte_carlo")
+    if all(s in ("pass", "warn", "skip") for s in statuses):
+        w0 = next(r for r in results if r.checks[kind].status == "warn")
+        return table, Check(cid, "warn", margin,
+                            f"{base}; first warning, run {w0.run} (seed {w0.seed}): "
+                            f"{w0.checks[kind].message}", key="monte_carlo")
     return table, Check(cid, "inconclusive", margin, base, key="monte_carlo")
 
 

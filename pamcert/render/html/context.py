@@ -304,6 +304,9 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             f"‖e_s‖ ≤ {fmt(finite_or_none(b.tracking_bound), 4)} rad from "
             f"σ = {fmt(finite_or_none(b.sigma), 4)}"
             f" (log scale) against s̄1 = {design.constraints.s1_max:.4g} rad"
+            + (", the local bounds of |θ − v1| (docs/derivation.md §15: invariant set of the "
+               "unconstrained MPC loop; the table gives every quantity)"
+               if result.local_bound is not None and result.local_bound.invariant else "")
             + (", the requirement," if design.requirements.tracking_error_max is not None
                else "")
             + (" and the largest error seen in simulation (" + "; ".join(sim_names) + ")"
@@ -327,13 +330,16 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {idx}",
             u_max=float(c.u_max), eps_max=np.asarray(c.eps_max), tracking_bound=tb,
             requirement=design.requirements.tracking_error_max,
-            settle_time=design.requirements.settle_time, s1_max=float(c.s1_max)))
+            settle_time=design.requirements.settle_time, s1_max=float(c.s1_max),
+            local_bounds=_local_lines(result)))
     for idx, ((name, _), svg) in enumerate(zip(groups, F.scenario_figures(plots),
                                                strict=True), start=1):
         scen.append((name, ReportFigure(
             f"scenario{idx}", f"Scenario {idx}",
             "θ against the reference per controller; tracking error |θ − reference| with "
-            "the certified bound on ‖e_s‖, s̄1 and the requirement band; u with ±ū; "
+            "the certified bound on ‖e_s‖, the local bounds of |θ − v1| (docs/derivation.md "
+            "§15; any reference and settled step reference), s̄1 and the requirement band; "
+            "u with ±ū; "
             "ε1..ε3 divided by hε1..hε3 (the bound is ±1); the RH-ESO decisions l1..l3; the "
             "MPC's optimal cost J*(i) and the margin σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + "
             "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds).",
@@ -452,6 +458,8 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
         ("certified bound on ‖e_s‖", finite_or_none(b.tracking_bound), "bound"),
         ("constraint box s̄1", float(d.constraints.s1_max), "box"),
     ]
+    for text, value in _local_lines(result):
+        items.append((f"{text} (|θ − v1|)", value, "local"))
     if d.requirements.tracking_error_max is not None:
         items.append(("requirement", float(d.requirements.tracking_error_max), "requirement"))
     names = []
@@ -473,6 +481,77 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
                      + (" (|θ − reference| where the TD outputs were not recorded)"
                         if fallback else ""))
     return items, uniq
+
+
+def _local_lines(result: CertificationResult) -> tuple[tuple[str, float], ...]:
+    """The claimed local bounds of |θ − v1| (docs/derivation.md §15), both levels."""
+    lb = result.local_bound
+    if lb is None:
+        return ()
+    out = []
+    for level, text in (("q_max", "local bound, any reference"),
+                        ("q_ss", "local bound, settled step")):
+        v = lb.bound("theta-v1", level)
+        if v is not None and math.isfinite(v):
+            out.append((text, float(v)))
+    return tuple(out)
+
+
+_QUANTITY_LABELS = {"theta-v1": "θ − v1", "dtheta-v2": "θ' − v2", "r1": "r1", "r2": "r2",
+                    "eps1": "ε1", "eps2": "ε2", "eps3": "ε3"}
+_QUANTITY_UNITS = {"theta-v1": "rad", "dtheta-v2": "rad/s", "r1": "rad", "r2": "rad/s",
+                   "eps1": "rad", "eps2": "rad/s", "eps3": "rad/s²"}
+
+
+def _local_bound_rows(result: CertificationResult) -> list[dict]:
+    """Per tracking quantity: local bounds (both levels), σ's bound, simulated max, ratio.
+
+    σ's bound is ‖M‖ λ_min(Q)^{−1/2} σ^{1/2} for θ − v1, θ' − v2 (components of e_s) and
+    λ_min(Q)^{−1/2} σ^{1/2} for the components of ζ (docs/derivation.md §8). The simulated
+    maximum is over the rh-eso-mpc runs, from K steps after the first entry into O on (K: the
+    transient bound has decayed to the local bound within 0.1 %).
+    """
+    lb = result.local_bound
+    if lb is None:
+        return []
+    b = result.bound
+    sig = None if b is None else finite_or_none(b.tracking_bound)
+    seen: dict[str, float] = {}
+    for run in _runs(result):
+        m = _get(_get(run, "metrics", None), "local_bound", None)
+        after = _get(m, "max_settled", None) or {}
+        for q, v in dict(after).items():
+            if v is not None and math.isfinite(float(v)):
+                seen[q] = max(seen.get(q, 0.0), float(v))
+    rows = []
+    for q, v in lb.levels["q_max"].tracking.items():
+        claimed = lb.levels["q_max"].invariant
+        vs = lb.levels["q_ss"].tracking.get(q)
+        s_b = None if sig is None else (sig if q in ("theta-v1", "dtheta-v2")
+                                        else sig / float(b.M_norm))
+        mx = seen.get(q)
+        rows.append({
+            "quantity": _QUANTITY_LABELS.get(q, q), "unit": _QUANTITY_UNITS.get(q, ""),
+            "local": fmt(v, 4) if claimed else f"{fmt(v, 4)} (not claimed)",
+            "local_ss": fmt(vs, 4) if lb.levels["q_ss"].invariant else "not claimed",
+            "sigma": fmt(s_b, 4) if s_b is not None else "—",
+            "sim": fmt(mx, 4) if mx is not None else "—",
+            "ratio": fmt(mx / v, 3) if mx is not None and v > 0 else "—",
+            "ok": bool(mx is None or mx <= v)})
+    return rows
+
+
+def _local_bound_note(result: CertificationResult) -> str:
+    """Which scenarios' runs are outside the local bound's assumptions (their maxima can
+    exceed it without contradicting the certificate)."""
+    warned = [c.id.split(".")[1] for c in result.checks
+              if c.id.startswith("sim.") and c.id.endswith(".local_bound") and c.status == "warn"]
+    if not warned:
+        return ""
+    return ("Outside the local bound's assumptions (Δd neglected by the certificate, or a "
+            "plant with a sampled-data residual; see the sim.<name>.local_bound checks): "
+            + ", ".join(warned) + ". Their maxima may exceed the local bound without "
+            "contradicting it.")
 
 
 def _run_series(run: Any) -> Any:
@@ -623,6 +702,17 @@ def _key_numbers(result: CertificationResult) -> list[dict]:
                  ("paper's terminal set", "invariant" if term.paper.invariant else
                   f"NOT invariant (row {term.paper.worst_row}, slack "
                   f"{fmt(term.paper.worst_slack, 3)})")]
+    lb = result.local_bound
+    if lb is not None:
+        ref = lb.levels["q_max"]
+        rows += [("ρ(A_cl), unconstrained MPC loop", lb.law.spectral_radius),
+                 ("local bound |θ − v1| (any reference; settled step) [rad]",
+                  f"{fmt(lb.bound('theta-v1', 'q_max'), 4)}; "
+                  f"{fmt(lb.bound('theta-v1', 'q_ss'), 4)}" if lb.invariant else
+                  "not claimed (a QP row becomes active on F)"),
+                 ("tightest QP row on F", f"{ref.tightest_row()[1]} "
+                  f"({fmt(100 * ref.tightest_row()[3], 3)}% room)" if ref.rows is not None
+                  else "—")]
     b = result.bound
     if b is not None:
         rows += [("σ (derived, λ̄)", b.sigma), ("σ (paper's λ̄²)", b.sigma_paper),
@@ -957,6 +1047,8 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "derived": _derived(result),
         "key_numbers": _key_numbers(result),
         "tightening_rows": _tightening_rows(result),
+        "local_bound_rows": _local_bound_rows(result),
+        "local_bound_note": _local_bound_note(result),
         "check_groups": _checks(result, rows),
         "n_checks": len(result.checks),
         "figures": list(figures.certificate),

@@ -38,6 +38,8 @@ CONTROLLER_STYLE: dict[str, tuple[str, str]] = {
 _EXTRA_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 BOUND_COLOUR = "#d62728"
 REQUIREMENT_COLOUR = "#2ca02c"
+LOCAL_COLOUR = "#7b2cbf"
+"""The local bound of docs/derivation.md §15 (invariant set of the unconstrained MPC loop)."""
 PAPER_COLOUR = "#ff7f0e"
 SOUND_COLOUR = "#1f77b4"
 
@@ -406,11 +408,12 @@ def bound_figure(items: Sequence[tuple[str, float | None, str]], *, vacuous: boo
                  label: str) -> str:
     """Horizontal bars on a log scale: certified bound vs constraint box, requirement, sims.
 
-    ``items`` are (text, value, kind) with kind in {"bound", "box", "requirement", "sim"};
+    ``items`` are (text, value, kind) with kind in {"bound", "box", "requirement", "sim",
+    "local"} ("local": the local bound of docs/derivation.md §15);
     a value of None (unbounded) is drawn as an arrow to the right edge.
     """
     colours = {"bound": BOUND_COLOUR, "box": "0.45", "requirement": REQUIREMENT_COLOUR,
-               "sim": "#1f77b4"}
+               "sim": "#1f77b4", "local": LOCAL_COLOUR}
     finite = [v for _, v, _ in items if v is not None and v > 0 and math.isfinite(v)]
     lo = min(finite) if finite else 1e-3
     hi = max(finite) if finite else 1.0
@@ -496,6 +499,8 @@ class ScenarioPlot:
     requirement: float | None
     settle_time: float | None
     s1_max: float
+    local_bounds: tuple[tuple[str, float], ...] = ()
+    """(label, value) of the local bounds of |θ − v1| (docs/derivation.md §15)."""
 
 
 def scenario_figures(plots: Sequence[ScenarioPlot], *, reuse: bool = True) -> list[str]:
@@ -601,6 +606,9 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     else:
         a_err.text(0.02, 0.95, "no certified bound", transform=a_err.transAxes,
                    va="top", fontsize=7, color=BOUND_COLOUR)
+    for text, value in p.local_bounds:
+        a_err.axhline(value, color=LOCAL_COLOUR, ls="-.", lw=1.0)
+        tag(value, f"{text} {value:.3g}", LOCAL_COLOUR)
     a_err.axhline(s1_max, color="0.45", ls=":", lw=1.0)
     tag(s1_max, f"s̄1 = {s1_max:.3g}", "0.35")
     if requirement is not None:
@@ -611,7 +619,8 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
         a_err.axvline(settle_time, color="0.3", ls="-.", lw=0.8)
         a_err.text(settle_time, 0.02, " settle time", transform=a_err.get_xaxis_transform(),
                    ha="left", va="bottom", fontsize=6.3, color="0.3")
-    _fit_log(a_err, extra=[v for v in (tracking_bound, requirement, s1_max) if v],
+    _fit_log(a_err, extra=[v for v in (tracking_bound, requirement, s1_max,
+                                       *(b for _, b in p.local_bounds)) if v],
              headroom=0.8)
     a_err.set_title("tracking error [rad] (log)")
     # RH-ESO decisions
