@@ -2,9 +2,9 @@
 
 The repository mimics a pull request: branch main holds designs/gains.toml (the certified
 example), the feature branch worsens its gains (k2 = 422 -> 100: the tracking poles slow
-down, the model.stability margin 1 - rho drops from 0.105 to 0.0195, -81 %) and adds
-arm.pamcert.toml. ``origin/main`` is a local ref, as actions/checkout with fetch-depth: 0
-leaves it. The steps run with the shell GitHub uses for ``shell: bash``; ``${{ ... }}``
+down, the model.stability margin 1 - rho drops from 0.105 to 0.0195, -81 %, and the local
+tracking bound exceeds the requirement) and adds arm.pamcert.toml. ``origin/main`` is a local
+ref, as actions/checkout with fetch-depth: 0 leaves it. The steps run with the shell GitHub uses for ``shell: bash``; ``${{ ... }}``
 expressions are substituted; the install step is not run (pamcert is already installed
 in this interpreter's environment, and installing would change it) but checked to be a pip
 install of $PAMCERT_SPEC. The ``uses:`` actions (checkout, setup-python, upload-artifact)
@@ -150,9 +150,12 @@ def test_workflow_runs_locally(pull_request):
             f"gains.k: [2217, 422] -> [2217, 100]" in diff.stdout)
     assert "gains.k  [2217, 422] -> [2217, 100]" in diff.stdout
     assert json.loads((reports / "diff.json").read_text())["regression"] is True
-    # the check step still runs; both designs certify
-    assert check.returncode == 0, check.stdout + check.stderr
-    assert "2 of 2 designs certified" in check.stdout
+    # the check step still runs; the slower gains no longer certify: their local tracking
+    # bound for a settled step (docs/derivation.md §15, 0.0093 rad) exceeds the 0.5 deg
+    # requirement, which bound.local compares it with
+    assert check.returncode == 1, check.stdout + check.stderr
+    assert "1 of 2 designs certified" in check.stdout
+    assert "NOT CERTIFIED  certified  designs/gains.toml  (failed: bound.local)" in check.stdout
     for name in ("junit.xml", "diff-junit.xml"):
         XSD.validate(str(reports / name))
     suites = ET.parse(reports / "junit.xml").getroot().findall("testsuite")
