@@ -5,10 +5,11 @@ example), the feature branch worsens its gains (k2 = 422 -> 100: the tracking po
 down, the model.stability margin 1 - rho drops from 0.105 to 0.0195, -81 %, and the local
 tracking bound exceeds the requirement) and adds arm.pamcert.toml. ``origin/main`` is a local
 ref, as actions/checkout with fetch-depth: 0 leaves it. The steps run with the shell GitHub
-uses for ``shell: bash``; ``${{ ... }}`` expressions are substituted; the install step is not run (pamcert is already installed
-in this interpreter's environment, and installing would change it) but checked to be a pip
-install of $PAMCERT_SPEC. The ``uses:`` actions (checkout, setup-python, upload-artifact)
-are GitHub's and are checked for their settings only.
+uses for ``shell: bash``; ``${{ ... }}`` expressions are substituted; the install step is not
+run (pamcert is already installed in this interpreter's environment, and installing would
+change it) but checked to be a pip install of $PAMCERT_SPEC. The ``uses:`` actions
+(checkout, setup-python, upload-artifact) are GitHub's and are checked for their settings
+only.
 """
 
 from __future__ import annotations
