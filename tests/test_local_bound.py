@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import pamcert.certificate.invariance as inv
 import pamcert.certificate.local_bound as lb
@@ -506,3 +508,21 @@ def test_grouped_disturbance_through_every_stage(inputs):
                           s3_max=inputs.s3_max, with_rakovic=False)
     assert res.tracking["eps3"] > base.tracking["eps3"]
     assert math.isfinite(res.tracking["theta-v1"])
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 4), m=st.integers(1, 2),
+       k=st.integers(1, 5), rho=st.floats(0.3, 0.95))
+def test_support_is_the_brute_force_maximum_property(seed, n, m, k, rho):
+    """For random Schur A, inputs and directions, h_{F_k} is the maximum over all ±w̄
+    sequences, and the infinite-horizon bound lies above every finite one."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= rho / max(np.max(np.abs(np.linalg.eigvals(A))), 1e-12)
+    dist = [inv.Disturbance.independent(rng.standard_normal((n, m)),
+                                        rng.uniform(0.1, 2.0, m))]
+    G = rng.standard_normal((3, n))
+    h = inv.finite_support(A, dist, G, k)[k]
+    np.testing.assert_allclose(h, _brute_force(A, dist, G, k), rtol=1e-12, atol=1e-14)
+    up = inv.mrpi_support(A, dist, G).upper
+    assert np.all(up >= h * (1 - 1e-12))
