@@ -338,9 +338,9 @@ def test_certified_reference_numbers(inputs, result):
     assert inputs.q_max == pytest.approx(0.02049, abs=1e-5)
     assert result.spectral_radius == pytest.approx(0.8958, abs=5e-5)
     assert result.status == "invariant"
-    # the reference is printed to 4 digits: 0.0185539 is 0.01855 rounded (relative 2.1e-4,
-    # within the half unit 2.7e-4 of the printed last digit; the brief's 1e-4 is stricter
-    # than the printed precision)
+    # docs/derivation.md §15 prints 0.01855: the computed 0.0185539 rounded (relative 2.1e-4,
+    # within half a unit of the printed last digit, 2.7e-4; a 1e-4 relative tolerance against
+    # the printed value would be stricter than its precision, so the full value is pinned)
     assert round(result.tracking["theta-v1"], 5) == 0.01855
     assert result.tracking["theta-v1"] == pytest.approx(0.0185539, rel=1e-5)
     ref = {"r1": 0.0186, "r2": 0.152, "eps1": 9.6e-7, "eps2": 3.5e-4, "eps3": 1.4e-3}
