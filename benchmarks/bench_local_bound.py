@@ -6,7 +6,7 @@ Usage::
 
 Runs ``pamcert.certify(design, simulate=False)`` N times (default 7) and prints, per run, the
 wall time of the ``local_bound`` stage (QP construction, unconstrained law, both disturbance
-levels with their support functions and Raković comparison, the polytope O with DAQP) and of
+levels with their support functions, the Raković comparison at q̄, the polytope O with DAQP) and of
 everything else in the same call, then min / median of both. Target: the stage under
 50 ms for the certified example, a small fraction of the rest of ``certify(simulate=False)``
 (the baseline, measured in the same run). The split of the stage (QP + law, each level, O)

@@ -736,7 +736,9 @@ def local_bound(design: Design, model: Model, tightening, terminal, P: Array, *,
     out: dict[str, LevelBound] = {}
     for name, (dist, assumption) in levels.items():
         t1 = time.perf_counter()
-        lv = level_bound(law, rows, dist, s3_max=s3_max, label=name)
+        # the Raković form is a comparison: reported at the q̄ level only
+        lv = level_bound(law, rows, dist, s3_max=s3_max, label=name,
+                         with_rakovic=name == "q_max")
         out[name] = dataclasses.replace(lv, assumption=assumption)
         timings[name] = time.perf_counter() - t1
     poly = None
