@@ -50,6 +50,9 @@ WORST_METRICS: tuple[tuple[str, Callable[[RunMetrics], float | int | None]], ...
     ("qp.solve_time_max_s", lambda m: None if m.qp is None else m.qp.solve_time_max_s),
     ("lyapunov.worst_slack", lambda m: None if m.lyapunov is None else m.lyapunov.worst_slack),
     ("max_tracking_norm_after_entry", lambda m: m.max_tracking_norm_after_entry),
+    ("local_bound.worst_ratio",
+     lambda m: None if m.local_bound is None else m.local_bound.worst_ratio),
+    ("local_bound.exits", lambda m: None if m.local_bound is None else m.local_bound.exits),
 )
 """(name in the summary's ``"worst"`` table, metric of a run); the largest value is the worst."""
 
@@ -139,6 +142,11 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
         return table, Check(cid, "pass", margin, base + extra, key="monte_carlo")
     if all(s == "skip" for s in statuses):
         return table, Check(cid, "skip", None, base, key="monte_carlo")
+    if all(s in ("pass", "warn", "skip") for s in statuses):
+        w0 = next(r for r in results if r.checks[kind].status == "warn")
+        return table, Check(cid, "warn", margin,
+                            f"{base}; first warning, run {w0.run} (seed {w0.seed}): "
+                            f"{w0.checks[kind].message}", key="monte_carlo")
     return table, Check(cid, "inconclusive", margin, base, key="monte_carlo")
 
 
@@ -168,7 +176,7 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
     -------
     (summary, checks)
         The JSON-native summary (``runs``, ``seed``, ``scenario``, ``settings``, ``worst``,
-        ``checks``, ``per_run``) and the six ``sim.monte_carlo.<kind>`` checks.
+        ``checks``, ``per_run``) and the seven ``sim.monte_carlo.<kind>`` checks.
     """
     tasks = list(enumerate(mc.run_seeds()))
     total = total if total is not None else len(tasks)
