@@ -173,6 +173,17 @@ def certify(
                 certified=certificate_verdict == "certified", qp_solver=qp_solver))
             checks += sim_checks
 
+    from pamcert.certificate.assumptions import (
+        analyse_assumptions,
+        assumption_checks,
+        assumption_ledger,
+    )
+
+    analysis = timed("assumptions", lambda: analyse_assumptions(design, model))
+    ledger, assume_checks = assumption_checks(
+        design, assumption_ledger(design, model, analysis), simulation)
+    checks += assume_checks
+
     comparisons = paper_vs_derivation(design, model, lmi=lmi, tightening_sound=tight_sound,
                                       tightening_paper=tight_paper, terminal=terminal,
                                       bound=bound)
@@ -187,6 +198,7 @@ def certify(
         bound=bound,
         simulation=simulation,
         paper_vs_derivation=tuple(comparisons),
+        assumptions=ledger,
         timings=timings,
     )
 

@@ -18,6 +18,7 @@ from pamcert.jsonutil import jsonable
 from pamcert.model import Model
 
 if TYPE_CHECKING:
+    from pamcert.certificate.assumptions import Assumption
     from pamcert.certificate.bound import UltimateBound
     from pamcert.certificate.lmi import LmiResult
     from pamcert.certificate.terminal import TerminalSets
@@ -64,6 +65,8 @@ class CertificationResult:
     model, lmi, tightening, terminal, bound, simulation
         Stage results (None when the stage did not run).
     paper_vs_derivation : tuple of PaperComparison
+    assumptions : tuple of Assumption
+        The ledger A1–A6 (docs/derivation.md §11), with the simulation evidence.
     timings : dict
         Wall time of each stage in seconds.
     provenance : dict
@@ -80,6 +83,7 @@ class CertificationResult:
     bound: UltimateBound | None = None
     simulation: SimulationResult | None = None
     paper_vs_derivation: tuple[PaperComparison, ...] = ()
+    assumptions: tuple[Assumption, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
 
@@ -87,6 +91,19 @@ class CertificationResult:
     def verdict(self) -> Verdict:
         """certified / not_certified / inconclusive (see :func:`pamcert.checks.verdict_of`)."""
         return verdict_of(self.checks)
+
+    @property
+    def neglecting(self) -> list[str]:
+        """Neglected assumptions the design file accepts (``[certificate] neglect``)."""
+        return [a.name for a in self.assumptions if a.status == "neglected" and a.accepted]
+
+    @property
+    def verdict_text(self) -> str:
+        """``"certified"``, ``"certified, neglecting dw"``, ``"not certified"``, ..."""
+        text = self.verdict.replace("_", " ")
+        if self.verdict == "certified" and self.neglecting:
+            text += ", neglecting " + ", ".join(self.neglecting)
+        return text
 
     def __repr__(self) -> str:
         counts: dict[str, int] = {}
@@ -110,7 +127,10 @@ class CertificationResult:
             "pamcert_version": __version__,
             "design": {"name": self.design.name, "path": src.path, "sha256": src.sha256},
             "verdict": self.verdict,
+            "verdict_text": self.verdict_text,
+            "scope": self.design.certificate.scope,
             "checks": [c.to_dict() for c in self.checks],
+            "assumptions": [a.to_dict() for a in self.assumptions],
             "model": model_section(self.model),
             "lmi": None if self.lmi is None else self.lmi.to_dict(),
             "paper_vs_derivation": [p.to_dict() for p in self.paper_vs_derivation],

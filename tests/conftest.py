@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pamcert.design.types import (
+    CertificateSettings,
     Constraints,
     Design,
     Gains,
@@ -34,8 +35,13 @@ GAINS = {
 
 
 def make_design(gains: str | tuple = "table2", *, T: float = 0.01, horizon: int = 5,
-                formulation: str = "sound", **constraint_overrides) -> Design:
-    """A design with the paper's plant and Table 1 bounds (read in degrees)."""
+                formulation: str = "sound", neglect: tuple[str, ...] | None = None,
+                **constraint_overrides) -> Design:
+    """A design with the paper's plant and Table 1 bounds (read in degrees).
+
+    Without ``dw_max`` Δd is neglected as in the paper, and (unless ``neglect`` says
+    otherwise) the design accepts that neglect, as the paper examples do.
+    """
     k, beta = GAINS[gains] if isinstance(gains, str) else gains
     c = {
         "s1_max": 15 * DEG, "s2_max": 30 * DEG, "u_max": 1000.0, "w_max": 10.0,
@@ -51,6 +57,8 @@ def make_design(gains: str | tuple = "table2", *, T: float = 0.01, horizon: int 
         mpc=MPCSettings(horizon=horizon, Q=np.eye(8), R=0.5 * np.eye(4),
                         formulation=formulation),
         requirements=Requirements(),
+        certificate=CertificateSettings(
+            neglect=(("dw",) if c["dw_max"] is None else ()) if neglect is None else neglect),
     )
 
 

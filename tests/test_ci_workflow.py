@@ -28,7 +28,9 @@ from conftest import CERTIFIED_CORE, ROOT
 
 WORKFLOW = ROOT / "examples" / "ci" / "github-actions.yml"
 CERTIFIED = CERTIFIED_CORE
-WORSE = CERTIFIED.replace("k = [2217, 422]", "k = [2217, 100]")
+# a slower k2: model.stability regresses (margin 0.105 -> 0.045) and the design still
+# certifies (with k2 = 150 the terminal set is already empty under r̄1 = 4 deg, Δ̄d = 20)
+WORSE = CERTIFIED.replace("k = [2217, 422]", "k = [2217, 200]")
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")
 
 
@@ -147,8 +149,8 @@ def test_workflow_runs_locally(pull_request):
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
             f"gains.k%3A" not in diff.stdout)  # messages escape only %, CR, LF
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
-            f"gains.k: [2217, 422] -> [2217, 100]" in diff.stdout)
-    assert "gains.k  [2217, 422] -> [2217, 100]" in diff.stdout
+            f"gains.k: [2217, 422] -> [2217, 200]" in diff.stdout)
+    assert "gains.k  [2217, 422] -> [2217, 200]" in diff.stdout
     assert json.loads((reports / "diff.json").read_text())["regression"] is True
     # the check step still runs; both designs certify
     assert check.returncode == 0, check.stdout + check.stderr

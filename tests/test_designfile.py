@@ -1016,3 +1016,80 @@ def test_key_lines_cover_every_key_tomllib_reads(data):
     lines = scan_key_lines(text)
     missing = [k for k in flatten_values(tomllib.loads(text)) if k not in lines]
     assert missing == []
+
+
+# --------------------------------------------------------------------------------------------
+# Certificate scope keys (docs/derivation.md §11–§13)
+# --------------------------------------------------------------------------------------------
+
+def test_scope_keys_default_and_values(tmp_path):
+    d = parse_design_text(MINIMAL)
+    assert d.certificate.scope == "design-model"
+    assert d.certificate.neglect == () and d.certificate.given == ()
+    assert d.plant_range == {} and d.constraints.ref_max is None and d.constraints.du_max is None
+    text = (MINIMAL.replace("[sampling]", '[plant.range]\nm = ["0.9 kg", "1.1 kg"]\n'
+                            'k0 = [90, 110]\n[sampling]')
+            .replace("eps_max =", 'du_max = 200\nref_max = ["8 deg", "30 deg/s"]\neps_max =')
+            + '[certificate]\nscope = "sampled-plant"\nneglect = ["dw", "sampled_data"]\n'
+            'given = ["plant_box"]\n')
+    d = load_text(tmp_path, text)
+    assert d.plant_range == {"m": (0.9, 1.1), "k0": (90.0, 110.0)}
+    np.testing.assert_allclose(d.constraints.ref_max, [8 * DEG, 30 * DEG], rtol=1e-15)
+    assert d.constraints.du_max == 200.0
+    assert d.certificate.scope == "sampled-plant"
+    assert d.certificate.neglect == ("dw", "sampled_data")
+    assert d.certificate.given == ("plant_box",)
+
+
+def test_plant_range_must_contain_the_nominal_value(tmp_path):
+    text = MINIMAL.replace("[sampling]", '[plant.range]\nm = ["1.1 kg", "1.5 kg"]\n[sampling]')
+    err = expect_error(tmp_path, text, "plant.range.m")
+    assert "must contain the nominal value plant.m = 1" in str(err)
+    assert err.line == line_no(text, "m = [")
+
+
+def test_plant_range_reversed_and_wrong_unit(tmp_path):
+    text = MINIMAL.replace("[sampling]", '[plant.range]\nm = ["1.5 kg", "0.5 kg"]\n[sampling]')
+    assert "lo <= hi" in str(expect_error(tmp_path, text, "plant.range.m"))
+    text = MINIMAL.replace("[sampling]", '[plant.range]\nm = ["0.9 m", "1.1 kg"]\n[sampling]')
+    assert "mass" in str(expect_error(tmp_path, text, "plant.range.m.0"))
+    text = MINIMAL.replace("[sampling]", '[plant.range]\nmass = [0.9, 1.1]\n[sampling]')
+    assert "unknown key" in str(expect_error(tmp_path, text, "plant.range.mass"))
+
+
+def test_plant_range_keeps_b0_positive_over_the_box(tmp_path):
+    text = MINIMAL.replace("[sampling]", '[plant.range]\nb = [0.2, 0.6]\n[sampling]')
+    assert "3 L0² − b² must be > 0 over the whole box" in str(
+        expect_error(tmp_path, text, "plant.range"))
+
+
+def test_certificate_names_are_checked(tmp_path):
+    err = expect_error(tmp_path, MINIMAL + '[certificate]\nneglect = ["dww"]\n',
+                       "certificate.neglect.0")
+    assert "'dw'" in str(err) and '"dww"' in str(err)
+    err = expect_error(tmp_path, MINIMAL + '[certificate]\nneglect = ["dw", "dw"]\n',
+                       "certificate.neglect.1")
+    assert "listed twice" in str(err)
+    err = expect_error(tmp_path, MINIMAL + '[certificate]\ngiven = ["dw"]\n',
+                       "certificate.given.0")
+    assert "'plant_box'" in str(err)
+    err = expect_error(tmp_path, MINIMAL + '[certificate]\nscope = "plant"\n',
+                       "certificate.scope")
+    assert '"design-model"' in str(err) and '"sampled-plant"' in str(err)
+    err = expect_error(tmp_path, MINIMAL + '[certificate]\nneglect = ["plant_box"]\n'
+                       'given = ["plant_box"]\n', "certificate.given")
+    assert "both given and neglected" in str(err)
+
+
+def test_ref_max_and_du_max_validation(tmp_path):
+    text = MINIMAL.replace("eps_max =", 'ref_max = ["8 deg"]\neps_max =')
+    expect_error(tmp_path, text, "constraints.ref_max")
+    text = MINIMAL.replace("eps_max =", "du_max = -1\neps_max =")
+    assert "> 0" in str(expect_error(tmp_path, text, "constraints.du_max"))
+
+
+def test_json_schema_lists_the_scope_keys():
+    schema = design_json_schema()
+    text = json.dumps(schema)
+    for key in ("ref_max", "du_max", "neglect", "sampled-plant", "PlantRangeSection"):
+        assert key in text

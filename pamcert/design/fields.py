@@ -344,6 +344,38 @@ def choice_type(options: Sequence[str]) -> Any:
     return Annotated[str, PlainValidator(validate), WithJsonSchema(schema), Expect(want)]
 
 
+def choice_list_type(options: Sequence[str]) -> Any:
+    """Annotated type for a list of distinct strings, each one of ``options``.
+
+    Validates to a tuple of str; an error in item ``i`` is reported at ``key.i``.
+
+    Examples
+    --------
+    >>> class M(StrictModel):
+    ...     x: choice_list_type(("a", "b"))
+    >>> M(x=["b"]).x
+    ('b',)
+    """
+    want = "a list of distinct names from " + ", ".join(f'"{o}"' for o in options)
+
+    def validate(value: Any) -> tuple[str, ...]:
+        if not isinstance(value, list):
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
+        seen: list[str] = []
+        for i, item in enumerate(value):
+            if not isinstance(item, str) or item not in options:
+                raise invalid_value(f"expected one of {', '.join(repr(o) for o in options)}, "
+                                    f"got {describe_value(item)}", (i,))
+            if item in seen:
+                raise invalid_value(f"{item!r} is listed twice", (i,))
+            seen.append(item)
+        return tuple(seen)
+
+    schema = {"type": "array", "items": {"type": "string", "enum": list(options)},
+              "uniqueItems": True}
+    return Annotated[tuple, PlainValidator(validate), WithJsonSchema(schema), Expect(want)]
+
+
 def text_type(*, max_length: int = 2000, nonempty: bool = False) -> Any:
     """Annotated type for a string (optionally non-blank).
 

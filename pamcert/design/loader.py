@@ -42,6 +42,7 @@ from pamcert.design.problems import Problem, problems_to_error, validation_error
 from pamcert.design.scenario import parse_monte_carlo, parse_scenarios
 from pamcert.design.schema import DesignFileModel, design_json_schema
 from pamcert.design.types import (
+    CertificateSettings,
     Constraints,
     Design,
     Gains,
@@ -167,6 +168,30 @@ def _cross_checks(m: DesignFileModel) -> list[Problem]:
                 f"b = {p.b:g} m (b must be < √3·L0 = {math.sqrt(3) * p.L0:g} m)",
             )
         )
+    if p.range is not None:
+        for name, rng in p.range.model_dump().items():
+            if rng is None:
+                continue
+            lo, hi = rng
+            nominal = getattr(p, name)
+            if not lo <= hi:
+                problems.append((f"plant.range.{name}",
+                                 f"a range [lo, hi] needs lo <= hi; got [{lo:g}, {hi:g}] (SI)"))
+            elif not lo <= nominal <= hi:
+                problems.append((
+                    f"plant.range.{name}",
+                    f"the range [{lo:g}, {hi:g}] (SI) must contain the nominal value "
+                    f"plant.{name} = {nominal:g}, which the controller keeps"))
+        rb = p.range.b if p.range.b is not None else (p.b, p.b)
+        rl = p.range.L0 if p.range.L0 is not None else (p.L0, p.L0)
+        if not 3 * rl[0] ** 2 - rb[1] ** 2 > 0:
+            problems.append(("plant.range", "3 L0² − b² must be > 0 over the whole box (b0 > 0): "
+                             f"with L0 >= {rl[0]:g} m, b <= {rb[1]:g} m it is not"))
+    crt = m.certificate
+    both = sorted(set(crt.neglect) & set(crt.given))
+    if both:
+        problems.append(("certificate.given",
+                         f"{', '.join(both)} cannot be both given and neglected"))
     return problems
 
 
@@ -232,6 +257,8 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
             r_max=np.array(c.r_max),
             eps_max=np.array(c.eps_max),
             dw_max=c.dw_max,
+            du_max=c.du_max,
+            ref_max=None if c.ref_max is None else np.array(c.ref_max),
         ),
         gains=Gains(k=np.array(model.gains.k), beta=np.array(model.gains.beta)),
         td=TrackingDifferentiator(
@@ -251,6 +278,14 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         scenarios=scenarios,
         monte_carlo=monte_carlo,
         source=source,
+        plant_range={} if model.plant.range is None else {
+            k: (float(v[0]), float(v[1])) for k, v in model.plant.range.model_dump().items()
+            if v is not None},
+        certificate=CertificateSettings(
+            scope=model.certificate.scope,  # type: ignore[arg-type]  # a choice_type
+            neglect=tuple(model.certificate.neglect),
+            given=tuple(model.certificate.given),
+        ),
     )
     return dataclasses.replace(design, warnings=_warnings(design, written))
 

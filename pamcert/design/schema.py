@@ -23,6 +23,7 @@ from pamcert.design.expr import MAX_LENGTH as MAX_EXPRESSION_LENGTH
 from pamcert.design.fields import (
     Expect,
     StrictModel,
+    choice_list_type,
     choice_type,
     described,
     expression_type,
@@ -38,7 +39,16 @@ from pamcert.design.fields import (
     text_type,
     weight_matrix_type,
 )
-from pamcert.design.types import CONTROLLERS, PLANTS, Formulation, InitialState, ReferenceKind
+from pamcert.design.types import (
+    ASSUMPTION_NAMES,
+    CONTROLLERS,
+    GIVEN_NAMES,
+    PLANTS,
+    SCOPES,
+    Formulation,
+    InitialState,
+    ReferenceKind,
+)
 from pamcert.design.units import describe_value
 
 __all__ = [
@@ -46,6 +56,7 @@ __all__ = [
     "MAX_RUNS",
     "SCHEMA_VERSION",
     "AdrcModel",
+    "CertificateSection",
     "ConstraintsSection",
     "DesignFileModel",
     "DesignSection",
@@ -54,6 +65,7 @@ __all__ = [
     "MPCSection",
     "MonteCarloModel",
     "PdModel",
+    "PlantRangeSection",
     "PlantSection",
     "ReferenceModel",
     "RequirementsSection",
@@ -119,6 +131,38 @@ class DesignSection(StrictModel):
     )
 
 
+def _range_type(kind: str, example: list[str]) -> Any:
+    return quantity_list_type((kind, kind), example)
+
+
+class PlantRangeSection(StrictModel):
+    """[plant.range]: ranges [lo, hi] of the true plant's parameters (docs/derivation.md §12).
+
+    The controller keeps the nominal values of [plant]; each range must contain its nominal
+    value. A parameter without a range is exactly its nominal value.
+    """
+
+    R: _range_type("length", ["0.095 m", "0.105 m"]) = described(
+        "Range of the moment arm R̃: [length, length].", ["0.095 m", "0.105 m"], default=None)
+    l: _range_type("length", ["0.29 m", "0.31 m"]) = described(  # noqa: E741
+        "Range of the driving-link length l̃.", ["0.29 m", "0.31 m"], default=None)
+    L0: _range_type("length", ["0.29 m", "0.31 m"]) = described(
+        "Range of the PAM rest length L0.", ["0.29 m", "0.31 m"], default=None)
+    b: _range_type("length", ["0.29 m", "0.31 m"]) = described(
+        "Range of the rayon length b (3 L0² − b² > 0 over the box).", ["0.29 m", "0.31 m"],
+        default=None)
+    p0: _range_type("pressure", ["0.9 kPa", "1.1 kPa"]) = described(
+        "Range of the preload pressure p0.", ["0.9 kPa", "1.1 kPa"], default=None)
+    m: _range_type("mass", ["0.9 kg", "1.1 kg"]) = described(
+        "Range of the mass m (e.g. the payload).", ["0.9 kg", "1.1 kg"], default=None)
+    g: _range_type("acceleration", ["9.78 m/s^2", "9.83 m/s^2"]) = described(
+        "Range of g.", ["9.78 m/s^2", "9.83 m/s^2"], default=None)
+    k0: _range_type("dimensionless", [90, 110]) = described(
+        "Range of the valve gain k0.", [90, 110], default=None)
+    N: _range_type("dimensionless", [8, 8]) = described(
+        "Range of the fibre turns N (real numbers: a model spread).", [8, 8], default=None)
+
+
 class PlantSection(StrictModel):
     """[plant]: parameters of the pneumatic-muscle manipulator, eq. (1) (docs/derivation.md §1)."""
 
@@ -137,6 +181,9 @@ class PlantSection(StrictModel):
     )
     k0: PositiveNumber = described("Valve gain k0: a plain number > 0.", 100)
     N: PositiveInteger = described("Number of fibre turns N: a positive integer.", 8)
+    range: PlantRangeSection | None = described(
+        "[plant.range] table (optional): ranges of the true plant's parameters "
+        "(docs/derivation.md §12).", default=None)
 
 
 class SamplingSection(StrictModel):
@@ -171,6 +218,20 @@ class ConstraintsSection(StrictModel):
         "Bound Δ̄d on the disturbance rate |Δd|: an angular jerk (SI: rad/s^3); optional: "
         "when absent Δd is neglected, as in the paper (deviation D2, docs/derivation.md).",
         "1000 deg/s^3",
+        default=None,
+    )
+    du_max: PositiveNumber = described(
+        "Bound Δū on the input rate |u(i+1) − u(i)| per step: a plain number; optional. When "
+        "given (and dw_max is not) Δ̄d is derived from it (docs/derivation.md §13) and the "
+        "input rate is a given assumption checked in simulation.",
+        200,
+        default=None,
+    )
+    ref_max: TrackingBounds = described(
+        "Reference envelope [v̄1, v̄2]: the largest |v1|, |v2| of the TD output the design is "
+        "used with: [angle (rad), angular rate (rad/s)]; optional. With it the plant box "
+        "θ̄ = v̄1 + r̄1 + hε1, θ̄' = v̄2 + r̄2 + hε2 is derived (docs/derivation.md §11).",
+        ["8 deg", "28.3 deg/s"],
         default=None,
     )
 
@@ -242,6 +303,30 @@ class RequirementsSection(StrictModel):
     )
 
 
+ScopeChoice = choice_type(SCOPES)
+AssumptionList = choice_list_type(ASSUMPTION_NAMES)
+GivenList = choice_list_type(GIVEN_NAMES)
+
+
+class CertificateSection(StrictModel):
+    """[certificate]: what the certificate covers (docs/derivation.md §11)."""
+
+    scope: ScopeChoice = described(
+        '"design-model" (the statement is about the Euler model (3)) or "sampled-plant" '
+        '(the continuous plant under a zero-order hold; the sampled-data residual η1 enters '
+        'the sets); default "design-model".', "design-model", default="design-model")
+    neglect: AssumptionList = described(
+        "Assumptions the verdict may neglect (a neglected assumption then warns instead of "
+        'failing, and the verdict says "certified, neglecting ..."), e.g. ["dw"].',
+        ["dw"], default=())
+    given: GivenList = described(
+        'Assumptions taken as given although the certificate could derive them: '
+        '["plant_box"] uses s̄1, s̄2 as the plant box even when the reference envelope does '
+        "not imply it (the simulation then checks it). The other assumptions are given by "
+        "their number (constraints.w_max, constraints.dw_max).",
+        ["plant_box"], default=())
+
+
 class DesignFileModel(StrictModel):
     """A pamcert design file, schema 1 (TOML). Quantities: SI numbers or strings with a unit."""
 
@@ -258,6 +343,10 @@ class DesignFileModel(StrictModel):
     gains: GainsSection = described("[gains] table: candidate gains.")
     td: TDSection = described("[td] table: tracking differentiator.")
     mpc: MPCSection = described("[mpc] table: MPC settings.")
+    certificate: CertificateSection = Field(
+        default_factory=CertificateSection,
+        description="[certificate] table (optional): scope and accepted assumptions.",
+    )
     requirements: RequirementsSection = Field(
         default_factory=RequirementsSection,
         description="[requirements] table (optional): performance requirements.",

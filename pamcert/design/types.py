@@ -19,7 +19,12 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = [
+    "ASSUMPTION_NAMES",
     "CONTROLLERS",
+    "GIVEN_NAMES",
+    "SCOPES",
+    "CertificateSettings",
+    "Scope",
     "PLANTS",
     "AdrcGains",
     "Constraints",
@@ -53,6 +58,15 @@ Controller: TypeAlias = Literal["rh-eso-mpc", "adrc", "pd"]
 PlantModel: TypeAlias = Literal["model1", "model37", "design"]
 #: The shape of a scenario's reference.
 ReferenceKind: TypeAlias = Literal["step", "sine"]
+#: What a certificate covers (docs/derivation.md §11).
+Scope: TypeAlias = Literal["design-model", "sampled-plant"]
+#: Every scope, default first.
+SCOPES: tuple[Scope, ...] = get_args(Scope)
+#: The assumptions A1-A6 of docs/derivation.md §11, by check name without "assume.".
+ASSUMPTION_NAMES: tuple[str, ...] = (
+    "plant_box", "w_bound", "dw", "sampled_data", "initial_state", "parameter_ranges")
+#: Assumptions a design may mark given although they could be derived.
+GIVEN_NAMES: tuple[str, ...] = ("plant_box",)
 #: A value as written in a TOML file (dates and times as ISO strings).
 TomlValue: TypeAlias = "str | int | float | bool | list[TomlValue] | dict[str, TomlValue]"
 
@@ -95,10 +109,25 @@ class Constraints:
     eps_max: np.ndarray  # (hε1 [rad], hε2 [rad/s], hε3 [rad/s²])
     # bound on |Δd| [rad/s³]; None: Δd neglected (deviation D2, docs/derivation.md)
     dw_max: float | None
+    # bound Δū on |u(i+1) − u(i)| [-]; None: not bounded (docs/derivation.md §13)
+    du_max: float | None = None
+    # reference envelope (v̄1 [rad], v̄2 [rad/s]); None: not declared (docs/derivation.md §11)
+    ref_max: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "r_max", _frozen(self.r_max))
         object.__setattr__(self, "eps_max", _frozen(self.eps_max))
+        if self.ref_max is not None:
+            object.__setattr__(self, "ref_max", _frozen(self.ref_max))
+
+
+@dataclass(frozen=True)
+class CertificateSettings:
+    """[certificate] (docs/derivation.md §11): scope and the accepted assumptions."""
+
+    scope: Scope = "design-model"
+    neglect: tuple[str, ...] = ()
+    given: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -372,3 +401,7 @@ class Design:
     monte_carlo: MonteCarlo | None = None
     source: Source = field(default_factory=lambda: Source(path="<memory>", sha256=""))
     warnings: tuple[str, ...] = ()
+    #: Ranges (lo, hi) [SI] of the true plant's parameters, by [plant] name (§12); a parameter
+    #: not listed is exactly its nominal value.
+    plant_range: dict[str, tuple[float, float]] = field(default_factory=dict)
+    certificate: CertificateSettings = field(default_factory=CertificateSettings)

@@ -28,7 +28,10 @@ def summary_line(result: CertificationResult, *, color: bool = False) -> str:
     """
     v = result.verdict
     code = _COLOURS["inconclusive_v" if v == "inconclusive" else v]
-    text = f"{paint(VERDICT_TEXT[v], code, color)}  {result.design.name}  " \
+    label = VERDICT_TEXT[v]
+    if v == "certified" and result.neglecting:
+        label += ", NEGLECTING " + ", ".join(result.neglecting)
+    text = f"{paint(label, code, color)}  {result.design.name}  " \
            f"{result.design.source.path}"
     bad = result.failing()
     if bad:

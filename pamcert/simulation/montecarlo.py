@@ -20,6 +20,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pamcert.checks import Check
 from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import finite_or_none, jsonable
@@ -28,7 +30,7 @@ from pamcert.simulation.metrics import RunMetrics
 from pamcert.simulation.run import SimSetup, run_scenario
 from pamcert.workers import process_map
 
-__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "run_monte_carlo"]
+__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "run_monte_carlo", "sample_plant"]
 
 Progress = Callable[[int, int, str], None]
 """``progress(done, total, label)``."""
@@ -42,6 +44,8 @@ WORST_METRICS: tuple[tuple[str, Callable[[RunMetrics], float | int | None]], ...
     ("rms_tracking_error", lambda m: m.rms_tracking_error),
     ("max_abs_u", lambda m: m.max_abs_u),
     ("max_abs_w_d", lambda m: m.max_abs_w_d),
+    ("max_abs_theta", lambda m: m.max_abs_theta),
+    ("max_abs_omega", lambda m: m.max_abs_omega),
     ("max_abs_q", lambda m: m.max_abs_q),
     ("max_abs_dd", lambda m: m.max_abs_dd),
     ("constraints.violation_steps", lambda m: m.constraints.violation_steps),
@@ -87,15 +91,40 @@ class _RunOne:
 
     def __call__(self, task: tuple[int, int]) -> MonteCarloRun:
         k, seed = task
-        pert = self.mc.sample(seed, self.scenario)
+        pert: dict[str, Any] = dict(self.mc.sample(seed, self.scenario))
+        plant = sample_plant(self.setup.design.plant_range, k, seed)
+        if plant:
+            pert["plant"] = plant
         run = run_scenario(self.setup, self.scenario, "rh-eso-mpc", mpc=self.mpc(),
                            s0=pert["s0"], s_hat0=pert["s_hat0"],
                            disturbance_scale=pert["disturbance_scale"],
-                           keep_trajectories=False)
+                           keep_trajectories=False, plant_parameters=plant or None)
         checks = scenario_checks(self.setup, self.scenario, run, prefix="mc")
         return MonteCarloRun(run=k, seed=seed, perturbation=jsonable(pert),
                              metrics=run.metrics,
                              checks={c.id.split(".", 1)[1]: c for c in checks})
+
+
+def sample_plant(ranges: dict[str, tuple[float, float]], run: int, seed: int
+                 ) -> dict[str, float]:
+    """The true plant's parameters of Monte Carlo run ``run`` (docs/derivation.md §12).
+
+    The first 2^p runs (p ranged parameters) take the vertices of the box in binary order
+    (bit j of ``run`` picks the upper end of the j-th parameter), later runs draw uniformly
+    from the box with their own seed. Empty without ``[plant.range]``.
+
+    Examples
+    --------
+    >>> sample_plant({"m": (0.9, 1.1)}, 0, 1), sample_plant({"m": (0.9, 1.1)}, 1, 1)
+    ({'m': 0.9}, {'m': 1.1})
+    """
+    if not ranges:
+        return {}
+    names = sorted(ranges)
+    if run < 2 ** len(names):
+        return {n: float(ranges[n][(run >> j) & 1]) for j, n in enumerate(names)}
+    rng = np.random.default_rng([seed, 12])
+    return {n: float(rng.uniform(*ranges[n])) for n in names}
 
 
 def _worst(results: list[MonteCarloRun]) -> dict[str, Any]:
@@ -112,6 +141,22 @@ def _worst(results: list[MonteCarloRun]) -> dict[str, Any]:
             worst[name] = {"value": best[0], "run": best[1].run, "seed": best[1].seed,
                            "perturbation": best[1].perturbation}
     return worst
+
+
+def _worst_plant(results: list[MonteCarloRun]) -> dict[str, Any] | None:
+    """The sampled plant of the run with the largest |Δd| (None without ``[plant.range]``)."""
+    best: tuple[float, MonteCarloRun] | None = None
+    for r in results:
+        v = r.metrics.max_abs_dd
+        if "plant" in r.perturbation and v is not None and math.isfinite(v) \
+                and (best is None or v > best[0]):
+            best = (v, r)
+    if best is None:
+        return None
+    r = best[1]
+    return {"parameters": r.perturbation["plant"], "run": r.run, "seed": r.seed,
+            "metric": "max_abs_dd", "value": best[0],
+            "max_abs_w_d": r.metrics.max_abs_w_d}
 
 
 def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
@@ -190,6 +235,7 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
         checks.append(check)
     summary = {"runs": mc.runs, "seed": mc.seed, "scenario": scenario.name,
                "settings": mc.to_dict(), "worst": _worst(results), "checks": per_check,
+               "worst_plant": _worst_plant(results),
                "per_run": [{"run": r.run, "seed": r.seed, "perturbation": r.perturbation,
                             "statuses": {k: c.status for k, c in r.checks.items()},
                             "cost_J": r.metrics.cost_J,

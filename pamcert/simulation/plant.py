@@ -49,6 +49,10 @@ class SimPlant:
         [rad/s²]; multiplied by ``disturbance_scale``.
     substeps : int
         RK4 substeps per sampling period (continuous plants).
+    b0_nominal, b1_nominal : float, optional
+        The controller's b0, b1 when the true plant's differ (a plant drawn from
+        ``[plant.range]``, docs/derivation.md §12): the lumped disturbance then contains
+        (b0 − b0_nominal) u − (b1 − b1_nominal) θ. None: the same as ``b0``, ``b1``.
     """
 
     kind: PlantKind
@@ -64,6 +68,8 @@ class SimPlant:
     disturbance_scale: float = 1.0
     path: str | None = None
     key: str | None = None
+    b0_nominal: float | None = None
+    b1_nominal: float | None = None
 
     def saturate(self, u: float) -> tuple[float, bool]:
         """The applied input clip(u, −ū, ū) and whether it was clipped."""
@@ -87,11 +93,17 @@ class SimPlant:
 
     def disturbance_fn(self) -> Callable[[float, float, float, float], float]:
         """The lumped disturbance w_d of eq. (2) / (37) as a fast ``(t, θ, θ', u) -> float``
-        [rad/s²]: kw θ² u − (g/l̃) sin θ (+ d + f, scaled)."""
+        [rad/s²]: kw θ² u − (g/l̃) sin θ (+ d + f, scaled), plus (b0 − b0_nominal) u −
+        (b1 − b1_nominal) θ for a true plant that differs from the controller's model."""
         kw, gl, extra, sin = self.kw, self.g_over_l, self.extra(), math.sin
-
-        def w_d(t: float, th: float, om: float, u: float) -> float:
-            return kw * th * th * u - gl * sin(th) + extra(t, th, om)
+        db0 = 0.0 if self.b0_nominal is None else self.b0 - self.b0_nominal
+        db1 = 0.0 if self.b1_nominal is None else self.b1 - self.b1_nominal
+        if db0 == 0.0 and db1 == 0.0:
+            def w_d(t: float, th: float, om: float, u: float) -> float:
+                return kw * th * th * u - gl * sin(th) + extra(t, th, om)
+        else:
+            def w_d(t: float, th: float, om: float, u: float) -> float:
+                return db0 * u - db1 * th + kw * th * th * u - gl * sin(th) + extra(t, th, om)
 
         return w_d
 
@@ -129,9 +141,12 @@ class SimPlant:
                                 f"(theta = {th:.6g} rad, omega = {om:.6g} rad/s)")
 
         if self.kind == "design":
+            b0n = b0 if self.b0_nominal is None else self.b0_nominal
+            b1n = b1 if self.b1_nominal is None else self.b1_nominal
+
             def step_euler(t: float, th: float, om: float, u: float) -> tuple[float, float]:
                 th1 = th + T * om
-                om1 = -T * b1 * th + om + T * b0 * u + T * w_d(t, th, om, u)
+                om1 = -T * b1n * th + om + T * b0n * u + T * w_d(t, th, om, u)
                 if not (isfinite(th1) and isfinite(om1)):
                     diagnose(t, th, om)
                 return th1, om1
@@ -169,13 +184,14 @@ class SimPlant:
 def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l: float,
                u_max: float, d: Expression | None = None, f: Expression | None = None,
                substeps: int = 4, disturbance_scale: float = 1.0, path: str | None = None,
-               key: str | None = None) -> SimPlant:
+               key: str | None = None, b0_nominal: float | None = None,
+               b1_nominal: float | None = None) -> SimPlant:
     """Build a :class:`SimPlant`, checking that the kind and the disturbance terms fit.
 
     Parameters
     ----------
     kind : {"model1", "model37", "design"}
-    T, b0, b1, kw, g_over_l, u_max, d, f, substeps, disturbance_scale
+    T, b0, b1, kw, g_over_l, u_max, d, f, substeps, disturbance_scale, b0_nominal, b1_nominal
         As the attributes of :class:`SimPlant`.
     path, key : str, optional
         Design file and key of the scenario, for the error messages.
@@ -207,4 +223,5 @@ def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l
                               key=f"{key}.substeps" if key else "substeps")
     return SimPlant(kind=kind, T=T, b0=b0, b1=b1, kw=kw, g_over_l=g_over_l, u_max=u_max,
                     d=d, f=f, substeps=int(substeps), disturbance_scale=disturbance_scale,
+                    b0_nominal=b0_nominal, b1_nominal=b1_nominal,
                     path=path, key=key)

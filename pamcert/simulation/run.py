@@ -226,7 +226,8 @@ class SimSetup:
 def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=None,
                  s0: tuple[float, float] | None = None,
                  s_hat0: tuple[float, float, float] | None = None,
-                 disturbance_scale: float = 1.0, keep_trajectories: bool = True) -> Run:
+                 disturbance_scale: float = 1.0, keep_trajectories: bool = True,
+                 plant_parameters: dict[str, float] | None = None) -> Run:
     """Simulate ``controller`` on ``scenario`` and compute its metrics.
 
     Parameters
@@ -241,6 +242,9 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         Monte Carlo perturbations (default: the scenario's).
     keep_trajectories : bool
         Keep the arrays on the Run (metrics are always computed).
+    plant_parameters : dict, optional
+        Parameters of the true plant that differ from ``[plant]`` (a Monte Carlo draw from
+        ``[plant.range]``); the controller keeps the nominal b0, b1 (docs/derivation.md §12).
 
     Returns
     -------
@@ -254,11 +258,21 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     n = steps_of(scenario.duration, T)
     s0 = scenario.s0 if s0 is None else s0
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
-    plant = make_plant(scenario.plant, T=T, b0=b0, b1=b1, kw=coef.kw,
-                       g_over_l=d.plant.g / d.plant.l, u_max=d.constraints.u_max,
+    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, d.plant.g / d.plant.l
+    if plant_parameters:
+        from pamcert.certificate.assumptions import PARAMETERS, nominal_coefficients
+
+        params = {k: float(getattr(d.plant, k)) for k in PARAMETERS}
+        params.update({k: float(v) for k, v in plant_parameters.items()})
+        tc = nominal_coefficients(params)
+        true_b0, true_b1, true_kw, true_gl = tc["b0"], tc["b1"], tc["kw"], tc["g_over_l"]
+    plant = make_plant(scenario.plant, T=T, b0=true_b0, b1=true_b1, kw=true_kw,
+                       g_over_l=true_gl, u_max=d.constraints.u_max,
                        d=scenario.d, f=scenario.f, substeps=scenario.substeps,
                        disturbance_scale=disturbance_scale, path=d.source.path,
-                       key=scenario.key)
+                       key=scenario.key,
+                       b0_nominal=b0 if plant_parameters else None,
+                       b1_nominal=b1 if plant_parameters else None)
     step = plant.stepper()
     wd_of = plant.disturbance_fn()
     ctrl = make_controller(controller, setup, scenario, mpc)

@@ -695,8 +695,15 @@ def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
         headline = "no check failed, but " + (
             f"{n_inc} check{'s' if n_inc != 1 else ''} could not be decided" if n_inc
             else "nothing was decided")
+    conditional = [{"label": a.label, "name": a.name, "status": a.status,
+                    "title": a.title, "accepted": a.accepted}
+                   for a in result.assumptions if a.status in ("given", "neglected")]
+    conditional.sort(key=lambda a: a["status"] != "neglected")
     return {
         "verdict": v, "text": VERDICT_TEXT[v], "headline": headline,
+        "verdict_text": result.verdict_text,
+        "scope": result.design.certificate.scope,
+        "conditional": conditional,
         "summary": summary or "no checks",
         "failing": [rows[id(c)] for c in result.failing()],
         "warnings": [rows[id(c)] for c in result.checks if c.status == "warn"],
@@ -935,6 +942,30 @@ def _provenance(result: CertificationResult, git_commit: str | None) -> list[dic
     return [{"name": a, "value": "—" if v is None else str(v)} for a, v in rows]
 
 
+def _number_text(x: float | None, unit: str) -> str:
+    if x is None:
+        return "—"
+    if unit == "rad":
+        return f"{x:.6g} rad ({math.degrees(x):.4g}°)"
+    return f"{x:.6g} {unit}".strip()
+
+
+def _ledger(result: CertificationResult) -> list[dict]:
+    """The assumption table (docs/derivation.md §11): one row per assumption A1–A6."""
+    out = []
+    for a in result.assumptions:
+        obs = a.observed
+        out.append({
+            "label": a.label, "name": a.name, "check": a.check_id, "title": a.title,
+            "status": a.status.replace("_", " "), "status_class": a.status,
+            "accepted": a.accepted,
+            "value": _number_text(a.value, a.unit), "derived": _number_text(a.derived, a.unit),
+            "observed": "not simulated" if result.simulation is None else (
+                "—" if obs is None else f"{_number_text(obs.value, a.unit)} ({obs.where()})"),
+            "used_by": a.used_by, "note": a.note})
+    return out
+
+
 def build_context(result: CertificationResult, figures: ReportFigures, *,
                   design_text: str | None = None, git_commit: str | None = None) -> dict:
     """Everything the template shows, as plain strings, numbers, lists and dicts.
@@ -970,6 +1001,7 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "monte_carlo": _monte_carlo(result),
         "paper_vs_derivation": [p.to_dict() for p in result.paper_vs_derivation],
         "assumptions": assumed,
+        "ledger": _ledger(result),
         "not_proven": unproven,
         "provenance": _provenance(result, git_commit),
         "design_text": design_text,

@@ -1,0 +1,1234 @@
+"""The assumption ledger A1–A6 of a certificate, and the bounds behind it.
+
+Theorem 1 and Lemma 1 speak about the discrete design model (3) and rest on bounds the paper
+takes for granted (docs/derivation.md §11). This module derives what can be derived and gives
+every assumption a status, *proved*, *given* or *neglected* (A4 in design-model scope is *out of
+scope*), and turns the ledger into the ``assume.*`` checks:
+
+* :func:`plant_coefficient_ranges`: rigorous ranges of b0, b1, kw, g/l̃ over a box of plant
+  parameters (outward-rounded :class:`~pamcert.certificate.intervals.Interval` arithmetic);
+* :func:`lumped_disturbance_bound`: w̄ of §12 (A2);
+* :func:`envelope_box`, :func:`intersample_box`: θ̄, θ̄' of A1 (§11);
+* :func:`disturbance_rate_bound`: Δ̄d of §13 (A3);
+* :func:`sampled_residual_bound`: η̄1 of §14 (A4);
+* :func:`analyse_assumptions`, :func:`assumption_ledger`, :func:`assumption_checks`: the ledger
+  and its checks (after simulation with the largest values seen).
+
+Units: SI, angles in radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from pamcert.certificate.intervals import PI, Interval
+from pamcert.checks import Check
+from pamcert.design.types import Design
+from pamcert.jsonutil import finite_or_none, jsonable
+from pamcert.model import Model
+
+__all__ = [
+    "COEFFICIENTS",
+    "PARAMETERS",
+    "Assumption",
+    "AssumptionAnalysis",
+    "AssumptionStatus",
+    "BoundTerms",
+    "IntersampleBox",
+    "Observation",
+    "PlantBox",
+    "analyse_assumptions",
+    "assumption_checks",
+    "assumption_ledger",
+    "disturbance_rate_bound",
+    "effective_dd_max",
+    "envelope_box",
+    "intersample_box",
+    "lumped_disturbance_bound",
+    "neglected_names",
+    "nominal_coefficients",
+    "plant_coefficient_intervals",
+    "plant_coefficient_ranges",
+    "sampled_residual_bound",
+]
+
+
+# ----------------------------------------------------------------------------------------------
+# Plant coefficients of docs/derivation.md §1 over a parameter box
+# ----------------------------------------------------------------------------------------------
+
+PARAMETERS: tuple[str, ...] = ("R", "l", "L0", "b", "p0", "m", "g", "k0", "N")
+"""Plant parameters of eq. (1), SI (docs/derivation.md §1): R̃, l̃, L0, b, p0 [Pa], m, g, k0, N."""
+
+COEFFICIENTS: tuple[str, ...] = ("b0", "b1", "kw", "g_over_l", "den")
+"""Keys returned by :func:`plant_coefficient_ranges`."""
+
+
+def nominal_coefficients(nominal: Mapping[str, float]) -> dict[str, float]:
+    """The controller's float coefficients, computed exactly as ``pamcert.model`` does.
+
+    These are the b0, b1 the ESO and the control law use (§12: the controller keeps the
+    nominal values); as doubles they are exact points for the interval arithmetic.
+
+    Parameters
+    ----------
+    nominal : mapping
+        The parameters :data:`PARAMETERS` [SI].
+
+    Returns
+    -------
+    dict
+        ``b0``, ``b1``, ``kw``, ``g_over_l``, ``den`` (floats).
+
+    Examples
+    --------
+    >>> c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+    ...                               k0=100.0, N=8))
+    >>> round(c["b0"], 7), round(c["b1"], 6), round(c["kw"], 8)
+    (0.0497359, 0.497359, 0.00828932)
+    """
+    p = {k: nominal[k] for k in PARAMETERS}
+    den = math.pi * p["N"] ** 2 * p["m"] * p["l"] ** 2
+    return {
+        "b0": p["R"] * p["k0"] * (3 * p["L0"] ** 2 - p["b"] ** 2) / (2 * den),
+        "b1": 3 * p["R"] ** 2 * p["L0"] * p["p0"] / den,
+        "kw": 3 * p["R"] ** 3 * p["k0"] / (2 * den),
+        "g_over_l": p["g"] / p["l"],
+        "den": den,
+    }
+
+
+def _param_interval(name: str, nominal: Mapping[str, float],
+                    ranges: Mapping[str, tuple[float, float]] | None) -> Interval:
+    if ranges is not None and name in ranges:
+        lo, hi = ranges[name]
+        iv = Interval(float(lo), float(hi))
+    else:
+        if name not in nominal:
+            raise KeyError(f"plant parameter {name!r} missing from nominal")
+        iv = Interval.point(float(nominal[name]))
+    if iv.lo <= 0.0:
+        raise ValueError(f"plant parameter {name} must be positive over its range, got {iv}")
+    return iv
+
+
+def plant_coefficient_intervals(nominal: Mapping[str, float],
+                                ranges: Mapping[str, tuple[float, float]] | None = None
+                                ) -> dict[str, Interval]:
+    """Rigorous enclosures of b0, b1, kw, g/l̃, den over a box of plant parameters.
+
+    den = π N² m l̃², b0 = R̃ k0 (3 L0² − b²)/(2 den), b1 = 3 R̃² L0 p0/den,
+    kw = 3 R̃³ k0/(2 den) (docs/derivation.md §1). Each parameter occurs once per expression, so the
+    interval value is the exact range, widened only by the outward rounding.
+
+    Parameters
+    ----------
+    nominal : mapping
+        Values of :data:`PARAMETERS` (floats, taken as exact). A parameter without a range is
+        the point of its nominal value.
+    ranges : mapping of str to (lo, hi), optional
+        Parameter ranges [SI]; keys from :data:`PARAMETERS`.
+
+    Returns
+    -------
+    dict of str to Interval
+        Keys :data:`COEFFICIENTS`.
+
+    Raises
+    ------
+    ValueError
+        A parameter range is not positive, or 3 L0² − b² is not positive on the box.
+    KeyError
+        Unknown range key, or missing nominal parameter.
+    """
+    if ranges is not None:
+        unknown = set(ranges) - set(PARAMETERS)
+        if unknown:
+            raise KeyError(f"unknown plant parameter(s) {sorted(unknown)}; "
+                           f"expected some of {PARAMETERS}")
+    P = {k: _param_interval(k, nominal, ranges) for k in PARAMETERS}
+    den = PI * P["N"].sqr() * P["m"] * P["l"].sqr()
+    geom = 3.0 * P["L0"].sqr() - P["b"].sqr()
+    if geom.lo <= 0.0:
+        raise ValueError(f"3 L0^2 - b^2 must be positive over the box, got {geom}")
+    return {
+        "b0": P["R"] * P["k0"] * geom / (2.0 * den),
+        "b1": 3.0 * P["R"].sqr() * P["L0"] * P["p0"] / den,
+        "kw": 3.0 * P["R"] ** 3 * P["k0"] / (2.0 * den),
+        "g_over_l": P["g"] / P["l"],
+        "den": den,
+    }
+
+
+def plant_coefficient_ranges(nominal: Mapping[str, float],
+                             ranges: Mapping[str, tuple[float, float]] | None = None
+                             ) -> dict[str, tuple[float, float]]:
+    """(lo, hi) of b0, b1, kw, g/l̃, den over a parameter box (outward rounded).
+
+    See :func:`plant_coefficient_intervals` (same arguments); this returns plain tuples.
+
+    Examples
+    --------
+    >>> nom = dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8, k0=100.0, N=8)
+    >>> lo, hi = plant_coefficient_ranges(nom, {"k0": (90.0, 110.0)})["b0"]
+    >>> round(lo / 0.0497359197162173, 6), round(hi / 0.0497359197162173, 6)
+    (0.9, 1.1)
+    """
+    return {k: v.as_tuple() for k, v in plant_coefficient_intervals(nominal, ranges).items()}
+
+
+def _box(box: Mapping[str, Interval | tuple[float, float]]) -> dict[str, Interval]:
+    out = {}
+    for k in ("b0", "b1", "kw", "g_over_l"):
+        if k not in box:
+            raise KeyError(f"coefficient box needs {k!r}")
+        v = box[k]
+        out[k] = v if isinstance(v, Interval) else Interval(float(v[0]), float(v[1]))
+    return out
+
+
+def _nonneg(x: float, name: str) -> Interval:
+    x = float(x)
+    if not (x >= 0.0 and math.isfinite(x)):
+        raise ValueError(f"{name} must be a finite number >= 0, got {x}")
+    return Interval.point(x)
+
+
+def _sum_upper(terms: Mapping[str, Interval]) -> float:
+    total = Interval.point(0.0)
+    for v in terms.values():
+        total = total + v
+    return total.hi
+
+
+@dataclass(frozen=True)
+class BoundTerms:
+    """A rigorous upper bound and its additive terms.
+
+    Attributes
+    ----------
+    total : float
+        Upper bound (the outward-rounded sum of the terms' upper ends).
+    terms : dict of str to float
+        Upper end of each term (for the report's breakdown).
+    extra : dict of str to float
+        Intermediate quantities (e.g. θ̈̄ for η̄1, Δū for Δ̄d).
+    """
+
+    total: float
+    terms: dict[str, float]
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. w̄ of §12 (A2)
+# ----------------------------------------------------------------------------------------------
+
+def lumped_disturbance_bound(box: Mapping[str, Interval | tuple[float, float]],
+                             controller: Mapping[str, float], theta_max: float,
+                             u_max: float, *, d_max: float = 0.0, f_max: float = 0.0
+                             ) -> BoundTerms:
+    """w̄ ≥ |w| for the lumped disturbance of docs/derivation.md §12 (assumption A2).
+
+    w = (b0' − b0) u − (b1' − b1) θ + kw' θ² u − (g/l̃') sin θ [+ d + f], so for |θ| ≤ θ̄ ≤ π/2,
+    |u| ≤ ū and plant coefficients (b0', b1', kw', g/l̃') in the box:
+
+        w̄ = max|b0' − b0| ū + max|b1' − b1| θ̄ + max kw' θ̄² ū + max (g/l̃') sin θ̄ [+ d̄ + f̄]
+
+    Each maximum is the upper end of an outward-rounded interval, so w̄ is a rigorous bound.
+    With a point box at the nominal values it equals w̄d = kw s̄1² ū + (g/l̃) sin s̄1 of §1 (up
+    to the outward rounding, a few ulps).
+
+    Parameters
+    ----------
+    box : mapping
+        Ranges of ``b0``, ``b1``, ``kw``, ``g_over_l`` (:func:`plant_coefficient_ranges` or
+        :func:`plant_coefficient_intervals`, or a hand-made box such as b0 ± 10 %).
+    controller : mapping
+        The controller's nominal ``b0`` and ``b1`` (floats; :func:`nominal_coefficients`).
+    theta_max : float
+        θ̄ [rad], 0 ≤ θ̄ ≤ π/2: a bound on |θ| valid where w is evaluated (continuous time if
+        w is needed between samples).
+    u_max : float
+        ū, bound on |u|.
+    d_max, f_max : float, optional
+        Bounds on |d| and |f| of eq. (37) [rad/s²].
+
+    Returns
+    -------
+    BoundTerms
+        ``terms``: ``b0_mismatch``, ``b1_mismatch``, ``kw``, ``gravity``, ``d``, ``f``.
+    """
+    B = _box(box)
+    th = _nonneg(theta_max, "theta_max")
+    u = _nonneg(u_max, "u_max")
+    if th.hi > math.pi / 2:
+        raise ValueError(f"theta_max must be <= pi/2 (sin is then increasing), got {th.hi}")
+    b0c = Interval.point(float(controller["b0"]))
+    b1c = Interval.point(float(controller["b1"]))
+    terms = {
+        "b0_mismatch": Interval.point((B["b0"] - b0c).mag()) * u,
+        "b1_mismatch": Interval.point((B["b1"] - b1c).mag()) * th,
+        "kw": Interval.point(B["kw"].mag()) * th.sqr() * u,
+        "gravity": Interval.point(B["g_over_l"].mag()) * th.sin(),
+        "d": _nonneg(d_max, "d_max"),
+        "f": _nonneg(f_max, "f_max"),
+    }
+    return BoundTerms(total=_sum_upper(terms), terms={k: v.hi for k, v in terms.items()})
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. The plant box A1 (§11)
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PlantBox:
+    """θ̄, θ̄' implied by the certified rows and a reference envelope (assumption A1, §11).
+
+    Attributes
+    ----------
+    theta_max, omega_max : float
+        θ̄ = v̄1 + r̄1 + hε1 [rad] and θ̄' = v̄2 + r̄2 + hε2 [rad/s]: bounds on |θ(i)|, |θ'(i)|
+        at the samples (θ = v1 − r1 + ε1 and θ' = v2 − r2 + ε2 exactly).
+    s1_max, s2_max : float or None
+        The design's declared box s̄1, s̄2 (None: not compared).
+    angle_proved, rate_proved : bool or None
+        θ̄ ≤ s̄1, θ̄' ≤ s̄2 (None without s̄).
+    """
+
+    theta_max: float
+    omega_max: float
+    s1_max: float | None
+    s2_max: float | None
+    angle_proved: bool | None
+    rate_proved: bool | None
+
+    @property
+    def proved(self) -> bool | None:
+        """A1 is *proved* iff both halves are (None if s̄ was not given)."""
+        if self.angle_proved is None or self.rate_proved is None:
+            return None
+        return self.angle_proved and self.rate_proved
+
+    @property
+    def status(self) -> str:
+        """'proved', 'angle proved, rate given', 'rate proved, angle given', 'given'."""
+        if self.proved:
+            return "proved"
+        if self.angle_proved:
+            return "angle proved, rate given"
+        if self.rate_proved:
+            return "rate proved, angle given"
+        return "given"
+
+
+def envelope_box(v_max: np.ndarray | tuple[float, float], r_max: np.ndarray | tuple[float, float],
+                 eps_max: np.ndarray | tuple[float, ...],
+                 s_max: np.ndarray | tuple[float, float] | None = None) -> PlantBox:
+    """θ̄ = v̄1 + r̄1 + hε1 and θ̄' = v̄2 + r̄2 + hε2, and the 'proved' test of A1 (§11).
+
+    Parameters
+    ----------
+    v_max : array_like, shape (2,)
+        Reference envelope (v̄1 [rad], v̄2 [rad/s]) of the TD output: |v1| ≤ v̄1, |v2| ≤ v̄2.
+    r_max : array_like, shape (2,)
+        Certified tracking-error rows (r̄1, r̄2).
+    eps_max : array_like, shape (≥ 2,)
+        Certified ESO-error rows (hε1, hε2[, hε3]).
+    s_max : array_like, shape (2,), optional
+        Declared plant box (s̄1, s̄2).
+
+    Returns
+    -------
+    PlantBox
+        The sums are rounded upward (a rigorous bound for the given doubles).
+
+    Examples
+    --------
+    >>> d = math.radians
+    >>> b = envelope_box((d(8), d(28.28)), (d(5), d(50)), (d(1), d(10)), (d(15), d(30)))
+    >>> round(math.degrees(b.theta_max), 6), b.angle_proved, b.rate_proved, b.status
+    (14.0, True, False, 'angle proved, rate given')
+    """
+    v = np.asarray(v_max, dtype=float)
+    r = np.asarray(r_max, dtype=float)
+    e = np.asarray(eps_max, dtype=float)
+    th = (Interval.point(v[0]) + Interval.point(r[0]) + Interval.point(e[0])).hi
+    om = (Interval.point(v[1]) + Interval.point(r[1]) + Interval.point(e[1])).hi
+    if s_max is None:
+        return PlantBox(th, om, None, None, None, None)
+    s = np.asarray(s_max, dtype=float)
+    # Bounds written in degrees are not exact in radians: 10° + 4° + 1° summed as doubles (and
+    # rounded up) may exceed the double of 15° by an ulp or two. A relative 1e-12 absorbs that
+    # conversion and nothing a design could mean.
+    tol = 1 + 1e-12
+    return PlantBox(th, om, float(s[0]), float(s[1]), bool(th <= s[0] * tol),
+                    bool(om <= s[1] * tol))
+
+
+@dataclass(frozen=True)
+class IntersampleBox:
+    """Continuous-time bounds on |θ(t)|, |θ'(t)|, |θ''(t)|, |θ'''(t)| from sample bounds.
+
+    Attributes
+    ----------
+    theta_max, omega_max : float
+        Θ, Ω with |θ(t)| ≤ Θ and |θ'(t)| ≤ Ω for every t (not only at the samples).
+    theta_ddot_max, jerk_max : float
+        θ̈̄ ≥ |θ''(t)| and a bound on |θ'''(t)| inside each period (u is held, so θ'' is C¹
+        there); ``jerk_max`` is inf when d or f is present without its rate bound.
+    coarse_theta_max, coarse_omega_max : float
+        The first, one-sided Taylor bounds θ̄ + T θ̄' + (T²/2) θ̈̄ and θ̄' + T θ̈̄ (§11's
+        "add T·θ̈̄ to θ̄'"), from which the refinement starts.
+    """
+
+    theta_max: float
+    omega_max: float
+    theta_ddot_max: float
+    jerk_max: float
+    coarse_theta_max: float
+    coarse_omega_max: float
+
+
+def _theta_ddot_upper(B: dict[str, Interval], theta: float, u: Interval,
+                      extra: Interval) -> float:
+    """max |b0'u − b1'θ + kw'θ²u − (g/l̃')sin θ| + extra over |θ| ≤ theta, |u| ≤ ū, the box."""
+    th = Interval.point(theta)
+    sin_hi = th.sin().hi if theta <= math.pi / 2 else 1.0
+    s = (Interval.point(B["b0"].mag()) * u + Interval.point(B["b1"].mag()) * th
+         + Interval.point(B["kw"].mag()) * th.sqr() * u
+         + Interval.point(B["g_over_l"].mag()) * sin_hi + extra)
+    return s.hi
+
+
+def _jerk_upper(B: dict[str, Interval], theta: float, omega: float, u: Interval,
+                d_rate: Interval, f_lip: Interval) -> float:
+    """max |θ'''| = |(−b1' + 2 kw' θ u − (g/l̃') cos θ + f'(θ)) θ' + ḋ| with u constant."""
+    th, om = Interval.point(theta), Interval.point(omega)
+    c = (Interval.point(B["b1"].mag()) + 2.0 * Interval.point(B["kw"].mag()) * th * u
+         + Interval.point(B["g_over_l"].mag()) + f_lip)
+    return (c * om + d_rate).hi
+
+
+def intersample_box(theta_max: float, omega_max: float,
+                    box: Mapping[str, Interval | tuple[float, float]], u_max: float, T: float,
+                    *, d_max: float = 0.0, f_max: float = 0.0,
+                    d_rate_max: float | None = None, f_lipschitz: float | None = None,
+                    refinements: int = 3, max_iter: int = 100
+                    ) -> IntersampleBox:
+    """Bounds between the samples from the sample bounds θ̄, θ̄' (completes A1 of §11).
+
+    Given |θ(iT)| ≤ θ̄ and |θ'(iT)| ≤ θ̄' at every sample, u held over each period:
+
+    1. *Coarse (one-sided Taylor).* While |θ| ≤ Θ on the period, |θ''| ≤ θ̈̄(Θ) :=
+       max b0' ū + max b1' Θ + max kw' Θ² ū + max (g/l̃') sin Θ + d̄ + f̄, so
+       |θ(t)| ≤ θ̄ + T θ̄' + (T²/2) θ̈̄(Θ) and |θ'(t)| ≤ θ̄' + T θ̈̄(Θ). A Θ that the map sends
+       strictly inside itself is a valid bound (first-exit-time argument: |θ| cannot reach Θ
+       first at any instant of the period); it is found by fixed-point iteration.
+    2. *Refinement (two-sided interpolation).* With |θ''| ≤ θ̈̄ and u constant on the whole
+       period, the linear interpolation error between the two samples gives
+       |θ(t)| ≤ θ̄ + (T²/8) θ̈̄ and, with |θ'''| ≤ (max b1' + 2 max kw' Θ ū + max g/l̃' + L_f) Ω
+       + ḋ̄, |θ'(t)| ≤ θ̄' + (T²/8) θ'''‾. Each refinement only uses bounds already proved,
+       so every iterate is valid; ``refinements`` passes are made.
+
+    For the Table 1 plant at T = 10 ms, ū = 1000 the coarse rate bound doubles θ̄'
+    (T θ̈̄ ≈ 0.59 rad/s) while the refined one adds ~0.05 %.
+
+    Parameters
+    ----------
+    theta_max, omega_max : float
+        Sample bounds θ̄ [rad], θ̄' [rad/s] (e.g. from :func:`envelope_box`).
+    box : mapping
+        Coefficient ranges (``b0``, ``b1``, ``kw``, ``g_over_l``) of the true plant.
+    u_max, T : float
+        ū and the sampling period [s].
+    d_max, f_max : float, optional
+        |d| and |f| bounds of eq. (37) [rad/s²].
+    d_rate_max, f_lipschitz : float, optional
+        |ḋ| bound and Lipschitz constant of f(θ), needed for the jerk bound of the rate
+        refinement when d̄ > 0 or f̄ > 0 (without them the rate keeps its coarse bound).
+    refinements : int
+        Passes of step 2 (0: return the coarse bounds).
+    max_iter : int
+        Fixed-point iterations of step 1.
+
+    Returns
+    -------
+    IntersampleBox
+
+    Raises
+    ------
+    ValueError
+        No fixed point in step 1 (period too long for the box), or Θ > π/2.
+    """
+    B = _box(box)
+    u = _nonneg(u_max, "u_max")
+    extra = _nonneg(d_max, "d_max") + _nonneg(f_max, "f_max")
+    jerk_known = not ((float(d_max) > 0 and d_rate_max is None)
+                      or (float(f_max) > 0 and f_lipschitz is None))
+    d_rate = _nonneg(0.0 if d_rate_max is None else d_rate_max, "d_rate_max")
+    f_lip = _nonneg(0.0 if f_lipschitz is None else f_lipschitz, "f_lipschitz")
+    th_s, om_s = _nonneg(theta_max, "theta_max"), _nonneg(omega_max, "omega_max")
+    Ti = Interval.point(float(T))
+    th0 = th_s + Ti * om_s
+    half_T2 = Ti.sqr() * 0.5
+    eighth_T2 = Ti.sqr() * 0.125
+
+    def coarse_map(x: float) -> float:
+        return (th0 + half_T2 * _theta_ddot_upper(B, x, u, extra)).hi
+
+    cand = th0.hi
+    for _ in range(max_iter):
+        nxt = coarse_map(cand)
+        trial = math.nextafter(nxt * (1 + 1e-12), math.inf)
+        if trial > math.pi / 2:
+            raise ValueError("the inter-sample angle bound exceeds pi/2")
+        if coarse_map(trial) < trial:
+            break
+        cand = nxt
+    else:
+        raise ValueError("no inter-sample fixed point found (period too long for the box?)")
+    Th = trial
+    acc = _theta_ddot_upper(B, Th, u, extra)
+    Om = (om_s + Ti * acc).hi
+    coarse = (Th, Om)
+    jerk = _jerk_upper(B, Th, Om, u, d_rate, f_lip) if jerk_known else math.inf
+    for _ in range(refinements):
+        Th = min(Th, (th_s + eighth_T2 * acc).hi)
+        acc = min(acc, _theta_ddot_upper(B, Th, u, extra))
+        if jerk_known:
+            jerk = min(jerk, _jerk_upper(B, Th, Om, u, d_rate, f_lip))
+            Om = min(Om, (om_s + eighth_T2 * jerk).hi)
+    return IntersampleBox(Th, Om, acc, jerk, *coarse)
+
+
+# ----------------------------------------------------------------------------------------------
+# 4. Δ̄d of §13 (A3)
+# ----------------------------------------------------------------------------------------------
+
+def disturbance_rate_bound(box: Mapping[str, Interval | tuple[float, float]],
+                           controller: Mapping[str, float], theta_max: float,
+                           omega_max: float, u_max: float, T: float, *,
+                           du_max: float | None = None, d_rate_max: float = 0.0,
+                           f_lipschitz: float = 0.0) -> BoundTerms:
+    """Δ̄d ≥ |Δd(i)| for the sampled loop (docs/derivation.md §13, assumption A3).
+
+    Derivation (done again here; it agrees with §13). With the samples s1(i) = θ(iT),
+    s2(i) = θ'(iT), u held over each period, the equivalent disturbance of step i is
+    w(i) = (s2(i+1) − s2(i))/T + b1 s1(i) − b0 u(i). Integrating θ'' over the period,
+
+        w(i) = (b0' − b0) u(i) + kw' u(i) ⟨θ²⟩_i − b1' ⟨θ⟩_i + b1 θ(i) − (g/l̃') ⟨sin θ⟩_i
+
+    with ⟨·⟩_i the mean over [iT, (i+1)T]. Hence, with Δu = u(i+1) − u(i),
+
+        T Δd(i) = [(b0' − b0) + kw' ⟨θ²⟩_{i+1}] Δu + kw' u(i) (⟨θ²⟩_{i+1} − ⟨θ²⟩_i)
+                  − b1' (⟨θ⟩_{i+1} − ⟨θ⟩_i) + b1 (θ(i+1) − θ(i)) − (g/l̃')(⟨sin θ⟩_{i+1} − ⟨sin θ⟩_i)
+
+    and |θ(t+T) − θ(t)| ≤ T θ̄', |θ(t+T)² − θ(t)²| ≤ 2 θ̄ T θ̄', |sin a − sin b| ≤ |a − b| give
+
+        Δ̄d = (max|b0' − b0| + max kw' θ̄²) Δū/T + 2 max kw' ū θ̄ θ̄'
+             + (max b1' + b1 + max g/l̃') θ̄' [+ ḋ̄ + L_f θ̄']
+
+    Valid when θ̄, θ̄' bound |θ(t)|, |θ'(t)| for *all* t in [iT, (i+2)T] — use
+    :func:`intersample_box` for sample bounds (the difference is O(T²) here). Without an
+    input-rate bound Δū = 2ū.
+
+    Parameters
+    ----------
+    box : mapping
+        Coefficient ranges (``b0``, ``b1``, ``kw``, ``g_over_l``) of the true plant.
+    controller : mapping
+        Nominal ``b0``, ``b1`` used by the ESO.
+    theta_max, omega_max : float
+        θ̄ [rad], θ̄' [rad/s] (continuous-time bounds).
+    u_max, T : float
+    du_max : float, optional
+        Δū, bound on |u(i+1) − u(i)|; default 2ū.
+    d_rate_max : float, optional
+        ḋ̄, bound on |ḋ| of eq. (37)'s d(t) [rad/s³].
+    f_lipschitz : float, optional
+        L_f with |f(θa) − f(θb)| ≤ L_f |θa − θb| (f = f(θ) only) [1/s²].
+
+    Returns
+    -------
+    BoundTerms
+        ``terms``: ``input_rate``, ``kw_motion``, ``motion``, ``d_rate``, ``f_motion``;
+        ``extra``: ``du_max``.
+    """
+    B = _box(box)
+    th = _nonneg(theta_max, "theta_max")
+    om = _nonneg(omega_max, "omega_max")
+    u = _nonneg(u_max, "u_max")
+    du = Interval.point(2.0) * u if du_max is None else _nonneg(du_max, "du_max")
+    Ti = Interval.point(float(T))
+    b0c = Interval.point(float(controller["b0"]))
+    b1c = float(controller["b1"])
+    kw_hi = Interval.point(B["kw"].mag())
+    terms = {
+        "input_rate": (Interval.point((B["b0"] - b0c).mag()) + kw_hi * th.sqr()) * du / Ti,
+        "kw_motion": 2.0 * kw_hi * u * th * om,
+        "motion": (Interval.point(B["b1"].mag()) + abs(b1c)
+                   + Interval.point(B["g_over_l"].mag())) * om,
+        "d_rate": _nonneg(d_rate_max, "d_rate_max"),
+        "f_motion": _nonneg(f_lipschitz, "f_lipschitz") * om,
+    }
+    return BoundTerms(total=_sum_upper(terms), terms={k: v.hi for k, v in terms.items()},
+                      extra={"du_max": du.hi})
+
+
+# ----------------------------------------------------------------------------------------------
+# 5. η̄1 of §14 (A4)
+# ----------------------------------------------------------------------------------------------
+
+def sampled_residual_bound(box: Mapping[str, Interval | tuple[float, float]], theta_max: float,
+                           u_max: float, T: float, *, d_max: float = 0.0, f_max: float = 0.0,
+                           w_plant_max: float | None = None) -> BoundTerms:
+    """η̄1 = (T/2) θ̈̄ ≥ |η1(i)|, the s1-row residual of the sampled plant (§14, A4).
+
+    s1(i+1) = s1(i) + T s2(i) + T η1(i), η1(i) = (1/T)∫₀ᵀ (θ'(iT+t) − θ'(iT)) dt, and
+    |θ'(iT+t) − θ'(iT)| ≤ t θ̈̄ gives |η1| ≤ (T/2) θ̈̄ with
+
+        θ̈̄ = max b0' ū + max b1' θ̄ + max kw' θ̄² ū + max (g/l̃') sin θ̄ [+ d̄ + f̄]
+
+    (the plant's own terms; the last three are w̄_plant ≥ |kw' θ² u − (g/l̃') sin θ + d + f|).
+    θ̄ must bound |θ(t)| over the period (continuous time: :func:`intersample_box`).
+
+    docs/derivation.md §14's measured ratios (4.7×, 3.0× at T = 10 ms, …) are reproduced with
+    ``w_plant_max`` = the design file's given w̄d = 10 rad/s² (θ̈̄ = 59.87); the derived
+    w̄_plant = 9.023 gives θ̈̄ = 58.89 and ratios 1.6 % smaller.
+
+    Parameters
+    ----------
+    box : mapping
+        Coefficient ranges of the true plant.
+    theta_max : float
+        θ̄ [rad] ≤ π/2.
+    u_max, T : float
+    d_max, f_max : float, optional
+    w_plant_max : float, optional
+        A given bound w̄_plant (e.g. the design's w̄d) used *instead of* the derived
+        kw/gravity/d/f terms (status "given" in the ledger; it must be ≥ the derived value
+        for the result to be implied by the box).
+
+    Returns
+    -------
+    BoundTerms
+        ``total`` = η̄1 [rad/s]; ``terms`` (of θ̈̄): ``b0``, ``b1``, ``kw``, ``gravity``, ``d``,
+        ``f`` (or ``w_plant`` when given); ``extra``: ``theta_ddot_max``.
+    """
+    B = _box(box)
+    th = _nonneg(theta_max, "theta_max")
+    if th.hi > math.pi / 2:
+        raise ValueError(f"theta_max must be <= pi/2, got {th.hi}")
+    u = _nonneg(u_max, "u_max")
+    terms = {
+        "b0": Interval.point(B["b0"].mag()) * u,
+        "b1": Interval.point(B["b1"].mag()) * th,
+        "kw": Interval.point(B["kw"].mag()) * th.sqr() * u,
+        "gravity": Interval.point(B["g_over_l"].mag()) * th.sin(),
+        "d": _nonneg(d_max, "d_max"),
+        "f": _nonneg(f_max, "f_max"),
+    }
+    if w_plant_max is not None:
+        for k in ("kw", "gravity", "d", "f"):
+            del terms[k]
+        terms["w_plant"] = _nonneg(w_plant_max, "w_plant_max")
+    acc = _sum_upper(terms)
+    eta = (Interval.point(float(T)) * 0.5 * Interval.point(acc)).hi
+    return BoundTerms(total=eta, terms={k: v.hi for k, v in terms.items()},
+                      extra={"theta_ddot_max": acc})
+
+
+
+# ----------------------------------------------------------------------------------------------
+# The assumption ledger A1-A6 (docs/derivation.md §11)
+# ----------------------------------------------------------------------------------------------
+
+#: Statuses of an assumption (docs/derivation.md §11). "out_of_scope": A4 in design-model scope,
+#: where the statement is about model (3), which has no sampled-data residual.
+AssumptionStatus = Literal["proved", "given", "neglected", "out_of_scope"]
+
+_LABELS = {"plant_box": "A1", "w_bound": "A2", "dw": "A3", "sampled_data": "A4",
+           "initial_state": "A5", "parameter_ranges": "A6"}
+_TITLES = {
+    "plant_box": "plant box |θ| ≤ θ̄, |θ'| ≤ θ̄'",
+    "w_bound": "lumped disturbance |w_d| ≤ w̄d",
+    "dw": "disturbance rate |Δd| ≤ Δ̄d",
+    "sampled_data": "sampled-data residual |η1| ≤ η̄1",
+    "initial_state": "initial state inside the MPC's feasible set",
+    "parameter_ranges": "true plant parameters inside their declared ranges",
+}
+_USED_BY = {
+    "plant_box": "w̄d (§12), Δ̄d (§13), η̄1 (§14)",
+    "w_bound": "input rows through ŝ3 (§6), terminal set (§7)",
+    "dw": "tightening (§6), terminal set (§7), bound (§8)",
+    "sampled_data": "tightening, terminal set and bound in sampled-plant scope (§14)",
+    "initial_state": "recursive feasibility (Lemma 1, §7)",
+    "parameter_ranges": "w̄d, Δ̄d, η̄1 (§12–§14)",
+}
+_KEYS = {"plant_box": "constraints.ref_max", "w_bound": "constraints.w_max",
+         "dw": "constraints.dw_max", "sampled_data": "certificate.scope",
+         "initial_state": "scenario", "parameter_ranges": "plant.range"}
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The largest value a simulation saw, and where (scenario, controller run, step)."""
+
+    value: float
+    scenario: str
+    step: int | None = None
+
+    def where(self) -> str:
+        """``scenario 'step-8deg', step 93`` (step omitted when unknown)."""
+        s = f"scenario {self.scenario!r}"
+        return s if self.step is None else f"{s}, step {self.step}"
+
+    def to_dict(self) -> dict:
+        return {"value": float(self.value), "scenario": self.scenario, "step": self.step}
+
+
+@dataclass(frozen=True)
+class Assumption:
+    """One line of the assumption ledger (docs/derivation.md §11).
+
+    Attributes
+    ----------
+    name : str
+        The check's name without ``assume.`` (``"dw"``), as ``[certificate] neglect`` lists it.
+    label, title, used_by : str
+        "A3", what is assumed, what uses it.
+    status : {"proved", "given", "neglected", "out_of_scope"}
+    value : float or None
+        The value the certificate uses (None when neglected or not a number).
+    derived : float or None
+        The value derived from the design where one exists.
+    unit : str
+    observed : Observation or None
+        The largest value seen in simulation (filled by :func:`assumption_checks`).
+    note : str
+        How the status was reached.
+    accepted : bool
+        A neglected assumption listed under ``[certificate] neglect``.
+    """
+
+    name: str
+    label: str
+    title: str
+    used_by: str
+    status: AssumptionStatus
+    value: float | None
+    derived: float | None
+    unit: str
+    note: str
+    observed: Observation | None = None
+    accepted: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def check_id(self) -> str:
+        return f"assume.{self.name}"
+
+    def to_dict(self) -> dict:
+        """One entry of the JSON ``"assumptions"`` array."""
+        return {
+            "name": self.name, "check": self.check_id, "label": self.label, "title": self.title,
+            "status": self.status, "value": self.value, "derived": self.derived,
+            "unit": self.unit, "used_by": self.used_by, "note": self.note,
+            "accepted": self.accepted,
+            "observed": None if self.observed is None else self.observed.to_dict(),
+            "extra": jsonable(self.extra),
+        }
+
+
+@dataclass(frozen=True)
+class AssumptionAnalysis:
+    """The numbers behind the ledger (docs/derivation.md §11–§14), before any simulation.
+
+    Attributes
+    ----------
+    nominal : dict
+        The controller's b0, b1, kw, g/l̃ (floats).
+    box : dict of str to (lo, hi)
+        Outward-rounded ranges of b0, b1, kw, g/l̃ over ``design.plant_range``.
+    envelope : PlantBox or None
+        θ̄, θ̄' from ``constraints.ref_max`` (None without it).
+    theta_max, omega_max : float
+        The plant box the bounds use: the envelope's θ̄, θ̄' when a reference envelope is
+        declared and ``plant_box`` is not given, else s̄1, s̄2.
+    w_derived : BoundTerms or None
+        w̄ of §12 over the box (None when θ̄ > π/2).
+    dd_derived : BoundTerms
+        Δ̄d of §13 with Δū = ``constraints.du_max`` or 2ū.
+    dd_used : float or None
+        Δ̄d entering the sets: ``dw_max``, else the derived value when ``du_max`` is given,
+        else None (neglected).
+    eta1 : BoundTerms or None
+        η̄1 of §14 (None when θ̄ > π/2).
+    eta1_ratio : ndarray or None
+        Grouped infinite-horizon support of η1 on each sound row divided by its bound.
+    """
+
+    nominal: dict[str, float]
+    box: dict[str, tuple[float, float]]
+    envelope: PlantBox | None
+    theta_max: float
+    omega_max: float
+    w_derived: BoundTerms | None
+    dd_derived: BoundTerms | None
+    dd_used: float | None
+    eta1: BoundTerms | None
+    eta1_ratio: np.ndarray | None
+    row_names: tuple[str, ...]
+
+
+def _nominal_parameters(design: Design) -> dict[str, float]:
+    p = design.plant
+    return {k: float(getattr(p, k)) for k in PARAMETERS}
+
+
+def effective_dd_max(design: Design) -> float | None:
+    """Δ̄d the sets use: ``dw_max`` if given, else derived from ``du_max`` (§13), else None."""
+    c = design.constraints
+    if c.dw_max is not None:
+        return float(c.dw_max)
+    if c.du_max is None:
+        return None
+    th, om = _plant_box_used(design)
+    if th > math.pi / 2:
+        return None
+    nom = _nominal_parameters(design)
+    box = plant_coefficient_ranges(nom, design.plant_range or None)
+    return disturbance_rate_bound(box, nominal_coefficients(nom), th, om, c.u_max, design.T,
+                                  du_max=c.du_max).total
+
+
+def _plant_box_used(design: Design) -> tuple[float, float]:
+    c = design.constraints
+    if c.ref_max is None or "plant_box" in design.certificate.given:
+        return float(c.s1_max), float(c.s2_max)
+    env = envelope_box(c.ref_max, c.r_max, c.eps_max, (c.s1_max, c.s2_max))
+    return env.theta_max, env.omega_max
+
+
+def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = True
+                        ) -> AssumptionAnalysis:
+    """The bounds of docs/derivation.md §11–§14 for one design.
+
+    Parameters
+    ----------
+    design : Design
+    model : Model
+        :func:`pamcert.model.build_model` of ``design`` (A_ζ, F_e).
+    eta1_ratios : bool
+        Compute the η1 support over an infinite horizon (the sampled-plant answer).
+    """
+    from pamcert.certificate.support import (
+        eta1_directions,
+        filtered_support_infinite,
+        zeta_directions,
+    )
+
+    c = design.constraints
+    nom = _nominal_parameters(design)
+    ctrl = nominal_coefficients(nom)
+    box = plant_coefficient_ranges(nom, design.plant_range or None)
+    env = (None if c.ref_max is None
+           else envelope_box(c.ref_max, c.r_max, c.eps_max, (c.s1_max, c.s2_max)))
+    th, om = _plant_box_used(design)
+    ok = th <= math.pi / 2
+    w = lumped_disturbance_bound(box, ctrl, th, c.u_max) if ok else None
+    dd = (disturbance_rate_bound(box, ctrl, th, om, c.u_max, design.T, du_max=c.du_max)
+          if ok else None)
+    w_plant = None if c.w_max is None else float(c.w_max)
+    eta = (sampled_residual_bound(box, th, c.u_max, design.T, w_plant_max=w_plant)
+           if ok else None)
+    eps1 = float(c.eps_max[0])
+    bounds = np.array([*c.r_max, *c.eps_max, eps1, eps1, eps1], dtype=float)
+    ratio = None
+    if eta1_ratios and eta is not None and model.spectral_radius < 1:
+        E = zeta_directions(model.lifted.Fe, eta1_directions(design.T))
+        try:
+            sup = filtered_support_infinite(model.loop.A, np.eye(8), E, eta.total)
+            ratio = np.asarray(sup.upper) / bounds
+        except ValueError:
+            ratio = None
+    return AssumptionAnalysis(
+        nominal=ctrl, box=box, envelope=env, theta_max=th, omega_max=om, w_derived=w,
+        dd_derived=dd, dd_used=effective_dd_max(design), eta1=eta, eta1_ratio=ratio,
+        row_names=("r1", "r2", "eps1", "eps2", "eps3", "eps1(i-1)", "eps1(i-2)", "eps1(i-3)"))
+
+
+def _deg(x: float) -> str:
+    return f"{math.degrees(x):.4g}"
+
+
+def _assumption(name: str, status: AssumptionStatus, value: float | None,
+                derived: float | None, unit: str, note: str, **extra: Any) -> Assumption:
+    return Assumption(name=name, label=_LABELS[name], title=_TITLES[name],
+                      used_by=_USED_BY[name], status=status, value=value, derived=derived,
+                      unit=unit, note=note, extra=extra)
+
+
+def assumption_ledger(design: Design, model: Model,
+                      analysis: AssumptionAnalysis | None = None) -> tuple[Assumption, ...]:
+    """The ledger A1–A6 before simulation: status, value used, derived value, reason.
+
+    Rules (docs/derivation.md §11): *proved* when implied by the design and the certified
+    rows; *given* when the number is the design file's and the certificate cannot derive it
+    (or it is smaller than the derived one); *neglected* when treated as zero.
+    """
+    a = analyse_assumptions(design, model) if analysis is None else analysis
+    c = design.constraints
+    crt = design.certificate
+    out: list[Assumption] = []
+
+    # A1 -------------------------------------------------------------------------------------
+    env = a.envelope
+    if "plant_box" in crt.given or env is None:
+        why = ('marked given ([certificate] given = ["plant_box"])' if env is not None
+               else "no reference envelope constraints.ref_max")
+        out.append(_assumption(
+            "plant_box", "given", c.s1_max, None if env is None else env.theta_max, "rad",
+            f"{why}: the bounds use s̄1 = {_deg(c.s1_max)}°, s̄2 = {_deg(c.s2_max)}°/s as the "
+            f"plant box; the simulation checks |θ|, |θ'| against them",
+            theta_max=c.s1_max, omega_max=c.s2_max))
+    else:
+        if env.proved:
+            note = (f"θ̄ = v̄1 + r̄1 + hε1 = {_deg(env.theta_max)}° ≤ s̄1 = {_deg(c.s1_max)}° and "
+                    f"θ̄' = v̄2 + r̄2 + hε2 = {_deg(env.omega_max)}°/s ≤ s̄2 = "
+                    f"{_deg(c.s2_max)}°/s (θ = v1 − r1 + ε1, θ' = v2 − r2 + ε2 exactly)")
+        else:
+            halves = []
+            if not env.angle_proved:
+                halves.append(f"θ̄ = {_deg(env.theta_max)}° > s̄1 = {_deg(c.s1_max)}°")
+            if not env.rate_proved:
+                halves.append(f"θ̄' = {_deg(env.omega_max)}°/s > s̄2 = {_deg(c.s2_max)}°/s")
+            note = (f"the certified rows and the reference envelope give θ̄ = "
+                    f"{_deg(env.theta_max)}°, θ̄' = {_deg(env.omega_max)}°/s; "
+                    f"{' and '.join(halves)}, so every bound that needs the plant box "
+                    f"(w̄d, Δ̄d, η̄1) uses θ̄, θ̄' instead of s̄1, s̄2")
+        out.append(_assumption("plant_box", "proved", env.theta_max, env.theta_max, "rad", note,
+                               theta_max=env.theta_max, omega_max=env.omega_max,
+                               angle_within_s1=env.angle_proved,
+                               rate_within_s2=env.rate_proved))
+
+    # A2 -------------------------------------------------------------------------------------
+    w = a.w_derived
+    wd = None if w is None else w.total
+    box_text = ("the nominal plant" if not design.plant_range
+                else "the plant box " + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]"
+                                                 for k, (lo, hi) in design.plant_range.items()))
+    if wd is None:
+        out.append(_assumption(
+            "w_bound", "given", model.w_max, None, "rad/s^2",
+            f"θ̄ = {_deg(a.theta_max)}° > 90°: no bound derived; w̄d = {model.w_max:.6g} is "
+            f"taken as given"))
+    elif c.w_max is None:
+        if model.w_max >= wd:
+            out.append(_assumption(
+                "w_bound", "proved", model.w_max, wd, "rad/s^2",
+                f"w̄d = {model.w_max:.6g} from the model; the bound over {box_text} with "
+                f"θ̄ = {_deg(a.theta_max)}° is {wd:.6g} (rigorous interval arithmetic)",
+                terms=w.terms))
+        else:
+            out.append(_assumption(
+                "w_bound", "given", model.w_max, wd, "rad/s^2",
+                f"the certificate uses w̄d = {model.w_max:.6g} (the nominal model at s̄1), "
+                f"below the bound {wd:.6g} over {box_text} with θ̄ = {_deg(a.theta_max)}°; "
+                f"write constraints.w_max = {wd:.6g} to cover it", terms=w.terms))
+    elif c.w_max >= wd:
+        out.append(_assumption(
+            "w_bound", "proved", float(c.w_max), wd, "rad/s^2",
+            f"given w̄d = {c.w_max:.6g} ≥ the derived bound {wd:.6g} over {box_text} with "
+            f"θ̄ = {_deg(a.theta_max)}°", terms=w.terms))
+    else:
+        out.append(_assumption(
+            "w_bound", "given", float(c.w_max), wd, "rad/s^2",
+            f"given w̄d = {c.w_max:.6g} is below the derived bound {wd:.6g} over {box_text} "
+            f"with θ̄ = {_deg(a.theta_max)}°", terms=w.terms))
+
+    # A3 -------------------------------------------------------------------------------------
+    dd = a.dd_derived
+    ddv = None if dd is None else dd.total
+    du_text = (f"Δū = {c.du_max:g}" if c.du_max is not None
+               else f"Δū = 2ū = {2 * c.u_max:g} (no input-rate bound)")
+    derived_text = ("" if ddv is None else
+                    f"; the a-priori bound of §13 with {du_text}, θ̄ = {_deg(a.theta_max)}°, "
+                    f"θ̄' = {_deg(a.omega_max)}°/s is {ddv:.6g} rad/s^3")
+    if c.dw_max is not None:
+        out.append(_assumption(
+            "dw", "proved" if ddv is not None and c.dw_max >= ddv else "given",
+            float(c.dw_max), ddv, "rad/s^3",
+            f"dw_max = {c.dw_max:.6g} rad/s^3 enters the tightening, the terminal set and σ "
+            f"through F_e J, one step at a time (§13)"
+            + derived_text, terms=None if dd is None else dd.terms))
+    elif c.du_max is not None and a.dd_used is not None:
+        out.append(_assumption(
+            "dw", "given", a.dd_used, ddv, "rad/s^3",
+            f"Δ̄d = {a.dd_used:.6g} rad/s^3 derived from the input-rate bound du_max = "
+            f"{c.du_max:g}, which the MPC does not enforce: the input rate is a given "
+            f"assumption and the simulation checks |Δu| and |Δd|" + derived_text,
+            terms=dd.terms if dd is not None else None, du_max=c.du_max))
+    else:
+        out.append(_assumption(
+            "dw", "neglected", None, ddv, "rad/s^3",
+            "Δd = 0 as in the paper (deviation D2): neither constraints.dw_max nor "
+            "constraints.du_max is given" + derived_text,
+            terms=None if dd is None else dd.terms))
+
+    # A4 -------------------------------------------------------------------------------------
+    eta = a.eta1
+    etav = None if eta is None else eta.total
+    ratio_text = ""
+    if a.eta1_ratio is not None:
+        r = a.eta1_ratio
+        k = int(np.argmax(r))
+        order = np.argsort(-r)[:2]
+        ratio_text = ("; sampled-plant scope: " + ", ".join(
+            f"{a.row_names[i]} row needs {r[i]:.2g}× its bound" for i in order)
+            + f" at T = {design.T * 1e3:g} ms (grouped support, infinite horizon)")
+        if r[k] < 1:
+            ratio_text += " — every row fits"
+    eta_text = ("" if etav is None else
+                f"η̄1 = (T/2) θ̈̄ = {etav:.4g} rad/s (θ̈̄ = {eta.extra['theta_ddot_max']:.4g})")
+    extra = {} if a.eta1_ratio is None else {
+        "ratio": dict(zip(a.row_names, a.eta1_ratio.tolist(), strict=True))}
+    if crt.scope == "design-model":
+        out.append(_assumption(
+            "sampled_data", "out_of_scope", 0.0, etav, "rad/s",
+            "design-model scope: the statement is about the Euler model (3), whose s1 row has "
+            "no residual (η1 = 0)" + ("" if not eta_text else "; " + eta_text) + ratio_text,
+            **extra))
+    else:
+        out.append(_assumption(
+            "sampled_data", "neglected", None, etav, "rad/s",
+            "sampled-plant scope, but η1 does not enter the sets in this version of pamcert"
+            + ("" if not eta_text else "; " + eta_text) + ratio_text, **extra))
+
+    # A5 -------------------------------------------------------------------------------------
+    out.append(_assumption(
+        "initial_state", "given", None, None, "",
+        "Lemma 1 is a statement for initial states at which Prob 1 is feasible; each use of "
+        "the design must start there (the simulation checks step 0 of every scenario)"))
+
+    # A6 -------------------------------------------------------------------------------------
+    if design.plant_range:
+        rng = ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in design.plant_range.items())
+        note = (f"the true plant has {rng} (SI; the designer's claim), the other parameters "
+                f"nominal; the controller keeps the nominal b0 = {a.nominal['b0']:.6g}, "
+                f"b1 = {a.nominal['b1']:.6g}")
+    else:
+        note = ("no [plant.range]: the true plant is assumed to have exactly the nominal "
+                "parameters")
+    out.append(_assumption("parameter_ranges", "given", None, None, "", note,
+                           ranges={k: list(v) for k, v in design.plant_range.items()},
+                           coefficient_box={k: list(v) for k, v in a.box.items()}))
+    neglect = set(crt.neglect)
+    return tuple(dataclasses.replace(x, accepted=x.status == "neglected" and x.name in neglect)
+                 for x in out)
+
+
+# ----------------------------------------------------------------------------------------------
+# Simulation evidence and the checks
+# ----------------------------------------------------------------------------------------------
+
+def _speaks_for(design: Design, scenario: Any) -> bool:
+    f = getattr(scenario, "formulation", None)
+    i = getattr(scenario, "initial_state", None)
+    return (f is None or f == design.mpc.formulation) and (
+        i is None or i == design.mpc.initial_state)
+
+
+def _largest(simulation: Any, design: Design, field_name: str, metric: str
+             ) -> Observation | None:
+    """Largest |field| over the rh-eso-mpc runs of scenarios that speak for the design."""
+    if simulation is None:
+        return None
+    scen = {s.name: s for s in simulation.scenarios}
+    best: Observation | None = None
+    for run in simulation.runs:
+        if run.controller != "rh-eso-mpc" or not _speaks_for(design, scen.get(run.scenario)):
+            continue
+        arr = getattr(run, field_name, None) if field_name else None
+        if arr is not None:
+            x = np.abs(np.asarray(arr, dtype=float))
+            x = np.where(np.isfinite(x), x, -np.inf)
+            if x.size and np.isfinite(x.max()):
+                k = int(np.argmax(x))
+                cand = Observation(float(x[k]), run.scenario, k)
+            else:
+                continue
+        else:
+            v = getattr(run.metrics, metric, None)
+            if v is None:
+                continue
+            cand = Observation(float(v), run.scenario)
+        if best is None or cand.value > best.value:
+            best = cand
+    mc = getattr(simulation, "monte_carlo", None)
+    if mc:
+        w = mc.get("worst", {}).get(metric)
+        if w is not None and (best is None or w["value"] > best.value):
+            best = Observation(float(w["value"]),
+                               f"{mc.get('scenario')} (Monte Carlo run {w['run']}, seed "
+                               f"{w['seed']})")
+    return best
+
+
+def _input_rate(simulation: Any, design: Design) -> Observation | None:
+    if simulation is None:
+        return None
+    best = None
+    scen = {s.name: s for s in simulation.scenarios}
+    for run in simulation.runs:
+        if run.controller != "rh-eso-mpc" or run.u_applied is None \
+                or not _speaks_for(design, scen.get(run.scenario)):
+            continue
+        du = np.abs(np.diff(np.asarray(run.u_applied, dtype=float)))
+        du = du[np.isfinite(du)]
+        if du.size:
+            k = int(np.argmax(du))
+            if best is None or du[k] > best.value:
+                best = Observation(float(du[k]), run.scenario, k)
+    return best
+
+
+def _step0_infeasible(simulation: Any, design: Design) -> list[str]:
+    if simulation is None:
+        return []
+    bad = []
+    scen = {s.name: s for s in simulation.scenarios}
+    for run in simulation.runs:
+        if run.controller != "rh-eso-mpc" or run.qp_status is None \
+                or not _speaks_for(design, scen.get(run.scenario)) or not len(run.qp_status):
+            continue
+        if str(run.qp_status[0]) not in ("solved", "inaccurate"):
+            bad.append(f"{run.scenario} ({run.qp_status[0]})")
+    return bad
+
+
+def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
+                      simulation: Any = None) -> tuple[tuple[Assumption, ...], list[Check]]:
+    """The ``assume.*`` checks, with the simulation evidence when there is a simulation.
+
+    Rules (docs/derivation.md §11): *proved* passes; *given* warns with the simulation evidence
+    and fails when a simulation exceeds it; *neglected* fails unless ``[certificate] neglect``
+    lists it (then it warns); *out_of_scope* warns. Margins: (value used − simulated max) /
+    value used where both exist, else None.
+    """
+    c = design.constraints
+    out_ledger: list[Assumption] = []
+    checks: list[Check] = []
+    simulated = simulation is not None
+    for a in ledger:
+        obs: Observation | None = None
+        exceeded: list[str] = []
+        margin: float | None = None
+        evidence = ""
+        if a.name == "plant_box":
+            th = float(a.extra.get("theta_max", c.s1_max))
+            om = float(a.extra.get("omega_max", c.s2_max))
+            o_th = _largest(simulation, design, "theta", "max_abs_theta")
+            o_om = _largest(simulation, design, "omega", "max_abs_omega")
+            obs = o_th
+            parts = []
+            if o_th is not None:
+                parts.append(f"|θ| ≤ {_deg(o_th.value)}° ({o_th.where()})")
+                margin = (th - o_th.value) / th
+                if o_th.value > th:
+                    exceeded.append(f"|θ| = {_deg(o_th.value)}° > θ̄ = {_deg(th)}°")
+            if o_om is not None:
+                parts.append(f"|θ'| ≤ {_deg(o_om.value)}°/s ({o_om.where()})")
+                m2 = (om - o_om.value) / om
+                margin = m2 if margin is None else min(margin, m2)
+                if o_om.value > om:
+                    exceeded.append(f"|θ'| = {_deg(o_om.value)}°/s > θ̄' = {_deg(om)}°/s")
+            if c.ref_max is not None:
+                o_v1 = _largest(simulation, design, "v1", "")
+                o_v2 = _largest(simulation, design, "v2", "")
+                for o, lim, what, u in ((o_v1, c.ref_max[0], "|v1|", "°"),
+                                        (o_v2, c.ref_max[1], "|v2|", "°/s")):
+                    if o is not None:
+                        parts.append(f"{what} ≤ {_deg(o.value)}{u} ({o.where()})")
+                        if o.value > lim * (1 + 1e-9):
+                            exceeded.append(f"the TD output {what} = {_deg(o.value)}{u} exceeds "
+                                            f"constraints.ref_max = {_deg(lim)}{u} "
+                                            f"({o.where()})")
+            evidence = "; simulated " + ", ".join(parts) if parts else ""
+        elif a.name == "w_bound":
+            obs = _largest(simulation, design, "w_d", "max_abs_w_d")
+            if obs is not None and a.value:
+                evidence = f"; simulated |w_d| ≤ {obs.value:.4g} ({obs.where()})"
+                margin = (a.value - obs.value) / a.value
+                if obs.value > a.value:
+                    exceeded.append(f"|w_d| = {obs.value:.4g} > w̄d = {a.value:.4g}")
+        elif a.name == "dw":
+            obs = _largest(simulation, design, "dd", "max_abs_dd")
+            if obs is not None:
+                evidence = f"; simulated |Δd| ≤ {obs.value:.4g} rad/s^3 ({obs.where()})"
+                if a.value:
+                    margin = (a.value - obs.value) / a.value
+                    if obs.value > a.value:
+                        exceeded.append(f"|Δd| = {obs.value:.4g} > Δ̄d = {a.value:.4g} rad/s^3")
+            if c.du_max is not None and c.dw_max is None:
+                o_du = _input_rate(simulation, design)
+                if o_du is not None:
+                    evidence += f"; |Δu| ≤ {o_du.value:.4g} ({o_du.where()})"
+                    if o_du.value > c.du_max:
+                        exceeded.append(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}")
+        elif a.name == "initial_state":
+            bad = _step0_infeasible(simulation, design)
+            if bad:
+                exceeded.append("Prob 1 is not feasible at step 0 of " + ", ".join(bad))
+            elif simulated:
+                evidence = "; Prob 1 was feasible at step 0 of every scenario simulated"
+        elif a.name == "parameter_ranges" and simulated:
+            mc = getattr(simulation, "monte_carlo", None) or {}
+            worst = mc.get("worst_plant")
+            if worst:
+                evidence = (f"; worst Monte Carlo plant {worst.get('parameters')} "
+                            f"(run {worst.get('run')}, {worst.get('metric')} = "
+                            f"{worst.get('value'):.4g})")
+        a = dataclasses.replace(a, observed=obs)
+        out_ledger.append(a)
+        msg = f"{a.label} {a.title}: {a.status.replace('_', ' ')} — {a.note}{evidence}"
+        if a.status == "proved":
+            if exceeded:
+                status, msg = "fail", (msg + "; but a simulation contradicts it: "
+                                       + "; ".join(exceeded) + " (a modelling error: the "
+                                       "certificate's premises do not hold in that scenario)")
+            else:
+                status = "pass"
+        elif a.status == "given":
+            if exceeded:
+                status = "fail"
+                msg += "; exceeded in simulation: " + "; ".join(exceeded) + \
+                    f". Raise or derive the value ({_KEYS[a.name]}) or change the scenario"
+            else:
+                status = "warn"
+                if not simulated:
+                    msg += " (not simulated: no evidence)"
+        elif a.status == "out_of_scope":
+            status = "warn"
+        else:  # neglected
+            if a.accepted:
+                status = "warn"
+                msg += f' (accepted: [certificate] neglect lists "{a.name}")'
+            else:
+                status = "fail"
+                msg += (f'. Give a bound ({_KEYS[a.name]}) or accept the neglect explicitly '
+                        f'with [certificate] neglect = ["{a.name}"]')
+        checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=_KEYS[a.name]))
+    return tuple(out_ledger), checks
+
+
+def neglected_names(ledger: tuple[Assumption, ...]) -> list[str]:
+    """Names of the neglected assumptions the design accepts (for the verdict line)."""
+    return [a.name for a in ledger if a.status == "neglected" and a.accepted]

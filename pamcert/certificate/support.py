@@ -1,0 +1,416 @@
+"""Exact ("grouped") support of a disturbance that enters through a short filter.
+
+A disturbance d that enters the closed loop as J(i) = Σ_t E_t d(i − t) (Δd of
+docs/derivation.md §13 and the sampled-data residual η1 of §14, three taps each) appears in
+several successive steps with the same value. :func:`filtered_support` gives the exact worst
+case of a row over |d| ≤ d̄ (grouped by the value d(m)); :func:`independent_support` the older
+form that treats every tap of every step as independent (never smaller, by the triangle
+inequality); :func:`filtered_support_infinite` the grouped support over an infinite horizon
+with a rigorous tail. :func:`delta_d_directions`, :func:`eta1_directions` and
+:func:`zeta_directions` are the taps of §13, §14 and their image in ζ = [r; ε_s] (§4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from pamcert.certificate.intervals import round_down as _round_down
+from pamcert.certificate.intervals import round_up as _round_up
+
+__all__ = [
+    "InfiniteSupport",
+    "delta_d_directions",
+    "eta1_directions",
+    "filtered_support",
+    "filtered_support_infinite",
+    "independent_support",
+    "zeta_directions",
+]
+
+# ----------------------------------------------------------------------------------------------
+# 6. Exact support of a filtered disturbance (§13)
+# ----------------------------------------------------------------------------------------------
+
+def _prep(A: np.ndarray, G: np.ndarray, E: np.ndarray | list) -> tuple[np.ndarray, ...]:
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    if A.shape != (n, n):
+        raise ValueError(f"A must be square, got {A.shape}")
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    if G.shape[1] != n:
+        raise ValueError(f"G must have {n} columns, got {G.shape}")
+    if isinstance(E, (list, tuple)):
+        E = np.column_stack([np.asarray(e, dtype=float).reshape(n) for e in E])
+    E = np.asarray(E, dtype=float)
+    if E.ndim == 1:
+        E = E.reshape(n, 1)
+    if E.shape[0] != n:
+        raise ValueError(f"E must have {n} rows (one column per tap E_t), got {E.shape}")
+    return A, G, E
+
+
+def _rows_AkE(A: np.ndarray, G: np.ndarray, E: np.ndarray, steps: int) -> np.ndarray:
+    """X[k] = G A^k E for k < steps, shape (steps, nrows, L)."""
+    X = np.empty((steps, G.shape[0], E.shape[1]))
+    Y = E.copy()
+    for k in range(steps):
+        X[k] = G @ Y
+        Y = A @ Y
+    return X
+
+
+def filtered_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_max: float,
+                     horizon: int) -> np.ndarray:
+    """Exact worst case of a filtered disturbance, for every row and every step s = 0..Ts.
+
+    The disturbance enters as x(j+1) = A x(j) + Σ_t E_t d(j − t) (t = 0..L−1, L = 3 for Δd
+    and η1) with |d(m)| ≤ w̄ for every m, including the L−1 values before the prediction
+    starts. The response at step s is g Σ_{j=0}^{s−1} A^{s−1−j} Σ_t E_t d(j−t), whose exact
+    maximum over the box is
+
+        S_g(s) = w̄ Σ_{m=−(L−1)}^{s−1} | Σ_t [0 ≤ m+t ≤ s−1] g A^{s−1−m−t} E_t |.
+
+    Computed as Σ_{a<s} |g H(a)| (H(a) = Σ_{t≤a} A^{a−t} E_t, the filter's impulse response,
+    cumulative in s) plus the L−1 boundary terms of the pre-horizon values m < 0.
+
+    The boundary terms matter: for η1 on the certified example (T = 10 ms) the ε3 row gets
+    |g E_1| + |g E_2| = 2/T per unit η̄1 at s = 1 (33.7× hε3), against 4.7× for s → ∞,
+    because the 1/T entries of the pre-horizon taps cancel only through later states.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    G : ndarray, shape (nrows, n) or (n,)
+        Rows g.
+    E : ndarray, shape (n, L), or list of L vectors
+        Taps E_0..E_{L−1} (already in the coordinates of A).
+    w_max : float
+        w̄ ≥ 0.
+    horizon : int
+        Ts ≥ 0.
+
+    Returns
+    -------
+    ndarray, shape (horizon + 1, nrows)
+        S[s, k]; S[0] = 0.
+    """
+    A, G, E = _prep(A, G, E)
+    L = E.shape[1]
+    out = np.zeros((horizon + 1, G.shape[0]))
+    if horizon == 0:
+        return out
+    X = _rows_AkE(A, G, E, horizon)
+    inner = np.zeros(G.shape[0])
+    for s in range(1, horizon + 1):
+        a = s - 1
+        inner += np.abs(sum(X[a - t][:, t] for t in range(min(L - 1, a) + 1)))
+        boundary = np.zeros(G.shape[0])
+        for a in range(s, s + L - 1):
+            ts = range(a - s + 1, min(L - 1, a) + 1)
+            if len(ts):
+                boundary += np.abs(sum(X[a - t][:, t] for t in ts))
+        out[s] = w_max * (inner + boundary)
+    return out
+
+
+def independent_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_max: float,
+                        horizon: int) -> np.ndarray:
+    """Today's over-approximation: every tap an independent input, S[s] = w̄ Σ_t Σ_{j<s} |g A^j E_t|.
+
+    Same arguments and shape as :func:`filtered_support`; never smaller than it.
+    """
+    A, G, E = _prep(A, G, E)
+    out = np.zeros((horizon + 1, G.shape[0]))
+    if horizon == 0:
+        return out
+    X = _rows_AkE(A, G, E, horizon)
+    out[1:] = w_max * np.cumsum(np.abs(X).sum(axis=2), axis=0)
+    return out
+
+
+@dataclass(frozen=True)
+class InfiniteSupport:
+    """Enclosure of the infinite-horizon grouped support w̄ Σ_{a≥0} |g H(a)|.
+
+    Attributes
+    ----------
+    lower, upper : ndarray, shape (nrows,)
+        lower = the partial sum, upper = partial sum + geometric tail bound.
+    terms : int
+        Number of terms a summed.
+    block : int
+        p of the tail bound (‖A^p‖_∞ ≤ α < 1).
+    alpha : float
+        ‖A^p‖_∞ (rounded up).
+    exact : bool
+        Whether the sums were done in exact rational arithmetic (then lower/upper are rigorous
+        bounds for the given doubles A, G, E, w̄; otherwise they carry floating-point rounding,
+        whose size the tests measure against the exact mode).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    terms: int
+    block: int
+    alpha: float
+    exact: bool
+
+
+def _find_block(A: np.ndarray, max_doublings: int) -> tuple[int, np.ndarray]:
+    P = A.copy()
+    p = 1
+    for _ in range(max_doublings):
+        nrm = float(np.max(np.abs(P).sum(axis=1)))
+        if nrm <= 0.5:
+            return p, P
+        if not nrm < 1e150:  # diverging (or NaN): squaring again would overflow
+            break
+        P = P @ P
+        p *= 2
+    raise ValueError("A does not look Schur: no p = 2^j with ||A^p||_inf <= 1/2 found")
+
+
+def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list,
+                              w_max: float, *, rtol: float = 1e-12, atol: float = 0.0,
+                              max_terms: int = 1_000_000, exact: bool = False,
+                              max_doublings: int = 30) -> InfiniteSupport:
+    """The grouped support for s → ∞, with a rigorous geometric tail bound (A Schur).
+
+    The boundary terms of :func:`filtered_support` vanish as s → ∞, leaving
+    S_g(∞) = w̄ Σ_{a≥0} |g H(a)|, H(a) = Σ_{t≤a} A^{a−t} E_t. For a ≥ L−1,
+    H(a) = A^{a−L+1} h with h = Σ_t A^{L−1−t} E_t, so with Y_k = A^k h and any p with
+    α = ‖A^p‖_∞ < 1 (found by repeated squaring; it exists iff A is Schur):
+
+        Σ_{k ≥ K+p} |g Y_k| ≤ ‖g‖₁ Σ_{r<p} Σ_{n≥1} α^n ‖Y_{K+r}‖_∞
+                           = ‖g‖₁ α/(1−α) Σ_{r<p} ‖Y_{K+r}‖_∞.
+
+    Summation stops when that tail is ≤ rtol·partial + atol for every row.
+
+    Parameters
+    ----------
+    A, G, E, w_max
+        As in :func:`filtered_support`.
+    rtol, atol : float
+        Stopping rule for the tail (relative to the partial sum / absolute, before × w̄).
+    max_terms : int
+    exact : bool
+        Do the partial sums, α and the tail in exact dyadic-rational arithmetic (Python
+        integers): the result is then a rigorous enclosure for the given double inputs, at the
+        cost of ~1 s for an 8-state A with a few hundred terms. (A midpoint-radius float
+        enclosure is useless here: ρ(|A_ζ|) ≈ 2.3 while ρ(A_ζ) ≈ 0.9.)
+    max_doublings : int
+
+    Returns
+    -------
+    InfiniteSupport
+
+    Raises
+    ------
+    ValueError
+        A is not Schur (no block p found), or ``max_terms`` reached before the tolerance.
+    """
+    A, G, E = _prep(A, G, E)
+    if exact:
+        return _infinite_exact(A, G, E, float(w_max), rtol, atol, max_terms, max_doublings)
+    L = E.shape[1]
+    p, Ap = _find_block(A, max_doublings)
+    alpha = float(np.max(np.abs(Ap).sum(axis=1)))
+    q = alpha / (1.0 - alpha)
+    g1 = np.abs(G).sum(axis=1)
+    X = _rows_AkE(A, G, E, L - 1) if L > 1 else None
+    partial = np.zeros(G.shape[0])
+    for a in range(L - 1):
+        partial += np.abs(sum(X[a - t][:, t] for t in range(a + 1)))
+    h = sum(np.linalg.matrix_power(A, L - 1 - t) @ E[:, t] for t in range(L))
+    y = np.asarray(h, dtype=float)
+    norms: list[float] = []
+    window = 0.0
+    for k in range(max_terms):
+        partial += np.abs(G @ y)
+        nk = float(np.max(np.abs(y)))
+        norms.append(nk)
+        window += nk
+        if k >= p:
+            window -= norms[k - p]
+        if k + 1 >= p:
+            tail = g1 * q * window
+            if np.all(tail <= rtol * partial + atol):
+                return InfiniteSupport(w_max * partial, w_max * (partial + tail),
+                                       L - 1 + k + 1, p, alpha, False)
+        y = A @ y
+    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+
+
+# -- exact dyadic arithmetic for the rigorous mode ---------------------------------------------
+
+def _dyadic(M: np.ndarray) -> tuple[list, int]:
+    """Integers N and exponent e with M = N · 2^e exactly (nested lists like M)."""
+    flat = [float(x).as_integer_ratio() for x in np.asarray(M, dtype=float).ravel()]
+    k = max((den.bit_length() - 1 for _, den in flat), default=0)
+    ints = [num << (k - (den.bit_length() - 1)) for num, den in flat]
+    arr = np.array(ints, dtype=object).reshape(np.shape(M))
+    return arr.tolist(), -k
+
+
+def _matvec(M: list, v: list) -> list:
+    return [sum(a * b for a, b in zip(row, v, strict=True) if a) for row in M]
+
+
+def _matmul(M: list, N: list) -> list:
+    cols = list(zip(*N, strict=True))
+    return [[sum(a * b for a, b in zip(row, c, strict=True) if a) for c in cols] for row in M]
+
+
+def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol: float,
+                    atol: float, max_terms: int, max_doublings: int) -> InfiniteSupport:
+    n, L = E.shape
+    Ai, eA = _dyadic(A)
+    Gi, eG = _dyadic(G)
+    # block p with exact ||A^p||_inf <= 1/2 (start from the float guess, verify exactly)
+    p_guess, _ = _find_block(A, max_doublings)
+    P, eP, p = Ai, eA, 1
+    while p < p_guess:
+        P, eP, p = _matmul(P, P), 2 * eP, 2 * p
+    for _ in range(max_doublings):
+        alpha = max(Fraction(sum(abs(x) for x in row)) for row in P) * Fraction(2) ** eP
+        if alpha <= Fraction(1, 2):
+            break
+        P, eP, p = _matmul(P, P), 2 * eP, 2 * p
+    else:
+        raise ValueError("A is not Schur (exact check)")
+    q = alpha / (1 - alpha)
+    g1 = [Fraction(sum(abs(x) for x in row)) * Fraction(2) ** eG for row in Gi]
+    # columns A^k E_t, exact
+    cols = []
+    for t in range(L):
+        c, e = _dyadic(E[:, t])
+        cols.append((c, e))
+
+    def power_times(vec: tuple[list, int], k: int) -> tuple[list, int]:
+        v, e = vec
+        for _ in range(k):
+            v, e = _matvec(Ai, v), e + eA
+        return v, e
+
+    def rows_abs(vec: tuple[list, int]) -> list:
+        v, e = vec
+        return [abs(Fraction(x) * Fraction(2) ** (e + eG)) for x in _matvec(Gi, v)]
+
+    def add(u: tuple[list, int], v: tuple[list, int]) -> tuple[list, int]:
+        (a, ea), (b, eb) = u, v
+        m = min(ea, eb)
+        return [x * 2 ** (ea - m) + y * 2 ** (eb - m) for x, y in zip(a, b, strict=True)], m
+
+    nr = len(Gi)
+    partial = [Fraction(0)] * nr
+    for a in range(L - 1):
+        acc = None
+        for t in range(a + 1):
+            term = power_times(cols[t], a - t)
+            acc = term if acc is None else add(acc, term)
+        partial = [s + x for s, x in zip(partial, rows_abs(acc), strict=True)]
+    y = None
+    for t in range(L):
+        term = power_times(cols[t], L - 1 - t)
+        y = term if y is None else add(y, term)
+    # integer accumulators at a moving exponent: avoid Fraction in the loop
+    v, e = y
+    acc_int = [0] * nr  # partial (from a ≥ L−1) = acc_int · 2^(e_acc + eG)
+    e_acc = e
+    norms: list[tuple[int, int]] = []
+    win_int = 0  # Σ_{last p} ||Y||_inf = win_int · 2^e (same moving exponent as acc_int)
+    for k in range(max_terms):
+        gv = _matvec(Gi, v)
+        shift = e_acc - e
+        if shift:
+            acc_int = [x << shift for x in acc_int]
+            win_int <<= shift
+            e_acc = e
+        acc_int = [s + abs(x) for s, x in zip(acc_int, gv, strict=True)]
+        nk = (max(abs(x) for x in v), e)
+        norms.append(nk)
+        win_int += nk[0]
+        if k >= p:
+            old_int, old_e = norms[k - p]
+            win_int -= old_int << (old_e - e)
+        if k + 1 >= p and (k + 1 - p) % max(1, p // 8) == 0:
+            scale = Fraction(2) ** (e_acc + eG)
+            part = [ps + x * scale for ps, x in zip(partial, acc_int, strict=True)]
+            window = win_int * Fraction(2) ** e
+            tail = [gg * q * window for gg in g1]
+            rt, at = Fraction(rtol), Fraction(atol)
+            if all(tl <= rt * pt + at for tl, pt in zip(tail, part, strict=True)):
+                W = Fraction(w)
+                lower = np.array([_round_down(W * pt) for pt in part])
+                upper = np.array([_round_up(W * (pt + tl))
+                                  for pt, tl in zip(part, tail, strict=True)])
+                return InfiniteSupport(lower, upper, L - 1 + k + 1, p, _round_up(alpha), True)
+        v, e = _matvec(Ai, v), e + eA
+    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. The J directions of §13 and §14
+# ----------------------------------------------------------------------------------------------
+
+def delta_d_directions(T: float) -> np.ndarray:
+    """Taps of Δd in the lifted model, ε_s coordinates before F_e (docs/derivation.md §13).
+
+    J(i) = J0 Δd(i) + J1 Δd(i−1) + J2 Δd(i−2) with J0 = T e3, J1 = T² e2, J2 = T³ e1.
+
+    Returns
+    -------
+    ndarray, shape (6, 3)
+        Columns J0, J1, J2.
+    """
+    J = np.zeros((6, 3))
+    J[2, 0], J[1, 1], J[0, 2] = T, T**2, T**3
+    return J
+
+
+def eta1_directions(T: float) -> np.ndarray:
+    """Taps of the sampled-data residual η1 in the lifted model (docs/derivation.md §14).
+
+    J_η(i) = J0 η1(i) + J1 η1(i−1) + J2 η1(i−2), J0 = [T, −2, 1/T, 0, 0, 0],
+    J1 = [−2T, 1, 0, 0, 0, 0], J2 = [T, 0, 0, 0, 0, 0] (ε_s coordinates, before F_e). They
+    follow from ε1+ = (1 − Tβ1) ε1 + T ε2 − T l1 + T η1 of the 3-state ESO error: η1 enters
+    ε1's recursion through the cofactor (z − 1)² (row 1: T, −2T, T), and rows 2–3 of the lifted
+    model, which rebuild ε2(i+1), ε3(i+1) from the ε1 history, inherit it.
+
+    η1 does not enter the tracking error r = v − ŝ directly (v comes from the TD, ŝ from the
+    observer, neither from the plant): its ζ directions have zero r rows
+    (:func:`zeta_directions`); it reaches r only through ε1 and B_r.
+
+    Returns
+    -------
+    ndarray, shape (6, 3)
+        Columns J0, J1, J2.
+    """
+    J = np.zeros((6, 3))
+    J[:3, 0] = T, -2.0, 1.0 / T
+    J[:2, 1] = -2.0 * T, 1.0
+    J[0, 2] = T
+    return J
+
+
+def zeta_directions(Fe: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """E_t = [0₂; F_e J_t]: the taps in the closed-loop coordinates ζ = [r; ε_s] of §4.
+
+    Parameters
+    ----------
+    Fe : ndarray, shape (6, 6)
+        (I − G)⁻¹ of the lifted model.
+    J : ndarray, shape (6, L)
+        Taps in ε_s coordinates (:func:`delta_d_directions`, :func:`eta1_directions`).
+
+    Returns
+    -------
+    ndarray, shape (8, L)
+    """
+    Fe = np.asarray(Fe, dtype=float)
+    J = np.asarray(J, dtype=float)
+    return np.vstack([np.zeros((2, J.shape[1])), Fe @ J])
+

@@ -1,0 +1,270 @@
+"""The assumption ledger A1–A6 (docs/derivation.md §11): statuses, rules, outputs, and the
+simulation evidence, including Monte Carlo plants drawn from ``[plant.range]``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import CERTIFIED_CORE, DEG, EXAMPLES, make_design
+
+from pamcert.certificate.assumptions import (
+    assumption_checks,
+    assumption_ledger,
+    disturbance_rate_bound,
+    lumped_disturbance_bound,
+    nominal_coefficients,
+    plant_coefficient_ranges,
+)
+from pamcert.design.loader import load_design, parse_design_text
+from pamcert.design.types import CertificateSettings
+from pamcert.model import build_model
+from pamcert.pipeline import certify
+from pamcert.render.console import summary_line
+
+
+def ledger_checks(design, simulation=None):
+    model = build_model(design)
+    ledger, checks = assumption_checks(design, assumption_ledger(design, model), simulation)
+    return {a.name: a for a in ledger}, {c.id: c for c in checks}
+
+
+def fake_simulation(scenario="s", **arrays):
+    """A stand-in for SimulationResult: one rh-eso-mpc run with the given trajectories."""
+    n = len(next(iter(arrays.values())))
+    fields = {k: None for k in ("theta", "omega", "v1", "v2", "w_d", "dd", "u_applied")}
+    fields.update({k: np.asarray(v, dtype=float) for k, v in arrays.items()})
+    run = SimpleNamespace(controller="rh-eso-mpc", scenario=scenario,
+                          qp_status=np.array(["solved"] * n),
+                          metrics=SimpleNamespace(), **fields)
+    return SimpleNamespace(runs=(run,), scenarios=(SimpleNamespace(name=scenario),),
+                           monte_carlo=None)
+
+
+def test_neglected_dw_fails_unless_listed():
+    design = make_design("fast", neglect=())
+    result = certify(design, simulate=False)
+    dw = next(c for c in result.checks if c.id == "assume.dw")
+    assert dw.status == "fail" and 'neglect = ["dw"]' in dw.message
+    assert result.verdict == "not_certified"
+    accepted = certify(make_design("fast"), simulate=False)  # lists "dw"
+    dw = next(c for c in accepted.checks if c.id == "assume.dw")
+    assert dw.status == "warn" and "accepted" in dw.message
+    assert accepted.verdict == "certified"
+    assert accepted.verdict_text == "certified, neglecting dw"
+    assert "CERTIFIED, NEGLECTING dw" in summary_line(accepted)
+    data = accepted.to_dict()
+    assert data["verdict_text"] == "certified, neglecting dw"
+    names = [a["name"] for a in data["assumptions"]]
+    assert names == ["plant_box", "w_bound", "dw", "sampled_data", "initial_state",
+                     "parameter_ranges"]
+    dwj = data["assumptions"][2]
+    assert dwj["status"] == "neglected" and dwj["accepted"] is True and dwj["value"] is None
+    # the a-priori bound of §13, nominal plant, Δū = 2ū, θ̄ = 15°, θ̄' = 30°/s
+    np.testing.assert_allclose(dwj["derived"], 133.5258, rtol=1e-6)
+    json.dumps(data)
+
+
+def test_given_dw_warns_and_fails_when_a_simulation_exceeds_it():
+    design = make_design("fast", dw_max=20.0)
+    led, checks = ledger_checks(design)
+    assert led["dw"].status == "given" and checks["assume.dw"].status == "warn"
+    assert "not simulated" in checks["assume.dw"].message
+    sim = fake_simulation(dd=[0.0, 12.0, -15.0, 3.0])
+    led, checks = ledger_checks(design, sim)
+    assert checks["assume.dw"].status == "warn"
+    assert led["dw"].observed.value == 15.0 and led["dw"].observed.step == 2
+    np.testing.assert_allclose(checks["assume.dw"].margin, (20 - 15) / 20, rtol=1e-12)
+    led, checks = ledger_checks(design, fake_simulation(dd=[0.0, 25.0]))
+    assert checks["assume.dw"].status == "fail"
+    assert "|Δd| = 25 > Δ̄d = 20" in checks["assume.dw"].message
+
+
+def test_w_bound_rules():
+    # given w̄d = 10 above the derived 9.0229 (nominal plant, θ̄ = s̄1): proved
+    led, checks = ledger_checks(make_design("fast"))
+    assert led["w_bound"].status == "proved" and checks["assume.w_bound"].status == "pass"
+    # independent reference: kw s̄1² ū + (g/l) sin s̄1
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    ref = c["kw"] * (15 * DEG) ** 2 * 1000 + 9.8 / 0.3 * math.sin(15 * DEG)
+    assert ref <= led["w_bound"].derived <= ref * (1 + 1e-14)
+    # a mass range makes b0' differ from b0: the given 10 is below the derived bound: given
+    design = dataclasses.replace(make_design("fast"), plant_range={"m": (0.9, 1.1)})
+    led, checks = ledger_checks(design)
+    assert led["w_bound"].status == "given" and checks["assume.w_bound"].status == "warn"
+    b0 = c["b0"]
+    ref = (b0 / 0.9 - b0) * 1000 + abs(c["b1"] / 0.9 - c["b1"]) * 15 * DEG \
+        + c["kw"] / 0.9 * (15 * DEG) ** 2 * 1000 + 9.8 / 0.3 * math.sin(15 * DEG)
+    np.testing.assert_allclose(led["w_bound"].derived, ref, rtol=1e-12)
+    assert led["w_bound"].derived >= ref
+    # without w_max the certificate's w̄d is the nominal model's: given, and it says what to write
+    design = dataclasses.replace(design, constraints=dataclasses.replace(
+        design.constraints, w_max=None))
+    led, checks = ledger_checks(design)
+    assert led["w_bound"].status == "given"
+    assert "write constraints.w_max = 14.62" in checks["assume.w_bound"].message
+
+
+def test_plant_box_from_the_reference_envelope():
+    base = make_design("fast")
+    env = dataclasses.replace(base.constraints, ref_max=np.array([10 * DEG, 30 * DEG]),
+                              r_max=np.array([4 * DEG, 50 * DEG]))
+    led, checks = ledger_checks(dataclasses.replace(base, constraints=env))
+    a = led["plant_box"]
+    assert a.status == "proved" and checks["assume.plant_box"].status == "pass"
+    np.testing.assert_allclose(a.extra["theta_max"], 15 * DEG, rtol=1e-12)  # 10 + 4 + 1
+    np.testing.assert_allclose(a.extra["omega_max"], 90 * DEG, rtol=1e-12)  # 30 + 50 + 10
+    assert a.extra["angle_within_s1"] and not a.extra["rate_within_s2"]
+    assert "uses θ̄, θ̄' instead of s̄1, s̄2" in checks["assume.plant_box"].message
+    # a TD output above ref_max contradicts the envelope: fail
+    sim = fake_simulation(theta=[0.0, 0.1], omega=[0.0, 0.1], v1=[0.0, 11 * DEG],
+                          v2=[0.0, 0.1])
+    _, checks = ledger_checks(dataclasses.replace(base, constraints=env), sim)
+    assert checks["assume.plant_box"].status == "fail"
+    assert "exceeds constraints.ref_max" in checks["assume.plant_box"].message
+    # Table 1's r̄1 = 20°: θ̄ = 31° > s̄1, and the derived w̄ uses 31°
+    env20 = dataclasses.replace(env, r_max=np.array([20 * DEG, 50 * DEG]))
+    led, _ = ledger_checks(dataclasses.replace(base, constraints=env20))
+    assert led["plant_box"].status == "proved"
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    ref = c["kw"] * (31 * DEG) ** 2 * 1000 + 9.8 / 0.3 * math.sin(31 * DEG)
+    np.testing.assert_allclose(led["w_bound"].derived, ref, rtol=1e-12)
+    assert led["w_bound"].status == "given"  # 10 < 19.2
+    # marked given: s̄1, s̄2 are the box, and a simulation beyond them fails
+    given = dataclasses.replace(base, constraints=env,
+                                certificate=CertificateSettings(neglect=("dw",),
+                                                                given=("plant_box",)))
+    led, checks = ledger_checks(given, fake_simulation(theta=[0.0, 16 * DEG],
+                                                       omega=[0.0, 0.0]))
+    assert led["plant_box"].status == "given" and checks["assume.plant_box"].status == "fail"
+
+
+def test_sampled_plant_scope_neglects_eta1_unless_listed():
+    base = make_design("fast")
+    led, checks = ledger_checks(base)
+    assert led["sampled_data"].status == "out_of_scope"
+    assert checks["assume.sampled_data"].status == "warn"
+    sampled = dataclasses.replace(base, certificate=CertificateSettings(
+        scope="sampled-plant", neglect=("dw",)))
+    led, checks = ledger_checks(sampled)
+    assert led["sampled_data"].status == "neglected"
+    assert checks["assume.sampled_data"].status == "fail"
+    accepted = dataclasses.replace(base, certificate=CertificateSettings(
+        scope="sampled-plant", neglect=("dw", "sampled_data")))
+    _, checks = ledger_checks(accepted)
+    assert checks["assume.sampled_data"].status == "warn"
+
+
+def test_initial_state_fails_when_step_0_is_infeasible():
+    design = make_design("fast")
+    sim = fake_simulation(theta=[0.0, 0.0])
+    sim.runs[0].qp_status = np.array(["infeasible", "solved"])
+    _, checks = ledger_checks(design, sim)
+    assert checks["assume.initial_state"].status == "fail"
+    assert "not feasible at step 0" in checks["assume.initial_state"].message
+
+
+def test_certified_example_certifies_with_nothing_neglected():
+    design = parse_design_text(CERTIFIED_CORE, path="certified.toml")
+    result = certify(design, simulate=False)
+    assert result.verdict == "certified" and result.neglecting == []
+    statuses = {a.name: a.status for a in result.assumptions}
+    assert statuses == {"plant_box": "proved", "w_bound": "proved", "dw": "given",
+                        "sampled_data": "out_of_scope", "initial_state": "given",
+                        "parameter_ranges": "given"}
+    eta = next(a for a in result.assumptions if a.name == "sampled_data")
+    # §14: at T = 10 ms the ε3 row needs 4.7× its bound and ε2 3.0× (w̄d = 10 given)
+    assert round(eta.extra["ratio"]["eps3"], 1) == 4.7
+    assert round(eta.extra["ratio"]["eps2"], 1) == 3.0
+    assert "eps3 row needs 4.7× its bound" in next(
+        c for c in result.checks if c.id == "assume.sampled_data").message
+
+
+def test_paper_examples_list_their_neglect_and_stay_not_certified():
+    for n in (1, 2, 3):
+        d = load_design(EXAMPLES / f"paper_table{n}.toml")
+        assert d.certificate.neglect == ("dw",)
+        result = certify(d, simulate=False)
+        assert result.verdict == "not_certified"
+        dw = next(c for c in result.checks if c.id == "assume.dw")
+        assert dw.status == "warn"
+
+
+def test_html_report_has_the_ledger_and_lists_conditions_first():
+    from pamcert.render.html.context import render_html
+
+    result = certify(make_design("fast"), simulate=False)
+    html = render_html(result)
+    assert 'id="assumption-ledger"' in html
+    for name in ("assume.plant_box", "assume.w_bound", "assume.dw", "assume.sampled_data",
+                 "assume.initial_state", "assume.parameter_ranges"):
+        assert f'<tr id="{name}">' in html
+    box = html[html.index('id="verdict"'):html.index('class="headline"')]
+    assert "certified, neglecting dw" in box
+    assert box.index("NEGLECTED") < box.index("GIVEN")  # neglected first, then given
+    assert 'id="verdict-assumptions"' in box
+
+
+# --------------------------------------------------------------------------------------------
+# The true plant drawn from the box (docs/derivation.md §12, §13)
+# --------------------------------------------------------------------------------------------
+
+def test_sample_plant_takes_the_vertices_first():
+    from pamcert.simulation.montecarlo import sample_plant
+
+    ranges = {"m": (0.9, 1.1), "k0": (90.0, 110.0)}
+    vertices = [sample_plant(ranges, k, 7) for k in range(4)]
+    assert sorted((v["k0"], v["m"]) for v in vertices) == [
+        (90.0, 0.9), (90.0, 1.1), (110.0, 0.9), (110.0, 1.1)]
+    inner = sample_plant(ranges, 4, 7)
+    assert 90 <= inner["k0"] <= 110 and 0.9 <= inner["m"] <= 1.1
+    assert sample_plant({}, 0, 7) == {}
+
+
+@pytest.mark.parametrize("mass", [0.9, 1.1])
+def test_simulated_true_plant_stays_below_the_derived_bounds(mass):
+    """Δ̄d and w̄ of §12–§13 over the box m ∈ [0.9, 1.1] are never below what the simulator
+    measures on a vertex plant, with the controller on the nominal b0, b1."""
+    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.terminal import terminal_sets
+    from pamcert.certificate.tightening import tighten
+    from pamcert.simulation.run import SimSetup, run_scenario
+
+    design = load_design(EXAMPLES / "certified.toml")
+    design = dataclasses.replace(design, plant_range={"m": (0.9, 1.1)})
+    model = build_model(design)
+    lmi, _ = certify_lmi(model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius)
+    tight, _ = tighten(design, model)
+    tight_paper, _ = tighten(design, model, formulation="paper")
+    terminal, _ = terminal_sets(design, model, tight, tight_paper)
+    setup = SimSetup(design=design, model=model, P=lmi.P, tightening=tight,
+                     terminal=terminal, sigma=None)
+    scenario = dataclasses.replace(design.scenarios[0], duration=3.0)  # the 8° step
+    run = run_scenario(setup, scenario, "rh-eso-mpc", plant_parameters={"m": mass})
+    nominal = run_scenario(setup, scenario, "rh-eso-mpc")
+    assert run.metrics.max_abs_w_d != nominal.metrics.max_abs_w_d  # the plant did change
+    nom = {k: float(getattr(design.plant, k)) for k in ("R", "l", "L0", "b", "p0", "m", "g",
+                                                        "k0", "N")}
+    ctrl = nominal_coefficients(nom)
+    box = plant_coefficient_ranges(nom, design.plant_range)
+    theta = float(np.max(np.abs(run.theta)))
+    omega = float(np.max(np.abs(run.omega)))
+    # w_d as the simulator defines it, against w̄ over the box at the simulated |θ|
+    w_bar = lumped_disturbance_bound(box, ctrl, theta, design.constraints.u_max).total
+    assert run.metrics.max_abs_w_d <= w_bar
+    dd_bar = disturbance_rate_bound(box, ctrl, theta, omega, design.constraints.u_max,
+                                    design.T).total
+    assert run.metrics.max_abs_dd <= dd_bar
+    # the simulator's w_d contains (b0' − b0) u: check it on one step by hand
+    i = 50
+    true = nominal_coefficients({**nom, "m": mass})
+    th, u = float(run.theta[i]), float(run.u_applied[i])
+    hand = ((true["b0"] - ctrl["b0"]) * u - (true["b1"] - ctrl["b1"]) * th
+            + true["kw"] * th * th * u - true["g_over_l"] * math.sin(th))
+    np.testing.assert_allclose(run.w_d[i], hand, rtol=1e-12, atol=1e-12)
