@@ -145,7 +145,7 @@ def test_plant_box_from_the_reference_envelope():
     assert led["plant_box"].status == "given" and checks["assume.plant_box"].status == "fail"
 
 
-def test_sampled_plant_scope_neglects_eta1_unless_listed():
+def test_sampled_plant_scope_puts_eta1_into_the_sets():
     base = make_design("fast")
     led, checks = ledger_checks(base)
     assert led["sampled_data"].status == "out_of_scope"
@@ -153,12 +153,20 @@ def test_sampled_plant_scope_neglects_eta1_unless_listed():
     sampled = dataclasses.replace(base, certificate=CertificateSettings(
         scope="sampled-plant", neglect=("dw",)))
     led, checks = ledger_checks(sampled)
-    assert led["sampled_data"].status == "neglected"
-    assert checks["assume.sampled_data"].status == "fail"
-    accepted = dataclasses.replace(base, certificate=CertificateSettings(
-        scope="sampled-plant", neglect=("dw", "sampled_data")))
-    _, checks = ledger_checks(accepted)
-    assert checks["assume.sampled_data"].status == "warn"
+    assert led["sampled_data"].status == "proved"
+    # η̄1 = (T/2) θ̈̄, θ̈̄ = b0 ū + b1 s̄1 + w̄d (given w̄d = 10), by hand
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    acc = c["b0"] * 1000 + c["b1"] * 15 * DEG + 10.0
+    np.testing.assert_allclose(led["sampled_data"].value, 0.005 * acc, rtol=1e-12)
+    # the ε3 row at s = 1 is tightened by 2 η̄1 / T = θ̈̄ from η1 alone (the ε3 entries of
+    # F_e J_η are 0, -1/T, 1/T): this is what makes every sampled-plant certificate fail
+    result = certify(sampled, simulate=False)
+    t = result.tightening
+    k = t.row_names.index("eps3")
+    assert t.phi[1, k] >= acc
+    assert next(c for c in result.checks if c.id == "sets.state_nonempty").status == "fail"
+    assert result.verdict == "not_certified"
 
 
 def test_initial_state_fails_when_step_0_is_infeasible():
@@ -261,6 +269,12 @@ def test_simulated_true_plant_stays_below_the_derived_bounds(mass):
     dd_bar = disturbance_rate_bound(box, ctrl, theta, omega, design.constraints.u_max,
                                     design.T).total
     assert run.metrics.max_abs_dd <= dd_bar
+    # η1(i) = (θ(i+1) − θ(i))/T − θ'(i) of the simulated plant, against η̄1 = (T/2) θ̈̄
+    from pamcert.certificate.assumptions import sampled_residual_bound
+
+    eta = np.abs(np.diff(run.theta) / design.T - run.omega[:-1])
+    eta_bar = sampled_residual_bound(box, theta, design.constraints.u_max, design.T).total
+    assert 0 < float(np.max(eta)) <= eta_bar
     # the simulator's w_d contains (b0' − b0) u: check it on one step by hand
     i = 50
     true = nominal_coefficients({**nom, "m": mass})
@@ -268,3 +282,107 @@ def test_simulated_true_plant_stays_below_the_derived_bounds(mass):
     hand = ((true["b0"] - ctrl["b0"]) * u - (true["b1"] - ctrl["b1"]) * th
             + true["kw"] * th * th * u - true["g_over_l"] * math.sin(th))
     np.testing.assert_allclose(run.w_d[i], hand, rtol=1e-12, atol=1e-12)
+
+
+def test_no_design_certifies_in_sampled_plant_scope():
+    """The proof of examples/certified_sampled.toml: the ε3 row at s = 1 needs
+    h_eps3 > θ̈̄ ≥ b0 u_max + b1 θ̄ + w̄d, the input rows h_eps3 < b0 u_max − w̄d. Random
+    periods, gains (bandwidth form), input bounds and ESO bounds: one of the two always fails."""
+    from pamcert.certificate.tightening import tighten
+
+    rng = np.random.default_rng(11)
+    tried = 0
+    for _ in range(12):
+        T = float(rng.uniform(0.0005, 0.02))
+        wc, wo = float(rng.uniform(2, 20)), float(rng.uniform(10, 200))
+        b0 = 0.0497359197162173
+        design = make_design(((wc**2 / b0, 2 * wc / b0), (3 * wo, 3 * wo**2, wo**3)), T=T,
+                             u_max=float(rng.uniform(50, 5000)),
+                             eps_max=(1 * DEG, float(rng.uniform(0.1, 10)),
+                                      float(rng.uniform(0.5, 300))))
+        design = dataclasses.replace(design, certificate=CertificateSettings(
+            scope="sampled-plant", neglect=("dw",)))
+        model = build_model(design)
+        if model.spectral_radius >= 1:
+            continue
+        t, checks = tighten(design, model)
+        statuses = {c.id: c.status for c in checks}
+        assert "fail" in (statuses["sets.state_nonempty"], statuses["sets.input_nonempty"])
+        k = t.row_names.index("eps3")
+        assert t.phi[1, k] >= b0 * design.constraints.u_max  # the s = 1 term alone
+        tried += 1
+    assert tried >= 8
+
+
+def test_grouped_support_never_above_the_tightening_and_why_the_sets_keep_the_step_form():
+    """On random designs the grouped support of §13 is never above the per-step support the
+    tightening uses; for η1 its increments fall below the one-step support, which is the room
+    the shift argument of Lemma 1 needs, so the sets cannot use it."""
+    from pamcert.certificate.support import (
+        delta_d_directions,
+        eta1_directions,
+        filtered_support,
+        independent_support,
+        zeta_directions,
+    )
+    from pamcert.certificate.tightening import support_sums
+
+    rng = np.random.default_rng(5)
+    deficits = []
+    for _ in range(6):
+        wc, wo = float(rng.uniform(3, 15)), float(rng.uniform(20, 80))
+        b0 = 0.0497359197162173
+        design = make_design(((wc**2 / b0, 2 * wc / b0), (3 * wo, 3 * wo**2, wo**3)),
+                             dw_max=20.0)
+        model = build_model(design)
+        A, Fe, T = model.loop.A, model.lifted.Fe, design.T
+        for J, w in ((delta_d_directions(T), 20.0), (eta1_directions(T), 0.3)):
+            E = zeta_directions(Fe, J)
+            grouped = filtered_support(A, np.eye(8), E, w, 6)
+            independent = independent_support(A, np.eye(8), E, w, 6)
+            assert np.all(grouped <= independent * (1 + 1e-12) + 1e-300)
+            steps = support_sums(np.eye(8), A, E, np.full(3, w), 6)
+            np.testing.assert_allclose(independent, steps, rtol=1e-12, atol=1e-300)
+            one_step = np.array([np.abs(np.linalg.matrix_power(A, s) @ E).sum(axis=1) * w
+                                 for s in range(6)])
+            deficits.append(float(np.min(np.diff(grouped, axis=0) - one_step)))
+    assert min(deficits) < -1.0  # η1: the grouped increment misses the one-step room
+
+
+def test_reconstructed_eps2_eps3_do_not_change_the_decision():
+    """In initial_state = "reconstructed" mode ζ̂(0) differs from ζ only in ε2, ε3 (r = v − ŝ
+    and the ε1 history are exact: θ is measured). Columns 3, 4 of A_ζ are zero, K_u has no ε
+    entries and the sound rows start at s = 1, so the decision of Prob 1 does not depend on
+    them: the reconstruction error in Δd and η1 never reaches the plant (docs/derivation.md §11)."""
+    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.terminal import terminal_sets
+    from pamcert.certificate.tightening import tighten
+    from pamcert.simulation.mpc import problem_from_certificate
+
+    design = parse_design_text(CERTIFIED_CORE, path="certified.toml")
+    model = build_model(design)
+    np.testing.assert_array_equal(model.loop.A[:, 3:5], 0.0)
+    lmi, _ = certify_lmi(model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius)
+    tight, _ = tighten(design, model)
+    tight_paper, _ = tighten(design, model, formulation="paper")
+    terminal, _ = terminal_sets(design, model, tight, tight_paper)
+    assert np.all(tight.K_u[2:] == 0)
+    mpc = problem_from_certificate(model, P=lmi.P, tightening=tight, terminal=terminal,
+                                   Q=design.mpc.Q, R=design.mpc.R,
+                                   horizon=design.mpc.horizon, formulation="sound",
+                                   u_max=design.constraints.u_max)
+    rng = np.random.default_rng(3)
+    solved = 0
+    for _ in range(5):
+        x0 = rng.uniform(-0.3, 0.3, 8) * np.concatenate([tight.bounds[:3], [0, 0],
+                                                         tight.bounds[5:]])
+        lbar = np.zeros(6)
+        a = mpc.solve(x0, lbar, 0.5)
+        x1 = x0.copy()
+        x1[3:5] = rng.uniform(-1, 1, 2) * tight.bounds[3:5] * 3  # far outside its own rows
+        b = mpc.solve(x1, lbar, 0.5)
+        assert a.status == b.status
+        if a.status == "solved":
+            solved += 1
+            np.testing.assert_allclose(a.H, b.H, rtol=1e-6, atol=1e-8)
+    assert solved >= 3

@@ -56,6 +56,7 @@ __all__ = [
     "plant_coefficient_intervals",
     "plant_coefficient_ranges",
     "sampled_residual_bound",
+    "sampled_residual_max",
 ]
 
 
@@ -809,6 +810,21 @@ def effective_dd_max(design: Design) -> float | None:
                                   du_max=c.du_max).total
 
 
+def sampled_residual_max(design: Design) -> float | None:
+    """η̄1 of §14 for the design's plant box and θ̄ (None when θ̄ > π/2).
+
+    θ̈̄ uses the design's w̄d when ``constraints.w_max`` is given, else the derived bound.
+    """
+    c = design.constraints
+    th, _ = _plant_box_used(design)
+    if th > math.pi / 2:
+        return None
+    nom = _nominal_parameters(design)
+    box = plant_coefficient_ranges(nom, design.plant_range or None)
+    w_plant = None if c.w_max is None else float(c.w_max)
+    return sampled_residual_bound(box, th, c.u_max, design.T, w_plant_max=w_plant).total
+
+
 def _plant_box_used(design: Design) -> tuple[float, float]:
     c = design.constraints
     if c.ref_max is None or "plant_box" in design.certificate.given:
@@ -1007,10 +1023,16 @@ def assumption_ledger(design: Design, model: Model,
             "no residual (η1 = 0)" + ("" if not eta_text else "; " + eta_text) + ratio_text,
             **extra))
     else:
-        out.append(_assumption(
-            "sampled_data", "neglected", None, etav, "rad/s",
-            "sampled-plant scope, but η1 does not enter the sets in this version of pamcert"
-            + ("" if not eta_text else "; " + eta_text) + ratio_text, **extra))
+        if etav is None:
+            out.append(_assumption(
+                "sampled_data", "neglected", None, None, "rad/s",
+                "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra))
+        else:
+            out.append(_assumption(
+                "sampled_data", "proved", etav, etav, "rad/s",
+                "sampled-plant scope: " + eta_text + " over the plant box enters the "
+                "tightening, the terminal set and σ through F_e J_η (§14)" + ratio_text,
+                **extra))
 
     # A5 -------------------------------------------------------------------------------------
     out.append(_assumption(
@@ -1100,6 +1122,28 @@ def _input_rate(simulation: Any, design: Design) -> Observation | None:
     return best
 
 
+def _sampled_residual(simulation: Any, design: Design) -> Observation | None:
+    """Largest |η1(i)| = |(θ(i+1) − θ(i))/T − θ'(i)| over the runs on a continuous plant (§14)."""
+    if simulation is None:
+        return None
+    best = None
+    scen = {s.name: s for s in simulation.scenarios}
+    for run in simulation.runs:
+        sc = scen.get(run.scenario)
+        if run.controller != "rh-eso-mpc" or run.theta is None or run.omega is None \
+                or getattr(sc, "plant", "design") == "design" or not _speaks_for(design, sc):
+            continue
+        th = np.asarray(run.theta, dtype=float)
+        om = np.asarray(run.omega, dtype=float)
+        eta = np.abs((th[1:] - th[:-1]) / design.T - om[:-1])
+        eta = np.where(np.isfinite(eta), eta, -np.inf)
+        if eta.size and np.isfinite(eta.max()):
+            k = int(np.argmax(eta))
+            if best is None or eta[k] > best.value:
+                best = Observation(float(eta[k]), run.scenario, k)
+    return best
+
+
 def _step0_infeasible(simulation: Any, design: Design) -> list[str]:
     if simulation is None:
         return []
@@ -1183,6 +1227,14 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                     evidence += f"; |Δu| ≤ {o_du.value:.4g} ({o_du.where()})"
                     if o_du.value > c.du_max:
                         exceeded.append(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}")
+        elif a.name == "sampled_data":
+            obs = _sampled_residual(simulation, design)
+            if obs is not None:
+                evidence = f"; simulated |η1| ≤ {obs.value:.4g} rad/s ({obs.where()})"
+                if a.derived:
+                    margin = (a.derived - obs.value) / a.derived
+                    if obs.value > a.derived and a.status == "proved":
+                        exceeded.append(f"|η1| = {obs.value:.4g} > η̄1 = {a.derived:.4g}")
         elif a.name == "initial_state":
             bad = _step0_infeasible(simulation, design)
             if bad:

@@ -171,22 +171,33 @@ def q_bound(design: Design, model: Model) -> float:
 def disturbance_generator(design: Design, model: Model) -> tuple[np.ndarray, np.ndarray]:
     """(E, w̄): the one-step disturbance of the ζ model (26) is E w with |w_m| ≤ w̄_m.
 
-    Without ``constraints.dw_max``: E = D_ζ, w̄ = q̄. With it (deviation D2), F_e J(i) is
-    added: J(i) = [T³Δd(i−2), T²Δd(i−1), TΔd(i), 0, 0, 0] enters ε_s through F_e, so E gains the
-    columns [0₂; F_e e_1], [0₂; F_e e_2], [0₂; F_e e_3] with bounds T³Δ̄d, T²Δ̄d, TΔ̄d. Treating
-    the three entries (and successive steps) as independent is a sound over-approximation: the
-    true Δd(i) appears in three entries of three successive J's with the same value.
+    Column 0 is D_ζ with w̄ = q̄. With a bound Δ̄d (``constraints.dw_max``, or derived from
+    ``constraints.du_max``, docs/derivation.md §13; deviation D2), F_e J(i) is added:
+    J(i) = [T³Δd(i−2), T²Δd(i−1), TΔd(i), 0, 0, 0] enters ε_s through F_e, so E gains the
+    columns [0₂; F_e e_1], [0₂; F_e e_2], [0₂; F_e e_3] with bounds T³Δ̄d, T²Δ̄d, TΔ̄d. In
+    ``sampled-plant`` scope the sampled-data residual η1 (§14) adds the three columns
+    [0₂; F_e J_t] of J_η with bound η̄1 each. Within one step the three taps carry three
+    different values (Δd(i), Δd(i−1), Δd(i−2)), so treating them as independent is exact for
+    one step; across steps the same value recurs, and the exact ("grouped") support of §13 is
+    smaller, but the shift argument of Lemma 1 needs the per-step form (§13).
     """
+    from pamcert.certificate.assumptions import effective_dd_max, sampled_residual_max
+
     D = model.loop.D[:, 0]
-    q_max = q_bound(design, model)
-    dw = design.constraints.dw_max
-    if dw is None:
-        return D.reshape(8, 1).copy(), np.array([q_max])
+    cols, wmax = [D.reshape(8, 1)], [q_bound(design, model)]
+    dd = effective_dd_max(design)
     T = design.T
-    EJ = np.vstack([np.zeros((2, 3)), model.lifted.Fe[:, :3]])
-    E = np.column_stack([D, EJ])
-    wmax = np.array([q_max, T**3 * dw, T**2 * dw, T * dw])
-    return E, wmax
+    if dd is not None:
+        cols.append(np.vstack([np.zeros((2, 3)), model.lifted.Fe[:, :3]]))
+        wmax += [T**3 * dd, T**2 * dd, T * dd]
+    if design.certificate.scope == "sampled-plant":
+        from pamcert.certificate.support import eta1_directions, zeta_directions
+
+        eta = sampled_residual_max(design)
+        if eta is not None:
+            cols.append(zeta_directions(model.lifted.Fe, eta1_directions(T)))
+            wmax += [eta, eta, eta]
+    return np.column_stack(cols), np.array(wmax)
 
 
 def support_sums(rows: np.ndarray, A: np.ndarray, E: np.ndarray, wmax: np.ndarray,
@@ -259,13 +270,22 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
         f"|q| <= q_max = T r_s + T b1 (s1_max + r1_max) = {q_max:.6g}: assumes |fhan| <= r_s "
         f"and |s1_hat| <= s1_max + r1_max (checked in simulation)",
     ]
-    if c.dw_max is None:
+    from pamcert.certificate.assumptions import effective_dd_max, sampled_residual_max
+
+    dd_used = effective_dd_max(design)
+    eta_used = (sampled_residual_max(design) if design.certificate.scope == "sampled-plant"
+                else None)
+    if dd_used is None:
         assumptions.append(DD_NEGLECTED)
     else:
         assumptions.append(
-            f"|Δd| <= dw_max = {c.dw_max:.6g} rad/s^3 enters through F_e J like q "
-            f"(deviation D2); the entries T^3 Δd(i-2), T^2 Δd(i-1), T Δd(i) of J are treated "
-            f"as independent bounded inputs (a sound over-approximation)")
+            f"|Δd| <= {dd_used:.6g} rad/s^3 enters through F_e J like q "
+            f"(deviation D2); the entries T^3 Δd(i-2), T^2 Δd(i-1), T Δd(i) of J are "
+            f"independent bounded inputs of one step (docs/derivation.md §13)")
+    if eta_used is not None:
+        assumptions.append(
+            f"sampled-plant scope: the residual |η1| <= {eta_used:.6g} rad/s enters through "
+            f"F_e J_η (docs/derivation.md §14)")
     if formulation == "sound":
         assumptions.append("delayed copies eps1(i-1..i-3) bounded by h_eps1 (deviation D3)")
         assumptions.append(
@@ -281,7 +301,7 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
     t = Tightening(
         formulation=formulation, q_max=q_max, row_names=names, G=G, bounds=bounds, phi=phi,
         K_u=K_u, chi=chi, input_room=room, input_room_paper=room_paper,
-        dd_max=None if c.dw_max is None else float(c.dw_max),
+        dd_max=dd_used,
         assumptions=tuple(assumptions), disturbance=E, disturbance_max=wmax,
         input_offset=offset, u_max=float(c.u_max),
     )
@@ -314,6 +334,9 @@ def _state_check(t: Tightening) -> Check:
         f"s = {s_min}). Increase {key}, or reduce the disturbance bound q_max = {t.q_max:.4g} "
         f"(td.r, constraints.s1_max, constraints.r_max[0])"
         + ("" if t.dd_max is None else " or constraints.dw_max")
+        + (", or (sampled-plant scope) the residual bound η̄1 = (T/2) θ̈̄: at s = 1 the ε3 row "
+           "alone needs h_eps3 > θ̈̄ (docs/derivation.md §14)"
+           if any(a.startswith("sampled-plant scope") for a in t.assumptions) else "")
         + ", or shorten mpc.horizon", key=key)
 
 
