@@ -149,25 +149,36 @@ def simulate_eso_errors(
 
 
 def consistency_error(lifted: LiftedModel, T: float, b1: float, beta: np.ndarray,
-                      *, steps: int = 40, seed: int = 0) -> float:
+                      *, steps: int = 40, seed: int = 0, with_eta1: bool = True) -> float:
     """Largest relative error of the lifted model against the 3-state ESO error dynamics.
 
-    Simulates (12)–(14) with random ε(0), l(i), Δd(i) and compares ε_s(i+1) with
-    F_e(Ã ε_s(i) + B̃ l(i) + D̃ l̄(i) + J(i)) for every i ≥ 3 (where the history is defined).
-    The error is relative to the largest |ε_s| entry of the step.
+    Simulates (12)–(14) with random ε(0), l(i), Δd(i) and (``with_eta1``) the sampled-data
+    residual η1(i) of the s1 row (docs/derivation.md §14), which enters ε1(i+1) as +T η1(i),
+    i.e. like −l1(i). The lifted model must reproduce ε_s(i+1) =
+    F_e(Ã ε_s(i) + B̃ l(i) + D̃ l̄(i) + J(i) + J_η(i)) for every i ≥ 3 (where the history is
+    defined), with J_η(i) = J0 η1(i) + J1 η1(i−1) + J2 η1(i−2), J0 = [T, −2, 1/T, 0, 0, 0],
+    J1 = [−2T, 1, 0, 0, 0, 0], J2 = [T, 0, 0, 0, 0, 0]. The error is relative to the largest
+    |ε_s| entry of the step.
     """
     rng = np.random.default_rng(seed)
     scale = np.array([1.0, 1.0 / T, 1.0 / T**2])
     eps0 = rng.standard_normal(3) * scale * 1e-2
     ell = rng.standard_normal((steps, 3)) * scale * 1e-2
     dd = rng.standard_normal(steps) / T**3 * 1e-2
-    eps = simulate_eso_errors(T, b1, beta, eps0, ell, dd)
+    eta = rng.standard_normal(steps) / T * 1e-2 if with_eta1 else np.zeros(steps)
+    ell_plant = ell.copy()
+    ell_plant[:, 0] -= eta  # + T η1 in the ε1 row is − T l1
+    eps = simulate_eso_errors(T, b1, beta, eps0, ell_plant, dd)
+    J0 = np.array([T, -2.0, 1.0 / T, 0.0, 0.0, 0.0])
+    J1 = np.array([-2.0 * T, 1.0, 0.0, 0.0, 0.0, 0.0])
+    J2 = np.array([T, 0.0, 0.0, 0.0, 0.0, 0.0])
     worst = 0.0
     for i in range(3, steps):
         es = np.array([*eps[i], eps[i - 1, 0], eps[i - 2, 0], eps[i - 3, 0]])
         es_next = np.array([*eps[i + 1], eps[i, 0], eps[i - 1, 0], eps[i - 2, 0]])
         lbar = np.concatenate([ell[i - 1], ell[i - 2]])
         J = np.array([T**3 * dd[i - 2], T**2 * dd[i - 1], T * dd[i], 0.0, 0.0, 0.0])
+        J = J + J0 * eta[i] + J1 * eta[i - 1] + J2 * eta[i - 2]
         pred = lifted.A_eps @ es + lifted.B_eps @ ell[i] + lifted.D_eps @ lbar + lifted.Fe @ J
         err = np.max(np.abs(pred - es_next)) / max(np.max(np.abs(es_next)), 1e-300)
         worst = max(worst, err)
@@ -288,7 +299,8 @@ def check_consistency(model: Model, beta: np.ndarray) -> Check:
     margin = (CONSISTENCY_TOL - err) / CONSISTENCY_TOL
     if err <= CONSISTENCY_TOL:
         return Check("model.consistency", "pass", margin,
-                     f"lifted model (18)-(22) reproduces the 3-state ESO error dynamics "
+                     f"lifted model (18)-(22) with J and J_eta reproduces the 3-state ESO error "
+                     f"dynamics "
                      f"(12)-(14): worst relative error {err:.1e} <= {CONSISTENCY_TOL:.0e}",
                      key="gains.beta")
     return Check("model.consistency", "fail", margin,

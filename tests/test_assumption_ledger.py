@@ -386,3 +386,41 @@ def test_reconstructed_eps2_eps3_do_not_change_the_decision():
             solved += 1
             np.testing.assert_allclose(a.H, b.H, rtol=1e-6, atol=1e-8)
     assert solved >= 3
+
+
+def test_du_max_derives_the_delta_d_the_sets_use():
+    """§13 with Δū = 200 (nominal plant, θ̄ = 15°, θ̄' = 30°/s): Δ̄d = 31.26 rad/s³ enters the
+    tightening; the input rate is a given assumption that the simulation checks."""
+    from pamcert.certificate.tightening import tighten
+
+    design = make_design("fast", du_max=200.0, neglect=())
+    model = build_model(design)
+    tight, _ = tighten(design, model)
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    th, om, T = 15 * DEG, 30 * DEG, 0.01
+    ref = (c["kw"] * th**2 * 200 / T + 2 * c["kw"] * 1000 * th * om
+           + (2 * c["b1"] + c["g_over_l"]) * om)
+    np.testing.assert_allclose(tight.dd_max, ref, rtol=1e-12)
+    np.testing.assert_allclose(tight.dd_max, 31.260, atol=5e-4)
+    np.testing.assert_allclose(tight.disturbance_max[1:], [T**3 * ref, T**2 * ref, T * ref],
+                               rtol=1e-12)
+    led, checks = ledger_checks(design)
+    assert led["dw"].status == "given" and checks["assume.dw"].status == "warn"
+    _, checks = ledger_checks(design, fake_simulation(dd=[0.0, 1.0, 2.0],
+                                                      u_applied=[0.0, 150.0, -100.0]))
+    assert checks["assume.dw"].status == "fail"
+    assert "|Δu| = 250 > du_max = 200" in checks["assume.dw"].message
+
+
+def test_assumption_checks_reach_junit_and_github():
+    from pamcert.render.github import check_annotation
+    from pamcert.render.junit import render_junit
+
+    result = certify(make_design("fast", neglect=()), simulate=False)
+    xml = render_junit([result])
+    for name in ("assume.plant_box", "assume.dw", "assume.sampled_data"):
+        assert f'name="{name}"' in xml
+    dw = next(c for c in result.checks if c.id == "assume.dw")
+    note = check_annotation(result, dw)
+    assert note.startswith("::error") and "title=assume.dw" in note
