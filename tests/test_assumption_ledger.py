@@ -424,3 +424,20 @@ def test_assumption_checks_reach_junit_and_github():
     dw = next(c for c in result.checks if c.id == "assume.dw")
     note = check_annotation(result, dw)
     assert note.startswith("::error") and "title=assume.dw" in note
+
+
+def test_q_bound_follows_a_reference_envelope_above_s1():
+    from pamcert.certificate.tightening import q_bound
+
+    base = make_design("fast")
+    model = build_model(base)
+    b1, T = model.coefficients.b1, base.T
+    np.testing.assert_allclose(q_bound(base, model), T * 100 * DEG + T * b1 * 35 * DEG,
+                               rtol=1e-14)
+    wide = dataclasses.replace(base, constraints=dataclasses.replace(
+        base.constraints, ref_max=np.array([25 * DEG, 30 * DEG])))
+    np.testing.assert_allclose(q_bound(wide, model), T * 100 * DEG + T * b1 * 45 * DEG,
+                               rtol=1e-14)
+    narrow = dataclasses.replace(base, constraints=dataclasses.replace(
+        base.constraints, ref_max=np.array([5 * DEG, 30 * DEG])))
+    assert q_bound(narrow, model) == q_bound(base, model)

@@ -490,7 +490,9 @@ def _sound_check(s: SoundTerminal, formulation: str, t: Tightening) -> Check:
         bounds = dict(zip([*t.row_names, "u"],
                           [*t.state_bounds(t.horizon), t.room(t.horizon)], strict=True))
         ref = float(bounds.get(base_row, 1.0))
-        margin = (s.empty_rhs or 0.0) / ref
+        # relative to the size of the row; the row itself may already be negative (an empty
+        # tightened set at Ts), and the margin of a failure must stay negative
+        margin = (s.empty_rhs or 0.0) / (abs(ref) or 1.0)
         msg = (f"maximal RPI terminal set is empty: at iteration {s.iterations} row "
                f"{s.empty_row} needs {s.empty_rhs:.4g} < 0 (the accumulated disturbance "
                f"A^t A^Ts D q exceeds the tightened bound of {base_row}, "

@@ -165,7 +165,10 @@ def q_bound(design: Design, model: Model) -> float:
     """
     c = design.constraints
     T = design.T
-    return T * design.td.r + T * model.coefficients.b1 * (c.s1_max + float(c.r_max[0]))
+    # |ŝ1| = |v1 − r1| ≤ v̄1 + r̄1: the paper takes v̄1 = s̄1; a declared reference envelope
+    # above s̄1 (constraints.ref_max, docs/derivation.md §11) must be used instead
+    v1_max = c.s1_max if c.ref_max is None else max(c.s1_max, float(c.ref_max[0]))
+    return T * design.td.r + T * model.coefficients.b1 * (v1_max + float(c.r_max[0]))
 
 
 def disturbance_generator(design: Design, model: Model) -> tuple[np.ndarray, np.ndarray]:
