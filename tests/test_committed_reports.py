@@ -86,7 +86,7 @@ def test_reports_are_reproducible_for_a_given_epoch(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1000000000")
     outs = []
-    for k in (1, 2):
+    for _ in range(2):
         assert main(["report", design.name, "-o", "r.html"]) == 1
         outs.append((tmp_path / "r.html").read_bytes())
     assert outs[0] == outs[1]

@@ -19,7 +19,6 @@ controller, and r, ε for the controllers with an ESO; a step violates a row whe
 from __future__ import annotations
 
 import dataclasses
-
 import math
 from collections import Counter
 from dataclasses import dataclass

@@ -16,7 +16,6 @@ runs (worst case with its seed).
 from __future__ import annotations
 
 import dataclasses
-
 from dataclasses import dataclass
 from typing import Any
 
