@@ -28,6 +28,7 @@ from pamcert._version import __version__
 _API = {
     "load_design": "pamcert.design",
     "parse_design": "pamcert.design",
+    "parse_design_data": "pamcert.design",
     "design_json_schema": "pamcert.design",
     "example_design_text": "pamcert.design",
     "Design": "pamcert.design",
@@ -62,6 +63,7 @@ __all__ = [
     "example_design_text",
     "load_design",
     "parse_design",
+    "parse_design_data",
     "render_html",
     "render_json",
     "render_text",
@@ -77,6 +79,7 @@ if TYPE_CHECKING:
         example_design_text,
         load_design,
         parse_design,
+        parse_design_data,
     )
     from pamcert.errors import DesignFileError, PamcertError, SolverError, UsageError
     from pamcert.pipeline import certify, simulate

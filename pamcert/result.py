@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from pamcert.certificate.tightening import Tightening
     from pamcert.simulation.stage import SimulationResult
 
-__all__ = ["RESULT_SCHEMA", "CertificationResult", "model_section"]
+__all__ = ["RESULT_SCHEMA", "CertificationResult", "gains_section", "model_section"]
 
 RESULT_SCHEMA = 1
 """The version of the JSON result (:meth:`CertificationResult.to_dict`); it changes only when
@@ -49,6 +49,14 @@ def model_section(model: Model) -> dict:
         "C_zeta": model.loop.C,
         "D_zeta": model.loop.D,
     })
+
+
+def gains_section(design: Design) -> dict[str, Any]:
+    """The gains the certificate used: k, β and, when the file gave them, ω_c and ω_o [rad/s]
+    (docs/derivation.md §16)."""
+    g = design.gains
+    return {"k": [float(x) for x in g.k], "beta": [float(x) for x in g.beta],
+            "omega_c": g.omega_c, "omega_o": g.omega_o}
 
 
 @dataclass(frozen=True)
@@ -108,7 +116,8 @@ class CertificationResult:
         out: dict[str, Any] = {
             "schema": RESULT_SCHEMA,
             "pamcert_version": __version__,
-            "design": {"name": self.design.name, "path": src.path, "sha256": src.sha256},
+            "design": {"name": self.design.name, "path": src.path, "sha256": src.sha256,
+                       "gains": gains_section(self.design)},
             "verdict": self.verdict,
             "checks": [c.to_dict() for c in self.checks],
             "model": model_section(self.model),

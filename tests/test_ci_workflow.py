@@ -27,7 +27,11 @@ import yaml
 from conftest import CERTIFIED_CORE, ROOT
 
 WORKFLOW = ROOT / "examples" / "ci" / "github-actions.yml"
-CERTIFIED = CERTIFIED_CORE
+# the certified example with its gains written raw (k rounded from ω_c = 10.5 rad/s, β from
+# ω_o = 40 rad/s), so that the feature branch can change one number of them
+CERTIFIED = re.sub(r"omega_c = .*\n", "k = [2217, 422]\n",
+                   re.sub(r"omega_o = .*\n", "beta = [120, 4800, 64000]\n", CERTIFIED_CORE))
+assert "k = [2217, 422]" in CERTIFIED and "omega" not in CERTIFIED.split("[gains]")[1][:200]
 WORSE = CERTIFIED.replace("k = [2217, 422]", "k = [2217, 100]")
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")
 

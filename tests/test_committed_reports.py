@@ -13,7 +13,8 @@ from pamcert.pipeline import certify
 from pamcert.render.html.context import read_report_metadata
 
 REGENERATE = "regenerate with: pamcert report examples/*.toml"
-EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
+# the design files (sweep_*.toml are sweep files: pamcert sweep)
+EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("*.toml") if not p.name.startswith("sweep_"))
 
 
 def test_every_example_has_a_report():

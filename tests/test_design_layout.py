@@ -121,7 +121,7 @@ def test_example_is_packaged_and_valid():
 
     assert loader.EXAMPLE_DESIGN == text  # the old name, for the importers that use it
     d = pamcert.design.parse_design(text, name="example.toml")
-    assert d.name == "paper-table2" and not d.scenarios and d.monte_carlo is None
+    assert d.name == "bandwidth-example" and not d.scenarios and d.monte_carlo is None
 
 
 def test_scenario_to_dict_with_partial_adrc_gains():

@@ -270,13 +270,17 @@ def test_paper_examples_load_with_si_values(n):
     assert d.source.key_lines["gains.beta"] == line_no(text, "beta")
 
 
-def test_example_design_template_loads_as_table2():
+def test_example_design_template_is_table1_with_the_certified_bandwidths():
+    # the template of `pamcert init`: the paper's plant and bounds (as in Table 2's file) and
+    # the certified example's gains, written as bandwidths (docs/derivation.md §16)
     d = parse_design_text(EXAMPLE_DESIGN, path="init.toml")
     t2 = load_design(EXAMPLES / "paper_table2.toml")
+    cert = load_design(EXAMPLES / "certified.toml")
     assert d.plant == t2.plant
     assert d.T == t2.T and d.td == t2.td
-    np.testing.assert_array_equal(d.gains.k, t2.gains.k)
-    np.testing.assert_array_equal(d.gains.beta, t2.gains.beta)
+    assert (d.gains.omega_c, d.gains.omega_o) == (10.5, 40.0)
+    np.testing.assert_array_equal(d.gains.k, cert.gains.k)
+    np.testing.assert_array_equal(d.gains.beta, cert.gains.beta)
     np.testing.assert_array_equal(d.constraints.eps_max, t2.constraints.eps_max)
     np.testing.assert_array_equal(d.constraints.r_max, t2.constraints.r_max)
     assert d.requirements == t2.requirements
@@ -819,7 +823,9 @@ def test_json_schema_is_json_and_closed():
         jsonschema.validate({**data, "not_a_key": 1}, schema)
 
 
-@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(p for p in EXAMPLES.glob("*.toml")
+                                         if not p.name.startswith("sweep_")),  # sweep files
+                         ids=lambda p: p.stem)
 def test_json_schema_accepts_every_example_and_rejects_unknown_scenario_keys(path):
     """Editors validate with `pamcert schema`: it must agree with the loader."""
     schema = design_json_schema()

@@ -3,7 +3,8 @@
 design → model → certificate → simulation → result → render → cli, on top of a small
 foundation (errors, checks, number formatting, JSON conversion, progress, budgets). The
 package itself (``import pamcert``) is the public API, a lazy facade over the layers that the
-command line uses. The test reads every
+command line uses; ``pamcert.sweep`` (design-space sweeps and tuning on Dask) is built on that
+public API and used by the command line. The test reads every
 module's import statements (also those inside functions, which are lazy imports, not
 exemptions) and fails on an import of a later layer.
 """
@@ -18,7 +19,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "pamcert"
 
 LAYERS = ("foundation", "design", "model", "certificate", "simulation", "result", "render", "api",
-          "cli")
+          "sweep", "cli")
 FOUNDATION = {"pamcert._version", "pamcert.errors", "pamcert.checks", "pamcert.jsonutil",
               "pamcert.formatting", "pamcert.progress", "pamcert.budget", "pamcert.workers"}
 RESULT = {"pamcert.result", "pamcert.pipeline", "pamcert.comparison"}

@@ -31,6 +31,9 @@ examples:
   pamcert simulate examples/certified.toml --out runs/  closed-loop runs to CSV
   pamcert init gains.toml                               write a commented example design
   pamcert schema > pamcert.schema.json                  JSON Schema for editor validation
+  pamcert sweep examples/sweep_bandwidth.toml           map the certified region (Dask)
+  pamcert tune examples/certified.toml --objective room --out tuned.toml
+                                                        best certified design on the axes
 
 exit codes: 0 certified, 1 not certified or inconclusive, 2 bad input or internal error
             (several files: the worst of them); diff: 1 on a regression, 0 otherwise
@@ -171,6 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
 
     command("schema", help="print the JSON Schema of the design file")
+    from pamcert.cli import sweep as sweep_cli
+    from pamcert.cli import tune as tune_cli
+
+    sweep_cli.add_parser(sub, command)
+    tune_cli.add_parser(sub, command)
     for p in sub.choices.values():  # after the command, too; SUPPRESS keeps the global one
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show tracebacks on errors")
@@ -179,7 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
 #: command -> (module, function); a command's module is imported only when it runs.
 COMMANDS = {"check": ("check", "run"), "diff": ("diff", "run"), "report": ("report", "run"),
             "simulate": ("simulate", "run"), "init": ("init", "run_init"),
-            "schema": ("init", "run_schema")}
+            "schema": ("init", "run_schema"), "sweep": ("sweep", "run"),
+            "tune": ("tune", "run")}
 
 
 def _command(name: str):

@@ -34,7 +34,12 @@ from pamcert.design.types import (
 
 if TYPE_CHECKING:
     from pamcert.design.example import example_design_text
-    from pamcert.design.loader import load_design, parse_design, parse_design_text
+    from pamcert.design.loader import (
+        load_design,
+        parse_design,
+        parse_design_data,
+        parse_design_text,
+    )
     from pamcert.design.schema import design_json_schema
 
 __all__ = [
@@ -52,6 +57,7 @@ __all__ = [
     "example_design_text",
     "load_design",
     "parse_design",
+    "parse_design_data",
     "parse_design_text",
 ]
 
@@ -61,6 +67,7 @@ _LAZY = {
     "example_design_text": "pamcert.design.example",
     "load_design": "pamcert.design.loader",
     "parse_design": "pamcert.design.loader",
+    "parse_design_data": "pamcert.design.loader",
     "parse_design_text": "pamcert.design.loader",
 }
 

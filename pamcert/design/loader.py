@@ -60,7 +60,9 @@ __all__ = [
     "MAX_FILE_BYTES",
     "design_json_schema",
     "load_design",
+    "nominal_b0",
     "parse_design",
+    "parse_design_data",
     "parse_design_text",
 ]
 
@@ -170,6 +172,34 @@ def _cross_checks(m: DesignFileModel) -> list[Problem]:
     return problems
 
 
+def nominal_b0(R: float, l: float, L0: float, b: float, m: float, k0: float,  # noqa: E741
+               N: int) -> float:
+    """The input gain b0 = R̃ k0 (3 L0² − b²) / (2π N² m l̃²) of eq. (2) (docs/derivation.md §1).
+
+    Examples
+    --------
+    >>> round(nominal_b0(0.1, 0.3, 0.3, 0.3, 1.0, 100.0, 8), 7)
+    0.0497359
+    """
+    return R * k0 * (3 * L0**2 - b**2) / (2 * math.pi * N**2 * m * l**2)
+
+
+def _gains(m: DesignFileModel) -> Gains:
+    """Raw gains, or the bandwidth map of docs/derivation.md §16 with the nominal b0."""
+    g, p = m.gains, m.plant
+    b0 = nominal_b0(p.R, p.l, p.L0, p.b, p.m, p.k0, p.N)
+    if g.omega_c is not None:
+        k = np.array([g.omega_c**2 / b0, 2 * g.omega_c / b0])
+    else:
+        k = np.array(g.k)
+    if g.omega_o is not None:
+        w = g.omega_o
+        beta = np.array([3 * w, 3 * w**2, w**3])
+    else:
+        beta = np.array(g.beta)
+    return Gains(k=k, beta=beta, omega_c=g.omega_c, omega_o=g.omega_o)
+
+
 def _build(text: str, raw_bytes: bytes, path: str) -> Design:
     scan = scan_text(text)  # first: it bounds the nesting and arrays tomllib and pydantic see
     if scan.too_large is not None:
@@ -181,7 +211,10 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         raise DesignFileError("TOML nesting too deep", path=path) from None
     except ValueError as exc:  # tomllib.TOMLDecodeError, or a huge integer literal
         raise _syntax_error(exc, text, path, scan) from None
-    key_lines = scan.lines
+    return _build_data(data, scan.lines, raw_bytes, path)
+
+
+def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path: str) -> Design:
     try:
         model = DesignFileModel.model_validate(data)
     except ValidationError as exc:
@@ -233,7 +266,7 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
             eps_max=np.array(c.eps_max),
             dw_max=c.dw_max,
         ),
-        gains=Gains(k=np.array(model.gains.k), beta=np.array(model.gains.beta)),
+        gains=_gains(model),
         td=TrackingDifferentiator(
             r=model.td.r, h0=model.td.h0 if model.td.h0 is not None else model.sampling.T
         ),
@@ -299,6 +332,55 @@ def parse_design_text(text: str, path: str = "<string>") -> Design:
     except UnicodeDecodeError:
         raise DesignFileError("text contains unpaired surrogate characters", path=path) from None
     return _build(text[1:] if text.startswith("\ufeff") else text, raw, path)
+
+
+def parse_design_data(
+    data: Mapping[str, TomlValue],
+    path: str = "<data>",
+    key_lines: Mapping[str, int] | None = None,
+) -> Design:
+    """Validate a design given as already parsed TOML data (same checks as :func:`load_design`).
+
+    For programs that build designs as data, e.g. a sweep that overrides keys of a base design
+    (:mod:`pamcert.sweep.points`): no TOML text is written and re-read.
+
+    Parameters
+    ----------
+    data : mapping
+        What :func:`tomllib.loads` returns for a design file.
+    path : str
+        Name used in messages and in ``Design.source.path``.
+    key_lines : mapping, optional
+        Line of each dotted key, e.g. those of the file ``data`` came from; default none.
+
+    Returns
+    -------
+    Design
+        ``source.sha256`` is that of the canonical JSON of ``data`` (sorted keys), a content
+        hash: equal data, equal hash.
+
+    Raises
+    ------
+    pamcert.errors.DesignFileError
+
+    Examples
+    --------
+    >>> import tomllib
+    >>> data = tomllib.loads(example_design_text())
+    >>> data["sampling"]["T"] = "5 ms"
+    >>> parse_design_data(data, path="point").T
+    0.005
+    """
+    import json
+
+    if not isinstance(data, Mapping):
+        raise DesignFileError(f"expected a TOML table, got {type(data).__name__}", path=path)
+    try:
+        canon = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str,
+                           allow_nan=True)
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise DesignFileError(f"design data cannot be hashed: {exc}", path=path) from None
+    return _build_data(dict(data), dict(key_lines or {}), canon.encode("utf-8"), path)
 
 
 def load_design(path: str | os.PathLike[str]) -> Design:

@@ -176,14 +176,40 @@ class ConstraintsSection(StrictModel):
 
 
 class GainsSection(StrictModel):
-    """[gains]: the candidate gains (plain numbers, SI)."""
+    """[gains]: the candidate gains, raw (k, beta) or as bandwidths (omega_c, omega_o).
+
+    Exactly one of the two forms; the bandwidths map to the gains by docs/derivation.md §16
+    (k = (ω_c²/b0, 2ω_c/b0), β = (3ω_o, 3ω_o², ω_o³), b0 of the nominal plant).
+    """
 
     k: TrackingGains = described(
-        "Tracking gains [k1, k2] (SI: per rad, per rad/s).", [70, 10]
+        "Tracking gains [k1, k2] (SI: per rad, per rad/s); or give omega_c.", [70, 10],
+        default=None,
     )
     beta: ESOGains = described(
-        "ESO gains [β1, β2, β3] (SI: 1/s, 1/s^2, 1/s^3).", [150, 550, 100]
+        "ESO gains [β1, β2, β3] (SI: 1/s, 1/s^2, 1/s^3); or give omega_o.", [150, 550, 100],
+        default=None,
     )
+    omega_c: AngularRate = described(
+        "Tracking bandwidth ω_c (SI: rad/s): k = (ω_c²/b0, 2ω_c/b0), docs/derivation.md §16.",
+        "10.5 rad/s", default=None,
+    )
+    omega_o: AngularRate = described(
+        "Observer bandwidth ω_o (SI: rad/s): β = (3ω_o, 3ω_o², ω_o³), docs/derivation.md §16.",
+        "40 rad/s", default=None,
+    )
+
+    @model_validator(mode="after")
+    def _one_form(self) -> GainsSection:
+        for raw, bw, what in (("k", "omega_c", "tracking"), ("beta", "omega_o", "ESO")):
+            has_raw, has_bw = getattr(self, raw) is not None, getattr(self, bw) is not None
+            if has_raw and has_bw:
+                raise invalid_value(f"give the {what} gains either as {raw} or as {bw}, "
+                                    "not both")
+            if not (has_raw or has_bw):
+                raise invalid_value(f"missing the {what} gains: give {raw} = [...] or "
+                                    f"{bw} = \"... rad/s\"")
+        return self
 
 
 class TDSection(StrictModel):

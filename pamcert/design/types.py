@@ -103,10 +103,16 @@ class Constraints:
 
 @dataclass(frozen=True)
 class Gains:
-    """Candidate gains: tracking k = (k1, k2), ESO β = (β1, β2, β3), SI."""
+    """Candidate gains: tracking k = (k1, k2), ESO β = (β1, β2, β3), SI.
+
+    ``omega_c`` / ``omega_o`` [rad/s] are the bandwidths the gains were derived from when the
+    design file gave them (docs/derivation.md §16), else None.
+    """
 
     k: np.ndarray
     beta: np.ndarray
+    omega_c: float | None = None
+    omega_o: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "k", _frozen(self.k))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pamcert.checks import Check
-from pamcert.formatting import format_margin
+from pamcert.formatting import format_margin, format_number
 from pamcert.render.common import VERDICT_TEXT
 from pamcert.result import CertificationResult
 
-__all__ = ["paint", "render_text", "summary_line"]
+__all__ = ["gains_line", "paint", "render_text", "summary_line"]
 
 _COLOURS = {"pass": "32", "fail": "31", "warn": "33", "inconclusive": "35", "skip": "90",
             "certified": "1;32", "not_certified": "1;31", "inconclusive_v": "1;35"}
@@ -42,9 +44,29 @@ def _check_line(c: Check, width: int, color: bool) -> str:
     return f"  {status} {c.id:<{width}}  {format_margin(c.margin):>10}  {c.message}"
 
 
+def gains_line(g: Any) -> str:
+    """The gains the certificate used, with the bandwidths they came from (docs/derivation.md
+    §16) when the design file gave them.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pamcert.design.types import Gains
+    >>> gains_line(Gains(k=np.array([70, 10]), beta=np.array([150, 550, 100])))
+    'gains k = (70, 10), beta = (150, 550, 100)'
+    """
+    def fmt(v: Any) -> str:
+        return ", ".join(format_number(float(x)) for x in v)
+
+    text = f"gains k = ({fmt(g.k)}), beta = ({fmt(g.beta)})"
+    bw = [f"{name} = {format_number(w)} rad/s" for name, w in
+          (("omega_c", g.omega_c), ("omega_o", g.omega_o)) if w is not None]
+    return text + (f"  (from {', '.join(bw)})" if bw else "")
+
+
 def render_text(result: CertificationResult, *, color: bool = False) -> str:
     """The full console report of one design: the summary line, warnings, every check."""
-    lines = [summary_line(result, color=color)]
+    lines = [summary_line(result, color=color), "  " + gains_line(result.design.gains)]
     for w in result.design.warnings:
         lines.append(f"  warning: {w}")
     width = max((len(c.id) for c in result.checks), default=10)

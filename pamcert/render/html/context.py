@@ -535,8 +535,16 @@ def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
         ("constraints.eps_max", "(hε1, hε2, hε3), ESO-error bounds", c.eps_max,
          "rad, rad/s, rad/s²"),
         ("constraints.dw_max", "Δ̄d, bound on |Δd| (empty: neglected)", c.dw_max, "rad/s³"),
-        ("gains.k", "(k1, k2), tracking gains", g.k, "1/rad, s/rad"),
-        ("gains.beta", "(β1, β2, β3), ESO gains", g.beta, "1/s, 1/s², 1/s³"),
+        *([("gains.omega_c", "ω_c, tracking bandwidth (§16)", g.omega_c, "rad/s")]
+          if g.omega_c is not None else []),
+        ("gains.k", "(k1, k2), tracking gains" + (" = (ω_c²/b0, 2ω_c/b0)"
+                                                  if g.omega_c is not None else ""),
+         g.k, "1/rad, s/rad"),
+        *([("gains.omega_o", "ω_o, observer bandwidth (§16)", g.omega_o, "rad/s")]
+          if g.omega_o is not None else []),
+        ("gains.beta", "(β1, β2, β3), ESO gains" + (" = (3ω_o, 3ω_o², ω_o³)"
+                                                     if g.omega_o is not None else ""),
+         g.beta, "1/s, 1/s², 1/s³"),
         ("td.r", "r_s, TD speed", d.td.r, "rad/s²"),
         ("td.h0", "h0, TD filter step", d.td.h0, "s"),
         ("mpc.horizon", "Ts, prediction horizon", d.mpc.horizon, "steps"),
@@ -553,6 +561,10 @@ def _parameters(result: CertificationResult) -> tuple[list[dict], list[dict]]:
     for key, what, si, unit in rows:
         if key in written:
             as_w = _written(written[key])
+        elif key == "gains.k" and g.omega_c is not None:
+            as_w = "(derived from omega_c)"
+        elif key == "gains.beta" and g.omega_o is not None:
+            as_w = "(derived from omega_o)"
         elif d.source.as_written or d.source.path != "<memory>":
             as_w = "(not in file: default)" if si is not None else "(not given)"
         else:
