@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 from conftest import CERTIFIED_CORE, EXAMPLES
 from test_report_browser import CHROMIUM_ARGS, chromium_path, missing
 from test_sweep_engine import dask_cluster, no_leaked_processes  # noqa: F401 (fixtures)
