@@ -56,6 +56,7 @@ def test_units_and_the_raw_form_of_the_other_pair():
     ('omega_c = "10 rad/s"\n', "gains", "missing the ESO gains"),
     ('omega_c = "-10 rad/s"\nomega_o = "40 rad/s"\n', "gains.omega_c", "> 0"),
     ('omega_c = "10 m"\nomega_o = "40 rad/s"\n', "gains.omega_c", "angular rate"),
+    ('omega_c = "10 rad/s"\nomega_o = "1e120 rad/s"\n', "gains.omega_o", "not finite"),
 ])
 def test_bad_gain_forms_are_design_file_errors(lines, key, words):
     with pytest.raises(DesignFileError) as ei:

@@ -223,7 +223,9 @@ def test_check_table2_json_schema_1(tmp_path, capsys):
     assert {"schema", "pamcert_version", "design", "verdict", "checks", "model", "lmi",
             "paper_vs_derivation"} <= set(data)
     assert data["schema"] == 1 and data["pamcert_version"] == __version__
-    assert set(data["design"]) == {"name", "path", "sha256"}
+    assert set(data["design"]) == {"name", "path", "sha256", "gains"}
+    assert data["design"]["gains"] == {"k": [70.0, 10.0], "beta": [150.0, 550.0, 100.0],
+                                       "omega_c": None, "omega_o": None}
     assert data["verdict"] in ("certified", "not_certified", "inconclusive")
     for c in data["checks"]:
         assert {"id", "status", "margin", "message"} <= set(c)

@@ -1012,7 +1012,7 @@ def test_fuzz_toml_like_documents_only_raise_design_file_errors(fragments):
 def test_fuzz_writer_round_trips_the_base_design():
     # the fuzz's TOML writer is itself checked: unmutated, it gives back a valid design
     assert tomllib.loads(dump_toml(BASE)) == BASE
-    assert parse_design_text(dump_toml(BASE)).name == "paper-table2"
+    assert parse_design_text(dump_toml(BASE)).name == "bandwidth-example"
 
 
 @settings(max_examples=150, deadline=None)

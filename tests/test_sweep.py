@@ -232,6 +232,47 @@ def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
     assert len(engine.read_rows(out)) == 3
 
 
+def test_ctrl_c_keeps_finished_chunks_and_the_rerun_computes_only_the_rest(tmp_path,
+                                                                          base_file):
+    # a real SIGINT to the process group, as a terminal sends it, during a LocalCluster sweep
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [4, 6, 8, 10.5, 14, 20],
+                                            "gains.omega_o": [30, 40]})
+    out = tmp_path / "out"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
+                                                      env.get("PYTHONPATH")]))
+    proc = subprocess.Popen([sys.executable, "-m", "pamcert", "sweep", str(spec), "--out",
+                             str(out), "--workers", "2"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120  # a guard against a hang, not a speed limit
+        while not list((out / "points").glob("part-*.parquet")):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if proc.returncode == 0:  # the sweep finished before the signal arrived: nothing to test
+        pytest.fail("the sweep finished before Ctrl-C; make the grid larger")
+    assert proc.returncode == 130, stderr
+    assert "interrupted: kept" in stderr and "Traceback" not in stderr
+    kept = engine.read_rows(out)
+    assert 1 <= len(kept) < 12 and len({r["point_hash"] for r in kept}) == len(kept)
+    assert (out / "sweep.html").exists()  # the map of what finished
+    assert main(["sweep", str(spec), "--out", str(out), "--serial"]) == 0
+    rows = engine.read_rows(out)
+    assert len(rows) == 12 and len({r["point_hash"] for r in rows}) == 12
+
+
 def test_cli_axis_shorthand_on_a_design_file(tmp_path, base_file, capsys):
     out = tmp_path / "o"
     assert main(["sweep", str(base_file), "--axis", "gains.omega_c=1.5,10.5", "--serial",

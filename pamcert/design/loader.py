@@ -187,16 +187,18 @@ def nominal_b0(R: float, l: float, L0: float, b: float, m: float, k0: float,  # 
 def _gains(m: DesignFileModel) -> Gains:
     """Raw gains, or the bandwidth map of docs/derivation.md §16 with the nominal b0."""
     g, p = m.gains, m.plant
-    b0 = nominal_b0(p.R, p.l, p.L0, p.b, p.m, p.k0, p.N)
-    if g.omega_c is not None:
-        k = np.array([g.omega_c**2 / b0, 2 * g.omega_c / b0])
-    else:
-        k = np.array(g.k)
-    if g.omega_o is not None:
-        w = g.omega_o
-        beta = np.array([3 * w, 3 * w**2, w**3])
-    else:
-        beta = np.array(g.beta)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # checked by the caller
+        b0 = np.float64(nominal_b0(p.R, p.l, p.L0, p.b, p.m, p.k0, p.N))
+        if g.omega_c is not None:
+            wc = np.float64(g.omega_c)
+            k = np.array([wc**2 / b0, 2 * wc / b0])
+        else:
+            k = np.array(g.k)
+        if g.omega_o is not None:
+            w = np.float64(g.omega_o)
+            beta = np.array([3 * w, 3 * w**2, w**3])
+        else:
+            beta = np.array(g.beta)
     return Gains(k=k, beta=beta, omega_c=g.omega_c, omega_o=g.omega_o)
 
 
@@ -226,6 +228,14 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
     problems = _cross_checks(model)
     if problems:
         raise problems_to_error(problems, path=path, key_lines=key_lines)
+    gains = _gains(model)
+    bad = [(key, f"{what} {vals} from {key} = {describe_value(data['gains'][leaf])} are not "
+                 "finite numbers; give a smaller bandwidth")
+           for key, leaf, what, vals in (("gains.omega_c", "omega_c", "k =", gains.k),
+                                         ("gains.omega_o", "omega_o", "beta =", gains.beta))
+           if getattr(model.gains, leaf) is not None and not np.all(np.isfinite(vals))]
+    if bad:
+        raise problems_to_error(bad, path=path, key_lines=key_lines)
 
     c = model.constraints
     raw_scenarios = [dict(s) for s in (model.scenario or [])]
@@ -266,7 +276,7 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
             eps_max=np.array(c.eps_max),
             dw_max=c.dw_max,
         ),
-        gains=_gains(model),
+        gains=gains,
         td=TrackingDifferentiator(
             r=model.td.r, h0=model.td.h0 if model.td.h0 is not None else model.sampling.T
         ),

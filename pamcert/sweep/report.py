@@ -216,7 +216,7 @@ def _heatmap_svg(grid: _Grid, colour_of, title: str, marks, legend: str) -> str:
         parts.append(f'<text x="12" y="{_TOP + grid.ny * cell / 2}" font-size="12" '
                      f'text-anchor="middle" transform="rotate(-90 12 '
                      f'{_TOP + grid.ny * cell / 2})">{_esc(grid.ay.key)}</text>')
-    for name, coords in marks:
+    for n_mark, (name, coords) in enumerate(marks):
         px = coords.get(grid.ax.key)
         py = coords.get(grid.ay.key) if grid.ay is not None else 0.0
         if px is None or py is None:
@@ -231,9 +231,12 @@ def _heatmap_svg(grid: _Grid, colour_of, title: str, marks, legend: str) -> str:
         cx = _LEFT + (fx + 0.5) * cell
         cy = _TOP + (grid.ny - 1 - fy + 0.5) * cell
         label = name + (" (off the map)" if off else "")
+        # alternate the labels above-right and below-left, so neighbouring marks stay legible
+        tx, ty, anchor = ((cx + 7, cy - 6, "start") if n_mark % 2 == 0
+                          else (cx - 7, cy + 15, "end"))
         parts.append(f'<g class="mark"><circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" '
-                     f'stroke="#000" stroke-width="2"/><text x="{cx + 7:.1f}" '
-                     f'y="{cy - 6:.1f}" font-size="11" font-weight="bold" fill="#000" '
+                     f'stroke="#000" stroke-width="2"/><text x="{tx:.1f}" y="{ty:.1f}" '
+                     f'text-anchor="{anchor}" font-size="11" font-weight="bold" fill="#000" '
                      f'stroke="#fff" stroke-width="3" paint-order="stroke">{_esc(label)}'
                      f'</text><title>{_esc(label)} at {_esc(_fmt(px))}, {_esc(_fmt(py))}'
                      f'</title></g>')
@@ -288,7 +291,11 @@ def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, mark
     if not nums:
         return ""
     lo, hi = min(nums), max(nums)
-    vmax = max(abs(lo), abs(hi))
+    # each sign on its own scale: one badly violated point must not wash out the others
+    pos, neg = max(hi, 0.0), max(-lo, 0.0)
+
+    def diverging(v: float) -> str:
+        return _colour_diverging(v, pos) if v >= 0 else _colour_diverging(v, neg)
 
     def colour_of(r):
         v = r.get(column)
@@ -299,7 +306,7 @@ def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, mark
         if kind == "log":
             t = (math.log10(v) - lo) / (hi - lo) if hi > lo else 0.5
             return _colour_sequential(t), tip
-        return _colour_diverging(float(v), vmax), tip
+        return diverging(float(v)), tip
 
     if kind == "log":
         legend = (_swatch(_colour_sequential(0), f"{_fmt(lo, 3)}")
@@ -307,9 +314,9 @@ def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, mark
                   + _swatch(_colour_sequential(1), f"{_fmt(hi, 3)}")
                   + _swatch(_MISSING, "not defined") + f"<br>unit: {_esc(unit)}")
     else:
-        legend = (_swatch(_colour_diverging(-vmax, vmax), f"{_fmt(-vmax, 3)} (violated)")
-                  + _swatch(_colour_diverging(0, vmax), "0")
-                  + _swatch(_colour_diverging(vmax, vmax), f"{_fmt(vmax, 3)} (holds)")
+        legend = ((_swatch(diverging(-neg), f"{_fmt(-neg, 3)} (violated)") if neg else "")
+                  + _swatch(diverging(0.0), "0")
+                  + (_swatch(diverging(pos), f"{_fmt(pos, 3)} (holds)") if pos else "")
                   + _swatch(_MISSING, "not defined")
                   + f"<br>unit: {_esc(unit)}; positive = holds by that much")
     return _heatmap_svg(grid, colour_of, f"{title} [{column}]", marks, legend)
