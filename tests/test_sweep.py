@@ -249,7 +249,10 @@ def test_ctrl_c_keeps_finished_chunks_and_the_rerun_computes_only_the_rest(tmp_p
                                                       env.get("PYTHONPATH")]))
     proc = subprocess.Popen([sys.executable, "-m", "pamcert", "sweep", str(spec), "--out",
                              str(out), "--workers", "2"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # a test run started in the background (`cmd &`) ignores SIGINT,
+                            # and children inherit that: give the sweep the default handling
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120  # a guard against a hang, not a speed limit
         while not list((out / "points").glob("part-*.parquet")):
@@ -262,7 +265,7 @@ def test_ctrl_c_keeps_finished_chunks_and_the_rerun_computes_only_the_rest(tmp_p
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     if proc.returncode == 0:  # the sweep finished before the signal arrived: nothing to test
-        pytest.fail("the sweep finished before Ctrl-C; make the grid larger")
+        pytest.fail(f"the sweep finished before Ctrl-C; make the grid larger\n{stderr}")
     assert proc.returncode == 130, stderr
     assert "interrupted: kept" in stderr and "Traceback" not in stderr
     kept = engine.read_rows(out)
