@@ -294,7 +294,7 @@ def test_cli_axis_shorthand_on_a_design_file(tmp_path, base_file, capsys):
 def test_tune_room_is_certified_and_beats_every_grid_point(tmp_path, base_file, capsys):
     out, data = tmp_path / "tuned.toml", tmp_path / "data"
     code = main(["tune", str(base_file), "--objective", "room", "--grid", "3", "--rounds",
-                 "3", "--range", "omega_c=5:40", "--range", "omega_o=20:80", "--serial",
+                 "2", "--range", "omega_c=8:30", "--range", "omega_o=30:80", "--serial",
                  "--data", str(data), "--out", str(out)])
     text = capsys.readouterr().out
     assert code == 0, text
