@@ -1,14 +1,15 @@
 """reports/ holds the report of every shipped example, exactly as a fresh run writes it.
 
 The committed reports are reproducible outputs: generated with ``SOURCE_DATE_EPOCH`` set, they
-depend only on the design files and the software, so the test regenerates them the way the
-README says (``pamcert report examples/*.toml``, in a copy of the examples folder, with the
-epoch the committed reports carry) and compares every file byte for byte.
+depend only on the design files and the software, so the test regenerates them with the
+command and the epoch the committed reports record (in a copy of the examples folder) and
+compares every file byte for byte.
 """
 
 from __future__ import annotations
 
 import difflib
+import shlex
 import shutil
 from datetime import datetime
 
@@ -19,23 +20,35 @@ from pamcert import load_design
 from pamcert.cli import main
 from pamcert.render.html.context import read_report_metadata
 
-EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
+# the design files (sweep_*.toml are sweep files: pamcert sweep)
+EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("*.toml") if not p.name.startswith("sweep_"))
 REPORTS = ROOT / "reports"
 
 
+COMMAND = "pamcert report examples/certified*.toml examples/paper_*.toml"
+
+
 def regenerate_hint(epoch: int | str) -> str:
-    return f"regenerate with: SOURCE_DATE_EPOCH={epoch} pamcert report examples/*.toml"
+    return f"regenerate with: SOURCE_DATE_EPOCH={epoch} {COMMAND}"
+
+
+def committed_run() -> tuple[int, list[str]]:
+    """The ``SOURCE_DATE_EPOCH`` and the command line the committed reports were written with
+    (both are recorded in every report; the command as the shell expanded it)."""
+    runs = set()
+    for report in REPORTS.glob("*.html"):
+        meta = read_report_metadata(report.read_text(encoding="utf-8"))
+        runs.add((meta.get("generated"), meta.get("command")))
+    if len(runs) != 1 or None in next(iter(runs)):
+        pytest.fail(f"the committed reports come from different runs or record no time stamp "
+                    f"and command {sorted(map(str, runs))}; {regenerate_hint(1765000000)}",
+                    pytrace=False)
+    stamp, command = runs.pop()
+    return int(datetime.fromisoformat(stamp).timestamp()), shlex.split(command)
 
 
 def committed_epoch() -> int:
-    """The ``SOURCE_DATE_EPOCH`` the committed reports were written with (their time stamp)."""
-    stamps = set()
-    for report in REPORTS.glob("*.html"):
-        stamps.add(read_report_metadata(report.read_text(encoding="utf-8")).get("generated"))
-    if len(stamps) != 1 or not next(iter(stamps)):
-        pytest.fail(f"the committed reports carry different or no time stamps {sorted(stamps)}; "
-                    f"{regenerate_hint(1765000000)}", pytrace=False)
-    return int(datetime.fromisoformat(stamps.pop()).timestamp())
+    return committed_run()[0]
 
 
 def test_every_example_has_a_report():
@@ -49,7 +62,8 @@ def test_every_example_has_a_report():
 def fresh_reports(tmp_path_factory):
     """The README's command run once in a copy of the examples folder, with the epoch of the
     committed reports."""
-    epoch = committed_epoch()
+    epoch, command = committed_run()
+    assert command[:2] == ["pamcert", "report"], command
     work = tmp_path_factory.mktemp("regenerate")
     (work / "examples").mkdir()
     for f in EXAMPLE_FILES:
@@ -58,7 +72,7 @@ def fresh_reports(tmp_path_factory):
     mp.chdir(work)
     mp.setenv("SOURCE_DATE_EPOCH", str(epoch))
     try:
-        code = main(["report", *[f"examples/{f.name}" for f in EXAMPLE_FILES]])
+        code = main(command[1:])
     finally:
         mp.undo()
     assert code in (0, 1), f"pamcert report exited {code}"
