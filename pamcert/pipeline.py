@@ -28,7 +28,8 @@ from pamcert.model import build_model, check_consistency, check_stability
 from pamcert.progress import Progress
 from pamcert.result import CertificationResult
 
-__all__ = ["DEFAULT_MAX_SIM_STEPS", "certify", "simulate", "simulation_steps"]
+__all__ = ["DEFAULT_MAX_SIM_STEPS", "certify", "simulate", "simulation_estimate",
+           "simulation_steps", "simulation_steps_split"]
 
 
 def _as_design(design_or_path: Design | str | os.PathLike[str]) -> Design:
@@ -63,6 +64,95 @@ def simulation_steps(design: Design, scenario: str | None = None) -> int:
     return steps
 
 
+def simulation_steps_split(design: Design, scenario: str | None = None) -> tuple[int, int]:
+    """(MPC steps, baseline steps) of :func:`simulation_steps`: the rh-eso-mpc runs (Monte Carlo
+    included) solve a QP every step, the ADRC and PD runs do not."""
+    from pamcert.simulation.steps import steps_of
+
+    mpc = base = 0
+    for s in design.scenarios:
+        if scenario is None or s.name == scenario:
+            n = steps_of(s.duration, design.T)
+            k = sum(1 for c in s.controllers if c == "rh-eso-mpc")
+            mpc += n * k
+            base += n * (len(s.controllers) - k)
+    mc = design.monte_carlo
+    if mc is not None:
+        b = next((s for s in design.scenarios if s.name == mc.scenario), None)
+        if b is not None and (scenario is None or scenario == mc.scenario):
+            mpc += mc.runs * steps_of(b.duration, design.T)
+    return mpc, base
+
+
+def simulation_estimate(design: Design, setup: Any, *, scenario: str | None = None,
+                        probe_steps: int = 30, warmup: int = 5, jobs: int = 1) -> dict:
+    """Seconds the scenarios will take, from a short timed probe (before the real runs).
+
+    The QP is built once (``setup.build_mpc()``, a :class:`pamcert.simulation.run.SimSetup`) and the
+    first scenario with an rh-eso-mpc run is simulated for ``probe_steps`` steps: t_qp is the
+    median QP solve time after ``warmup`` steps (the first solves include the solver's setup),
+    t_step the rest of a closed-loop step (wall time per step minus QP time). Then
+
+        seconds ≈ n_mpc (t_qp + t_step) + n_base t_step,
+
+    with n_mpc, n_base from :func:`simulation_steps_split` (Monte Carlo runs divided over
+    min(jobs, runs) workers). The QP size is reported with it (variables, two-sided rows, and
+    the nonzeros the solver factorises), which is what makes t_qp grow with the horizon.
+    """
+    import dataclasses
+    import math
+
+    import numpy as np
+
+    from pamcert.simulation.run import run_scenario
+    from pamcert.simulation.steps import steps_of
+
+    mpc = setup.build_mpc()
+    probe_s = next((s for s in design.scenarios if "rh-eso-mpc" in s.controllers
+                    and (scenario is None or s.name == scenario)), None)
+    n_mpc, n_base = simulation_steps_split(design, scenario)
+    mc = design.monte_carlo
+    if mc is not None and jobs > 1 and (scenario is None or scenario == mc.scenario):
+        b = next((s for s in design.scenarios if s.name == mc.scenario), None)
+        if b is not None:
+            per = steps_of(b.duration, design.T)
+            n_mpc -= mc.runs * per - math.ceil(mc.runs / min(jobs, mc.runs)) * per
+    size = {"variables": int(mpc.n), "rows": int(mpc.data.A.shape[0]),
+            "solver": mpc.solver}
+    sq = getattr(mpc.data, "sparse", None)
+    size["factorised_nonzeros"] = (int(sq.P.nnz + sq.A_eq.nnz + sq.A_in.nnz)
+                                   if sq is not None and mpc.solver in ("clarabel", "auto")
+                                   else int(mpc.n * (mpc.n + 1) // 2
+                                            + np.count_nonzero(mpc.data.A)))
+    if probe_s is None:
+        return {"seconds": 0.0, "probe_steps": 0, **size}
+    k = max(probe_steps, warmup + 5)
+    probe = dataclasses.replace(probe_s, duration=k * design.T,
+                                controllers=("rh-eso-mpc",))
+    run = run_scenario(setup, probe, "rh-eso-mpc", mpc=mpc, keep_trajectories=False)
+    qp = np.asarray(run.qp_solve_time, dtype=float)
+    qp = qp[np.isfinite(qp)]
+    t_qp = float(np.median(qp[warmup:])) if qp.size > warmup else float(np.median(qp))
+    wall = float(run.metrics.wall_time_s)
+    t_step = max(wall / k - float(qp.mean()), 0.0)
+    return {"seconds": n_mpc * (t_qp + t_step) + n_base * t_step, "qp_seconds_per_step": t_qp,
+            "other_seconds_per_step": t_step, "mpc_steps": n_mpc, "baseline_steps": n_base,
+            "probe_steps": k, "probe_wall_s": wall, **size}
+
+
+def _over_estimate_check(e: dict, budget: float) -> Check:
+    """``sim.budget`` inconclusive: the probe's estimate is above the wall-clock budget."""
+    per_step = 1e3 * (e["qp_seconds_per_step"] + e["other_seconds_per_step"])
+    return Check(
+        "sim.budget", "inconclusive", float(budget - e["seconds"]),
+        f"scenarios not simulated (none of them was run): estimated {e['seconds']:.0f} s > "
+        f"wall-clock budget {budget:.0f} s ({e['mpc_steps']:,} MPC steps x {per_step:.3g} ms "
+        f"+ {e['baseline_steps']:,} baseline steps, from a {e['probe_steps']}-step probe; QP "
+        f"{e['variables']} variables, {e['rows']} rows, {e['factorised_nonzeros']:,} "
+        f"nonzeros, solver {e['solver']}); use --qp-solver daqp, a shorter mpc.horizon or "
+        f"shorter scenarios, or raise --max-sim-seconds", key="scenario")
+
+
 def certify(
     design: Design | str | os.PathLike[str],
     *,
@@ -72,6 +162,7 @@ def certify(
     progress: Progress | None = None,
     qp_solver: str = "clarabel",
     max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
+    max_sim_seconds: float | None = None,
 ) -> CertificationResult:
     """Run every certificate stage (and, unless ``simulate=False``, the scenarios).
 
@@ -92,10 +183,15 @@ def certify(
     max_sim_steps : int or None
         Budget of closed-loop steps (:func:`simulation_steps`); a design asking for more is
         not simulated and gets an inconclusive ``sim.budget`` check. None: no budget.
+    max_sim_seconds : float or None
+        Wall-clock budget of the simulation stage. Before the runs, a timed probe
+        (:func:`simulation_estimate`) predicts their time: a design estimated above the
+        budget is not simulated; during the runs, the stage stops when the budget passes.
+        Either way ``sim.budget`` is inconclusive and says what was and was not run. None: no
+        time budget (``pamcert check`` uses :data:`pamcert.budget.DEFAULT_MAX_SIM_SECONDS`).
     """
     design = _as_design(design)
     from pamcert.certificate.bound import ultimate_bound
-    from pamcert.certificate.ledger import paper_vs_derivation
     from pamcert.certificate.lmi import certify_lmi
     from pamcert.certificate.terminal import terminal_sets
     from pamcert.certificate.tightening import tighten
@@ -159,20 +255,46 @@ def certify(
                                 "scenarios not simulated: the MPC needs the terminal weight P, "
                                 "and the LMI is infeasible", key="scenario"))
         else:
-            from pamcert.simulation import simulate_design
+            from pamcert.simulation import SimSetup, simulate_design
+
+            certificate_verdict = verdict_of(checks)
+            estimate = None
+            if max_sim_seconds is not None:
+                setup = SimSetup(design=design, model=model, P=P, tightening=tight,
+                                 terminal=terminal, sigma=None if bound is None
+                                 else bound.sigma, solver=qp_solver)
+                if progress is not None:
+                    progress("simulation", 0, None, "estimating the simulation time")
+                estimate = timed("simulation.estimate", lambda: simulation_estimate(
+                    design, setup, scenario=scenario, jobs=jobs))
+            if estimate is not None and estimate["seconds"] > max_sim_seconds:
+                checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
+                return _result(design, checks, model, lmi, tight, tight_other, terminal,
+                               bound, None, timings)
 
             def sim_progress(done: int, total: int, label: str) -> None:
                 if progress is not None:
                     progress("simulation", done, total, label)
 
-            certificate_verdict = verdict_of(checks)
             simulation, sim_checks = timed("simulation", lambda: simulate_design(
                 design, model, P=P, tightening=tight, terminal=terminal,
                 sigma=None if bound is None else bound.sigma, jobs=jobs,
                 progress=sim_progress, scenario=scenario,
-                certified=certificate_verdict == "certified", qp_solver=qp_solver))
+                certified=certificate_verdict == "certified", qp_solver=qp_solver,
+                max_seconds=max_sim_seconds))
             checks += sim_checks
 
+    return _result(design, checks, model, lmi, tight, tight_other, terminal, bound, simulation,
+                   timings)
+
+
+def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, simulation,
+            timings) -> CertificationResult:
+    from pamcert.certificate.ledger import paper_vs_derivation
+
+    formulation = design.mpc.formulation
+    tight_sound = tight if formulation == "sound" else tight_other
+    tight_paper = tight if formulation == "paper" else tight_other
     comparisons = paper_vs_derivation(design, model, lmi=lmi, tightening_sound=tight_sound,
                                       tightening_paper=tight_paper, terminal=terminal,
                                       bound=bound)
@@ -199,6 +321,7 @@ def simulate(
     progress: Progress | None = None,
     qp_solver: str = "clarabel",
     max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
+    max_sim_seconds: float | None = None,
 ):
     """Closed-loop runs of the design's scenarios (the certificate stages run first: the MPC
     needs the terminal weight P and the terminal set).
@@ -212,4 +335,5 @@ def simulate(
         certification result's checks say why (:func:`certify` returns them).
     """
     return certify(design, simulate=True, scenario=scenario, jobs=jobs, progress=progress,
-                   qp_solver=qp_solver, max_sim_steps=max_sim_steps).simulation
+                   qp_solver=qp_solver, max_sim_steps=max_sim_steps,
+                   max_sim_seconds=max_sim_seconds).simulation

@@ -307,7 +307,7 @@ def stand_in(monkeypatch):
     calls = []
 
     def certify(design, *, simulate=True, scenario=None, jobs=1, progress=None,
-                qp_solver="clarabel", max_sim_steps=None):
+                qp_solver="clarabel", max_sim_steps=None, max_sim_seconds=None):
         calls.append((design.name, simulate, jobs))
         return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
                                    model=build_model(design), timings={"model": 0.1})

@@ -99,7 +99,7 @@ def _random_states(fast, rng, k, scale=0.4):
     return out
 
 
-@pytest.mark.parametrize("solver", ["clarabel", "daqp"])
+@pytest.mark.parametrize("solver", ["clarabel", "daqp", "auto", "clarabel-condensed"])
 @pytest.mark.parametrize("formulation", ["sound", "paper"])
 def test_qp_matches_independent_cvxpy_formulation(fast, formulation, solver):
     mpc = _mpc(fast, formulation, solver)
@@ -218,3 +218,34 @@ def test_fallback_terminal_box_keeps_the_input_rows(fast):
         k = names.index(name)
         assert mpc.data.hi0[k] == room
         assert Az[k] == pytest.approx(sign * st.sound.K_u @ zN, rel=1e-9, abs=1e-9)
+
+
+def test_state_space_form_matches_the_condensed_form_at_long_horizons():
+    """The default Clarabel path solves the state-space form (pamcert.mpc.SparseQP): same
+    decisions and cost as the condensed QP, and a problem size linear in Ts (the condensed
+    constraint matrix grows like Ts², its KKT factorisation like Ts³: 0.28 s per step at
+    Ts = 50 against 1.7 ms for the state-space form)."""
+    nnz, dense = {}, {}
+    for Ts in (10, 30):
+        st = stages(make_design("fast", horizon=Ts))
+        term, _ = terminal_sets(st.design, st.model, st.sound, st.paper)
+        P = lyapunov_P(st.model.loop.A, st.design.mpc.Q, 1e-6)
+        fast_ = (st, term, P)
+        sparse_ = _mpc(fast_, "sound", "clarabel")
+        cond_ = _mpc(fast_, "sound", "clarabel-condensed")
+        rng = np.random.default_rng(Ts)
+        solved = 0
+        for x0, lbar, s3 in _random_states(fast_, rng, 8, scale=0.05):
+            a, b = sparse_.solve(x0, lbar, s3), cond_.solve(x0, lbar, s3)
+            assert a.status == b.status, (a.solver_status, b.solver_status)
+            if a.status == "solved":
+                solved += 1
+                assert a.J == pytest.approx(b.J, rel=1e-6)
+                np.testing.assert_allclose(a.H, b.H, rtol=0,
+                                           atol=1e-4 * (1 + np.max(np.abs(b.H))))
+        assert solved >= 3
+        sq = sparse_.data.sparse
+        nnz[Ts] = sq.P.nnz + sq.A_eq.nnz + sq.A_in.nnz
+        dense[Ts] = int(np.count_nonzero(cond_.data.A))
+    assert nnz[30] < 3.5 * nnz[10]  # linear in Ts
+    assert dense[30] > 6 * dense[10]  # quadratic in Ts

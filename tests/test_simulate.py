@@ -154,10 +154,15 @@ def test_sound_formulation_certified_design_feasible_and_lyapunov_holds(cert, pl
     slack = run.lyapunov_slack[:-1]
     assert np.all(np.isfinite(slack)) and np.all(slack <= 0)
     by = {c.id.rsplit(".", 1)[1]: c for c in scenario_checks(setup, sc, run)}
-    for kind in ("feasible", "constraints", "assumptions", "lyapunov", "bound"):
+    for kind in ("feasible", "constraints", "assumptions"):
         assert by[kind].status == "pass", by[kind].message
+    # σ ≈ 3e7 contains the whole constraint box (max ‖ζ‖²_Q = 3.96 there): the σ-based
+    # checks could not have failed, so they say they cannot decide instead of passing
+    for kind in ("lyapunov", "bound"):
+        assert by[kind].status == "warn" and by[kind].margin is None, by[kind].message
+        assert "cannot decide on this design" in by[kind].message
     assert by["requirement"].status == "skip"
-    assert by["lyapunov"].margin > 0 and by["constraints"].margin > 0
+    assert by["constraints"].margin > 0
 
 
 def test_lyapunov_check_can_fail_and_reports_a_contradiction(cert):
@@ -244,8 +249,12 @@ def test_simulate_design_outputs_csv_json_and_monte_carlo_independent_of_jobs(ce
         ("step", "rh-eso-mpc"), ("step", "adrc"), ("sine", "rh-eso-mpc"), ("sine", "pd")]
     ids = [c.id for c in checks]
     assert "sim.step.feasible" in ids and "sim.sine.lyapunov" in ids
-    assert "sim.monte_carlo.feasible" in ids and len(ids) == 18
-    assert seen[-1] == (7, 7)
+    # six cross-checks and smoothness per scenario, six for Monte Carlo
+    assert "sim.monte_carlo.feasible" in ids and len(ids) == 20
+    assert "sim.step.smoothness" in ids and "sim.sine.smoothness" in ids
+    # progress counts steps: 2 x 40 (step) + 2 x 30 (sine) + 3 x 30 (Monte Carlo)
+    assert seen[-1] == (230, 230)
+    assert [a for a, _ in seen] == sorted(a for a, _ in seen)
     text = json.dumps(res.to_dict(include_trajectories=True), allow_nan=False)
     assert '"trajectories"' in text
     assert '"trajectories"' not in json.dumps(res.to_dict(), allow_nan=False)
@@ -321,10 +330,15 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
                             monte_carlo=dataclasses.replace(d.monte_carlo, runs=2))
     res = certify(d)
     sim = [c for c in res.checks if c.id.startswith("sim.")]
-    assert len(sim) == 6 * (len(short) + 1)
-    bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")]
+    assert len(sim) == 7 * len(short) + 6  # six cross-checks + smoothness; six for Monte Carlo
+    vacuous = (".lyapunov", ".bound")  # σ contains the constraint box on this design
+    bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")
+           and not (c.id.endswith(vacuous) and c.status == "warn")]
     assert bad == []
-    assert all(c.status == "pass" for c in sim if not c.id.endswith(".requirement"))
+    assert all(c.status == "pass" for c in sim
+               if not c.id.endswith((".requirement", ".smoothness", *vacuous)))
+    assert all(c.status == "warn" and "cannot decide" in c.message for c in sim
+               if c.id.endswith(vacuous))
 
 
 def test_metrics_agree_with_an_independent_computation_from_the_trajectories(cert):
@@ -438,9 +452,9 @@ def test_metrics_json_keys_per_controller(cert):
            "time_in_set_after_entry_fraction", "max_tracking_norm_after_entry",
            "max_zeta_norm_Q"]
     timing = ["wall_time_s", "steps_per_second"]
-    assert keys["pd"] == common + timing
-    assert keys["adrc"] == common + eso + timing
-    assert keys["rh-eso-mpc"] == common + eso + ["qp", "lyapunov"] + timing
+    assert keys["pd"] == common + ["smoothness"] + timing
+    assert keys["adrc"] == common + eso + ["smoothness"] + timing
+    assert keys["rh-eso-mpc"] == common + eso + ["qp", "lyapunov", "smoothness"] + timing
 
 
 def test_monte_carlo_runs_through_a_given_map(cert):
@@ -464,3 +478,95 @@ def test_monte_carlo_runs_through_a_given_map(cert):
     ref, _ = simulate_design(d, st.model, **kw)
     assert calls == [2]
     assert res.monte_carlo["per_run"] == ref.monte_carlo["per_run"]
+
+
+def test_smoothness_metric_on_synthetic_signals():
+    """Total variation and the share of reversing large steps, by hand: a period-2 swing of
+    |Δu| = 60 gives share 1 and TV 60/T; a slow sine none; reversals below 1 % of the scale do
+    not count."""
+    from pamcert.simulation.metrics import signal_smoothness
+
+    n, Tn = 400, 0.01
+    after = np.arange(n) * Tn >= 1.0
+    alt = 100.0 + 30.0 * (-1.0) ** np.arange(n)
+    m = signal_smoothness(alt, Tn, after, 1000.0)
+    assert m.alternation_share == 1.0 and m.max_step_after_settle == 60.0
+    assert m.tv_per_s_after_settle == pytest.approx(60.0 / Tn, rel=1e-12)
+    sine = 100.0 * np.sin(2 * np.pi * 0.5 * np.arange(n) * Tn)
+    m = signal_smoothness(sine, Tn, after, 1000.0)
+    assert m.alternation_share == 0.0
+    # TV of A sin(2π f t) per second is 4 A f
+    assert m.tv_per_s_after_settle == pytest.approx(4 * 100.0 * 0.5, rel=0.05)
+    small = 1e-3 * (-1.0) ** np.arange(n)
+    assert signal_smoothness(small, Tn, after, 1000.0).alternation_share == 0.0
+
+
+@pytest.mark.parametrize("R, chatters", [(0.5, True), ([0.5, 50, 50, 50], False)])
+def test_certified_example_chatters_on_the_sampled_plant_unless_l_is_weighted(R, chatters):
+    """examples/certified.toml on the RK4 plant (model1): with R = 0.5 the MPC settles into a
+    period-2 cycle (u 59.2 <-> 125.0, |Δu| = 65.75; the linearised loop with the exact ZOH
+    plant has an eigenvalue -1.23, on the Euler design model 0.93); the example's weight 50 on
+    l removes it and the design stays certified. With requirements.du_max = 10 the chattering
+    design fails sim.<name>.smoothness, the smooth one passes."""
+    from conftest import EXAMPLES
+
+    from pamcert.design.loader import load_design
+    from pamcert.pipeline import certify
+
+    d = load_design(EXAMPLES / "certified.toml")
+    Rm = np.diag(np.broadcast_to(np.asarray(R, dtype=float), (4,)))
+    d = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, R=Rm), monte_carlo=None,
+                            scenarios=tuple(dataclasses.replace(s, duration=6.0)
+                                            for s in d.scenarios if s.name == "step-8deg"))
+    res = certify(d)
+    c = {c.id: c for c in res.checks}["sim.step-8deg.smoothness"]
+    assert res.verdict == "certified"
+    sm = res.simulation.run("step-8deg").metrics.smoothness.signals
+    if chatters:
+        assert c.status == "warn" and c.margin < 0 and "chatters" in c.message
+        assert sm["u"].alternation_share > 0.99 and sm["l3"].alternation_share > 0.99
+        assert sm["u"].tv_per_s_after_settle > 6000
+        assert sm["u"].max_step_after_settle == pytest.approx(65.75, rel=0.01)
+    else:
+        assert c.status == "skip" and "no chattering" in c.message
+        assert sm["u"].alternation_share == 0.0 and sm["u"].tv_per_s_after_settle < 1.0
+    strict = dataclasses.replace(d, requirements=dataclasses.replace(d.requirements,
+                                                                     du_max=10.0))
+    res = certify(strict)
+    c = {c.id: c for c in res.checks}["sim.step-8deg.smoothness"]
+    assert c.key == "requirements.du_max"
+    if chatters:
+        assert c.status == "fail" and res.verdict == "not_certified"
+        assert c.margin == pytest.approx((10.0 - sm["u"].max_step_after_settle) / 10.0)
+    else:
+        assert c.status == "pass" and c.margin > 0.99 and res.verdict == "certified"
+
+
+def test_wall_clock_budget_stops_the_runs_and_says_what_ran(cert):
+    """A budget that has passed before the second scenario: the first scenario's checks stay,
+    the second is not run, Monte Carlo neither, and sim.budget (inconclusive) lists both."""
+    st, term, P, sigma = cert
+    scen = parse_scenarios(
+        [{"name": "first", "duration": "0.2 s", "reference": {"kind": "step", "value": "5 deg"}},
+         {"name": "second", "duration": "2 s", "reference": {"kind": "step", "value": "5 deg"}}],
+        path="t.toml", key_lines={})
+    mc = parse_monte_carlo({"runs": 2, "seed": 5, "scenario": "second",
+                            "initial_s": [["-0.2 deg", "0.2 deg"], [0, 0]]}, scen,
+                           path="t.toml", key_lines={})
+    d = dataclasses.replace(st.design, scenarios=scen, monte_carlo=mc)
+    # a budget of 0 s: the deadline is checked every PROGRESS_EVERY = 50 steps, so the 20-step
+    # first scenario completes and the second stops at its step 50
+    res, checks = simulate_design(d, st.model, P=P, tightening=st.sound, terminal=term,
+                                  sigma=sigma, max_seconds=0.0)
+    ids = [c.id for c in checks]
+    budget = {c.id: c for c in checks}["sim.budget"]
+    assert budget.status == "inconclusive" and budget.margin <= 0
+    assert "stopped in second / rh-eso-mpc at step 50 of 200" in budget.message
+    assert "scenarios checked: first; not run: second; Monte Carlo (2 runs)" in budget.message
+    assert "sim.first.feasible" in ids and "sim.first.smoothness" in ids
+    assert not any(i.startswith(("sim.second.", "sim.monte_carlo")) for i in ids)
+    assert [r.scenario for r in res.runs] == ["first"]
+    res, checks = simulate_design(d, st.model, P=P, tightening=st.sound, terminal=term,
+                                  sigma=sigma, max_seconds=1e6)
+    assert "sim.budget" not in [c.id for c in checks]
+    assert res.monte_carlo["runs_completed"] == 2

@@ -206,3 +206,55 @@ def test_to_dict_json(fast, table2):
             assert key in d["sound"]
     assert fast[1].to_dict()["sound"]["chebyshev_radius"] > 0
     assert table2[1].to_dict()["sound"]["chebyshev_radius"] is None
+
+
+def _support(snd, k: int) -> float:
+    res = linprog(-np.eye(8)[k], A_ub=snd.G, b_ub=snd.g, bounds=[(None, None)] * 8,
+                  method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+@pytest.mark.parametrize("dw_max", [None, 5.0])
+def test_tightened_and_terminal_sets_change_with_horizon(dw_max):
+    """Ts enters through φ(Ts), χ(Ts) (the base set X at Ts) and the disturbance A^Ts D of the
+    terminal iteration. Without Δd, q reaches only the r coordinates (D_ζ = e_r2, A_ζ block
+    upper triangular): the ε rows, and with them the Chebyshev radius set by an ε row, are the
+    same for every Ts, although the set itself changes (issue: Ts = 1 reported the same
+    iterations and radius as Ts = 5)."""
+    out = {}
+    for Ts in (1, 2, 5, 10):
+        st = stages(make_design("fast", horizon=Ts, dw_max=dw_max))
+        ts, checks = terminal_sets(st.design, st.model, st.sound, st.paper)
+        assert ts.sound.status == "converged"
+        out[Ts] = (st.sound, ts.sound, {c.id: c for c in checks})
+    hs = sorted(out)
+    for a, b in zip(hs, hs[1:], strict=False):
+        (ta, sa, _), (tb, sb, _) = out[a], out[b]
+        assert np.all(tb.state_bounds(b)[:2] < ta.state_bounds(a)[:2])  # r rows tighten
+        assert tb.room(b) < ta.room(a)
+        assert _support(sb, 1) < _support(sa, 1)  # O_inf shrinks along r2
+        assert not (sa.G.shape == sb.G.shape and np.allclose(sa.g, sb.g))
+    radii = [out[Ts][1].chebyshev_radius for Ts in hs]
+    if dw_max is None:
+        for Ts in hs:
+            np.testing.assert_array_equal(out[Ts][0].phi[:, 2:], 0.0)
+        assert max(radii) == pytest.approx(min(radii), rel=1e-9)
+        assert out[5][1].binding_row.lstrip("+-").startswith("eps")
+        assert "do not depend on Ts" in out[5][2]["terminal.sound"].message
+    else:  # Δd enters the ε rows: the radius shrinks with Ts
+        assert all(x > y for x, y in zip(radii, radii[1:], strict=False))
+
+
+@pytest.mark.parametrize("Ts", [1, 2, 5])
+def test_zero_l_message_matches_the_horizon(Ts):
+    st = stages(make_design("fast", horizon=Ts))
+    _, checks = terminal_sets(st.design, st.model, st.sound, st.paper)
+    msg = {c.id: c for c in checks}["terminal.sound"].message
+    assert f"Ts = {Ts}" in msg
+    if Ts == 1:
+        assert "l(i-1)" in msg and "Ts-2" not in msg
+    elif Ts == 2:
+        assert "l(0) = l(1) = 0" in msg
+    else:
+        assert f"s = Ts-2, Ts-1 = {Ts - 2}, {Ts - 1}" in msg

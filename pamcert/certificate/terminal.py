@@ -142,6 +142,8 @@ class SoundTerminal:
         Names of the rows of G ("+r2 A^3": the row +e_r2ᵀ A^3 ζ ≤ …).
     base_inradius : float
         Inradius of X at 0 (normalises the check margin).
+    binding_row : str or None
+        The row that sets ``origin_inradius`` (e.g. "+eps3 A^1").
     """
 
     status: str
@@ -157,6 +159,7 @@ class SoundTerminal:
     base_inradius: float = 0.0
     max_iterations: int = 0
     empty_rhs: float | None = None
+    binding_row: str | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -172,6 +175,7 @@ class SoundTerminal:
             "naive_lp_count": int(self.naive_lp_count),
             "empty_row": self.empty_row,
             "max_iterations": int(self.max_iterations),
+            "binding_row": self.binding_row,
         }
 
 
@@ -344,8 +348,10 @@ def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
                              lp_count, naive, empty_row, (), None, base_radius,
                              max_iterations, empty_rhs)
     G, g, row_names = _symmetric(np.array(rows), np.array(rhs), names)
+    k_bind = int(np.argmin(g / np.linalg.norm(G, axis=1)))
     return SoundTerminal(status, iterations, G, g, chebyshev_radius(G, g), lp_count, naive,
-                         None, row_names, _inradius(G, g), base_radius, max_iterations)
+                         None, row_names, _inradius(G, g), base_radius, max_iterations,
+                         binding_row=row_names[k_bind])
 
 
 def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening) -> PaperTerminal:
@@ -459,16 +465,45 @@ def _paper_check(p: PaperTerminal, formulation: str, Ts: int) -> Check:
                  key="mpc.formulation")
 
 
+def zero_l_requirement(Ts: int) -> str:
+    """What deviation D5 asks of the MPC at horizon Ts, in words (for the check messages).
+
+    The shifted candidate of Lemma 1 reaches ζ̃(Ts, i+1) = A ζ̂*(Ts, i) + A^Ts D q(i)
+    + C_ζ [l̂*(Ts−1, i); l̂*(Ts−2, i)]; for Ts = 1 the second entry is l(i−1), the l applied at
+    the previous step, which no decision of step i can set.
+    """
+    if Ts >= 3:
+        return (f"the MPC fixes l(s) = 0 for s = Ts-2, Ts-1 = {Ts - 2}, {Ts - 1} (deviation D5; "
+                f"l(0..{Ts - 3}) stay free)")
+    if Ts == 2:
+        return ("the MPC fixes l(0) = l(1) = 0 (deviation D5): with Ts = 2 no l decision is "
+                "left, the MPC chooses c only")
+    return ("with Ts = 1 deviation D5 needs l(0) = 0 (fixed in the MPC) and l(i-1) = 0, the l "
+            "applied at the previous step: it holds because with Ts = 1 every applied l is 0 "
+            "(and the virtual past has l = 0); the MPC chooses c only")
+
+
+def _horizon_note(s: SoundTerminal, t: Tightening) -> str:
+    """Why the reported radius may not change with Ts: the ε rows are not tightened by q."""
+    row = s.binding_row or ""
+    base = row.lstrip("+-").split(" ")[0]
+    if base.startswith("eps") and t.dd_max is None:
+        return (f"; radius set by row {row}: q enters the r rows only (D_zeta = e_r2, A_zeta "
+                f"block upper triangular), so without constraints.dw_max the eps rows, and this "
+                f"radius, do not depend on Ts = {t.horizon} (the r rows do)")
+    return f"; radius set by row {row}" if row else ""
+
+
 def _sound_check(s: SoundTerminal, formulation: str, t: Tightening) -> Check:
     deciding = formulation == "sound"
     lmi = "; the terminal cost condition is the LMI (lmi.*)"
     lps = f" ({s.lp_count} LPs, naive {s.naive_lp_count})"
     if s.status == "converged" and s.origin_inradius is not None and s.origin_inradius > 0:
         margin = s.origin_inradius / s.base_inradius
-        msg = (f"maximal RPI terminal set converged at iteration {s.iterations} with "
-               f"{s.G.shape[0]} one-sided rows; contains 0 with Chebyshev radius "
-               f"{s.chebyshev_radius:.4g} ({100 * margin:.3g} % of the tightened set's)"
-               f"{lps}; needs l(Ts-2) = l(Ts-1) = 0 in the MPC (deviation D5){lmi}")
+        msg = (f"maximal RPI terminal set for Ts = {t.horizon} converged at iteration "
+               f"{s.iterations} with {s.G.shape[0]} one-sided rows; contains 0 with Chebyshev "
+               f"radius {s.chebyshev_radius:.4g} ({100 * margin:.3g} % of the tightened set's)"
+               f"{_horizon_note(s, t)}{lps}; {zero_l_requirement(t.horizon)}{lmi}")
         if deciding:
             return Check("terminal.sound", "pass", margin, msg, key="gains")
         return Check("terminal.sound", "skip", margin,

@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from pamcert._version import __version__
-from pamcert.budget import DEFAULT_MAX_SIM_STEPS
+from pamcert.budget import DEFAULT_MAX_SIM_SECONDS, DEFAULT_MAX_SIM_STEPS
 from pamcert.cli.exitcodes import EXIT_BAD_INPUT
 from pamcert.errors import PamcertError, UsageError
 
@@ -67,13 +67,21 @@ def _add_run_options(p: argparse.ArgumentParser, *, no_sim: bool = True,
                        help="certificate only: skip the closed-loop simulation")
     p.add_argument("--scenario", metavar="NAME", help=scenario_help)
     p.add_argument("--jobs", type=int, default=None, metavar="N", help=jobs_help)
-    p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
-                   help="QP solver of the simulated MPC (default clarabel; daqp is a "
-                        "warm-started active-set solver, several times faster here)")
+    p.add_argument("--qp-solver", choices=("clarabel", "daqp", "auto", "clarabel-condensed"),
+                   default="clarabel",
+                   help="QP solver of the simulated MPC (default clarabel, on the sparse "
+                        "state-space form; daqp is a warm-started active-set solver, several "
+                        "times faster here; auto: daqp, clarabel where daqp does not solve)")
     p.add_argument("--max-sim-steps", type=int, default=DEFAULT_MAX_SIM_STEPS, metavar="N",
                    help="budget of closed-loop steps per design (default 2,000,000, about "
                         "10 min); a design asking for more is not simulated (sim.budget is "
                         "inconclusive); 0: no budget")
+    p.add_argument("--max-sim-seconds", type=float, default=DEFAULT_MAX_SIM_SECONDS,
+                   metavar="S",
+                   help="wall-clock budget of the simulation per design (default "
+                        f"{DEFAULT_MAX_SIM_SECONDS:.0f} s): a timed probe of 30 closed-loop "
+                        "steps refuses a design estimated above it, and the runs stop when it "
+                        "passes (sim.budget is inconclusive and says what ran); 0: no budget")
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (importing nothing heavy)."""

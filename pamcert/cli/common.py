@@ -141,8 +141,12 @@ def certify_options(args: argparse.Namespace) -> dict:
     budget = args.max_sim_steps
     if budget is not None and budget < 0:
         raise UsageError("--max-sim-steps must be >= 0 (0: no budget)")
-    return {"simulate": not args.no_sim, "scenario": args.scenario,
-            "qp_solver": args.qp_solver, "max_sim_steps": budget or None}
+    seconds = getattr(args, "max_sim_seconds", None)
+    if seconds is not None and not seconds >= 0:
+        raise UsageError("--max-sim-seconds must be >= 0 (0: no budget)")
+    return {"simulate": not getattr(args, "no_sim", False), "scenario": args.scenario,
+            "qp_solver": args.qp_solver, "max_sim_steps": budget or None,
+            "max_sim_seconds": seconds or None}
 
 def certify_worker(design, options: dict):
     """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""

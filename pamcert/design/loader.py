@@ -247,6 +247,7 @@ def _build(text: str, raw_bytes: bytes, path: str) -> Design:
         requirements=Requirements(
             tracking_error_max=model.requirements.tracking_error_max,
             settle_time=model.requirements.settle_time,
+            du_max=model.requirements.du_max,
         ),
         scenarios=scenarios,
         monte_carlo=monte_carlo,

@@ -240,6 +240,13 @@ class RequirementsSection(StrictModel):
         "10 s",
         default=None,
     )
+    du_max: PositiveNumber = described(
+        "Largest acceptable per-step input change |u(i+1) - u(i)| after the settle time: a "
+        "plain number (u is dimensionless); optional. Given, sim.<name>.smoothness fails when "
+        "a scenario's rh-eso-mpc run exceeds it; without it chattering is a warning.",
+        50,
+        default=None,
+    )
 
 
 class DesignFileModel(StrictModel):

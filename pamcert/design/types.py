@@ -142,6 +142,7 @@ class Requirements:
 
     tracking_error_max: float | None = None  # [rad]
     settle_time: float | None = None  # [s]
+    du_max: float | None = None  # largest per-step |Δu| after the settle time (u dimensionless)
 
 
 @dataclass(frozen=True)

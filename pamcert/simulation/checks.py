@@ -8,9 +8,17 @@ them in the order of :data:`CHECK_KINDS`. Margins are positive when the conditio
 - ``feasible``: None (a count; the message gives the steps and statuses);
 - ``constraints``: −(largest relative excess |x|/bound − 1) over rows and steps;
 - ``assumptions``: min over (w̄d − max|w_d|)/w̄d, (q̄ − max|q|)/q̄ [, (Δ̄d − max|Δd|)/Δ̄d];
-- ``lyapunov``: −(worst slack)/σ, slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
-- ``bound``: (bound − max ‖e_s‖ after first entry)/bound;
+- ``lyapunov``: −(worst slack)/σ (``warn`` with None when σ is vacuous on the design,
+  :func:`vacuous_reason`: the check could not have failed),
+  slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
+- ``bound``: (bound − max ‖e_s‖ after first entry)/bound (``warn`` with None when vacuous);
 - ``requirement``: (tracking_error_max − max error after settle_time)/tracking_error_max.
+
+:func:`check_smoothness` adds ``sim.<name>.smoothness`` over every controller of the scenario
+(not a Monte Carlo kind): with ``requirements.du_max`` it fails when the rh-eso-mpc run's
+largest |Δu| after the settle time exceeds it (margin (du_max − max|Δu|)/du_max); without it,
+chattering (alternation share above :data:`ALTERNATION_WARN`) is a warning with margin
+ALTERNATION_WARN − share, and a smooth run is ``skip`` (nothing could have failed).
 
 The baselines' runs are informational: they decide no check.
 """
@@ -31,14 +39,22 @@ __all__ = [
     "CHECK_KINDS",
     "CHECKS",
     "assumptions_hold",
+    "box_zeta_norm_max",
+    "vacuous_reason",
     "check_assumptions",
     "check_bound",
     "check_constraints",
     "check_feasible",
     "check_lyapunov",
     "check_requirement",
+    "check_smoothness",
+    "ALTERNATION_WARN",
     "scenario_checks",
 ]
+
+ALTERNATION_WARN = 0.1
+"""``sim.<name>.smoothness`` warns when more than this share of the step pairs after the settle
+time reverse a large step (period-2 chattering gives 1.0, a smooth loop 0.0)."""
 
 CHECK_KINDS = ("feasible", "constraints", "assumptions", "lyapunov", "bound", "requirement")
 """The kinds of cross-check, in report order."""
@@ -56,6 +72,42 @@ def _diverged(run: Run) -> str:
     """" The run diverged: …." or ""."""
     div = run.info.get("diverged")
     return f" The run diverged: {div}." if div else ""
+
+
+def box_zeta_norm_max(setup: SimSetup) -> float:
+    """max ‖ζ‖²_Q over the constraint box |ζ_k| ≤ b_k (b = r̄1, r̄2, hε1, hε2, hε3, hε1, hε1,
+    hε1): a convex quadratic's maximum over a box is at one of its 2⁸ vertices."""
+    import itertools
+
+    import numpy as np
+
+    c = setup.design.constraints
+    r, e = np.asarray(c.r_max, dtype=float), np.asarray(c.eps_max, dtype=float)
+    b = np.array([r[0], r[1], e[0], e[1], e[2], e[0], e[0], e[0]])
+    Q = np.asarray(setup.design.mpc.Q, dtype=float)
+    V = np.array(list(itertools.product((-1.0, 1.0), repeat=8))) * b
+    return float(np.max(np.einsum("ij,jk,ik->i", V, Q, V)))
+
+
+def vacuous_reason(setup: SimSetup) -> str | None:
+    """Why the ultimate bound σ cannot decide anything on this design (None when it can).
+
+    σ is vacuous when {‖ζ‖²_Q ≤ σ} contains the whole constraint box (every admissible ζ is
+    inside, :func:`box_zeta_norm_max`) or when the tracking bound ‖M‖ (σ/λmin(Q))^½ exceeds
+    s̄1 (docs/derivation.md §8): a simulation then passes the σ-based checks whatever it does.
+    """
+    sigma, tb = setup.sigma, setup.tracking_bound
+    if sigma is None or tb is None:
+        return None
+    s1 = float(setup.design.constraints.s1_max)
+    box = box_zeta_norm_max(setup)
+    if sigma >= box:
+        return (f"sigma = {sigma:.4g} >= max |zeta|_Q^2 = {box:.4g} over the constraint box, "
+                f"so every admissible state is inside the ultimate-bound set")
+    if tb > s1:
+        return (f"the certified tracking bound {tb:.4g} rad exceeds the constraint "
+                f"s1_max = {s1:.4g} rad")
+    return None
 
 
 def _contradiction(setup: SimSetup, assumptions_ok: bool) -> str:
@@ -264,6 +316,15 @@ def check_lyapunov(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> C
                      f"inequality could not be checked", key="mpc")
     ws = ly.worst_slack
     margin = -ws / sigma if sigma > 0 else -ws
+    vac = vacuous_reason(setup)
+    if ly.violations == 0 and vac is not None:
+        return Check(
+            f"{pre}.lyapunov", "warn", None,
+            f"{label}: cannot decide on this design: {vac}; the decrease J*(i+1) - J*(i) <= "
+            f"-|zeta_hat|_Q^2 - |h|_R^2 + sigma held at all {ly.steps_checked} consecutive "
+            f"solved steps (worst slack {ws:.4g} at step {ly.worst_step}), but with this sigma "
+            f"it could not have failed; a smaller sigma (faster gains, smaller w_max, larger "
+            f"Q) makes it a test", key="mpc")
     if ly.violations == 0:
         return Check(
             f"{pre}.lyapunov", "pass", margin,
@@ -307,6 +368,14 @@ def check_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Chec
             f"(smallest |zeta|_Q^2 seen: see metrics); the bound {tb:.4g}{vac} is not "
             f"tested by this run", key="mpc.Q")
     margin = (tb - es) / tb if tb > 0 else -es
+    why = vacuous_reason(setup)
+    if es <= tb and why is not None:
+        return Check(
+            f"{pre}.bound", "warn", None,
+            f"{label}: cannot decide on this design: {why}; after first entry into "
+            f"{{|zeta|_Q^2 <= sigma}} at t = {entry:.4g} s the largest |e_s| = {es:.4g} rad is "
+            f"below the bound {tb:.4g} rad, as any run inside the constraints would be",
+            key="mpc.Q")
     if es <= tb:
         return Check(
             f"{pre}.bound", "pass", margin,
@@ -354,6 +423,81 @@ def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
                  f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)."
                  f"{_diverged(run)} Increase the tracking gains k, the settle time, or the "
                  f"requirement", key="requirements.tracking_error_max")
+
+
+def _smooth_text(run: Run) -> str:
+    sm = run.metrics.smoothness
+    if sm is None:
+        return f"{run.controller}: n/a"
+    parts = []
+    for name, x in sm.signals.items():
+        if x.alternation_share is None:
+            continue
+        parts.append(f"{name}: TV {_fmt(x.tv_per_s_after_settle)}/s, max |d{name}| "
+                     f"{_fmt(x.max_step_after_settle)}, {100 * x.alternation_share:.0f} % "
+                     f"reversals > {100 * x.fraction:g} % of {_fmt(x.scale)}")
+    return f"{run.controller} ({'; '.join(parts) or 'n/a'})"
+
+
+def check_smoothness(setup: SimSetup, scenario: Scenario, runs: list[Run]) -> Check:
+    """``sim.<name>.smoothness``: chattering of u and l after the settle time.
+
+    Parameters
+    ----------
+    setup : SimSetup
+    scenario : Scenario
+    runs : list of Run
+        Every controller's run of the scenario (the rh-eso-mpc run decides; the baselines'
+        numbers are shown beside it).
+
+    Returns
+    -------
+    Check
+        Key ``requirements.du_max`` when given, else ``mpc.R``.
+    """
+    cid = f"sim.{scenario.name}.smoothness"
+    label = _label(scenario)
+    du_max = setup.design.requirements.du_max
+    st = setup.design.requirements.settle_time or 0.0
+    mpc = next((r for r in runs if r.controller == "rh-eso-mpc"), None)
+    others = "; ".join(_smooth_text(r) for r in runs if r is not mpc)
+    others = f"; for comparison {others}" if others else ""
+    key = "requirements.du_max" if du_max is not None else "mpc.R"
+    if mpc is None or mpc.metrics.smoothness is None:
+        return Check(cid, "skip", None, f"{label}: no rh-eso-mpc run{others}", key=key)
+    sig = mpc.metrics.smoothness.signals
+    shares = [(x.alternation_share, n) for n, x in sig.items() if x.alternation_share is not None]
+    if not shares:
+        return Check(cid, "skip", None, f"{label}: no steps after the settle time {st:g} s",
+                     key=key)
+    worst, name = max(shares, key=lambda t: t[0])
+    txt = f"after t = {st:g} s: {_smooth_text(mpc)}{others}"
+    hint = (". On the sampled plant the MPC's l channel (lifted-model gains ~1/T, 1/T^2) can "
+            "destabilise a loop that is stable on the Euler design model (3); a larger weight "
+            "on l in mpc.R (e.g. [0.5, 50, 50, 50]) removes it (docs/derivation.md, "
+            "smoothness)")
+    chatter = worst > ALTERNATION_WARN
+    what = (f"{name} chatters ({100 * worst:.0f} % of the step pairs reverse a large step)"
+            if chatter else "no chattering")
+    if du_max is not None:
+        du = sig["u"].max_step_after_settle
+        if du is None:
+            return Check(cid, "inconclusive", None, f"{label}: no input steps after "
+                         f"t = {st:g} s to compare with du_max = {du_max:g}", key=key)
+        margin = (du_max - du) / du_max
+        if du <= du_max:
+            return Check(cid, "pass", margin, f"{label}: largest |du| {du:.4g} <= "
+                         f"requirements.du_max = {du_max:g}; {what}; {txt}", key=key)
+        return Check(cid, "fail", margin, f"{label}: largest |du| {du:.4g} > "
+                     f"requirements.du_max = {du_max:g} after t = {st:g} s; {what}; {txt}"
+                     + (hint if chatter else ""), key=key)
+    if chatter:
+        return Check(cid, "warn", ALTERNATION_WARN - worst,
+                     f"{label}: {what} {txt}{hint}; give requirements.du_max to make this a "
+                     f"requirement", key=key)
+    return Check(cid, "skip", None,
+                 f"{label}: {what} (at most {100 * ALTERNATION_WARN:g} % reversals); no "
+                 f"requirements.du_max given, so nothing to fail; {txt}", key=key)
 
 
 CHECKS: tuple[tuple[str, Callable[[SimSetup, Scenario, Run, str], Check]], ...] = (

@@ -39,11 +39,16 @@ __all__ = [
     "ObserverMetrics",
     "QPMetrics",
     "RunMetrics",
+    "SMOOTH_FRACTION",
+    "SignalSmoothness",
+    "SmoothnessMetrics",
     "constraint_metrics",
     "lyapunov_decrease",
     "lyapunov_metrics",
     "observer_metrics",
     "qp_metrics",
+    "signal_smoothness",
+    "smoothness_metrics",
     "tracking_metrics",
 ]
 
@@ -53,6 +58,61 @@ LYAPUNOV_REL_TOL = 1e-7
 """Slack accepted in the Lyapunov check, relative to |J*(i)| + |J*(i+1)| (QP accuracy)."""
 CONSTRAINT_REL_TOL = 1e-9
 """Relative excess |x|/bound − 1 above which a step violates a constraint row."""
+SMOOTH_FRACTION = 0.01
+"""A step |Δx| counts as large above this fraction of the signal's scale: ū for u, β_k hε1
+for l_k (the size of the ESO's own innovation term β_k e1 at |e1| = hε1)."""
+
+
+@dataclass(frozen=True)
+class SignalSmoothness:
+    """Total variation and sign alternation of one sampled signal (u or l_k).
+
+    Attributes
+    ----------
+    tv_per_s : float or None
+        Σ|x(i+1) − x(i)| / (n T) over the run [unit of x per s].
+    tv_per_s_after_settle : float or None
+        The same over the steps after the settle time.
+    alternation_share : float or None
+        Among consecutive step pairs after the settle time, the share with
+        Δx(i)·Δx(i−1) < 0 and both |Δx| > ``fraction``·``scale`` (1.0 for a period-2 swing
+        above the threshold, 0.0 for a smooth signal).
+    max_step_after_settle : float or None
+        Largest |Δx| after the settle time (compared with ``requirements.du_max`` for u).
+    scale, fraction : float
+        The threshold of a "large" step is fraction·scale.
+    """
+
+    tv_per_s: float | None
+    tv_per_s_after_settle: float | None
+    alternation_share: float | None
+    max_step_after_settle: float | None
+    scale: float
+    fraction: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of one signal."""
+        return {"tv_per_s": self.tv_per_s, "tv_per_s_after_settle": self.tv_per_s_after_settle,
+                "alternation_share": self.alternation_share,
+                "max_step_after_settle": self.max_step_after_settle, "scale": self.scale,
+                "fraction": self.fraction}
+
+
+@dataclass(frozen=True)
+class SmoothnessMetrics:
+    """Chattering of the input and of the MPC's l (``"smoothness"`` in the JSON).
+
+    Attributes
+    ----------
+    signals : dict of str to SignalSmoothness
+        ``"u"`` (dimensionless input) and, for rh-eso-mpc, ``"l1"``, ``"l2"``, ``"l3"``.
+    """
+
+    signals: dict[str, SignalSmoothness]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{name: SignalSmoothness.to_dict()}``."""
+        return {k: v.to_dict() for k, v in self.signals.items()}
 
 
 @dataclass(frozen=True)
@@ -231,6 +291,8 @@ class RunMetrics:
     observer : ObserverMetrics or None
     qp : QPMetrics or None
     lyapunov : LyapunovMetrics or None
+    smoothness : SmoothnessMetrics or None
+        Total variation and chattering of u (and l for rh-eso-mpc).
     wall_time_s, steps_per_second : float or None
         Wall-clock time of the loop.
     """
@@ -253,6 +315,7 @@ class RunMetrics:
     observer: ObserverMetrics | None = None
     qp: QPMetrics | None = None
     lyapunov: LyapunovMetrics | None = None
+    smoothness: SmoothnessMetrics | None = None
     wall_time_s: float | None = None
     steps_per_second: float | None = None
 
@@ -305,6 +368,8 @@ class RunMetrics:
             out["qp"] = self.qp.to_dict()
         if self.lyapunov is not None:
             out["lyapunov"] = self.lyapunov.to_dict()
+        if self.smoothness is not None:
+            out["smoothness"] = self.smoothness.to_dict()
         out["wall_time_s"] = self.wall_time_s
         out["steps_per_second"] = self.steps_per_second
         return out
@@ -536,3 +601,51 @@ def lyapunov_metrics(*, slack: np.ndarray, J_star: np.ndarray, sigma: float | No
                            worst_slack=float(sl.max()) if sl.size else None, worst_step=k,
                            violations=int(over.sum()), sigma=finite_or_none(sigma),
                            worst_decrease=worst_decrease)
+
+
+def signal_smoothness(x: np.ndarray, T: float, after: np.ndarray, scale: float,
+                      fraction: float = SMOOTH_FRACTION) -> SignalSmoothness:
+    """:class:`SignalSmoothness` of a sampled signal x (length n; NaN where not simulated).
+
+    ``after`` (bool, n) marks the steps after the settle time; a step Δx(i) = x(i+1) − x(i)
+    belongs to them when ``after[i+1]``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> m = signal_smoothness(np.array([0., 1., 0., 1., 0.]), 0.5, np.ones(5, bool), 1.0)
+    >>> m.tv_per_s, m.alternation_share, m.max_step_after_settle
+    (1.6, 1.0, 1.0)
+    """
+    x = np.asarray(x, dtype=float)
+    dx = np.diff(x)
+    ok = np.isfinite(dx)
+    tv = tv_after = share = max_step = None
+    if ok.any():
+        tv = float(np.abs(dx[ok]).sum() / (len(x) * T))
+        a = ok & np.asarray(after[1:], dtype=bool)
+        if a.any():
+            tv_after = float(np.abs(dx[a]).sum() / (a.sum() * T))
+            max_step = float(np.abs(dx[a]).max())
+            big = a & (np.abs(dx) > fraction * scale)
+            pairs = a[1:] & a[:-1]
+            if pairs.any():
+                flips = (dx[1:] * dx[:-1] < 0) & big[1:] & big[:-1]
+                share = float(flips[pairs].sum() / pairs.sum())
+    return SignalSmoothness(tv, tv_after, share, max_step, float(scale), float(fraction))
+
+
+def smoothness_metrics(*, t: np.ndarray, u: np.ndarray, l: np.ndarray | None,  # noqa: E741
+                       T: float, u_max: float, settle_time: float | None, last: int,
+                       l_scales: tuple[float, float, float] | None = None
+                       ) -> SmoothnessMetrics:
+    """:class:`SmoothnessMetrics` of u (scale ū) and, when given, l_1..l_3 (scales
+    ``l_scales``, default β_k hε1 passed by the caller)."""
+    valid = np.arange(len(t)) < last
+    after = valid & (t >= (settle_time or 0.0))
+    sig = {"u": signal_smoothness(np.where(valid, u, np.nan), T, after, u_max)}
+    if l is not None and l_scales is not None:
+        for k in range(3):
+            sig[f"l{k + 1}"] = signal_smoothness(np.where(valid, l[:, k], np.nan), T, after,
+                                                 float(l_scales[k]))
+    return SmoothnessMetrics(sig)

@@ -25,7 +25,7 @@ from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import finite_or_none, jsonable
 from pamcert.simulation.checks import CHECK_KINDS, scenario_checks
 from pamcert.simulation.metrics import RunMetrics
-from pamcert.simulation.run import SimSetup, run_scenario
+from pamcert.simulation.run import SimSetup, SimulationBudgetExceeded, run_scenario
 from pamcert.workers import process_map
 
 __all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "run_monte_carlo"]
@@ -72,7 +72,9 @@ _MPCS: dict[str, Any] = {}
 class _RunOne:
     """Picklable ``fn((k, seed)) -> MonteCarloRun`` that builds its MPC once per process."""
 
-    def __init__(self, setup: SimSetup, scenario: Scenario, mc: MonteCarlo) -> None:
+    def __init__(self, setup: SimSetup, scenario: Scenario, mc: MonteCarlo,
+                 deadline: float | None = None) -> None:
+        self.deadline = deadline
         self.setup = setup.for_scenario(scenario)
         self.scenario = scenario
         self.mc = mc
@@ -91,7 +93,7 @@ class _RunOne:
         run = run_scenario(self.setup, self.scenario, "rh-eso-mpc", mpc=self.mpc(),
                            s0=pert["s0"], s_hat0=pert["s_hat0"],
                            disturbance_scale=pert["disturbance_scale"],
-                           keep_trajectories=False)
+                           keep_trajectories=False, deadline=self.deadline)
         checks = scenario_checks(self.setup, self.scenario, run, prefix="mc")
         return MonteCarloRun(run=k, seed=seed, perturbation=jsonable(pert),
                              metrics=run.metrics,
@@ -124,7 +126,8 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
     margin = None if wm is None else finite_or_none(wm[0])
     table = {"status_counts": counts, "worst_margin": margin,
              "worst_seed": None if wm is None else wm[1].seed}
-    base = (f"Monte Carlo, {mc.runs} runs of scenario {scenario.name!r} (seed {mc.seed}): "
+    runs = f"{mc.runs}" if len(results) == mc.runs else f"{len(results)} of {mc.runs}"
+    base = (f"Monte Carlo, {runs} runs of scenario {scenario.name!r} (seed {mc.seed}): "
             f"{', '.join(f'{k}: {v}' for k, v in counts.items())}")
     cid = f"sim.monte_carlo.{kind}"
     if fails:
@@ -137,6 +140,11 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
         extra = ("" if wm is None else
                  f"; worst margin {wm[0]:.4g} (run {wm[1].run}, seed {wm[1].seed})")
         return table, Check(cid, "pass", margin, base + extra, key="monte_carlo")
+    if all(s in ("pass", "warn") for s in statuses):
+        w0 = next(r for r in results if r.checks[kind].status == "warn")
+        return table, Check(cid, "warn", margin,
+                            f"{base}; e.g. run {w0.run} (seed {w0.seed}): "
+                            f"{w0.checks[kind].message}", key="monte_carlo")
     if all(s == "skip" for s in statuses):
         return table, Check(cid, "skip", None, base, key="monte_carlo")
     return table, Check(cid, "inconclusive", margin, base, key="monte_carlo")
@@ -144,7 +152,8 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
 
 def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs: int = 1,
                     map_fn: MapFn | None = None, progress: Progress | None = None,
-                    done0: int = 0, total: int | None = None) -> tuple[dict, list[Check]]:
+                    done0: int = 0, total: int | None = None,
+                    deadline: float | None = None) -> tuple[dict | None, list[Check]]:
     """Monte Carlo runs of the rh-eso-mpc controller on the perturbed scenario.
 
     Parameters
@@ -163,6 +172,9 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
         ``progress(done0 + runs done, total, label)`` after each run.
     done0, total : int
         Offset and total for ``progress`` (default total: the number of runs).
+    deadline : float, optional
+        A :func:`time.monotonic` time: runs stop when it passes (the summary's
+        ``runs_completed`` says how many finished; None summary when none did).
 
     Returns
     -------
@@ -172,23 +184,31 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
     """
     tasks = list(enumerate(mc.run_seeds()))
     total = total if total is not None else len(tasks)
-    one = _RunOne(setup, scenario, mc)
+    one = _RunOne(setup, scenario, mc, deadline)
     mapper = map_fn if map_fn is not None else functools.partial(process_map, jobs=jobs)
     results: list[MonteCarloRun] = []
+    it = iter(mapper(one, tasks))
     try:
-        for j, res in enumerate(mapper(one, tasks)):
+        for j, res in enumerate(it):
             results.append(res)
             if progress:
                 progress(done0 + j + 1, total, f"monte carlo {j + 1}/{len(tasks)}")
+    except SimulationBudgetExceeded:
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
     finally:
         _MPCS.pop(one.key, None)
+    if not results:
+        return None, []
     results.sort(key=lambda r: r.run)
     per_check: dict[str, Any] = {}
     checks: list[Check] = []
     for kind in CHECK_KINDS:
         per_check[kind], check = _summary_check(kind, results, mc, scenario)
         checks.append(check)
-    summary = {"runs": mc.runs, "seed": mc.seed, "scenario": scenario.name,
+    summary = {"runs": mc.runs, "runs_completed": len(results), "seed": mc.seed,
+               "scenario": scenario.name,
                "settings": mc.to_dict(), "worst": _worst(results), "checks": per_check,
                "per_run": [{"run": r.run, "seed": r.seed, "perturbation": r.perturbation,
                             "statuses": {k: c.status for k, c in r.checks.items()},

@@ -28,12 +28,22 @@ only test the given ζ̂(0); a violation makes the problem infeasible, see
 :meth:`MPCProblem.solve`), input rows |K_u ζ̂(s) + ĉ(s)| ≤ ū + (w̄d + hε3) − χ(s) for
 s = 0..Ts−1, and the paper's box terminal set; no l̂ = 0 requirement.
 
-Solvers: ``"clarabel"`` (default; the interior-point solver, data updated in place; a step is
-first solved with iterative refinement off and re-solved with Clarabel's defaults when that
-is not a verified solution) and ``"daqp"`` (a dual active-set solver, warm-started from the
-previous active set). A solution is accepted as ``"solved"`` only when the solver says so
-*and* the returned H satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating
-point).
+Solvers: ``"clarabel"`` (default; the interior-point solver on the state-space form
+:class:`SparseQP`, data updated in place; a step is first solved with iterative refinement off
+and re-solved with Clarabel's defaults when that is not a verified solution), ``"daqp"`` (a
+dual active-set solver on the condensed form, warm-started from the previous active set),
+``"auto"`` (DAQP, Clarabel for the steps DAQP does not solve) and ``"clarabel-condensed"``
+(Clarabel on the condensed form). The condensed form is dense: its KKT system has
+n = 4Ts − 6 variables and O(16 Ts) rows, all coupled, so one interior-point iteration costs
+O(Ts³) (Ts = 50: 194 variables, 936 one-sided rows, ~40 ms per iteration, ~0.3 s per step);
+its Hessian is well conditioned (cond ≈ 8e2 at Ts = 50 although cond(P) ≈ 5e8), and the
+iteration count (7–10) does not grow with Ts, so tolerances, equilibration or a change of
+variables do not help. The state-space form keeps the prediction model as equality rows
+(sparse, banded) and costs O(Ts) per iteration.
+
+A solution is accepted as ``"solved"`` only when the solver says so *and* the returned H
+satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating point; the
+verification always uses the condensed rows, whichever form was solved).
 """
 
 from __future__ import annotations
@@ -63,7 +73,12 @@ __all__ = [
 NZ, NH, NL = 8, 4, 3  # ζ, h = [c; l], l
 NP = NZ + 2 * NL + 1  # parameters p = [ζ̂(0); l̄; ŝ3]
 
-SOLVERS = ("clarabel", "daqp")
+SOLVERS = ("clarabel", "daqp", "auto", "clarabel-condensed")
+"""QP solvers: "clarabel" solves the state-space form (:class:`SparseQP`; cost per step linear
+in Ts), "daqp" the condensed form with a warm-started active-set method, "auto" DAQP with
+Clarabel (state-space form) re-solving every step DAQP does not solve and verify,
+"clarabel-condensed" Clarabel on the condensed form (dense KKT, cost ~Ts³ per iteration; kept
+for comparison)."""
 
 FEAS_TOL = 1e-6
 """Accepted constraint residual of a returned solution, relative to 1 + |bound| per row."""
@@ -137,12 +152,36 @@ class QPData:
     lo_p: np.ndarray
     hi_p: np.ndarray
     names_p: tuple[str, ...]
+    sparse: SparseQP | None = None
 
     def expand(self, z: np.ndarray) -> np.ndarray:
         """The full H (4 Ts,) from the free decisions z."""
         H = np.zeros(self.n_full)
         H[self.free] = z
         return H
+
+
+@dataclass(frozen=True)
+class SparseQP:
+    """The same Prob 1 in state-space (non-condensed) form, for interior-point solvers.
+
+    Variables y = [z (the free decisions, as in :class:`QPData`); ζ̂(0); …; ζ̂(Ts)]. Cost
+    ½ yᵀ P y (q = 0: every parameter enters through the equality rows), equality rows
+    ``A_eq y = E_eq p`` (ζ̂(0) = p[:8] and the prediction model (26) step by step), and the
+    same two-sided rows as :class:`QPData` written on ζ̂(s) instead of on z:
+    ``lo0 + E_in p ≤ A_in y ≤ hi0 + E_in p`` (row k of ``A_in`` is row k of ``QPData.A`` before
+    condensing). Every matrix is sparse (≤ 26 entries per equality row, ≤ 9 per inequality
+    row), so an interior-point step costs O(Ts) instead of the condensed form's
+    O(rows · n²) with n = 4Ts − 6: at Ts = 50 the condensed KKT system is dense (194 variables,
+    936 one-sided rows, nnz(A) = 85k) and Clarabel spends ~40 ms per iteration on it.
+    """
+
+    P: object  # scipy.sparse.csc_matrix (ny, ny), upper triangle
+    A_eq: object  # scipy.sparse.csc_matrix (8 (Ts+1), ny)
+    E_eq: np.ndarray  # (8 (Ts+1), NP)
+    A_in: object  # scipy.sparse.csc_matrix (nrows, ny)
+    E_in: np.ndarray  # (nrows, NP)
+    nz: int  # number of free decisions (first entries of y)
 
 
 def l_history_maps(horizon: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -208,7 +247,8 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
              state_steps: tuple[int, ...], K_u: np.ndarray, b0: float, u_max: float,
              input_room: np.ndarray, exact_input_at_0: bool, G_T: np.ndarray, g_T: np.ndarray,
              zero_l_steps: tuple[int, ...], row_names: tuple[str, ...] | None = None,
-             terminal_names: tuple[str, ...] | None = None) -> QPData:
+             terminal_names: tuple[str, ...] | None = None,
+             zeta_scale: np.ndarray | None = None) -> QPData:
     """Condense Prob 1 into :class:`QPData`.
 
     Parameters
@@ -235,6 +275,8 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
         Terminal rows G_T ζ̂(Ts) ≤ g_T (one-sided).
     zero_l_steps : tuple of int
         Steps s whose l-part of ĥ(s) is fixed to 0 (sound: Ts−2, Ts−1).
+    zeta_scale : ndarray (8,), optional
+        Scale of each ζ entry (the state bounds) for the state-space form :class:`SparseQP`.
     """
     N = int(horizon)
     if N < 1:
@@ -271,8 +313,13 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
     names_p: list[str] = []
     rn = row_names or tuple(f"row{k}" for k in range(G.shape[0]))
 
-    def add(a_h: np.ndarray, a_p: np.ndarray, lo: float, hi: float, name: str) -> None:
+    sp_rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (s, g, h-part, p-part)
+
+    def add(a_h: np.ndarray, a_p: np.ndarray, lo: float, hi: float, name: str,
+            s: int = 0, g: np.ndarray | None = None, h_dir: np.ndarray | None = None,
+            p_dir: np.ndarray | None = None) -> None:
         # lo ≤ a_h H + a_p p ≤ hi  ⇔  lo − a_p p ≤ a_h H ≤ hi − a_p p
+        # state-space form of the same row: a_h H + a_p p = g ζ̂(s) + h_dir H + p_dir p
         a = a_h[free]
         if not np.any(a):
             M0.append(a_p)
@@ -281,6 +328,9 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
             names_p.append(name)
             return
         rows_A.append(a)
+        sp_rows.append((s, np.zeros(NZ) if g is None else g,
+                        np.zeros(n) if h_dir is None else h_dir,
+                        np.zeros(NP) if p_dir is None else p_dir))
         lo0.append(lo)
         hi0.append(hi)
         Ep.append(-a_p)
@@ -289,20 +339,24 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
     for s in state_steps:
         for k in range(G.shape[0]):
             b = float(state_bounds[s, k])
-            add(G[k] @ XH[s], G[k] @ Xp[s], -b, b, f"{rn[k]}@s={s}")
+            add(G[k] @ XH[s], G[k] @ Xp[s], -b, b, f"{rn[k]}@s={s}", s, G[k])
     for s in range(N):
         a_h = (K_u @ XH[s]).copy()
         a_h[NH * s] += 1.0  # + ĉ(s)
         a_p = (K_u @ Xp[s]).copy()
+        h_dir = np.zeros(n)
+        h_dir[NH * s] = 1.0
+        p_dir = np.zeros(NP)
         if s == 0 and exact_input_at_0:
             a_p[NP - 1] -= 1.0 / b0  # − ŝ3/b0
-            add(a_h, a_p, -u_max, u_max, "u@s=0")
+            p_dir[NP - 1] = -1.0 / b0
+            add(a_h, a_p, -u_max, u_max, "u@s=0", s, K_u, h_dir, p_dir)
         else:
             room = float(input_room[s])
-            add(a_h, a_p, -room, room, f"u@s={s}")
+            add(a_h, a_p, -room, room, f"u@s={s}", s, K_u, h_dir, p_dir)
     for k in range(G_T.shape[0]):
         tname = terminal_names[k] if terminal_names else f"terminal{k}"
-        add(G_T[k] @ XH[N], G_T[k] @ Xp[N], -math.inf, float(g_T[k]), tname)
+        add(G_T[k] @ XH[N], G_T[k] @ Xp[N], -math.inf, float(g_T[k]), tname, N, G_T[k])
 
     nf = len(free)
 
@@ -310,13 +364,72 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
         return np.array(x, dtype=float).reshape(len(x), width)
 
     E = arr(Ep, NP)
+    sparse = _sparse_form(A, B, C, Q=Q, R=R, P=P, horizon=N, free=free, rows=sp_rows,
+                          scale=zeta_scale)
     return QPData(
         P_qp=P_qp, F=F, A=arr(rows_A, nf), lo0=np.array(lo0, dtype=float),
         hi0=np.array(hi0, dtype=float), E=E, row_names=tuple(names),
         free=free, n_full=n, Z_H=Z_H, Z_p=Z_p, W=W, Rbar=Rbar, M0=arr(M0, NP),
         lo_p=np.array(lo_p, dtype=float), hi_p=np.array(hi_p, dtype=float),
-        names_p=tuple(names_p),
+        names_p=tuple(names_p), sparse=sparse,
     )
+
+
+def _sparse_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: np.ndarray,
+                 P: np.ndarray, horizon: int, free: np.ndarray,
+                 rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
+                 scale: np.ndarray | None = None) -> SparseQP:
+    """:class:`SparseQP` of Prob 1 (the rows as recorded by :func:`build_qp`).
+
+    The state variables are ζ̃(s) = S⁻¹ ζ̂(s), S = diag(``scale``) (the state bounds: every
+    ζ̃ entry is then of order 1, as in the cvxpy reference of the tests); without it the
+    interior-point iterates mix entries from 1e-2 (ε1) to 1e2 and Clarabel reports
+    InsufficientProgress instead of PrimalInfeasible on infeasible steps.
+    """
+    import scipy.sparse as sp
+
+    S = np.eye(NZ) if scale is None else np.diag(np.asarray(scale, dtype=float))
+
+    N = int(horizon)
+    n = NH * N
+    nz = len(free)
+    col = np.full(n, -1)
+    col[free] = np.arange(nz)  # column of H[j] in y (−1: fixed to 0)
+    ny = nz + NZ * (N + 1)
+
+    def zc(s: int) -> slice:  # columns of ζ̂(s) in y
+        return slice(nz + NZ * s, nz + NZ * s + NZ)
+
+    LH, Lp = l_history_maps(N)
+    A_eq = sp.lil_matrix((NZ * (N + 1), ny))
+    E_eq = np.zeros((NZ * (N + 1), NP))
+    Si = np.linalg.inv(S)
+    A_eq[0:NZ, zc(0)] = np.eye(NZ)  # ζ̃(0) = S⁻¹ p[:8]
+    E_eq[0:NZ, 0:NZ] = Si
+    for s in range(N):
+        r = slice(NZ * (s + 1), NZ * (s + 2))
+        # ζ̃(s+1) − S⁻¹A S ζ̃(s) − S⁻¹(B h(s) + C LH[s] H) = S⁻¹ C Lp[s] l̄
+        A_eq[r, zc(s + 1)] = np.eye(NZ)
+        A_eq[r, zc(s)] = -(Si @ A @ S)
+        Mh = np.zeros((NZ, n))
+        Mh[:, NH * s: NH * s + NH] = B
+        Mh = Si @ (Mh + C @ LH[s])
+        for j in np.flatnonzero(np.any(Mh != 0, axis=0)):
+            if col[j] >= 0:
+                A_eq[r, col[j]] = -Mh[:, j].reshape(NZ, 1)
+        E_eq[r, NZ: NZ + 2 * NL] = Si @ C @ Lp[s]
+    A_in = sp.lil_matrix((len(rows), ny))
+    E_in = np.zeros((len(rows), NP))
+    for k, (s, g, h_dir, p_dir) in enumerate(rows):
+        A_in[k, zc(s)] = (g @ S).reshape(1, NZ)
+        for j in np.flatnonzero(h_dir):
+            A_in[k, col[j]] = h_dir[j]
+        E_in[k] = -p_dir
+    W = [Q] * N + [P]
+    Rf = np.kron(np.eye(N), R)[np.ix_(free, free)]
+    Ps = sp.block_diag([sp.csc_matrix(2.0 * Rf)] + [sp.csc_matrix(2.0 * S @ w @ S) for w in W])
+    Ps = sp.triu((Ps + Ps.T) * 0.5).tocsc()
+    return SparseQP(P=Ps, A_eq=A_eq.tocsc(), E_eq=E_eq, A_in=A_in.tocsc(), E_in=E_in, nz=nz)
 
 
 @dataclass(frozen=True)
@@ -388,8 +501,8 @@ class _ClarabelBackend:
         return clarabel.DefaultSolver(P, np.zeros(n), sp.csc_matrix(rows.A), rows.b0.copy(),
                                       [clarabel.NonnegativeConeT(len(rows.b0))], s)
 
-    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
-              ) -> tuple[str, str, np.ndarray | None, int]:
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
         """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
         if careful:
             if self._careful is None:
@@ -402,6 +515,66 @@ class _ClarabelBackend:
         text = str(sol.status)
         status = self._status_map.get(text, "failed")
         x = np.array(sol.x) if status in ("solved", "inaccurate") else None
+        return status, text, x, int(sol.iterations)
+
+
+@dataclass
+class _ClarabelSparseBackend(_ClarabelBackend):
+    """Clarabel on the state-space form :class:`SparseQP` (same rows, same verification).
+
+    Per step only the right-hand side changes: b = [E_eq p; hi0 + E_in p; −(lo0 + E_in p)]
+    (zero cone for the prediction model, non-negative cone for the finite sides).
+    """
+
+    def __post_init__(self) -> None:
+        sq = self.data.sparse
+        if sq is None:
+            raise SolverError("the QP has no state-space form (QPData.sparse is None)")
+        d = self.data
+        self._hi = np.flatnonzero(np.isfinite(d.hi0))
+        self._lo = np.flatnonzero(np.isfinite(d.lo0))
+        self._neq = sq.A_eq.shape[0]
+        super().__post_init__()
+
+    def _make(self, settings: dict):
+        import clarabel
+        import scipy.sparse as sp
+
+        sq = self.data.sparse
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False  # keep every row so that update(b=...) stays valid
+        for k, v in settings.items():
+            setattr(s, k, v)
+        A = sp.vstack([sq.A_eq, sq.A_in[self._hi], -sq.A_in[self._lo]]).tocsc()
+        b = self._rhs(np.zeros(NP))
+        cones = [clarabel.ZeroConeT(self._neq),
+                 clarabel.NonnegativeConeT(len(self._hi) + len(self._lo))]
+        return clarabel.DefaultSolver(sq.P, np.zeros(sq.P.shape[0]), A, b, cones, s)
+
+    def _rhs(self, p: np.ndarray) -> np.ndarray:
+        sq, d = self.data.sparse, self.data
+        ep = sq.E_in @ p
+        return np.concatenate([sq.E_eq @ p, d.hi0[self._hi] + ep[self._hi],
+                               -(d.lo0[self._lo] + ep[self._lo])])
+
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
+        """Solve for the parameters p (q and b of the condensed form are not used)."""
+        if p is None:
+            raise ValueError("the state-space form needs the parameters p")
+        if careful:
+            if self._careful is None:
+                self._careful = self._make(dict(self.settings))
+            solver = self._careful
+        else:
+            solver = self._fast
+        solver.update(b=self._rhs(p))
+        sol = solver.solve()
+        text = str(sol.status)
+        status = self._status_map.get(text, "failed")
+        x = (np.array(sol.x)[: self.data.sparse.nz] if status in ("solved", "inaccurate")
+             else None)
         return status, text, x, int(sol.iterations)
 
 
@@ -438,8 +611,8 @@ class _DaqpBackend:
 
     has_careful = False
 
-    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
-              ) -> tuple[str, str, np.ndarray | None, int]:
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
         """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
         hi, lo, nh = self._hi.copy(), self._lo.copy(), self._nh  # fresh arrays for DAQP
         hi[self.rows.hi_rows] = b[:nh]
@@ -457,6 +630,25 @@ class _DaqpBackend:
         return status, text, xs, int(info.get("iterations", 0))
 
 
+class _AutoBackend:
+    """DAQP first; Clarabel on the state-space form for a step DAQP does not solve (including
+    the steps DAQP calls infeasible: "infeasible" then rests on Clarabel's certificate)."""
+
+    has_careful = True
+
+    def __init__(self, data: QPData, rows: OneSided, settings: dict) -> None:
+        self._daqp = _DaqpBackend(data, rows, dict(settings.get("daqp", {})))
+        self._clarabel = _ClarabelSparseBackend(data, rows, dict(settings.get("clarabel", {})))
+
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
+        if careful:
+            status, text, x, it = self._clarabel.solve(q, b, True, p)
+            return status, f"clarabel: {text}", x, it
+        status, text, x, it = self._daqp.solve(q, b, False, p)
+        return status, f"daqp: {text}", x, it
+
+
 class MPCProblem:
     """Prob 1 for one design: the QP built once, solved per step with new data.
 
@@ -465,7 +657,8 @@ class MPCProblem:
     data : QPData
         From :func:`build_qp` (use :func:`problem_from_certificate`).
     horizon : int
-    solver : {"clarabel", "daqp"}
+    solver : {"clarabel", "daqp", "auto", "clarabel-condensed"}
+        See :data:`SOLVERS`.
     feas_tol : float
         Accepted relative row residual of a returned solution.
     solver_settings : dict, optional
@@ -488,7 +681,8 @@ class MPCProblem:
         self.formulation = formulation
         self.notes = notes
         self._rows = rows = OneSided.of(data)
-        backend = _ClarabelBackend if solver == "clarabel" else _DaqpBackend
+        backend = {"clarabel": _ClarabelSparseBackend, "clarabel-condensed": _ClarabelBackend,
+                   "daqp": _DaqpBackend, "auto": _AutoBackend}[solver]
         self._backend = backend(data, rows, dict(solver_settings or {}))
         self._inv_lo_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo_p), data.lo_p, 0.0)))
         self._inv_hi_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi_p), data.hi_p, 0.0)))
@@ -587,9 +781,9 @@ class MPCProblem:
                               f"the given state violates row {row} (relative {viol:.3g}); no "
                               f"decision can change it", math.nan, 0.0, 0)
         t0 = time.perf_counter()
-        status, text, z, iters, res = self._attempt(q, b, False)
+        status, text, z, iters, res = self._attempt(q, b, False, p)
         if status != "solved" and self._backend.has_careful:
-            s2, t2, z2, it2, r2 = self._attempt(q, b, True)
+            s2, t2, z2, it2, r2 = self._attempt(q, b, True, p)
             status, text, z, res = s2, f"{t2} (fast settings: {text})", z2, r2
             iters += it2
         dt = time.perf_counter() - t0
@@ -598,9 +792,9 @@ class MPCProblem:
         return QPSolution(status, self.data.expand(z), self._cost_free(z, p, mp), text, res,
                           dt, iters)
 
-    def _attempt(self, q: np.ndarray, b: np.ndarray, careful: bool):
+    def _attempt(self, q: np.ndarray, b: np.ndarray, careful: bool, p: np.ndarray):
         try:
-            status, text, z, iters = self._backend.solve(q, b, careful)
+            status, text, z, iters = self._backend.solve(q, b, careful, p)
         except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
             return "failed", f"{type(exc).__name__}: {exc}", None, 0, math.nan
         if z is None or not np.isfinite(z).all():
@@ -694,7 +888,16 @@ def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: n
                     state_bounds=bounds, state_steps=steps, K_u=np.asarray(t.K_u, float),
                     b0=model.coefficients.b0, u_max=float(u_max), input_room=room,
                     exact_input_at_0=exact0, G_T=G_T, g_T=g_T, zero_l_steps=zero_l,
-                    row_names=tuple(t.row_names), terminal_names=tnames)
+                    row_names=tuple(t.row_names), terminal_names=tnames,
+                    zeta_scale=_zeta_scale(t))
     return MPCProblem(data, N, solver=solver, feas_tol=feas_tol,
                       solver_settings=solver_settings, formulation=formulation,
                       notes=tuple(notes))
+
+
+def _zeta_scale(t) -> np.ndarray:
+    """The untightened bound of every ζ entry (r̄1, r̄2, hε1, hε2, hε3, hε1, hε1, hε1)."""
+    b = np.asarray(t.bounds, dtype=float)
+    if len(b) < NZ:  # paper rows: the delayed ε1 copies have ε1's bound
+        b = np.concatenate([b, np.full(NZ - len(b), b[2])])
+    return b[:NZ]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +52,7 @@ from pamcert.simulation.metrics import (
     lyapunov_metrics,
     observer_metrics,
     qp_metrics,
+    smoothness_metrics,
     tracking_metrics,
 )
 from pamcert.simulation.plant import PlantDiverged, make_plant
@@ -58,6 +60,8 @@ from pamcert.simulation.steps import steps_of
 from pamcert.simulation.td import td_step
 
 __all__ = [
+    "PROGRESS_EVERY",
+    "SimulationBudgetExceeded",
     "DIVERGENCE_ANGLE",
     "DIVERGENCE_ESTIMATE",
     "TRAJECTORY_FIELDS",
@@ -223,10 +227,31 @@ class SimSetup:
             u_max=d.constraints.u_max, solver=self.solver)
 
 
+PROGRESS_EVERY = 50
+"""Steps between two ``on_steps`` calls (and deadline checks) of :func:`run_scenario`."""
+
+
+class SimulationBudgetExceeded(Exception):
+    """A run passed the wall-clock deadline of the simulation stage.
+
+    Attributes
+    ----------
+    steps_done, steps : int
+        Steps simulated before the deadline, and the run's total.
+    """
+
+    def __init__(self, steps_done: int, steps: int) -> None:
+        super().__init__(f"deadline passed after {steps_done} of {steps} steps")
+        self.steps_done = steps_done
+        self.steps = steps
+
+
 def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=None,
                  s0: tuple[float, float] | None = None,
                  s_hat0: tuple[float, float, float] | None = None,
-                 disturbance_scale: float = 1.0, keep_trajectories: bool = True) -> Run:
+                 disturbance_scale: float = 1.0, keep_trajectories: bool = True,
+                 deadline: float | None = None,
+                 on_steps: Callable[[int, int], None] | None = None) -> Run:
     """Simulate ``controller`` on ``scenario`` and compute its metrics.
 
     Parameters
@@ -241,10 +266,19 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         Monte Carlo perturbations (default: the scenario's).
     keep_trajectories : bool
         Keep the arrays on the Run (metrics are always computed).
+    deadline : float, optional
+        A :func:`time.monotonic` time; checked every :data:`PROGRESS_EVERY` steps.
+    on_steps : callable, optional
+        ``on_steps(steps_done, steps)`` every :data:`PROGRESS_EVERY` steps and at the end.
 
     Returns
     -------
     Run
+
+    Raises
+    ------
+    SimulationBudgetExceeded
+        The deadline passed before the last step (the partial run is discarded).
     """
     setup = setup.for_scenario(scenario)
     d, model = setup.design, setup.model
@@ -301,6 +335,11 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     t_start = time.perf_counter()
     last = n
     for i in range(n):
+        if i % PROGRESS_EVERY == 0 and i:
+            if on_steps is not None:
+                on_steps(i, n)
+            if deadline is not None and time.monotonic() > deadline:
+                raise SimulationBudgetExceeded(i, n)
         t = i * T
         v0 = ref(t)
         v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
@@ -343,6 +382,8 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         v1, v2 = v1_next, v2_next
         u_prev = ua
     wall = time.perf_counter() - t_start
+    if on_steps is not None:
+        on_steps(n, n)
 
     if last < n:  # diverged: the rest of the run is undefined
         for arr in (A_ref, A_v, A_s, A_sh, A_eps, A_r, A_u, A_ua, A_c, A_l, A_wd, A_q):
@@ -371,6 +412,12 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         kw["observer"] = observer_metrics(q=A_q, zeta_norm_Q=znq, v=A_v, s=A_s,
                                           sigma=setup.sigma, T=T, last=last)
 
+    beta_arr = np.asarray(d.gains.beta, dtype=float)
+    h1 = float(c.eps_max[0])
+    kw["smoothness"] = smoothness_metrics(
+        t=tt, u=A_u, l=A_l if ctrl.qp is not None else None, T=T, u_max=c.u_max,
+        settle_time=d.requirements.settle_time, last=last,
+        l_scales=tuple(float(b * h1) for b in beta_arr))
     rec = ctrl.qp
     J_star = np.full(n, np.nan)
     status = np.full(n, "", dtype=object)

@@ -15,6 +15,7 @@ runs (worst case with its seed).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,9 +24,10 @@ import numpy as np
 from pamcert.checks import Check
 from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import jsonable
-from pamcert.simulation.checks import scenario_checks
+from pamcert.simulation.checks import check_smoothness, scenario_checks
 from pamcert.simulation.montecarlo import MapFn, Progress, run_monte_carlo
-from pamcert.simulation.run import Run, SimSetup, run_scenario
+from pamcert.simulation.run import Run, SimSetup, SimulationBudgetExceeded, run_scenario
+from pamcert.simulation.steps import steps_of
 
 __all__ = ["SimulationResult", "simulate_design"]
 
@@ -116,10 +118,32 @@ def _qp_stats(mpc: Any, runs: list[Run]) -> dict:
     }
 
 
+def _budget_check(scenarios: list[Scenario], finished: list[str], stopped: tuple[str, int, int],
+                  mc: MonteCarlo | None, summary: dict | None, budget: float, elapsed: float,
+                  mc_note: str) -> Check:
+    """``sim.budget`` inconclusive: the wall-clock budget ran out; what ran and what did not."""
+    not_run = [s.name for s in scenarios if s.name not in finished]
+    what, k, n = stopped
+    if what == "monte carlo":
+        where = f"stopped in the Monte Carlo runs ({k} of {n} finished)"
+    else:
+        where = f"stopped in {what} at step {k:,} of {n:,} (that scenario's checks dropped)"
+    ran = ", ".join(finished) if finished else "none"
+    missing = ", ".join(not_run) if not_run else "none"
+    if mc is not None and (summary is None or summary.get("runs_completed", 0) < mc.runs):
+        missing += f"; Monte Carlo ({mc.runs} runs)" if summary is None else ""
+    return Check("sim.budget", "inconclusive", float(budget - elapsed),
+                 f"simulation stopped after {elapsed:.0f} s, over the wall-clock budget of "
+                 f"{budget:.0f} s: {where}; scenarios checked: {ran}; not run: {missing}"
+                 f"{mc_note}; use --qp-solver daqp, a shorter mpc.horizon or shorter "
+                 f"scenarios, or raise --max-sim-seconds", key="scenario")
+
+
 def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int = 1,
                     progress: Progress | None = None, scenario: str | None = None,
                     keep_trajectories: bool = True, qp_solver: str = "clarabel",
-                    certified: bool | None = None, map_fn: MapFn | None = None
+                    certified: bool | None = None, map_fn: MapFn | None = None,
+                    max_seconds: float | None = None
                     ) -> tuple[SimulationResult, list[Check]]:
     """Simulation stage: every scenario (or the named one) for each of its controllers,
     plus Monte Carlo when ``design.monte_carlo`` is set.
@@ -151,6 +175,10 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     map_fn : callable, optional
         ``map_fn(fn, items)`` for the Monte Carlo runs, results in item order (e.g. the
         ``map`` of a caller's process pool); overrides ``jobs``.
+    max_seconds : float, optional
+        Wall-clock budget of the stage: when it passes, the run under way is dropped, the
+        remaining runs are not started, and an inconclusive ``sim.budget`` check lists what
+        was and was not run (the checks of the finished scenarios stay).
 
     Returns
     -------
@@ -180,28 +208,65 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     mc_scen = None
     if isinstance(mc, MonteCarlo):
         mc_scen = next((s for s in scenarios if s.name == mc.scenario), None)
-    total = sum(len(s.controllers) for s in scenarios) + (mc.runs if mc_scen else 0)
+    steps_of_run = {s.name: steps_of(s.duration, design.T) for s in scenarios}
+    total = (sum(len(s.controllers) * steps_of_run[s.name] for s in scenarios)
+             + (mc.runs * steps_of_run[mc_scen.name] if mc_scen else 0))
+    t0 = time.monotonic()
+    deadline = None if max_seconds is None else t0 + float(max_seconds)
     done = 0
     runs: list[Run] = []
     checks: list[Check] = []
+    finished: list[str] = []
+    stopped: tuple[str, int, int] | None = None  # (run, steps done, steps) when over budget
     for s in scenarios:
         mpc_run = None
+        scenario_runs: list[Run] = []
         for ctrl in s.controllers:
             is_mpc = ctrl == "rh-eso-mpc"
-            run = run_scenario(setup, s, ctrl, mpc=mpc_for(s) if is_mpc else None,
-                               keep_trajectories=keep_trajectories)
+            label = f"{s.name} / {ctrl}"
+
+            def on_steps(k: int, n: int, label: str = label, done: int = done) -> None:
+                if progress:
+                    progress(done + k, total, f"{label}: step {k:,}/{n:,}")
+
+            try:
+                run = run_scenario(setup, s, ctrl, mpc=mpc_for(s) if is_mpc else None,
+                                   keep_trajectories=keep_trajectories, deadline=deadline,
+                                   on_steps=on_steps)
+            except SimulationBudgetExceeded as exc:
+                stopped = (label, exc.steps_done, exc.steps)
+                break
             if is_mpc:
                 mpc_run = run
-            runs.append(run)
-            done += 1
-            if progress:
-                progress(done, total, f"{s.name} / {ctrl}")
+            scenario_runs.append(run)
+            done += steps_of_run[s.name]
+        if stopped is not None:
+            break
+        runs += scenario_runs
+        finished.append(s.name)
         checks += scenario_checks(setup, s, mpc_run)
+        checks.append(check_smoothness(setup.for_scenario(s), s, scenario_runs))
     summary = None
-    if mc_scen is not None:
+    mc_note = ""
+    if mc_scen is not None and stopped is None:
+        per = steps_of_run[mc_scen.name]
+
+        def mc_progress(k: int, n: int, label: str) -> None:
+            if progress:
+                progress(done + (k - done) * per, total, label)
+
         summary, mc_checks = run_monte_carlo(setup, mc, mc_scen, jobs=jobs, map_fn=map_fn,
-                                             progress=progress, done0=done, total=total)
+                                             progress=mc_progress, done0=done, total=total,
+                                             deadline=deadline)
+        completed = 0 if summary is None else summary["runs_completed"]
+        if completed < mc.runs:
+            mc_note = f"; Monte Carlo: {completed} of {mc.runs} runs finished"
+            stopped = ("monte carlo", completed, mc.runs)
         checks += mc_checks
+    if stopped is not None:
+        checks.append(_budget_check(scenarios, finished, stopped, mc if mc_scen else None,
+                                    summary, float(max_seconds or 0.0),
+                                    time.monotonic() - t0, mc_note))
     main = mpcs.get(design.mpc.formulation) or (next(iter(mpcs.values())) if mpcs
                                                   else setup.build_mpc())
     stats = _qp_stats(main, [r for r in runs if r.info.get("formulation")
