@@ -323,3 +323,52 @@ def test_exact_pass_iff_schur_property(design):
         # also with a lying "Schur" hint the exact check refuses (soundness of the check itself)
         _res2, checks2 = certify_lmi(A, np.eye(8), spectral_radius=0.0, try_sdp=False)
         assert by_id(checks2)["lmi.exact"].status != "pass"
+
+
+def _lmi_method(design):
+    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.model import build_model
+
+    model = build_model(design)
+    res, checks = certify_lmi(model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius)
+    return res.method, {c.id: c for c in checks}
+
+
+def _lmi_designs():
+    from conftest import EXAMPLES, make_design
+
+    from pamcert.design.loader import load_design
+
+    return {"table2": make_design("table2"), "table3": make_design("table3"),
+            "certified": load_design(EXAMPLES / "certified.toml")}
+
+
+@pytest.mark.parametrize("name", ["table2", "table3", "certified"])
+def test_the_sdp_carries_the_certificate_on_the_paper_designs_and_the_certified_example(name):
+    """docs/derivation.md §5: the scaled SDP's P is the certificate on Table 2, Table 3 and the
+    shipped certified design (the Lyapunov P is the cross-check); the checks say so."""
+    method, checks = _lmi_method(_lmi_designs()[name])
+    assert method == "sdp"
+    assert checks["lmi.exact"].status == "pass" and "method sdp" in checks["lmi.exact"].message
+    assert "method sdp" in checks["lmi.feasible"].message
+
+
+def test_skipping_the_symmetrisation_of_P_is_noticed(monkeypatch):
+    """Mutation: without P = (P + Pᵀ)/2 in the candidate evaluation the SDP's P is not exactly
+    symmetric, fails the exact check, and the certificate falls back to the Lyapunov P; the
+    method assertion above catches it (the verdict alone would not)."""
+    import inspect
+    import textwrap
+
+    import pamcert.certificate.lmi as lmi
+
+    line = "    P = (P + P.T) / 2"
+    src = textwrap.dedent(inspect.getsource(lmi._evaluate))
+    assert line in src
+    ns = dict(vars(lmi))
+    exec(compile(src.replace(line, "    pass", 1), "<mutant>", "exec"), ns)  # noqa: S102
+    monkeypatch.setattr(lmi, "_evaluate", ns["_evaluate"])
+    for name, design in _lmi_designs().items():
+        method, checks = _lmi_method(design)
+        assert method == "lyapunov", name
+        assert checks["lmi.exact"].status == "pass"  # still certified: only the method shows it
