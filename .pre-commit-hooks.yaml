@@ -11,7 +11,8 @@
 # terminal set, ultimate bound) on every staged design file and blocks the commit unless
 # each one certifies. It skips the closed-loop simulation (--no-sim): the certificate takes
 # about 1-3 s per design, the scenarios and Monte Carlo runs can take minutes, and a commit
-# hook must stay fast. Run the full check (pamcert-check-full, or `pamcert check` in CI).
+# hook must stay fast, and its summary line says so: "CERTIFIED (certificate only: N
+# scenarios not run)". Run the full check (pamcert-check-full, or `pamcert check` in CI).
 - id: pamcert-check
   name: pamcert check (certificate)
   description: Certify staged pamcert design files; exit 0 only when every design certifies.

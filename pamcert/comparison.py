@@ -145,7 +145,7 @@ class DesignDiff:
         def side(r: CertificationResult) -> dict:
             s = r.design.source
             return {"name": r.design.name, "path": s.path, "sha256": s.sha256,
-                    "verdict": r.verdict}
+                    "verdict": r.verdict, "simulated": r.simulated}
 
         return jsonable({
             "schema": RESULT_SCHEMA, "kind": "diff",

@@ -88,6 +88,45 @@ class CertificationResult:
         """certified / not_certified / inconclusive (see :func:`pamcert.checks.verdict_of`)."""
         return verdict_of(self.checks)
 
+    @property
+    def simulated(self) -> bool:
+        """Whether every closed-loop scenario (and the Monte Carlo table) was run: False with
+        ``--no-sim``, over a budget, or without P. A design without scenarios counts as
+        simulated (nothing was left out)."""
+        return self.scenarios_not_run == 0 and not self.monte_carlo_not_run
+
+    @property
+    def scenarios_not_run(self) -> int:
+        """Scenarios of the design whose cross-checks are missing from :attr:`checks`."""
+        wanted = [s.name for s in self.design.scenarios]
+        if self.simulation is None:
+            return len(wanted)
+        ran = {c.id.split(".")[1] for c in self.checks
+               if c.id.startswith("sim.") and c.id.count(".") >= 2}
+        return sum(1 for n in wanted if n not in ran)
+
+    @property
+    def monte_carlo_not_run(self) -> bool:
+        """The design has a Monte Carlo table whose runs did not all finish."""
+        mc = self.design.monte_carlo
+        if mc is None or not self.design.scenarios:
+            return False
+        summary = None if self.simulation is None else self.simulation.monte_carlo
+        return summary is None or summary.get("runs_completed", mc.runs) < mc.runs
+
+    @property
+    def verdict_text(self) -> str:
+        """The verdict as every output prints it: ``"CERTIFIED"``, and with the scenarios not
+        run ``"CERTIFIED (certificate only: 4 scenarios not run)"``."""
+        text = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
+                "inconclusive": "INCONCLUSIVE"}[self.verdict]
+        n = self.scenarios_not_run
+        if n:
+            text += f" (certificate only: {n} scenario{'s' if n != 1 else ''} not run)"
+        elif self.monte_carlo_not_run:
+            text += " (Monte Carlo runs not all run)"
+        return text
+
     def __repr__(self) -> str:
         counts: dict[str, int] = {}
         for c in self.checks:
@@ -110,6 +149,8 @@ class CertificationResult:
             "pamcert_version": __version__,
             "design": {"name": self.design.name, "path": src.path, "sha256": src.sha256},
             "verdict": self.verdict,
+            "simulated": self.simulated,
+            "scenarios_not_run": self.scenarios_not_run,
             "checks": [c.to_dict() for c in self.checks],
             "model": model_section(self.model),
             "lmi": None if self.lmi is None else self.lmi.to_dict(),

@@ -7,6 +7,8 @@ a subprocess to see exactly what a user sees. Where only the CLI's bookkeeping i
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import signal
@@ -309,7 +311,10 @@ def stand_in(monkeypatch):
     def certify(design, *, simulate=True, scenario=None, jobs=1, progress=None,
                 qp_solver="clarabel", max_sim_steps=None, max_sim_seconds=None):
         calls.append((design.name, simulate, jobs))
-        return CertificationResult(design=design, checks=tuple(OUTCOMES[design.name]),
+        # a stand-in for a full run: the design's scenarios count as run only when simulated
+        shown = design if not simulate else dataclasses.replace(design, scenarios=(),
+                                                                monte_carlo=None)
+        return CertificationResult(design=shown, checks=tuple(OUTCOMES[design.name]),
                                    model=build_model(design), timings={"model": 0.1})
 
     monkeypatch.setattr(pamcert, "certify", certify)
@@ -635,9 +640,29 @@ def test_report_command(tmp_path, capsys):
     out = tmp_path / "review.html"
     code, stdout, err = run(["report", f, "-o", out, "--no-sim"], capsys)
     assert code == 0, err
-    assert f"wrote {out}" in stdout
+    assert f"{f} -> {out}" in stdout
     html = out.read_text()
     assert html.lstrip().lower().startswith("<!doctype html")
     assert "CERTIFIED" in html.upper()
     code, _, err = run(["report", f, "-o", f], capsys)
     assert code == 2 and f.read_text() == (EXAMPLES / "certified.toml").read_text()
+
+
+def test_report_names_colliding_designs_from_their_paths(tmp_path, stand_in, monkeypatch,
+                                                        capsys):
+    """Two files whose designs are both named "good": each report is named from its file's
+    path, and every line says which file went where."""
+    monkeypatch.setattr(pamcert, "render_html",
+                        lambda result, **kw: f"<title>{result.design.source.path}</title>\n")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    fa = write(tmp_path / "a", "good.toml", design_text("good"))
+    fb = write(tmp_path / "b", "good.toml", design_text("good"))
+    code, out, err = run(["report", fa, fb, "-o", tmp_path / "r"], capsys)
+    assert code == 0, err
+    names = sorted(os.listdir(tmp_path / "r"))
+    assert len(names) == 2 and all(n.endswith(("a__good.html", "b__good.html")) for n in names)
+    for f in (fa, fb):
+        line = next(x for x in out.splitlines() if x.startswith(f"{f} -> "))
+        report = line.split(" -> ", 1)[1]
+        assert Path(report).read_text() == f"<title>{f}</title>\n"

@@ -39,7 +39,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     # Load every file first (fast): a bad file is an error line, the others are still checked.
     designs, slots, outcome = load_all(args)  # outcome: per file, InputError or the result
-    html_paths = report_paths(args.report, [d.name for d in designs]) if args.report else []
+    html_paths = (report_paths(args.report, [d.name for d in designs],
+                               files=[d.source.path for d in designs]) if args.report else [])
     refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths + html_paths,
                     inputs)
     if fmt == "json" or (fmt == "text" and args.quiet):  # else shown with each result

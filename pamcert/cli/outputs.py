@@ -94,8 +94,15 @@ def json_dir_names(paths: list[str]) -> list[str]:
             names.append(rel.replace(os.sep, "__").replace("..", "_") + ".json")
     return names
 
-def report_paths(target: str, names: list[str], option: str = "--report") -> list[str]:
-    """HTML report paths: TARGET itself (.html, one design) or TARGET/<design-name>.html."""
+def report_paths(target: str, names: list[str], option: str = "--report",
+                 files: list[str] | None = None) -> list[str]:
+    """HTML report paths: TARGET itself (.html, one design) or TARGET/<design-name>.html.
+
+    When design names collide and the design ``files`` are given, each colliding design's
+    report is named from its file path instead (``examples/a/certified.toml`` →
+    ``examples__a__certified.html``), so the name says which file it came from; the numbered
+    suffix ``-2`` remains only for designs of the same path.
+    """
 
     if target.lower().endswith((".html", ".htm")):
         if len(names) > 1:
@@ -106,6 +113,13 @@ def report_paths(target: str, names: list[str], option: str = "--report") -> lis
         raise UsageError(f"{option} {target}: is a file; give a folder or a path ending "
                          f"in .html")
     safe = [re.sub(r"[^A-Za-z0-9._-]+", "-", n).strip("-.") or "design" for n in names]
+    if files is not None and len(files) == len(names):
+        counts = Counter(safe)
+        for i, (n, f) in enumerate(zip(safe, files, strict=True)):
+            if counts[n] > 1:
+                rel = os.path.splitext(os.path.normpath(f))[0].lstrip(os.sep)
+                rel = rel.replace(os.sep, "__").replace("..", "_")
+                safe[i] = re.sub(r"[^A-Za-z0-9._-]+", "-", rel).strip("-.") or n
     out, seen = [], set()
     for n in safe:
         name, k = n, 2

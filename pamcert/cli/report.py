@@ -27,7 +27,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from pamcert.render import summary_line
 
     designs, _, outcome = load_all(args)
-    paths = report_paths(args.out or "reports", [d.name for d in designs], option="--out")
+    paths = report_paths(args.out or "reports", [d.name for d in designs], option="--out",
+                         files=[d.source.path for d in designs])
     refuse_outputs(paths, args.files)
     print_warnings(designs)
     color = use_color("auto", sys.stdout)
@@ -39,6 +40,6 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             continue
         write_report(result, paths[j], args.files)
         print(summary_line(result, color=color))
-        print(f"wrote {paths[j]}")
+        print(f"{designs[j].source.path} -> {paths[j]}")
         results.append(result)
     return exit_code_of(map(result_exit_code, results), len(errors))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pamcert.checks import Check
 from pamcert.formatting import format_margin
-from pamcert.render.common import VERDICT_TEXT
 from pamcert.result import CertificationResult
 
 __all__ = ["paint", "render_text", "summary_line"]
@@ -28,7 +27,7 @@ def summary_line(result: CertificationResult, *, color: bool = False) -> str:
     """
     v = result.verdict
     code = _COLOURS["inconclusive_v" if v == "inconclusive" else v]
-    text = f"{paint(VERDICT_TEXT[v], code, color)}  {result.design.name}  " \
+    text = f"{paint(result.verdict_text, code, color)}  {result.design.name}  " \
            f"{result.design.source.path}"
     bad = result.failing()
     if bad:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pamcert.comparison import DesignDiff
 from pamcert.formatting import format_margin, format_value
-from pamcert.render.common import VERDICT_TEXT
 from pamcert.render.console import paint
 
 __all__ = ["render_diff_text"]
@@ -20,7 +19,7 @@ def render_diff_text(diff: DesignDiff, *, color: bool = False) -> str:
     """The console form of a diff: verdicts, changed parameters, checks before → after."""
     b, h = diff.base, diff.head
     lines = [f"pamcert diff  {b.design.source.path}  ->  {h.design.source.path}",
-             f"verdict: {VERDICT_TEXT[b.verdict]} -> {VERDICT_TEXT[h.verdict]}"]
+             f"verdict: {b.verdict_text} -> {h.verdict_text}"]
     if diff.parameters:
         lines.append(f"changed parameters ({len(diff.parameters)}):")
         width = max(len(p.key) for p in diff.parameters)

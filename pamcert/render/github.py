@@ -111,6 +111,12 @@ def render_github(results: Sequence[CertificationResult],
                                     line=src.key_lines.get(key),
                                     title="pamcert: design warning"))
         lines += [a for c in r.checks if (a := check_annotation(r, c)) is not None]
+        if not r.simulated:
+            lines.append(annotation(
+                "notice", f"{r.design.name}: {r.verdict_text}: the closed-loop cross-checks "
+                f"(sim.*) of {r.scenarios_not_run} scenario(s) were not run"
+                + (" nor the Monte Carlo table" if r.monte_carlo_not_run else ""), file=src.path,
+                line=src.key_lines.get("scenario"), title="pamcert: certificate only"))
     lines += [summary_line(r) for r in results]
     lines += [f"{e.label}  {e.one_line()}" for e in errors]
     lines.append(total_line(results, errors))

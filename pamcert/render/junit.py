@@ -117,14 +117,18 @@ def design_testsuite(result: CertificationResult, index: int) -> ET.Element:
         "timestamp": result.provenance.get("timestamp"),
     })
     props = _el(suite, "properties")
-    for name, value in (("verdict", result.verdict), ("path", src.path),
+    for name, value in (("verdict", result.verdict), ("verdict_text", result.verdict_text),
+                        ("simulated", "true" if result.simulated else "false"),
+                        ("path", src.path),
                         ("sha256", src.sha256), ("pamcert_version", __version__)):
         _el(props, "property", {"name": name, "value": value})
     for c in checks:
         check_testcase(suite, result, c)
-    if result.design.warnings:
-        _el(suite, "system-out", None,
-            "".join(f"warning: {w}\n" for w in result.design.warnings))
+    out = "".join(f"warning: {w}\n" for w in result.design.warnings)
+    if not result.simulated:
+        out += f"{result.verdict_text}\n"
+    if out:
+        _el(suite, "system-out", None, out)
     return suite
 
 

@@ -31,7 +31,7 @@ from pamcert._version import __version__
 from pamcert.certificate.geometry import project_polytope
 from pamcert.formatting import format_margin, format_number
 from pamcert.jsonutil import finite_or_none
-from pamcert.render.common import VERDICT_TEXT, written_values
+from pamcert.render.common import written_values
 from pamcert.result import CertificationResult
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
@@ -696,7 +696,7 @@ def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
             f"{n_inc} check{'s' if n_inc != 1 else ''} could not be decided" if n_inc
             else "nothing was decided")
     return {
-        "verdict": v, "text": VERDICT_TEXT[v], "headline": headline,
+        "verdict": v, "text": result.verdict_text, "headline": headline,
         "summary": summary or "no checks",
         "failing": [rows[id(c)] for c in result.failing()],
         "warnings": [rows[id(c)] for c in result.checks if c.status == "warn"],
