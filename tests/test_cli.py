@@ -8,7 +8,6 @@ a subprocess to see exactly what a user sees. Where only the CLI's bookkeeping i
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import os
 import signal

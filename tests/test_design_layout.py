@@ -121,11 +121,30 @@ def test_example_is_packaged_and_valid():
 
     assert loader.EXAMPLE_DESIGN == text  # the old name, for the importers that use it
     d = pamcert.design.parse_design(text, name="example.toml")
-    assert d.name == "paper-table2" and not d.scenarios and d.monte_carlo is None
+    assert d.name == "example" and [s.name for s in d.scenarios] == ["step-8deg"]
+    assert d.monte_carlo is not None and d.monte_carlo.scenario == "step-8deg"
+
+
+def test_init_writes_a_design_that_check_certifies(tmp_path, capsys):
+    """`pamcert init` then `pamcert check` (full, with the scenario and Monte Carlo): exit 0.
+    Every key of the file carries a comment (on its line or in the block above it)."""
+    from pamcert.cli.app import main
+
+    path = tmp_path / "gains.toml"
+    assert main(["init", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("CERTIFIED  example") and "certificate only" not in out
+    lines = path.read_text(encoding="utf-8").splitlines()
+    uncommented = [ln for ln in lines if "=" in ln and not ln.lstrip().startswith("#")
+                   and "#" not in ln]
+    assert uncommented == []
 
 
 def test_scenario_to_dict_with_partial_adrc_gains():
-    d = pamcert.design.parse_design(example_design_text() + """
+    core = example_design_text().split("\n# Closed-loop scenarios")[0] + "\n"
+    d = pamcert.design.parse_design(core + """
 [[scenario]]
 name = "a"
 duration = "1 s"

@@ -270,16 +270,20 @@ def test_paper_examples_load_with_si_values(n):
     assert d.source.key_lines["gains.beta"] == line_no(text, "beta")
 
 
-def test_example_design_template_loads_as_table2():
+def test_example_design_template_has_the_paper_plant_and_certified_gains():
+    """The `pamcert init` template: Table 1's plant, sampling, TD and bounds (as in
+    paper_table2.toml) with the gains and MPC weights of the certified example."""
     d = parse_design_text(EXAMPLE_DESIGN, path="init.toml")
     t2 = load_design(EXAMPLES / "paper_table2.toml")
+    cert = load_design(EXAMPLES / "certified.toml")
     assert d.plant == t2.plant
     assert d.T == t2.T and d.td == t2.td
-    np.testing.assert_array_equal(d.gains.k, t2.gains.k)
-    np.testing.assert_array_equal(d.gains.beta, t2.gains.beta)
+    np.testing.assert_array_equal(d.gains.k, cert.gains.k)
+    np.testing.assert_array_equal(d.gains.beta, cert.gains.beta)
+    np.testing.assert_array_equal(d.mpc.R, cert.mpc.R)
     np.testing.assert_array_equal(d.constraints.eps_max, t2.constraints.eps_max)
     np.testing.assert_array_equal(d.constraints.r_max, t2.constraints.r_max)
-    assert d.requirements == t2.requirements
+    assert d.requirements == cert.requirements
     assert d.warnings == ()
     # every key of the template carries a comment
     for line in EXAMPLE_DESIGN.splitlines():
@@ -807,8 +811,8 @@ def test_json_schema_is_json_and_closed():
     defs = schema["$defs"]
     assert set(data) <= set(schema["properties"])
     for section, content in data.items():
-        if not isinstance(content, dict):
-            continue
+        if not isinstance(content, dict) or "$ref" not in schema["properties"][section]:
+            continue  # [[scenario]] and [monte_carlo] are validated by their own parser
         ref = schema["properties"][section]["$ref"]
         target = defs[ref.rsplit("/", 1)[-1]]
         assert set(content) <= set(target["properties"])
@@ -1006,7 +1010,7 @@ def test_fuzz_toml_like_documents_only_raise_design_file_errors(fragments):
 def test_fuzz_writer_round_trips_the_base_design():
     # the fuzz's TOML writer is itself checked: unmutated, it gives back a valid design
     assert tomllib.loads(dump_toml(BASE)) == BASE
-    assert parse_design_text(dump_toml(BASE)).name == "paper-table2"
+    assert parse_design_text(dump_toml(BASE)).name == "example"
 
 
 @settings(max_examples=150, deadline=None)

@@ -18,7 +18,9 @@ from pamcert.design.scenario import (
 from pamcert.design.units import parse_frequency
 from pamcert.errors import DesignFileError
 
-EXAMPLE_DESIGN = example_design_text()
+# the certificate part of the packaged example (its own scenario and Monte Carlo table cut off,
+# so that the tests can add theirs)
+EXAMPLE_DESIGN = example_design_text().split("\n# Closed-loop scenarios")[0] + "\n"
 
 SCENARIOS = '''
 [[scenario]]
