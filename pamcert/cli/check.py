@@ -13,6 +13,7 @@ from pamcert.cli.common import (
     print_error,
     print_warnings,
     provenance,
+    text_width,
     use_color,
     write_report,
 )
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         if fmt == "text" and not args.quiet:
             from pamcert.render import render_text
 
-            sys.stdout.write(render_text(result, color=color))
+            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout)))
             sys.stdout.flush()
 
     results = [o for o in outcome if not isinstance(o, InputError)]

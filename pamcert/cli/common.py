@@ -34,6 +34,15 @@ __all__ = [
 ]
 
 
+def text_width(stream) -> int:
+    """Columns of the console report: the terminal's width, 100 when not a terminal."""
+    import shutil
+
+    if hasattr(stream, "isatty") and stream.isatty():
+        return max(shutil.get_terminal_size((100, 24)).columns, 60)
+    return 100
+
+
 def use_color(choice: str, stream) -> bool:
     if choice == "always":
         return True

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from pamcert.checks import Check
-from pamcert.formatting import format_margin
+from pamcert.formatting import format_margin, location
 from pamcert.result import CertificationResult
 
-__all__ = ["paint", "render_text", "summary_line"]
+__all__ = ["DEFAULT_WIDTH", "paint", "render_text", "summary_line", "wrap"]
+
+DEFAULT_WIDTH = 100
+"""Line width of the console report when the caller gives none (not a terminal)."""
 
 _COLOURS = {"pass": "32", "fail": "31", "warn": "33", "inconclusive": "35", "skip": "90",
             "certified": "1;32", "not_certified": "1;31", "inconclusive_v": "1;35"}
@@ -31,26 +34,60 @@ def summary_line(result: CertificationResult, *, color: bool = False) -> str:
            f"{result.design.source.path}"
     bad = result.failing()
     if bad:
-        text += "  (" + ("failed: " if bad[0].status == "fail" else "inconclusive: ")
-        text += ", ".join(c.id for c in bad[:6]) + (", ..." if len(bad) > 6 else "") + ")"
+        kind = "failed" if bad[0].status == "fail" else "inconclusive"
+        text += f"  ({len(bad)} {kind}: " + ", ".join(c.id for c in bad) + ")"
     return text
 
 
-def _check_line(c: Check, width: int, color: bool) -> str:
+def wrap(text: str, width: int, first: int = 0, indent: int = 6) -> list[str]:
+    """``text`` in lines of at most ``width`` characters, never breaking a word (a word
+    longer than a line stays whole): the first line has ``first`` characters already used, the
+    others start with ``indent`` spaces (a hanging indent)."""
+    import textwrap
+
+    room = max(width - first, 20)
+    lines = textwrap.wrap(text, width=room, break_long_words=False, break_on_hyphens=False)
+    if not lines:
+        return [""]
+    rest = textwrap.wrap(" ".join(lines[1:]), width=max(width - indent, 20),
+                         break_long_words=False, break_on_hyphens=False)
+    return [lines[0]] + [" " * indent + ln for ln in rest]
+
+
+def _check_line(result: CertificationResult, c: Check, width: int, color: bool,
+                line_width: int) -> str:
     status = paint(f"{c.status.upper():<12}", _COLOURS[c.status], color)
-    return f"  {status} {c.id:<{width}}  {format_margin(c.margin):>10}  {c.message}"
+    src = result.design.source
+    where = ""
+    if c.key:
+        line = src.line_of(c.key)
+        where = f" [{location(src.path, line, None, c.key).rstrip(':')}]"
+    head = f"  {status} {c.id:<{width}}  {format_margin(c.margin):>10}"
+    plain = len(f"  {c.status.upper():<12} {c.id:<{width}}  {format_margin(c.margin):>10}  ")
+    text = c.message + where
+    if plain + len(text) <= line_width:
+        return f"{head}  {text}"
+    # the message on its own lines under the check, with a hanging indent
+    return head + "\n      " + "\n".join(wrap(text, line_width, first=6, indent=6))
 
 
-def render_text(result: CertificationResult, *, color: bool = False) -> str:
-    """The full console report of one design: the summary line, warnings, every check."""
+def render_text(result: CertificationResult, *, color: bool = False,
+                width: int | None = None) -> str:
+    """The full console report of one design: the summary line, warnings, every check.
+
+    Messages are wrapped to ``width`` columns (default :data:`DEFAULT_WIDTH`) with a hanging
+    indent, and each check line ends with the design-file key it is about and its line
+    (``[examples/certified.toml:58: mpc.R]``).
+    """
+    line_width = int(width or DEFAULT_WIDTH)
     lines = [summary_line(result, color=color)]
     for w in result.design.warnings:
-        lines.append(f"  warning: {w}")
+        lines.append("  warning: " + "\n".join(wrap(w, line_width, first=11, indent=6)))
     width = max((len(c.id) for c in result.checks), default=10)
     lines.append(f"  {'STATUS':<12} {'CHECK':<{width}}  {'MARGIN':>10}  MESSAGE")
     order = {"fail": 0, "inconclusive": 1, "warn": 2, "pass": 3, "skip": 4}
     for c in sorted(result.checks, key=lambda c: order[c.status]):
-        lines.append(_check_line(c, width, color))
+        lines.append(_check_line(result, c, width, color, line_width))
     total = sum(result.timings.values())
     lines.append(f"  {len(result.checks)} checks, {total:.2f} s")
     return "\n".join(lines) + "\n"
