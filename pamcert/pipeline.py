@@ -160,7 +160,7 @@ def certify(
     scenario: str | None = None,
     jobs: int = 1,
     progress: Progress | None = None,
-    qp_solver: str = "clarabel",
+    qp_solver: str = "daqp",
     max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
     max_sim_seconds: float | None = None,
 ) -> CertificationResult:
@@ -178,8 +178,10 @@ def certify(
         Worker processes for Monte Carlo runs.
     progress : callable, optional
         ``progress(stage, done, total, label)`` (:class:`pamcert.progress.Progress`).
-    qp_solver : {"clarabel", "daqp"}
-        QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`).
+    qp_solver : {"daqp", "clarabel", "auto", "clarabel-condensed"}
+        QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`); default DAQP
+        (same verdicts as Clarabel on every shipped scenario). Clarabel stays the SDP solver
+        of the LMI stage.
     max_sim_steps : int or None
         Budget of closed-loop steps (:func:`simulation_steps`); a design asking for more is
         not simulated and gets an inconclusive ``sim.budget`` check. None: no budget.
@@ -319,7 +321,7 @@ def simulate(
     scenario: str | None = None,
     jobs: int = 1,
     progress: Progress | None = None,
-    qp_solver: str = "clarabel",
+    qp_solver: str = "daqp",
     max_sim_steps: int | None = DEFAULT_MAX_SIM_STEPS,
     max_sim_seconds: float | None = None,
 ):

@@ -249,3 +249,34 @@ def test_state_space_form_matches_the_condensed_form_at_long_horizons():
         dense[Ts] = int(np.count_nonzero(cond_.data.A))
     assert nnz[30] < 3.5 * nnz[10]  # linear in Ts
     assert dense[30] > 6 * dense[10]  # quadratic in Ts
+
+
+def test_daqp_and_clarabel_agree_on_every_shipped_scenario():
+    """DAQP is the simulation's default QP solver because it agrees with Clarabel (the
+    state-space form) on every scenario of every shipped example: the same status for every
+    check, and trajectories within |Δu| <= 1e-6 ū and |Δθ| <= 1e-8 rad (measured: 2e-7 and
+    4e-10 at most)."""
+    import dataclasses
+
+    from conftest import EXAMPLES
+
+    from pamcert.design.loader import load_design
+    from pamcert.pipeline import certify
+
+    compared = 0
+    for path in sorted(EXAMPLES.glob("*.toml")):
+        d = load_design(path)
+        mc = d.monte_carlo
+        d = dataclasses.replace(d, monte_carlo=None if mc is None
+                                else dataclasses.replace(mc, runs=2))
+        a, b = certify(d, qp_solver="clarabel"), certify(d, qp_solver="daqp")
+        assert [(c.id, c.status) for c in a.checks] == [(c.id, c.status) for c in b.checks]
+        if a.simulation is None:
+            continue
+        u_max = d.constraints.u_max
+        for ra in a.simulation.runs:
+            rb = b.simulation.run(ra.scenario, ra.controller)
+            np.testing.assert_allclose(rb.u, ra.u, rtol=0, atol=1e-6 * u_max)
+            np.testing.assert_allclose(rb.theta, ra.theta, rtol=0, atol=1e-8)
+            compared += ra.controller == "rh-eso-mpc"
+    assert compared >= 8

@@ -68,10 +68,11 @@ def _add_run_options(p: argparse.ArgumentParser, *, no_sim: bool = True,
     p.add_argument("--scenario", metavar="NAME", help=scenario_help)
     p.add_argument("--jobs", type=int, default=None, metavar="N", help=jobs_help)
     p.add_argument("--qp-solver", choices=("clarabel", "daqp", "auto", "clarabel-condensed"),
-                   default="clarabel",
-                   help="QP solver of the simulated MPC (default clarabel, on the sparse "
-                        "state-space form; daqp is a warm-started active-set solver, several "
-                        "times faster here; auto: daqp, clarabel where daqp does not solve)")
+                   default="daqp",
+                   help="QP solver of the simulated MPC (default daqp, a warm-started "
+                        "active-set solver; clarabel: the interior-point solver on the sparse "
+                        "state-space form, same verdicts, ~4x slower here; auto: daqp, "
+                        "clarabel where daqp does not solve)")
     p.add_argument("--max-sim-steps", type=int, default=DEFAULT_MAX_SIM_STEPS, metavar="N",
                    help="budget of closed-loop steps per design (default 2,000,000, about "
                         "10 min); a design asking for more is not simulated (sim.budget is "

@@ -141,7 +141,7 @@ def _budget_check(scenarios: list[Scenario], finished: list[str], stopped: tuple
 
 def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int = 1,
                     progress: Progress | None = None, scenario: str | None = None,
-                    keep_trajectories: bool = True, qp_solver: str = "clarabel",
+                    keep_trajectories: bool = True, qp_solver: str = "daqp",
                     certified: bool | None = None, map_fn: MapFn | None = None,
                     max_seconds: float | None = None
                     ) -> tuple[SimulationResult, list[Check]]:
@@ -167,8 +167,9 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, jobs: int 
     scenario : str, optional
         Only this scenario (Monte Carlo runs only if it is the perturbed one).
     keep_trajectories : bool
-    qp_solver : {"clarabel", "daqp"}
-        QP solver of the MPC (default Clarabel; DAQP is a warm-started active-set option).
+    qp_solver : {"daqp", "clarabel", "auto", "clarabel-condensed"}
+        QP solver of the MPC (:data:`pamcert.simulation.mpc.SOLVERS`; default DAQP, which
+        agrees with Clarabel on every shipped scenario, tests/test_mpc.py).
     certified : bool, optional
         Whether the certificate stages certified the design; a failing cross-check of a
         certified design under its assumptions is then reported as a contradiction.
