@@ -1,7 +1,9 @@
 """Trajectory CSV of one simulated run (``pamcert simulate --out DIR``).
 
-One row per sampling instant t_i = iT, SI units with angles in radians (the column names carry
-the unit). Values that do not exist for a controller (estimates of the PD baseline, J* of the
+One row per sampling instant t_i = iT, SI units with angles in radians; every column name
+ends with its unit (``_rad``, ``_rad_s`` = rad/s, ``_rad_s2`` = rad/s², ``_rad_s3`` = rad/s³,
+``_1`` = dimensionless: the valve command u, the MPC's c, the cost J*). The l decisions enter
+the ESO (9)–(11) as ŝ_k += T l_k, so l1, l2, l3 carry the units of ŝ1', ŝ2', ŝ3'. Values that do not exist for a controller (estimates of the PD baseline, J* of the
 baselines) are empty cells; the QP status column is empty for the baselines.
 """
 
@@ -27,13 +29,13 @@ COLUMNS: tuple[tuple[str, str, int | None], ...] = (
     ("eps3_rad_s2", "eps", 2),
     ("r1_rad", "r", 0),
     ("r2_rad_s", "r", 1),
-    ("u", "u", None),
-    ("u_applied", "u_applied", None),
-    ("c", "c", None),
-    ("l1", "l", 0),
-    ("l2", "l", 1),
-    ("l3", "l", 2),
-    ("J_star", "J_star", None),
+    ("u_1", "u", None),
+    ("u_applied_1", "u_applied", None),
+    ("c_1", "c", None),
+    ("l1_rad_s", "l", 0),
+    ("l2_rad_s2", "l", 1),
+    ("l3_rad_s3", "l", 2),
+    ("J_star_1", "J_star", None),
     ("qp_status", "qp_status", None),
 )
 
