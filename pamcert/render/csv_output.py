@@ -1,10 +1,12 @@
 """Trajectory CSV of one simulated run (``pamcert simulate --out DIR``).
 
 One row per sampling instant t_i = iT, SI units with angles in radians; every column name
-ends with its unit (``_rad``, ``_rad_s`` = rad/s, ``_rad_s2`` = rad/s², ``_rad_s3`` = rad/s³,
-``_1`` = dimensionless: the valve command u, the MPC's c, the cost J*). The l decisions enter
-the ESO (9)–(11) as ŝ_k += T l_k, so l1, l2, l3 carry the units of ŝ1', ŝ2', ŝ3'. Values that do not exist for a controller (estimates of the PD baseline, J* of the
-baselines) are empty cells; the QP status column is empty for the baselines.
+ends with its unit (``_rad``, ``_rad_s`` = rad/s, ``_rad_s2`` = rad/s², ``_rad_s3`` =
+rad/s³, ``_1`` = dimensionless: the valve command u, the MPC's c, the cost J*). The
+l decisions enter the ESO (9)–(11) as ŝ_k += T l_k, so l1, l2, l3 carry the units of the
+rates of ŝ1, ŝ2, ŝ3. Values that do not exist for a controller (estimates of the PD
+baseline, J* of the baselines) are empty cells; the QP status column is empty for the
+baselines.
 """
 
 from __future__ import annotations

@@ -472,10 +472,14 @@ def check_smoothness(setup: SimSetup, scenario: Scenario, runs: list[Run]) -> Ch
                      key=key)
     worst, name = max(shares, key=lambda t: t[0])
     txt = f"after t = {st:g} s: {_smooth_text(mpc)}{others}"
+    import numpy as np
+
+    r_diag = [float(x) for x in np.diag(np.asarray(setup.design.mpc.R, dtype=float))]
     hint = (". On the sampled plant the MPC's l channel (lifted-model gains ~1/T, 1/T^2) can "
             "destabilise a loop that is stable on the Euler design model (3); a larger weight "
-            "on l in mpc.R (e.g. [0.5, 50, 50, 50]) removes it (docs/derivation.md, "
-            "smoothness)")
+            f"on l in mpc.R (now diag {', '.join(f'{x:g}' for x in r_diag)}; e.g. "
+            f"[{r_diag[0]:g}, {', '.join(f'{10 * max(x, 5.0):g}' for x in r_diag[1:])}]) "
+            "removes it (docs/derivation.md, smoothness)")
     chatter = worst > ALTERNATION_WARN
     what = (f"{name} chatters ({100 * worst:.0f} % of the step pairs reverse a large step)"
             if chatter else "no chattering")

@@ -28,7 +28,8 @@ from pamcert.simulation.metrics import RunMetrics
 from pamcert.simulation.run import SimSetup, SimulationBudgetExceeded, run_scenario
 from pamcert.workers import process_map
 
-__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "run_monte_carlo"]
+__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "perturbation_text",
+           "run_monte_carlo"]
 
 Progress = Callable[[int, int, str], None]
 """``progress(done, total, label)``."""
@@ -116,6 +117,27 @@ def _worst(results: list[MonteCarloRun]) -> dict[str, Any]:
     return worst
 
 
+def perturbation_text(pert: dict[str, Any]) -> str:
+    """A Monte Carlo perturbation in words with units (angles in degrees), e.g. ``theta(0) =
+    0.7315 deg, theta'(0) = -0.583 deg/s, observer on the plant, disturbance x 1.12``."""
+    deg = 180.0 / math.pi
+    parts = []
+    s0 = pert.get("s0")
+    if s0 is not None:
+        parts.append(f"theta(0) = {float(s0[0]) * deg:.4g} deg, "
+                     f"theta'(0) = {float(s0[1]) * deg:.4g} deg/s")
+    sh = pert.get("s_hat0")
+    if isinstance(sh, str):
+        parts.append("observer on the plant" if sh == "plant" else f"observer start {sh}")
+    elif sh is not None:
+        parts.append(f"s_hat(0) = ({float(sh[0]) * deg:.4g} deg, {float(sh[1]) * deg:.4g} "
+                     f"deg/s, {float(sh[2]):.4g} rad/s^2)")
+    scale = pert.get("disturbance_scale")
+    if scale is not None:
+        parts.append(f"disturbance x {float(scale):.3g}")
+    return ", ".join(parts)
+
+
 def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
                    scenario: Scenario) -> tuple[dict[str, Any], Check]:
     statuses = [r.checks[kind].status for r in results]
@@ -134,7 +156,7 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
         f0 = fails[0]
         return table, Check(cid, "fail", margin,
                             f"{base}; first failing run {f0.run} (seed {f0.seed}, "
-                            f"perturbation {f0.perturbation}): {f0.checks[kind].message}",
+                            f"{perturbation_text(f0.perturbation)}): {f0.checks[kind].message}",
                             key="monte_carlo")
     if all(s == "pass" for s in statuses):
         extra = ("" if wm is None else

@@ -830,7 +830,9 @@ MC_RUN_ROWS = 50
 def _perturbation_text(p: Any) -> str:
     if not isinstance(p, Mapping):
         return "—" if p is None else _leaf_text(p)
-    return "; ".join(f"{k} = {fmt(v, 4)}" for k, v in p.items())
+    from pamcert.simulation.montecarlo import perturbation_text
+
+    return perturbation_text(p) or "—"
 
 
 def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
