@@ -570,3 +570,30 @@ def test_wall_clock_budget_stops_the_runs_and_says_what_ran(cert):
                                   sigma=sigma, max_seconds=1e6)
     assert "sim.budget" not in [c.id for c in checks]
     assert res.monte_carlo["runs_completed"] == 2
+
+
+def test_steady_offset_of_the_eso_controllers_is_b1_theta_over_k1_b0():
+    """Both ESO controllers settle with θ = v0 − b1θ/(k1b0) (law (25) does not compensate b1θ):
+    ADRC on the certified example's 8 deg step ends 0.000626970544 rad below v0, which is
+    b1 v0/(k1 b0 + b1) to 1e-9 relative; the requirement message states the value."""
+    from conftest import EXAMPLES
+
+    from pamcert.design.loader import load_design
+    from pamcert.pipeline import certify
+    from pamcert.simulation.checks import steady_offset
+
+    d = load_design(EXAMPLES / "certified.toml")
+    d = dataclasses.replace(d, monte_carlo=None, scenarios=tuple(
+        s for s in d.scenarios if s.name == "step-8deg"))
+    res = certify(d)
+    run = res.simulation.run("step-8deg", "adrc")
+    c = res.model.coefficients
+    v0 = 8 * math.pi / 180
+    expected = c.b1 * v0 / (float(d.gains.k[0]) * c.b0 + c.b1)
+    assert run.reference[-1] - run.theta[-1] == pytest.approx(expected, rel=1e-9)
+    assert expected == pytest.approx(0.000626970544, rel=1e-8)
+    setup = SimSetup(design=d, model=res.model, P=res.lmi.P, tightening=res.tightening,
+                     terminal=res.terminal, sigma=None)
+    assert steady_offset(setup, d.scenarios[0])[0] == pytest.approx(expected, rel=1e-12)
+    msg = {c.id: c.message for c in res.checks}["sim.step-8deg.requirement"]
+    assert "b1*theta/(k1*b0) = 0.000627 rad" in msg

@@ -50,6 +50,7 @@ __all__ = [
     "check_smoothness",
     "ALTERNATION_WARN",
     "scenario_checks",
+    "steady_offset",
 ]
 
 ALTERNATION_WARN = 0.1
@@ -388,6 +389,39 @@ def check_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Chec
         + _contradiction_of(setup, run), key="mpc.Q")
 
 
+def steady_offset(setup: SimSetup, scenario: Scenario) -> tuple[float, float] | None:
+    """(offset [rad], v0 [rad]): the steady tracking offset b1·θ/(k1·b0) of both ESO
+    controllers at the scenario's largest reference |v0| (θ = v0 − offset, so the offset is
+    b1·v0/(k1·b0 + b1)).
+
+    In steady state e1 = 0 and ŝ3 estimates w_d only, so the law (25) leaves k1·b0·r1 = b1·θ
+    (the −b1·θ term of the model (2) is not compensated): r1 = b1·θ/(k1·b0). Measured on the
+    certified example's 8 deg step: 0.000626970544 rad, equal to b1θ/(k1b0) to 9 digits
+    (docs/derivation.md §7). None for a reference whose size is not known.
+    """
+    ref = scenario.reference
+    if ref.kind == "step":
+        theta = abs(float(ref.value))
+    elif ref.kind == "sine":
+        theta = abs(float(ref.offset or 0.0)) + abs(float(ref.amplitude))
+    else:
+        return None
+    c = setup.model.coefficients
+    k1 = float(setup.design.gains.k[0])
+    # θ itself settles at v0 − offset: offset = b1 (v0 − offset)/(k1 b0) = b1 v0/(k1 b0 + b1)
+    return c.b1 * theta / (k1 * c.b0 + c.b1), theta
+
+
+def _offset_text(setup: SimSetup, scenario: Scenario) -> str:
+    off = steady_offset(setup, scenario)
+    if off is None:
+        return ""
+    value, theta = off
+    return (f"; both ESO controllers keep a steady offset b1*theta/(k1*b0) = {value:.4g} rad "
+            f"({math.degrees(value):.3g} deg) at v0 = {math.degrees(theta):.4g} deg (law (25) "
+            f"does not compensate the -b1*theta term of the model; a larger k1 shrinks it)")
+
+
 def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
     """``<pre>.requirement``: |θ − v0| after the settle time within ``tracking_error_max``.
 
@@ -415,14 +449,14 @@ def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
         return Check(f"{pre}.requirement", "pass", (req - err) / req,
                      f"{label}: |theta - v0| <= {err:.4g} rad ({math.degrees(err):.4g} "
                      f"deg) after t = {st:g} s, within tracking_error_max = {req:.4g} "
-                     f"rad ({math.degrees(req):.4g} deg)",
+                     f"rad ({math.degrees(req):.4g} deg){_offset_text(setup, scenario)}",
                      key="requirements.tracking_error_max")
     return Check(f"{pre}.requirement", "fail", (req - err) / req,
                  f"{label}: |theta - v0| reaches {err:.4g} rad "
                  f"({math.degrees(err):.4g} deg) after t = {st:g} s, more than "
-                 f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)."
-                 f"{_diverged(run)} Increase the tracking gains k, the settle time, or the "
-                 f"requirement", key="requirements.tracking_error_max")
+                 f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)"
+                 f"{_offset_text(setup, scenario)}.{_diverged(run)} Increase the tracking "
+                 f"gains k, the settle time, or the requirement", key="requirements.tracking_error_max")
 
 
 def _smooth_text(run: Run) -> str:
