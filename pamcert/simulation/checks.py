@@ -456,7 +456,8 @@ def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
                  f"({math.degrees(err):.4g} deg) after t = {st:g} s, more than "
                  f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)"
                  f"{_offset_text(setup, scenario)}.{_diverged(run)} Increase the tracking "
-                 f"gains k, the settle time, or the requirement", key="requirements.tracking_error_max")
+                 f"gains k, the settle time, or the requirement",
+                 key="requirements.tracking_error_max")
 
 
 def _smooth_text(run: Run) -> str:
