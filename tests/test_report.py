@@ -426,7 +426,8 @@ def test_scenarios_metrics_and_monte_carlo(certified):
     page = Page(html)
     assert len(page.tags("figure")) == 7
     labels = [a["aria-label"] for a in page.tags("svg")]
-    assert "Closed-loop trajectories of scenario 1" in labels
+    # figures name scenarios by their (plain-text) names
+    assert "Closed-loop trajectories of scenario step to 10 deg" in labels
     text = page.all_text
     for name in ("step to 10 deg", "sine", "RH-ESO + MPC", "ADRC", "PD"):
         assert name in text
@@ -452,7 +453,8 @@ def test_report_of_a_real_simulation():
     page = Page(html)
     assert len(page.rows("check-row")) == len(result.to_dict()["checks"])
     assert any(c.id.startswith("sim.step-10deg.") for c in result.checks)
-    assert report.figure_count(result) == 6 == len(page.tags("svg"))  # 4 + scenario + costs
+    # 4 + the scenario with its steady-state window + costs
+    assert report.figure_count(result) == 7 == len(page.tags("svg"))
     body = page.all_text
     mc = result.simulation.monte_carlo
     worst = mc["worst"]["max_tracking_error"]

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import functools
 import math
+import re
+import textwrap
 import weakref
 from collections import Counter
 from collections.abc import Mapping
@@ -319,28 +321,36 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
     cost_groups = []
     plots = []
     groups = _scenario_groups(result)
-    for idx, (_name, runs) in enumerate(groups, start=1):
+    written_s1 = str(design.source.as_written.get("constraints.s1_max", ""))
+    angle_unit = "deg" if "deg" in written_s1 else "rad"
+    for idx, (name, runs) in enumerate(groups, start=1):
         series = tuple(_run_series(r) for r in runs)
-        cost_groups.append((f"scenario {idx}", [(r.controller, r.cost) for r in series
-                                                if r.cost is not None]))
+        shown = figure_name(name, f"scenario {idx}")
+        cost_groups.append((textwrap.fill(shown, 22, break_on_hyphens=True),
+                            [(r.controller, r.cost) for r in series if r.cost is not None]))
         plots.append(F.ScenarioPlot(
-            series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {idx}",
+            series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {shown}",
             u_max=float(c.u_max), eps_max=np.asarray(c.eps_max), tracking_bound=tb,
             requirement=design.requirements.tracking_error_max,
-            settle_time=design.requirements.settle_time, s1_max=float(c.s1_max)))
-    for idx, ((name, _), svg) in enumerate(zip(groups, F.scenario_figures(plots),
-                                               strict=True), start=1):
+            settle_time=design.requirements.settle_time, s1_max=float(c.s1_max),
+            angle_unit=angle_unit))
+    for (name, _), plot, svg in zip(groups, plots, F.scenario_figures(plots), strict=True):
+        window = F.steady_window_figure(plot)
         scen.append((name, ReportFigure(
-            f"scenario{idx}", f"Scenario {idx}",
-            "θ against the reference per controller; tracking error |θ − reference| with "
+            plot.key, f"Scenario {name}",
+            f"θ against the reference per controller ({angle_unit}, with ±s̄1); tracking "
+            "error |θ − reference| with "
             "the certified bound on ‖e_s‖, s̄1 and the requirement band; u with ±ū; "
             "ε1..ε3 divided by hε1..hε3 (the bound is ±1); the RH-ESO decisions l1..l3; the "
             "MPC's optimal cost J*(i) and the margin σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + "
-            "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds).",
-            svg=svg)))
+            "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds)."
+            + (f" Below: u, ε1 and l over the last {F.WINDOW_SAMPLES} samples, one marker "
+               "per sample, so that a swing from one sample to the next (chattering) is "
+               "visible as one." if window else ""),
+            svg=svg + (window or ""))))
     costs = None
     if any(g[1] for g in cost_groups):
-        names = "; ".join(f"scenario {i} = {n}" for i, (n, _) in enumerate(groups, start=1))
+        names = "; ".join(f"{n}" for n, _ in groups)
         costs = ReportFigure(
             "costs", "The paper's cost J per controller",
             f"J = ∫ |θ − v0|² dt + 0.01 ∫ u² dt (rad²·s and s; u is dimensionless) of every "
@@ -1072,5 +1082,16 @@ def read_report_metadata(html_text: str) -> dict[str, str]:
 
 
 def figure_count(result: CertificationResult) -> int:
-    """Number of inline SVG figures the report of ``result`` contains."""
-    return sum(1 for f in report_figures(result).all() if f.svg is not None)
+    """Number of inline SVG drawings the report of ``result`` contains (a scenario figure has
+    two: the full run and its steady-state window)."""
+    return sum(f.svg.count("<svg") for f in report_figures(result).all() if f.svg is not None)
+
+
+_FIGURE_SAFE = re.compile(r"[A-Za-z0-9 ._,+()/-]{1,60}")
+
+
+def figure_name(name: str, fallback: str) -> str:
+    """A design-file name as drawn into a figure: itself when it is plain text (letters,
+    digits, spaces and ``._,+()/-``, at most 60 characters), else ``fallback``; anything
+    else stays in the escaped HTML around the figure only."""
+    return name if _FIGURE_SAFE.fullmatch(name) else fallback

@@ -239,7 +239,7 @@ def tightening_figure(row_names: Sequence[str], bounds: np.ndarray, phi: np.ndar
     bounds = np.asarray(bounds, dtype=float)
     s = np.arange(phi.shape[0])
     with _rc():
-        fig = _new_figure(7.2, 3.0)
+        fig = _new_figure(7.2, 3.7)
         ax, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.35, 1.0]})
         used = 100.0 * phi / np.where(bounds > 0, bounds, np.nan)[None, :]
         colours = ("#1f77b4", "#17becf", "#d62728", "#ff7f0e", "#9467bd", "#8c564b",
@@ -261,7 +261,9 @@ def tightening_figure(row_names: Sequence[str], bounds: np.ndarray, phi: np.ndar
         ax.set_xlabel("prediction step s")
         ax.set_ylabel("φ_k(s) / bound_k  [%]")
         ax.set_title("state rows: share of each bound taken by the tightening")
-        ax.legend(loc="lower right", ncol=2, fontsize=6.3, framealpha=0.9)
+        # legends below the axes, never over the data
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=3, fontsize=6.3,
+                  frameon=False)
         room = np.asarray(input_room, dtype=float)
         ax2.plot(s, np.asarray(chi, dtype=float), "^-", color="#7f7f7f", ms=3.5, label="χ(s)")
         ax2.plot(s[1:], room[1:], "o-", color=SOUND_COLOUR, ms=3.5,
@@ -275,8 +277,9 @@ def tightening_figure(row_names: Sequence[str], bounds: np.ndarray, phi: np.ndar
         _lean(ax2.yaxis)
         ax2.set_xlabel("prediction step s")
         ax2.set_title("input row [-]: room must stay > 0")
-        ax2.legend(loc="best", fontsize=6.3, framealpha=0.9)
-        fig.subplots_adjust(left=0.085, right=0.985, bottom=0.15, top=0.9, wspace=0.22)
+        ax2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=6.3,
+                   frameon=False)
+        fig.subplots_adjust(left=0.085, right=0.985, bottom=0.3, top=0.92, wspace=0.22)
         return svg_string(fig, key="tightening", label=label)
 
 
@@ -496,6 +499,53 @@ class ScenarioPlot:
     requirement: float | None
     settle_time: float | None
     s1_max: float
+    angle_unit: str = "rad"  # "deg" when the design file wrote its angles in degrees
+
+
+WINDOW_SAMPLES = 24
+"""Samples of the steady-state window (:func:`steady_window_figure`): a period-2 swing shows
+as a zigzag of 12 periods."""
+
+
+def steady_window_figure(p: ScenarioPlot, *, samples: int = WINDOW_SAMPLES) -> str | None:
+    """u, ε1 and the RH-ESO decisions l1..l3 over the last ``samples`` samples of each run,
+    one marker per sample, beside the full-run panels: chattering (u alternating every sample)
+    is a solid band in the full run and a visible zigzag here. None without trajectories."""
+    runs = [r for r in p.runs if r.u is not None and len(r.t) > 1]
+    if not runs:
+        return None
+    with _rc():
+        fig = _new_figure(7.2, 2.1)
+        a_u, a_e, a_l = fig.subplots(1, 3)
+        scale = math.degrees(1.0) if p.angle_unit == "deg" else 1.0
+        for i, run in enumerate(runs):
+            colour, _name = controller_style(run.controller, i)
+            t = np.asarray(run.t, dtype=float)
+            n = min(len(t), len(run.u))
+            k0 = max(0, n - samples)
+            a_u.plot(t[k0:n], np.asarray(run.u, dtype=float)[k0:n], ".-", color=colour, ms=3,
+                     lw=0.8)
+            if run.eps is not None:
+                e1 = np.asarray(run.eps, dtype=float)[:, 0] * scale
+                a_e.plot(t[k0:n], e1[k0:n], ".-", color=colour, ms=3, lw=0.8)
+            if run.l_decisions is not None:
+                lv = np.asarray(run.l_decisions, dtype=float)
+                for m, st in enumerate(("-", "--", ":")):
+                    a_l.plot(t[k0:n], lv[k0:n, m], marker=".", ls=st, ms=3, lw=0.8,
+                             color=("#1f77b4", "#9467bd", "#8c564b")[m])
+        a_u.set_title(f"u [-], last {samples} samples", pad=11)
+        a_e.set_title(f"ε1 [{p.angle_unit}], last {samples} samples", pad=11)
+        a_l.set_title("l1 solid, l2 dashed, l3 dotted", pad=11)
+        if not a_l.lines:
+            a_l.text(0.5, 0.5, "no MPC run", ha="center", va="center", transform=a_l.transAxes,
+                     fontsize=7)
+        for ax in (a_u, a_e, a_l):
+            _lean(ax.xaxis, 3)
+            _lean(ax.yaxis, 4)
+            ax.ticklabel_format(axis="y", useOffset=False)  # values as they are, not +92
+            ax.set_xlabel("time t [s]", labelpad=1)
+        fig.subplots_adjust(left=0.09, right=0.99, bottom=0.22, top=0.8, wspace=0.36)
+        return svg_string(fig, key=p.key + "w", label=p.label + ", steady-state window")
 
 
 def scenario_figures(plots: Sequence[ScenarioPlot], *, reuse: bool = True) -> list[str]:
@@ -550,6 +600,7 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     requirement, settle_time = p.requirement, p.settle_time
     eps_max = np.asarray(p.eps_max, dtype=float)
     styles = ("-", "--", ":")
+    ang = math.degrees(1.0) if p.angle_unit == "deg" else 1.0
     (a_th, a_err), (a_u, a_eps), (a_l, a_J) = axs
     mpc_runs = [r for r in runs if r.l_decisions is not None or r.J_star is not None]
     ref_drawn = False
@@ -557,10 +608,11 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
         colour, name = controller_style(run.controller, i)
         t = np.asarray(run.t, dtype=float)
         if run.theta is not None:
-            tt, yy = decimate(t[: len(run.theta)], run.theta)
+            tt, yy = decimate(t[: len(run.theta)], np.asarray(run.theta, dtype=float) * ang)
             a_th.plot(tt, yy, color=colour)
         if run.reference is not None and not ref_drawn:
-            tt, yy = decimate(t[: len(run.reference)], run.reference)
+            tt, yy = decimate(t[: len(run.reference)],
+                              np.asarray(run.reference, dtype=float) * ang)
             a_th.plot(tt, yy, color="k", ls="--", lw=0.9, zorder=3)
             ref_drawn = True
         if run.error is not None:
@@ -582,7 +634,9 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     for ax, val in ((a_u, u_max), (a_eps, 1.0)):
         ax.axhline(val, color=BOUND_COLOUR, ls="--", lw=1.0)
         ax.axhline(-val, color=BOUND_COLOUR, ls="--", lw=1.0)
-    a_th.set_title("θ and reference (dashed) [rad]")
+    for sign in (1.0, -1.0):
+        a_th.axhline(sign * s1_max * ang, color="0.45", ls=":", lw=1.0)
+    a_th.set_title(f"θ and reference (dashed) [{p.angle_unit}], ±s̄1 dotted")
     a_u.set_title("control input u [-], ±ū dashed")
     a_eps.set_title("ESO errors ε/hε: ε1 solid, ε2 dashed, ε3 dotted")
     # tracking error; reference lines labelled in place (a legend would hide them)
