@@ -723,7 +723,8 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
                        for k, r in enumerate(runs)]
         per_run = [dict(_flatten(_get(r, "metrics", {}) or {})) for r in runs]
         keys = list(dict.fromkeys(k for m in per_run for k in m))
-        rows = [{"metric": k, "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
+        rows = [{"metric": k, "label": metric_label(k),
+                 "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
         headline = [r for k in HEADLINE_METRICS for r in rows if r["metric"] == k]
         if not headline:
             headline = rows
@@ -748,6 +749,69 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
     return out
 
 
+#: Readable name and unit of the run metrics (by key of the JSON ``"metrics"`` object).
+METRIC_LABELS: dict[str, str] = {
+    "cost_J": "paper's cost J [rad²·s + 0.01·s]",
+    "cost_J_tracking": "cost J, tracking part [rad²·s]",
+    "cost_J_input": "cost J, input part 0.01∫u² [s]",
+    "settle_time_s": "settle time [s]",
+    "max_tracking_error": "largest |θ − v0| after the settle time [rad]",
+    "rms_tracking_error": "RMS |θ − v0| after the settle time [rad]",
+    "final_tracking_error": "|θ − v0| at the end [rad]",
+    "max_abs_u": "largest |u| [-]",
+    "saturated_steps": "steps with |u| > ū [steps]",
+    "max_abs_theta": "largest |θ| [rad]",
+    "max_abs_omega": "largest |θ'| [rad/s]",
+    "max_abs_w_d": "largest |w_d| [rad/s²]",
+    "steps_simulated": "steps simulated [steps]",
+    "max_abs_dd": "largest |Δd| [rad/s³]",
+    "max_abs_q": "largest |q| [rad/s]",
+    "set_first_entry_time": "first entry into {‖ζ‖²_Q ≤ σ} [s]",
+    "time_in_set": "time in {‖ζ‖²_Q ≤ σ} [s]",
+    "time_in_set_after_entry_fraction": "share of time in the set after entry [-]",
+    "max_tracking_norm_after_entry": "largest ‖e_s‖ after entry [rad]",
+    "max_zeta_norm_Q": "largest ‖ζ‖²_Q [-]",
+    "wall_time_s": "wall time [s]",
+    "steps_per_second": "steps per second [1/s]",
+    "constraints.violation_steps": "steps violating a constraint [steps]",
+    "constraints.worst_relative_excess": "worst |x|/bound − 1 [-]",
+    "constraints.worst_row": "tightest constraint row",
+    "constraints.worst_step": "step of the tightest row [step]",
+    "constraints.first_violation_step": "first violating step [step]",
+    "constraints.first_violation_time": "first violation [s]",
+    "qp.not_solved_steps": "QP steps not solved [steps]",
+    "qp.solve_time_mean_s": "QP solve time, mean [s]",
+    "qp.solve_time_max_s": "QP solve time, max [s]",
+    "lyapunov.worst_slack": "worst Lyapunov slack [-] (≤ 0 holds)",
+    "lyapunov.violations": "Lyapunov violations [steps]",
+}
+
+_SIGNAL_UNITS = {"u": "", "l1": " rad/s", "l2": " rad/s²", "l3": " rad/s³"}
+
+
+def metric_label(key: str) -> str:
+    """Readable name with unit of a run metric key (``"qp.solve_time_mean_s"`` → "QP solve
+    time, mean [s]"); smoothness keys are spelled out; unknown keys are shown as they are."""
+    if key in METRIC_LABELS:
+        return METRIC_LABELS[key]
+    parts = key.split(".")
+    if parts[0] == "smoothness" and len(parts) == 3:
+        sig, what = parts[1], parts[2]
+        unit = _SIGNAL_UNITS.get(sig, "")
+        names = {"tv_per_s": f"total variation of {sig} [{unit.strip() or '-'}/s]",
+                 "tv_per_s_after_settle": f"total variation of {sig} after settle "
+                                          f"[{unit.strip() or '-'}/s]",
+                 "alternation_share": f"share of reversing large steps of {sig} [-]",
+                 "max_step_after_settle": f"largest |Δ{sig}| after settle "
+                                          f"[{unit.strip() or '-'}]",
+                 "scale": f"scale of {sig} for 'large' [{unit.strip() or '-'}]",
+                 "fraction": "a large step is this fraction of the scale [-]"}
+        return names.get(what, key)
+    if key.endswith("_s"):
+        return f"{key[:-2].replace('_', ' ')} [s]"
+    return key
+
+
 #: Metrics shown first in a scenario's table (the rest are in a collapsed table).
 HEADLINE_METRICS = (
     "cost_J", "J", "max_tracking_error", "rms_tracking_error", "final_tracking_error",
@@ -756,6 +820,8 @@ HEADLINE_METRICS = (
     "max_abs_q", "max_abs_dd", "set_first_entry_time", "max_tracking_norm_after_entry",
     "qp.not_solved_steps", "qp.solve_time_mean_s", "qp.solve_time_max_s",
     "lyapunov.worst_slack", "lyapunov.violations",
+    "smoothness.u.tv_per_s_after_settle", "smoothness.u.alternation_share",
+    "smoothness.u.max_step_after_settle",
 )
 
 
