@@ -24,24 +24,35 @@ def render_metrics(result: CertificationResult) -> str:
     sim = result.simulation
     if sim is None:
         return "no simulation\n"
-    head = (f"{'scenario':<24} {'controller':<11} {'cost J':>10} {'max|e| deg':>11} "
-            f"{'rms e deg':>10} {'max|u|':>8} {'viol.':>6} {'QP fail':>7} {'QP ms':>7}")
+    w = max([len("scenario"), *(len(r.scenario) for r in sim.runs)])  # names in full
+    head = (f"{'scenario':<{w}} {'controller':<11} {'cost J':>10} {'max|e| deg':>11} "
+            f"{'rms e deg':>10} {'max|u| [-]':>10} {'viol.':>6} {'QP fail':>7} "
+            f"{'QP ms':>7} {'TV u /s':>9}")
     lines = [head, "-" * len(head)]
     for run in sim.runs:
         m = run.metrics  # pamcert.simulation.metrics.RunMetrics
         qp = m.qp
         mean = None if qp is None else qp.solve_time_mean_s
+        sm = m.smoothness
+        tv = None if sm is None else sm.signals["u"].tv_per_s_after_settle
         lines.append(
-            f"{run.scenario[:24]:<24} {run.controller:<11} {_fmt(m.cost_J):>10} "
+            f"{run.scenario:<{w}} {run.controller:<11} {_fmt(m.cost_J):>10} "
             f"{_fmt(m.max_tracking_error, DEG):>11} "
-            f"{_fmt(m.rms_tracking_error, DEG):>10} {_fmt(m.max_abs_u):>8} "
+            f"{_fmt(m.rms_tracking_error, DEG):>10} {_fmt(m.max_abs_u):>10} "
             f"{m.constraints.violation_steps:>6} "
             f"{'-' if qp is None else qp.not_solved_steps:>7} "
-            f"{_fmt(mean, 1e3, '.3f') if mean is not None else '-':>7}")
+            f"{_fmt(mean, 1e3, '.3f') if mean is not None else '-':>7} "
+            f"{_fmt(tv):>9}")
+    from pamcert.render.console import DEFAULT_WIDTH, wrap
+
     for c in sim.checks:
-        lines.append(f"  {c.status.upper():<12} {c.id}: {c.message}")
+        head = f"  {c.status.upper():<12} {c.id}: "
+        lines.append(head + "\n".join(wrap(c.message, DEFAULT_WIDTH, first=len(head),
+                                             indent=6)))
     if sim.monte_carlo:
         lines.append(f"  Monte Carlo: {sim.monte_carlo.get('runs', '?')} runs "
                      f"(seed {sim.monte_carlo.get('seed', '?')})")
-    lines.append("cost J in rad^2 s; errors after requirements.settle_time")
+    lines.append("cost J in rad^2 s (+ 0.01 s x u^2, u dimensionless); errors in deg after "
+                 "requirements.settle_time; viol. = steps violating a constraint; QP ms = mean "
+                 "solve time; TV u /s = total variation of u per second after the settle time")
     return "\n".join(lines) + "\n"
