@@ -475,8 +475,9 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
             if worst is None:
                 continue
             label = controller_style(str(_get(run, "controller", "")), k)[1]
-            items.append((f"sim. {idx}, {label}", worst, "sim"))
-            names.append(f"sim. {idx} = {name}")
+            shown = figure_name(str(name), f"scenario {idx}")
+            items.append((f"{shown}, {label}", worst, "sim"))
+            names.append(shown if shown == str(name) else f"{shown} = {name}")
     uniq = list(dict.fromkeys(names))
     if uniq:
         uniq[-1] += ("; the largest ‖e_s‖ = ‖(v1 − θ, v2 − θ')‖ of each run"

@@ -360,7 +360,7 @@ def terminal_figure(planes: Sequence[Plane], *, label: str) -> str:
     from matplotlib.patches import Polygon, Rectangle
 
     with _rc():
-        fig = _new_figure(7.2, 3.1)
+        fig = _new_figure(7.2, 3.5)
         axes = np.atleast_1d(fig.subplots(1, len(planes))).ravel()
         for ax, plane in zip(axes, planes, strict=True):
             xs: list[float] = []
@@ -397,8 +397,10 @@ def terminal_figure(planes: Sequence[Plane], *, label: str) -> str:
             ax.set_xlabel(plane.xlabel)
             ax.set_ylabel(plane.ylabel)
             ax.ticklabel_format(style="sci", scilimits=(-2, 3))
-        axes[0].legend(loc="upper left", fontsize=6, framealpha=0.9)
-        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.15, top=0.95, wspace=0.3)
+        # the legend below the panels, never over a set
+        axes[0].legend(loc="upper center", bbox_to_anchor=(1.1, -0.17), ncol=4, fontsize=6,
+                       frameon=False)
+        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.25, top=0.95, wspace=0.3)
         return svg_string(fig, key="terminal", label=label)
 
 
@@ -449,7 +451,9 @@ def bound_figure(items: Sequence[tuple[str, float | None, str]], *, vacuous: boo
         elif vacuous is not None:
             ax.set_title("certified bound lies inside the constraint box")
         height = 0.4 * len(items) + 1.0
-        fig.subplots_adjust(left=0.25, right=0.97, bottom=0.5 / height,
+        longest = max((len(name) for name, _, _ in items), default=10)
+        left = min(0.45, max(0.25, 0.0105 * longest + 0.02))  # room for the longest label
+        fig.subplots_adjust(left=left, right=0.97, bottom=0.5 / height,
                             top=1 - 0.45 / height)
         return svg_string(fig, key="bound", label=label)
 
