@@ -468,7 +468,7 @@ def test_report_of_a_real_simulation():
     es = np.hypot(run.v1 - run.theta, run.v2 - run.omega)
     items, _ = report._bound_items(result)
     np.testing.assert_allclose(items[3][1], np.nanmax(es), rtol=1e-12)
-    assert items[3][0] == "sim. 1, RH-ESO + MPC"
+    assert items[3][0] == "step-10deg, RH-ESO + MPC"  # runs named by their scenario
 
 
 def fmt4(x: float) -> str:
