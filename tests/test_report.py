@@ -453,8 +453,8 @@ def test_report_of_a_real_simulation():
     page = Page(html)
     assert len(page.rows("check-row")) == len(result.to_dict()["checks"])
     assert any(c.id.startswith("sim.step-10deg.") for c in result.checks)
-    # 4 + the scenario with its steady-state window + costs
-    assert report.figure_count(result) == 7 == len(page.tags("svg"))
+    # 4 + scenario + costs figures; the scenario's holds two drawings (its steady-state window)
+    assert report.figure_count(result) == 6 and len(page.tags("svg")) == 7
     body = page.all_text
     mc = result.simulation.monte_carlo
     worst = mc["worst"]["max_tracking_error"]

@@ -1149,9 +1149,9 @@ def read_report_metadata(html_text: str) -> dict[str, str]:
 
 
 def figure_count(result: CertificationResult) -> int:
-    """Number of inline SVG drawings the report of ``result`` contains (a scenario figure has
-    two: the full run and its steady-state window)."""
-    return sum(f.svg.count("<svg") for f in report_figures(result).all() if f.svg is not None)
+    """Number of figures with an inline SVG the report of ``result`` contains (a scenario's
+    figure holds two drawings: the full run and its steady-state window)."""
+    return sum(1 for f in report_figures(result).all() if f.svg is not None)
 
 
 _FIGURE_SAFE = re.compile(r"[A-Za-z0-9 ._,+()/-]{1,60}")
