@@ -110,11 +110,45 @@ class CertificationResult:
         return [a.name for a in self.assumptions if a.status == "neglected" and a.accepted]
 
     @property
+    def simulated(self) -> bool:
+        """Whether every closed-loop scenario (and the Monte Carlo table) was run: False with
+        ``--no-sim``, over a budget, or without P. A design without scenarios counts as
+        simulated (nothing was left out)."""
+        return self.scenarios_not_run == 0 and not self.monte_carlo_not_run
+
+    @property
+    def scenarios_not_run(self) -> int:
+        """Scenarios of the design whose cross-checks are missing from :attr:`checks`."""
+        wanted = [s.name for s in self.design.scenarios]
+        if self.simulation is None:
+            return len(wanted)
+        ran = {c.id.split(".")[1] for c in self.checks
+               if c.id.startswith("sim.") and c.id.count(".") >= 2}
+        return sum(1 for n in wanted if n not in ran)
+
+    @property
+    def monte_carlo_not_run(self) -> bool:
+        """The design has a Monte Carlo table whose runs did not all finish."""
+        mc = self.design.monte_carlo
+        if mc is None or not self.design.scenarios:
+            return False
+        summary = None if self.simulation is None else self.simulation.monte_carlo
+        return summary is None or summary.get("runs_completed", mc.runs) < mc.runs
+
+    @property
     def verdict_text(self) -> str:
-        """``"certified"``, ``"certified, neglecting dw"``, ``"not certified"``, ..."""
-        text = self.verdict.replace("_", " ")
+        """The verdict as every output prints it: ``"CERTIFIED"``, and with the scenarios not
+        run ``"CERTIFIED (certificate only: 4 scenarios not run)"``; a certified design that
+        neglects assumptions it lists reads ``"CERTIFIED, NEGLECTING dw"``."""
+        text = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
+                "inconclusive": "INCONCLUSIVE"}[self.verdict]
         if self.verdict == "certified" and self.neglecting:
-            text += ", neglecting " + ", ".join(self.neglecting)
+            text += ", NEGLECTING " + ", ".join(self.neglecting)
+        n = self.scenarios_not_run
+        if n:
+            text += f" (certificate only: {n} scenario{'s' if n != 1 else ''} not run)"
+        elif self.monte_carlo_not_run:
+            text += " (Monte Carlo runs not all run)"
         return text
 
     def __repr__(self) -> str:
@@ -149,6 +183,8 @@ class CertificationResult:
             "verdict": self.verdict,
             "verdict_text": self.verdict_text,
             "scope": self.design.certificate.scope,
+            "simulated": self.simulated,
+            "scenarios_not_run": self.scenarios_not_run,
             "checks": [c.to_dict() for c in self.checks],
             "assumptions": [a.to_dict() for a in self.assumptions],
             "model": model_section(self.model),

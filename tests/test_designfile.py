@@ -281,9 +281,10 @@ def test_example_design_template_is_table1_with_the_certified_bandwidths():
     assert (d.gains.omega_c, d.gains.omega_o) == (10.5, 40.0)
     np.testing.assert_array_equal(d.gains.k, cert.gains.k)
     np.testing.assert_array_equal(d.gains.beta, cert.gains.beta)
+    np.testing.assert_array_equal(d.mpc.R, cert.mpc.R)
     np.testing.assert_array_equal(d.constraints.eps_max, t2.constraints.eps_max)
     np.testing.assert_array_equal(d.constraints.r_max, t2.constraints.r_max)
-    assert d.requirements == t2.requirements
+    assert d.requirements == cert.requirements
     assert d.warnings == ()
     # every key of the template carries a comment
     for line in EXAMPLE_DESIGN.splitlines():
@@ -811,8 +812,8 @@ def test_json_schema_is_json_and_closed():
     defs = schema["$defs"]
     assert set(data) <= set(schema["properties"])
     for section, content in data.items():
-        if not isinstance(content, dict):
-            continue
+        if not isinstance(content, dict) or "$ref" not in schema["properties"][section]:
+            continue  # [[scenario]] and [monte_carlo] are validated by their own parser
         ref = schema["properties"][section]["$ref"]
         target = defs[ref.rsplit("/", 1)[-1]]
         assert set(content) <= set(target["properties"])

@@ -13,6 +13,7 @@ from pamcert.cli.common import (
     print_error,
     print_warnings,
     provenance,
+    text_width,
     use_color,
     write_report,
 )
@@ -39,7 +40,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     # Load every file first (fast): a bad file is an error line, the others are still checked.
     designs, slots, outcome = load_all(args)  # outcome: per file, InputError or the result
-    html_paths = report_paths(args.report, [d.name for d in designs]) if args.report else []
+    html_paths = (report_paths(args.report, [d.name for d in designs],
+                               files=[d.source.path for d in designs]) if args.report else [])
     refuse_outputs([p for p in (args.json, args.junit) if p] + json_dir_paths + html_paths,
                     inputs)
     if fmt == "json" or (fmt == "text" and args.quiet):  # else shown with each result
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         if fmt == "text" and not args.quiet:
             from pamcert.render import render_text
 
-            sys.stdout.write(render_text(result, color=color))
+            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout)))
             sys.stdout.flush()
 
     results = [o for o in outcome if not isinstance(o, InputError)]

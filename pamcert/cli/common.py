@@ -34,6 +34,15 @@ __all__ = [
 ]
 
 
+def text_width(stream) -> int:
+    """Columns of the console report: the terminal's width, 100 when not a terminal."""
+    import shutil
+
+    if hasattr(stream, "isatty") and stream.isatty():
+        return max(shutil.get_terminal_size((100, 24)).columns, 60)
+    return 100
+
+
 def use_color(choice: str, stream) -> bool:
     if choice == "always":
         return True
@@ -141,8 +150,12 @@ def certify_options(args: argparse.Namespace) -> dict:
     budget = args.max_sim_steps
     if budget is not None and budget < 0:
         raise UsageError("--max-sim-steps must be >= 0 (0: no budget)")
-    return {"simulate": not args.no_sim, "scenario": args.scenario,
-            "qp_solver": args.qp_solver, "max_sim_steps": budget or None}
+    seconds = getattr(args, "max_sim_seconds", None)
+    if seconds is not None and not seconds >= 0:
+        raise UsageError("--max-sim-seconds must be >= 0 (0: no budget)")
+    return {"simulate": not getattr(args, "no_sim", False), "scenario": args.scenario,
+            "qp_solver": args.qp_solver, "max_sim_steps": budget or None,
+            "max_sim_seconds": seconds or None}
 
 def certify_worker(design, options: dict):
     """Certify in a worker process: ("ok", result) or ("error", InputError, traceback)."""

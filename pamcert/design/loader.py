@@ -319,6 +319,7 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
             tracking_error_max=model.requirements.tracking_error_max,
             tracking_error_max_moving=model.requirements.tracking_error_max_moving,
             settle_time=model.requirements.settle_time,
+            du_max=model.requirements.du_max,
         ),
         scenarios=scenarios,
         monte_carlo=monte_carlo,

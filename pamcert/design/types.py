@@ -178,6 +178,7 @@ class Requirements:
     tracking_error_max: float | None = None  # [rad]
     tracking_error_max_moving: float | None = None  # [rad], any reference (local bound, q̄)
     settle_time: float | None = None  # [s]
+    du_max: float | None = None  # largest per-step |Δu| after the settle time (u dimensionless)
 
 
 @dataclass(frozen=True)

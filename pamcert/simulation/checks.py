@@ -8,11 +8,19 @@ them in the order of :data:`CHECK_KINDS`. Margins are positive when the conditio
 - ``feasible``: None (a count; the message gives the steps and statuses);
 - ``constraints``: −(largest relative excess |x|/bound − 1) over rows and steps;
 - ``assumptions``: min over (w̄d − max|w_d|)/w̄d, (q̄ − max|q|)/q̄ [, (Δ̄d − max|Δd|)/Δ̄d];
-- ``lyapunov``: −(worst slack)/σ, slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
-- ``bound``: (bound − max ‖e_s‖ after first entry)/bound;
+- ``lyapunov``: −(worst slack)/σ (``warn`` with None when σ is vacuous on the design,
+  :func:`vacuous_reason`: the check could not have failed),
+  slack = J*(i+1) − J*(i) + ‖ζ̂(0,i)‖²_Q + ‖h*(0,i)‖²_R − σ;
+- ``bound``: (bound − max ‖e_s‖ after first entry)/bound (``warn`` with None when vacuous);
 - ``requirement``: (tracking_error_max − max error after settle_time)/tracking_error_max;
 - ``local_bound``: 1 − max |quantity(i)|/B_{i−entry} after the first entry into the polytope O
   of the local bound (docs/derivation.md §15), −(row excess) when a step leaves O.
+
+:func:`check_smoothness` adds ``sim.<name>.smoothness`` over every controller of the scenario
+(not a Monte Carlo kind): with ``requirements.du_max`` it fails when the rh-eso-mpc run's
+largest |Δu| after the settle time exceeds it (margin (du_max − max|Δu|)/du_max); without it,
+chattering (alternation share above :data:`ALTERNATION_WARN`) is a warning with margin
+ALTERNATION_WARN − share, and a smooth run is ``skip`` (nothing could have failed).
 
 The baselines' runs are informational: they decide no check.
 """
@@ -33,6 +41,8 @@ __all__ = [
     "CHECK_KINDS",
     "CHECKS",
     "assumptions_hold",
+    "box_zeta_norm_max",
+    "vacuous_reason",
     "check_assumptions",
     "check_bound",
     "check_constraints",
@@ -40,8 +50,15 @@ __all__ = [
     "check_local_bound",
     "check_lyapunov",
     "check_requirement",
+    "check_smoothness",
+    "ALTERNATION_WARN",
     "scenario_checks",
+    "steady_offset",
 ]
+
+ALTERNATION_WARN = 0.1
+"""``sim.<name>.smoothness`` warns when more than this share of the step pairs after the settle
+time reverse a large step (period-2 chattering gives 1.0, a smooth loop 0.0)."""
 
 CHECK_KINDS = ("feasible", "constraints", "assumptions", "lyapunov", "bound", "requirement",
                "local_bound")
@@ -60,6 +77,42 @@ def _diverged(run: Run) -> str:
     """" The run diverged: …." or ""."""
     div = run.info.get("diverged")
     return f" The run diverged: {div}." if div else ""
+
+
+def box_zeta_norm_max(setup: SimSetup) -> float:
+    """max ‖ζ‖²_Q over the constraint box |ζ_k| ≤ b_k (b = r̄1, r̄2, hε1, hε2, hε3, hε1, hε1,
+    hε1): a convex quadratic's maximum over a box is at one of its 2⁸ vertices."""
+    import itertools
+
+    import numpy as np
+
+    c = setup.design.constraints
+    r, e = np.asarray(c.r_max, dtype=float), np.asarray(c.eps_max, dtype=float)
+    b = np.array([r[0], r[1], e[0], e[1], e[2], e[0], e[0], e[0]])
+    Q = np.asarray(setup.design.mpc.Q, dtype=float)
+    V = np.array(list(itertools.product((-1.0, 1.0), repeat=8))) * b
+    return float(np.max(np.einsum("ij,jk,ik->i", V, Q, V)))
+
+
+def vacuous_reason(setup: SimSetup) -> str | None:
+    """Why the ultimate bound σ cannot decide anything on this design (None when it can).
+
+    σ is vacuous when {‖ζ‖²_Q ≤ σ} contains the whole constraint box (every admissible ζ is
+    inside, :func:`box_zeta_norm_max`) or when the tracking bound ‖M‖ (σ/λmin(Q))^½ exceeds
+    s̄1 (docs/derivation.md §8): a simulation then passes the σ-based checks whatever it does.
+    """
+    sigma, tb = setup.sigma, setup.tracking_bound
+    if sigma is None or tb is None:
+        return None
+    s1 = float(setup.design.constraints.s1_max)
+    box = box_zeta_norm_max(setup)
+    if sigma >= box:
+        return (f"sigma = {sigma:.4g} >= max |zeta|_Q^2 = {box:.4g} over the constraint box, "
+                f"so every admissible state is inside the ultimate-bound set")
+    if tb > s1:
+        return (f"the certified tracking bound {tb:.4g} rad exceeds the constraint "
+                f"s1_max = {s1:.4g} rad")
+    return None
 
 
 def _contradiction(setup: SimSetup, assumptions_ok: bool) -> str:
@@ -268,6 +321,15 @@ def check_lyapunov(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> C
                      f"inequality could not be checked", key="mpc")
     ws = ly.worst_slack
     margin = -ws / sigma if sigma > 0 else -ws
+    vac = vacuous_reason(setup)
+    if ly.violations == 0 and vac is not None:
+        return Check(
+            f"{pre}.lyapunov", "warn", None,
+            f"{label}: cannot decide on this design: {vac}; the decrease J*(i+1) - J*(i) <= "
+            f"-|zeta_hat|_Q^2 - |h|_R^2 + sigma held at all {ly.steps_checked} consecutive "
+            f"solved steps (worst slack {ws:.4g} at step {ly.worst_step}), but with this sigma "
+            f"it could not have failed; a smaller sigma (faster gains, smaller w_max, larger "
+            f"Q) makes it a test", key="mpc")
     if ly.violations == 0:
         return Check(
             f"{pre}.lyapunov", "pass", margin,
@@ -311,6 +373,14 @@ def check_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Chec
             f"(smallest |zeta|_Q^2 seen: see metrics); the bound {tb:.4g}{vac} is not "
             f"tested by this run", key="mpc.Q")
     margin = (tb - es) / tb if tb > 0 else -es
+    why = vacuous_reason(setup)
+    if es <= tb and why is not None:
+        return Check(
+            f"{pre}.bound", "warn", None,
+            f"{label}: cannot decide on this design: {why}; after first entry into "
+            f"{{|zeta|_Q^2 <= sigma}} at t = {entry:.4g} s the largest |e_s| = {es:.4g} rad is "
+            f"below the bound {tb:.4g} rad, as any run inside the constraints would be",
+            key="mpc.Q")
     if es <= tb:
         return Check(
             f"{pre}.bound", "pass", margin,
@@ -321,6 +391,39 @@ def check_bound(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Chec
         f"{label}: after first entry into {{|zeta|_Q^2 <= sigma}} at t = {entry:.4g} s "
         f"the tracking error reaches |e_s| = {es:.4g} > certified bound {tb:.4g}."
         + _contradiction_of(setup, run), key="mpc.Q")
+
+
+def steady_offset(setup: SimSetup, scenario: Scenario) -> tuple[float, float] | None:
+    """(offset [rad], v0 [rad]): the steady tracking offset b1·θ/(k1·b0) of both ESO
+    controllers at the scenario's largest reference |v0| (θ = v0 − offset, so the offset is
+    b1·v0/(k1·b0 + b1)).
+
+    In steady state e1 = 0 and ŝ3 estimates w_d only, so the law (25) leaves k1·b0·r1 = b1·θ
+    (the −b1·θ term of the model (2) is not compensated): r1 = b1·θ/(k1·b0). Measured on the
+    certified example's 8 deg step: 0.000626970544 rad, equal to b1θ/(k1b0) to 9 digits
+    (docs/derivation.md §7). None for a reference whose size is not known.
+    """
+    ref = scenario.reference
+    if ref.kind == "step":
+        theta = abs(float(ref.value))
+    elif ref.kind == "sine":
+        theta = abs(float(ref.offset or 0.0)) + abs(float(ref.amplitude))
+    else:
+        return None
+    c = setup.model.coefficients
+    k1 = float(setup.design.gains.k[0])
+    # θ itself settles at v0 − offset: offset = b1 (v0 − offset)/(k1 b0) = b1 v0/(k1 b0 + b1)
+    return c.b1 * theta / (k1 * c.b0 + c.b1), theta
+
+
+def _offset_text(setup: SimSetup, scenario: Scenario) -> str:
+    off = steady_offset(setup, scenario)
+    if off is None:
+        return ""
+    value, theta = off
+    return (f"; both ESO controllers keep a steady offset b1*theta/(k1*b0) = {value:.4g} rad "
+            f"({math.degrees(value):.3g} deg) at v0 = {math.degrees(theta):.4g} deg (law (25) "
+            f"does not compensate the -b1*theta term of the model; a larger k1 shrinks it)")
 
 
 def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
@@ -350,14 +453,94 @@ def check_requirement(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
         return Check(f"{pre}.requirement", "pass", (req - err) / req,
                      f"{label}: |theta - v0| <= {err:.4g} rad ({math.degrees(err):.4g} "
                      f"deg) after t = {st:g} s, within tracking_error_max = {req:.4g} "
-                     f"rad ({math.degrees(req):.4g} deg)",
+                     f"rad ({math.degrees(req):.4g} deg){_offset_text(setup, scenario)}",
                      key="requirements.tracking_error_max")
     return Check(f"{pre}.requirement", "fail", (req - err) / req,
                  f"{label}: |theta - v0| reaches {err:.4g} rad "
                  f"({math.degrees(err):.4g} deg) after t = {st:g} s, more than "
-                 f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)."
-                 f"{_diverged(run)} Increase the tracking gains k, the settle time, or the "
-                 f"requirement", key="requirements.tracking_error_max")
+                 f"tracking_error_max = {req:.4g} rad ({math.degrees(req):.4g} deg)"
+                 f"{_offset_text(setup, scenario)}.{_diverged(run)} Increase the tracking "
+                 f"gains k, the settle time, or the requirement",
+                 key="requirements.tracking_error_max")
+
+
+def _smooth_text(run: Run) -> str:
+    sm = run.metrics.smoothness
+    if sm is None:
+        return f"{run.controller}: n/a"
+    parts = []
+    for name, x in sm.signals.items():
+        if x.alternation_share is None:
+            continue
+        parts.append(f"{name}: TV {_fmt(x.tv_per_s_after_settle)}/s, max |d{name}| "
+                     f"{_fmt(x.max_step_after_settle)}, {100 * x.alternation_share:.0f} % "
+                     f"reversals > {100 * x.fraction:g} % of {_fmt(x.scale)}")
+    return f"{run.controller} ({'; '.join(parts) or 'n/a'})"
+
+
+def check_smoothness(setup: SimSetup, scenario: Scenario, runs: list[Run]) -> Check:
+    """``sim.<name>.smoothness``: chattering of u and l after the settle time.
+
+    Parameters
+    ----------
+    setup : SimSetup
+    scenario : Scenario
+    runs : list of Run
+        Every controller's run of the scenario (the rh-eso-mpc run decides; the baselines'
+        numbers are shown beside it).
+
+    Returns
+    -------
+    Check
+        Key ``requirements.du_max`` when given, else ``mpc.R``.
+    """
+    cid = f"sim.{scenario.name}.smoothness"
+    label = _label(scenario)
+    du_max = setup.design.requirements.du_max
+    st = setup.design.requirements.settle_time or 0.0
+    mpc = next((r for r in runs if r.controller == "rh-eso-mpc"), None)
+    others = "; ".join(_smooth_text(r) for r in runs if r is not mpc)
+    others = f"; for comparison {others}" if others else ""
+    key = "requirements.du_max" if du_max is not None else "mpc.R"
+    if mpc is None or mpc.metrics.smoothness is None:
+        return Check(cid, "skip", None, f"{label}: no rh-eso-mpc run{others}", key=key)
+    sig = mpc.metrics.smoothness.signals
+    shares = [(x.alternation_share, n) for n, x in sig.items() if x.alternation_share is not None]
+    if not shares:
+        return Check(cid, "skip", None, f"{label}: no steps after the settle time {st:g} s",
+                     key=key)
+    worst, name = max(shares, key=lambda t: t[0])
+    txt = f"after t = {st:g} s: {_smooth_text(mpc)}{others}"
+    import numpy as np
+
+    r_diag = [float(x) for x in np.diag(np.asarray(setup.design.mpc.R, dtype=float))]
+    hint = (". On the sampled plant the MPC's l channel (lifted-model gains ~1/T, 1/T^2) can "
+            "destabilise a loop that is stable on the Euler design model (3); a larger weight "
+            f"on l in mpc.R (now diag {', '.join(f'{x:g}' for x in r_diag)}; e.g. "
+            f"[{r_diag[0]:g}, {', '.join(f'{10 * max(x, 5.0):g}' for x in r_diag[1:])}]) "
+            "removes it (docs/derivation.md, smoothness)")
+    chatter = worst > ALTERNATION_WARN
+    what = (f"{name} chatters ({100 * worst:.0f} % of the step pairs reverse a large step)"
+            if chatter else "no chattering")
+    if du_max is not None:
+        du = sig["u"].max_step_after_settle
+        if du is None:
+            return Check(cid, "inconclusive", None, f"{label}: no input steps after "
+                         f"t = {st:g} s to compare with du_max = {du_max:g}", key=key)
+        margin = (du_max - du) / du_max
+        if du <= du_max:
+            return Check(cid, "pass", margin, f"{label}: largest |du| {du:.4g} <= "
+                         f"requirements.du_max = {du_max:g}; {what}; {txt}", key=key)
+        return Check(cid, "fail", margin, f"{label}: largest |du| {du:.4g} > "
+                     f"requirements.du_max = {du_max:g} after t = {st:g} s; {what}; {txt}"
+                     + (hint if chatter else ""), key=key)
+    if chatter:
+        return Check(cid, "warn", ALTERNATION_WARN - worst,
+                     f"{label}: {what} {txt}{hint}; give requirements.du_max to make this a "
+                     f"requirement", key=key)
+    return Check(cid, "skip", None,
+                 f"{label}: {what} (at most {100 * ALTERNATION_WARN:g} % reversals); no "
+                 f"requirements.du_max given, so nothing to fail; {txt}", key=key)
 
 
 _QUANTITY_TEXT = {"theta-v1": "|theta - v1|", "dtheta-v2": "|theta' - v2|", "r1": "|r1|",

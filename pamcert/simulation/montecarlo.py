@@ -27,10 +27,11 @@ from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import finite_or_none, jsonable
 from pamcert.simulation.checks import CHECK_KINDS, scenario_checks
 from pamcert.simulation.metrics import RunMetrics
-from pamcert.simulation.run import SimSetup, run_scenario
+from pamcert.simulation.run import SimSetup, SimulationBudgetExceeded, run_scenario
 from pamcert.workers import process_map
 
-__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "run_monte_carlo", "sample_plant"]
+__all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "perturbation_text",
+           "run_monte_carlo", "sample_plant"]
 
 Progress = Callable[[int, int, str], None]
 """``progress(done, total, label)``."""
@@ -79,7 +80,9 @@ _MPCS: dict[str, Any] = {}
 class _RunOne:
     """Picklable ``fn((k, seed)) -> MonteCarloRun`` that builds its MPC once per process."""
 
-    def __init__(self, setup: SimSetup, scenario: Scenario, mc: MonteCarlo) -> None:
+    def __init__(self, setup: SimSetup, scenario: Scenario, mc: MonteCarlo,
+                 deadline: float | None = None) -> None:
+        self.deadline = deadline
         self.setup = setup.for_scenario(scenario)
         self.scenario = scenario
         self.mc = mc
@@ -101,7 +104,8 @@ class _RunOne:
         run = run_scenario(self.setup, self.scenario, "rh-eso-mpc", mpc=self.mpc(),
                            s0=pert["s0"], s_hat0=pert["s_hat0"],
                            disturbance_scale=pert["disturbance_scale"],
-                           keep_trajectories=False, plant_parameters=plant or None)
+                           keep_trajectories=False, plant_parameters=plant or None,
+                           deadline=self.deadline)
         checks = scenario_checks(self.setup, self.scenario, run, prefix="mc")
         return MonteCarloRun(run=k, seed=seed, perturbation=jsonable(pert),
                              metrics=run.metrics,
@@ -162,6 +166,27 @@ def _worst_plant(results: list[MonteCarloRun]) -> dict[str, Any] | None:
             "max_abs_w_d": r.metrics.max_abs_w_d}
 
 
+def perturbation_text(pert: dict[str, Any]) -> str:
+    """A Monte Carlo perturbation in words with units (angles in degrees), e.g. ``theta(0) =
+    0.7315 deg, theta'(0) = -0.583 deg/s, observer on the plant, disturbance x 1.12``."""
+    deg = 180.0 / math.pi
+    parts = []
+    s0 = pert.get("s0")
+    if s0 is not None:
+        parts.append(f"theta(0) = {float(s0[0]) * deg:.4g} deg, "
+                     f"theta'(0) = {float(s0[1]) * deg:.4g} deg/s")
+    sh = pert.get("s_hat0")
+    if isinstance(sh, str):
+        parts.append("observer on the plant" if sh == "plant" else f"observer start {sh}")
+    elif sh is not None:
+        parts.append(f"s_hat(0) = ({float(sh[0]) * deg:.4g} deg, {float(sh[1]) * deg:.4g} "
+                     f"deg/s, {float(sh[2]):.4g} rad/s^2)")
+    scale = pert.get("disturbance_scale")
+    if scale is not None:
+        parts.append(f"disturbance x {float(scale):.3g}")
+    return ", ".join(parts)
+
+
 def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
                    scenario: Scenario) -> tuple[dict[str, Any], Check]:
     statuses = [r.checks[kind].status for r in results]
@@ -172,19 +197,25 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
     margin = None if wm is None else finite_or_none(wm[0])
     table = {"status_counts": counts, "worst_margin": margin,
              "worst_seed": None if wm is None else wm[1].seed}
-    base = (f"Monte Carlo, {mc.runs} runs of scenario {scenario.name!r} (seed {mc.seed}): "
+    runs = f"{mc.runs}" if len(results) == mc.runs else f"{len(results)} of {mc.runs}"
+    base = (f"Monte Carlo, {runs} runs of scenario {scenario.name!r} (seed {mc.seed}): "
             f"{', '.join(f'{k}: {v}' for k, v in counts.items())}")
     cid = f"sim.monte_carlo.{kind}"
     if fails:
         f0 = fails[0]
         return table, Check(cid, "fail", margin,
                             f"{base}; first failing run {f0.run} (seed {f0.seed}, "
-                            f"perturbation {f0.perturbation}): {f0.checks[kind].message}",
+                            f"{perturbation_text(f0.perturbation)}): {f0.checks[kind].message}",
                             key="monte_carlo")
     if all(s == "pass" for s in statuses):
         extra = ("" if wm is None else
                  f"; worst margin {wm[0]:.4g} (run {wm[1].run}, seed {wm[1].seed})")
         return table, Check(cid, "pass", margin, base + extra, key="monte_carlo")
+    if all(s in ("pass", "warn") for s in statuses):
+        w0 = next(r for r in results if r.checks[kind].status == "warn")
+        return table, Check(cid, "warn", margin,
+                            f"{base}; e.g. run {w0.run} (seed {w0.seed}): "
+                            f"{w0.checks[kind].message}", key="monte_carlo")
     if all(s == "skip" for s in statuses):
         return table, Check(cid, "skip", None, base, key="monte_carlo")
     if all(s in ("pass", "warn", "skip") for s in statuses):
@@ -197,7 +228,8 @@ def _summary_check(kind: str, results: list[MonteCarloRun], mc: MonteCarlo,
 
 def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs: int = 1,
                     map_fn: MapFn | None = None, progress: Progress | None = None,
-                    done0: int = 0, total: int | None = None) -> tuple[dict, list[Check]]:
+                    done0: int = 0, total: int | None = None,
+                    deadline: float | None = None) -> tuple[dict | None, list[Check]]:
     """Monte Carlo runs of the rh-eso-mpc controller on the perturbed scenario.
 
     Parameters
@@ -216,6 +248,9 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
         ``progress(done0 + runs done, total, label)`` after each run.
     done0, total : int
         Offset and total for ``progress`` (default total: the number of runs).
+    deadline : float, optional
+        A :func:`time.monotonic` time: runs stop when it passes (the summary's
+        ``runs_completed`` says how many finished; None summary when none did).
 
     Returns
     -------
@@ -225,23 +260,31 @@ def run_monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, *, jobs
     """
     tasks = list(enumerate(mc.run_seeds()))
     total = total if total is not None else len(tasks)
-    one = _RunOne(setup, scenario, mc)
+    one = _RunOne(setup, scenario, mc, deadline)
     mapper = map_fn if map_fn is not None else functools.partial(process_map, jobs=jobs)
     results: list[MonteCarloRun] = []
+    it = iter(mapper(one, tasks))
     try:
-        for j, res in enumerate(mapper(one, tasks)):
+        for j, res in enumerate(it):
             results.append(res)
             if progress:
                 progress(done0 + j + 1, total, f"monte carlo {j + 1}/{len(tasks)}")
+    except SimulationBudgetExceeded:
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
     finally:
         _MPCS.pop(one.key, None)
+    if not results:
+        return None, []
     results.sort(key=lambda r: r.run)
     per_check: dict[str, Any] = {}
     checks: list[Check] = []
     for kind in CHECK_KINDS:
         per_check[kind], check = _summary_check(kind, results, mc, scenario)
         checks.append(check)
-    summary = {"runs": mc.runs, "seed": mc.seed, "scenario": scenario.name,
+    summary = {"runs": mc.runs, "runs_completed": len(results), "seed": mc.seed,
+               "scenario": scenario.name,
                "settings": mc.to_dict(), "worst": _worst(results), "checks": per_check,
                "worst_plant": _worst_plant(results),
                "per_run": [{"run": r.run, "seed": r.seed, "perturbation": r.perturbation,

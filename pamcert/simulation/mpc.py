@@ -31,12 +31,22 @@ only test the given ζ̂(0); a violation makes the problem infeasible, see
 :meth:`MPCProblem.solve`), input rows |K_u ζ̂(s) + ĉ(s)| ≤ ū + (w̄d + hε3) − χ(s) for
 s = 0..Ts−1, and the paper's box terminal set; no l̂ = 0 requirement.
 
-Solvers: ``"clarabel"`` (default; the interior-point solver, data updated in place; a step is
-first solved with iterative refinement off and re-solved with Clarabel's defaults when that
-is not a verified solution) and ``"daqp"`` (a dual active-set solver, warm-started from the
-previous active set). A solution is accepted as ``"solved"`` only when the solver says so
-*and* the returned H satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating
-point).
+Solvers: ``"clarabel"`` (default; the interior-point solver on the state-space form
+:class:`SparseQP`, data updated in place; a step is first solved with iterative refinement off
+and re-solved with Clarabel's defaults when that is not a verified solution), ``"daqp"`` (a
+dual active-set solver on the condensed form, warm-started from the previous active set),
+``"auto"`` (DAQP, Clarabel for the steps DAQP does not solve) and ``"clarabel-condensed"``
+(Clarabel on the condensed form). The condensed form is dense: its KKT system has
+n = 4Ts − 6 variables and O(16 Ts) rows, all coupled, so one interior-point iteration costs
+O(Ts³) (Ts = 50: 194 variables, 936 one-sided rows, ~40 ms per iteration, ~0.3 s per step);
+its Hessian is well conditioned (cond ≈ 8e2 at Ts = 50 although cond(P) ≈ 5e8), and the
+iteration count (7–10) does not grow with Ts, so tolerances, equilibration or a change of
+variables do not help. The state-space form keeps the prediction model as equality rows
+(sparse, banded) and costs O(Ts) per iteration.
+
+A solution is accepted as ``"solved"`` only when the solver says so *and* the returned H
+satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating point; the
+verification always uses the condensed rows, whichever form was solved).
 """
 
 from __future__ import annotations
@@ -75,7 +85,12 @@ __all__ = [
 ]
 
 
-SOLVERS = ("clarabel", "daqp")
+SOLVERS = ("clarabel", "daqp", "auto", "clarabel-condensed")
+"""QP solvers: "clarabel" solves the state-space form (:class:`SparseQP`; cost per step linear
+in Ts), "daqp" the condensed form with a warm-started active-set method, "auto" DAQP with
+Clarabel (state-space form) re-solving every step DAQP does not solve and verify,
+"clarabel-condensed" Clarabel on the condensed form (dense KKT, cost ~Ts³ per iteration; kept
+for comparison)."""
 
 FEAS_TOL = 1e-6
 """Accepted constraint residual of a returned solution, relative to 1 + |bound| per row."""
@@ -183,8 +198,8 @@ class _ClarabelBackend:
         return clarabel.DefaultSolver(P, np.zeros(n), sp.csc_matrix(rows.A), rows.b0.copy(),
                                       [clarabel.NonnegativeConeT(len(rows.b0))], s)
 
-    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
-              ) -> tuple[str, str, np.ndarray | None, int]:
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
         """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
         if careful:
             if self._careful is None:
@@ -197,6 +212,66 @@ class _ClarabelBackend:
         text = str(sol.status)
         status = self._status_map.get(text, "failed")
         x = np.array(sol.x) if status in ("solved", "inaccurate") else None
+        return status, text, x, int(sol.iterations)
+
+
+@dataclass
+class _ClarabelSparseBackend(_ClarabelBackend):
+    """Clarabel on the state-space form :class:`SparseQP` (same rows, same verification).
+
+    Per step only the right-hand side changes: b = [E_eq p; hi0 + E_in p; −(lo0 + E_in p)]
+    (zero cone for the prediction model, non-negative cone for the finite sides).
+    """
+
+    def __post_init__(self) -> None:
+        sq = self.data.sparse
+        if sq is None:
+            raise SolverError("the QP has no state-space form (QPData.sparse is None)")
+        d = self.data
+        self._hi = np.flatnonzero(np.isfinite(d.hi0))
+        self._lo = np.flatnonzero(np.isfinite(d.lo0))
+        self._neq = sq.A_eq.shape[0]
+        super().__post_init__()
+
+    def _make(self, settings: dict):
+        import clarabel
+        import scipy.sparse as sp
+
+        sq = self.data.sparse
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False  # keep every row so that update(b=...) stays valid
+        for k, v in settings.items():
+            setattr(s, k, v)
+        A = sp.vstack([sq.A_eq, sq.A_in[self._hi], -sq.A_in[self._lo]]).tocsc()
+        b = self._rhs(np.zeros(NP))
+        cones = [clarabel.ZeroConeT(self._neq),
+                 clarabel.NonnegativeConeT(len(self._hi) + len(self._lo))]
+        return clarabel.DefaultSolver(sq.P, np.zeros(sq.P.shape[0]), A, b, cones, s)
+
+    def _rhs(self, p: np.ndarray) -> np.ndarray:
+        sq, d = self.data.sparse, self.data
+        ep = sq.E_in @ p
+        return np.concatenate([sq.E_eq @ p, d.hi0[self._hi] + ep[self._hi],
+                               -(d.lo0[self._lo] + ep[self._lo])])
+
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
+        """Solve for the parameters p (q and b of the condensed form are not used)."""
+        if p is None:
+            raise ValueError("the state-space form needs the parameters p")
+        if careful:
+            if self._careful is None:
+                self._careful = self._make(dict(self.settings))
+            solver = self._careful
+        else:
+            solver = self._fast
+        solver.update(b=self._rhs(p))
+        sol = solver.solve()
+        text = str(sol.status)
+        status = self._status_map.get(text, "failed")
+        x = (np.array(sol.x)[: self.data.sparse.nz] if status in ("solved", "inaccurate")
+             else None)
         return status, text, x, int(sol.iterations)
 
 
@@ -233,8 +308,8 @@ class _DaqpBackend:
 
     has_careful = False
 
-    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False
-              ) -> tuple[str, str, np.ndarray | None, int]:
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
         """Solve with linear cost q and one-sided bounds b (``rows.b0 + rows.E p``)."""
         hi, lo, nh = self._hi.copy(), self._lo.copy(), self._nh  # fresh arrays for DAQP
         hi[self.rows.hi_rows] = b[:nh]
@@ -252,6 +327,25 @@ class _DaqpBackend:
         return status, text, xs, int(info.get("iterations", 0))
 
 
+class _AutoBackend:
+    """DAQP first; Clarabel on the state-space form for a step DAQP does not solve (including
+    the steps DAQP calls infeasible: "infeasible" then rests on Clarabel's certificate)."""
+
+    has_careful = True
+
+    def __init__(self, data: QPData, rows: OneSided, settings: dict) -> None:
+        self._daqp = _DaqpBackend(data, rows, dict(settings.get("daqp", {})))
+        self._clarabel = _ClarabelSparseBackend(data, rows, dict(settings.get("clarabel", {})))
+
+    def solve(self, q: np.ndarray, b: np.ndarray, careful: bool = False,
+              p: np.ndarray | None = None) -> tuple[str, str, np.ndarray | None, int]:
+        if careful:
+            status, text, x, it = self._clarabel.solve(q, b, True, p)
+            return status, f"clarabel: {text}", x, it
+        status, text, x, it = self._daqp.solve(q, b, False, p)
+        return status, f"daqp: {text}", x, it
+
+
 class MPCProblem:
     """Prob 1 for one design: the QP built once, solved per step with new data.
 
@@ -260,7 +354,8 @@ class MPCProblem:
     data : QPData
         From :func:`build_qp` (use :func:`problem_from_certificate`).
     horizon : int
-    solver : {"clarabel", "daqp"}
+    solver : {"clarabel", "daqp", "auto", "clarabel-condensed"}
+        See :data:`SOLVERS`.
     feas_tol : float
         Accepted relative row residual of a returned solution.
     solver_settings : dict, optional
@@ -283,7 +378,8 @@ class MPCProblem:
         self.formulation = formulation
         self.notes = notes
         self._rows = rows = OneSided.of(data)
-        backend = _ClarabelBackend if solver == "clarabel" else _DaqpBackend
+        backend = {"clarabel": _ClarabelSparseBackend, "clarabel-condensed": _ClarabelBackend,
+                   "daqp": _DaqpBackend, "auto": _AutoBackend}[solver]
         self._backend = backend(data, rows, dict(solver_settings or {}))
         self._inv_lo_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.lo_p), data.lo_p, 0.0)))
         self._inv_hi_p = 1.0 / (1.0 + np.abs(np.where(np.isfinite(data.hi_p), data.hi_p, 0.0)))
@@ -382,9 +478,9 @@ class MPCProblem:
                               f"the given state violates row {row} (relative {viol:.3g}); no "
                               f"decision can change it", math.nan, 0.0, 0)
         t0 = time.perf_counter()
-        status, text, z, iters, res = self._attempt(q, b, False)
+        status, text, z, iters, res = self._attempt(q, b, False, p)
         if status != "solved" and self._backend.has_careful:
-            s2, t2, z2, it2, r2 = self._attempt(q, b, True)
+            s2, t2, z2, it2, r2 = self._attempt(q, b, True, p)
             status, text, z, res = s2, f"{t2} (fast settings: {text})", z2, r2
             iters += it2
         dt = time.perf_counter() - t0
@@ -393,9 +489,9 @@ class MPCProblem:
         return QPSolution(status, self.data.expand(z), self._cost_free(z, p, mp), text, res,
                           dt, iters)
 
-    def _attempt(self, q: np.ndarray, b: np.ndarray, careful: bool):
+    def _attempt(self, q: np.ndarray, b: np.ndarray, careful: bool, p: np.ndarray):
         try:
-            status, text, z, iters = self._backend.solve(q, b, careful)
+            status, text, z, iters = self._backend.solve(q, b, careful, p)
         except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
             return "failed", f"{type(exc).__name__}: {exc}", None, 0, math.nan
         if z is None or not np.isfinite(z).all():

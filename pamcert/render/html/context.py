@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import functools
 import math
+import re
+import textwrap
 import weakref
 from collections import Counter
 from collections.abc import Mapping
@@ -31,7 +33,7 @@ from pamcert._version import __version__
 from pamcert.certificate.geometry import project_polytope
 from pamcert.formatting import format_margin, format_number
 from pamcert.jsonutil import finite_or_none
-from pamcert.render.common import VERDICT_TEXT, written_values
+from pamcert.render.common import written_values
 from pamcert.result import CertificationResult
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
@@ -322,31 +324,37 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
     cost_groups = []
     plots = []
     groups = _scenario_groups(result)
-    for idx, (_name, runs) in enumerate(groups, start=1):
+    written_s1 = str(design.source.as_written.get("constraints.s1_max", ""))
+    angle_unit = "deg" if "deg" in written_s1 else "rad"
+    for idx, (name, runs) in enumerate(groups, start=1):
         series = tuple(_run_series(r) for r in runs)
-        cost_groups.append((f"scenario {idx}", [(r.controller, r.cost) for r in series
-                                                if r.cost is not None]))
+        shown = figure_name(name, f"scenario {idx}")
+        cost_groups.append((textwrap.fill(shown, 22, break_on_hyphens=True),
+                            [(r.controller, r.cost) for r in series if r.cost is not None]))
         plots.append(F.ScenarioPlot(
-            series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {idx}",
+            series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {shown}",
             u_max=float(c.u_max), eps_max=np.asarray(c.eps_max), tracking_bound=tb,
             requirement=design.requirements.tracking_error_max,
             settle_time=design.requirements.settle_time, s1_max=float(c.s1_max),
-            local_bounds=_local_lines(result)))
-    for idx, ((name, _), svg) in enumerate(zip(groups, F.scenario_figures(plots),
-                                               strict=True), start=1):
+            angle_unit=angle_unit, local_bounds=_local_lines(result)))
+    for (name, _), plot, svg in zip(groups, plots, F.scenario_figures(plots), strict=True):
+        window = F.steady_window_figure(plot)
         scen.append((name, ReportFigure(
-            f"scenario{idx}", f"Scenario {idx}",
-            "θ against the reference per controller; tracking error |θ − reference| with "
-            "the certified bound on ‖e_s‖, the local bounds of |θ − v1| (docs/derivation.md "
-            "§15; any reference and settled step reference), s̄1 and the requirement band; "
-            "u with ±ū; "
+            plot.key, f"Scenario {name}",
+            f"θ against the reference per controller ({angle_unit}, with ±s̄1); tracking "
+            "error |θ − reference| with the certified bound on ‖e_s‖, the local bounds of "
+            "|θ − v1| (docs/derivation.md §15; any reference and settled step reference), s̄1 "
+            "and the requirement band; u with ±ū; "
             "ε1..ε3 divided by hε1..hε3 (the bound is ±1); the RH-ESO decisions l1..l3; the "
             "MPC's optimal cost J*(i) and the margin σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + "
-            "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds).",
-            svg=svg)))
+            "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds)."
+            + (f" Below: u, ε1 and l over the last {F.WINDOW_SAMPLES} samples, one marker "
+               "per sample, so that a swing from one sample to the next (chattering) is "
+               "visible as one." if window else ""),
+            svg=svg + (window or ""))))
     costs = None
     if any(g[1] for g in cost_groups):
-        names = "; ".join(f"scenario {i} = {n}" for i, (n, _) in enumerate(groups, start=1))
+        names = "; ".join(f"{n}" for n, _ in groups)
         costs = ReportFigure(
             "costs", "The paper's cost J per controller",
             f"J = ∫ |θ − v0|² dt + 0.01 ∫ u² dt (rad²·s and s; u is dimensionless) of every "
@@ -473,8 +481,9 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
             if worst is None:
                 continue
             label = controller_style(str(_get(run, "controller", "")), k)[1]
-            items.append((f"sim. {idx}, {label}", worst, "sim"))
-            names.append(f"sim. {idx} = {name}")
+            shown = figure_name(str(name), f"scenario {idx}")
+            items.append((f"{shown}, {label}", worst, "sim"))
+            names.append(shown if shown == str(name) else f"{shown} = {name}")
     uniq = list(dict.fromkeys(names))
     if uniq:
         uniq[-1] += ("; the largest ‖e_s‖ = ‖(v1 − θ, v2 − θ')‖ of each run"
@@ -802,7 +811,7 @@ def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
                    for a in result.assumptions if a.status in ("given", "neglected")]
     conditional.sort(key=lambda a: a["status"] != "neglected")
     return {
-        "verdict": v, "text": VERDICT_TEXT[v], "headline": headline,
+        "verdict": v, "text": result.verdict_text, "headline": headline,
         "verdict_text": result.verdict_text,
         "scope": result.design.certificate.scope,
         "conditional": conditional,
@@ -822,7 +831,8 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
                        for k, r in enumerate(runs)]
         per_run = [dict(_flatten(_get(r, "metrics", {}) or {})) for r in runs]
         keys = list(dict.fromkeys(k for m in per_run for k in m))
-        rows = [{"metric": k, "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
+        rows = [{"metric": k, "label": metric_label(k),
+                 "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
         headline = [r for k in HEADLINE_METRICS for r in rows if r["metric"] == k]
         if not headline:
             headline = rows
@@ -847,6 +857,69 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
     return out
 
 
+#: Readable name and unit of the run metrics (by key of the JSON ``"metrics"`` object).
+METRIC_LABELS: dict[str, str] = {
+    "cost_J": "paper's cost J [rad²·s + 0.01·s]",
+    "cost_J_tracking": "cost J, tracking part [rad²·s]",
+    "cost_J_input": "cost J, input part 0.01∫u² [s]",
+    "settle_time_s": "settle time [s]",
+    "max_tracking_error": "largest |θ − v0| after the settle time [rad]",
+    "rms_tracking_error": "RMS |θ − v0| after the settle time [rad]",
+    "final_tracking_error": "|θ − v0| at the end [rad]",
+    "max_abs_u": "largest |u| [-]",
+    "saturated_steps": "steps with |u| > ū [steps]",
+    "max_abs_theta": "largest |θ| [rad]",
+    "max_abs_omega": "largest |θ'| [rad/s]",
+    "max_abs_w_d": "largest |w_d| [rad/s²]",
+    "steps_simulated": "steps simulated [steps]",
+    "max_abs_dd": "largest |Δd| [rad/s³]",
+    "max_abs_q": "largest |q| [rad/s]",
+    "set_first_entry_time": "first entry into {‖ζ‖²_Q ≤ σ} [s]",
+    "time_in_set": "time in {‖ζ‖²_Q ≤ σ} [s]",
+    "time_in_set_after_entry_fraction": "share of time in the set after entry [-]",
+    "max_tracking_norm_after_entry": "largest ‖e_s‖ after entry [rad]",
+    "max_zeta_norm_Q": "largest ‖ζ‖²_Q [-]",
+    "wall_time_s": "wall time [s]",
+    "steps_per_second": "steps per second [1/s]",
+    "constraints.violation_steps": "steps violating a constraint [steps]",
+    "constraints.worst_relative_excess": "worst |x|/bound − 1 [-]",
+    "constraints.worst_row": "tightest constraint row",
+    "constraints.worst_step": "step of the tightest row [step]",
+    "constraints.first_violation_step": "first violating step [step]",
+    "constraints.first_violation_time": "first violation [s]",
+    "qp.not_solved_steps": "QP steps not solved [steps]",
+    "qp.solve_time_mean_s": "QP solve time, mean [s]",
+    "qp.solve_time_max_s": "QP solve time, max [s]",
+    "lyapunov.worst_slack": "worst Lyapunov slack [-] (≤ 0 holds)",
+    "lyapunov.violations": "Lyapunov violations [steps]",
+}
+
+_SIGNAL_UNITS = {"u": "", "l1": " rad/s", "l2": " rad/s²", "l3": " rad/s³"}
+
+
+def metric_label(key: str) -> str:
+    """Readable name with unit of a run metric key (``"qp.solve_time_mean_s"`` → "QP solve
+    time, mean [s]"); smoothness keys are spelled out; unknown keys are shown as they are."""
+    if key in METRIC_LABELS:
+        return METRIC_LABELS[key]
+    parts = key.split(".")
+    if parts[0] == "smoothness" and len(parts) == 3:
+        sig, what = parts[1], parts[2]
+        unit = _SIGNAL_UNITS.get(sig, "")
+        names = {"tv_per_s": f"total variation of {sig} [{unit.strip() or '-'}/s]",
+                 "tv_per_s_after_settle": f"total variation of {sig} after settle "
+                                          f"[{unit.strip() or '-'}/s]",
+                 "alternation_share": f"share of reversing large steps of {sig} [-]",
+                 "max_step_after_settle": f"largest |Δ{sig}| after settle "
+                                          f"[{unit.strip() or '-'}]",
+                 "scale": f"scale of {sig} for 'large' [{unit.strip() or '-'}]",
+                 "fraction": "a large step is this fraction of the scale [-]"}
+        return names.get(what, key)
+    if key.endswith("_s"):
+        return f"{key[:-2].replace('_', ' ')} [s]"
+    return key
+
+
 #: Metrics shown first in a scenario's table (the rest are in a collapsed table).
 HEADLINE_METRICS = (
     "cost_J", "J", "max_tracking_error", "rms_tracking_error", "final_tracking_error",
@@ -855,6 +928,8 @@ HEADLINE_METRICS = (
     "max_abs_q", "max_abs_dd", "set_first_entry_time", "max_tracking_norm_after_entry",
     "qp.not_solved_steps", "qp.solve_time_mean_s", "qp.solve_time_max_s",
     "lyapunov.worst_slack", "lyapunov.violations",
+    "smoothness.u.tv_per_s_after_settle", "smoothness.u.alternation_share",
+    "smoothness.u.max_step_after_settle",
 )
 
 
@@ -939,7 +1014,9 @@ MC_RUN_ROWS = 50
 def _perturbation_text(p: Any) -> str:
     if not isinstance(p, Mapping):
         return "—" if p is None else _leaf_text(p)
-    return "; ".join(f"{k} = {fmt(v, 4)}" for k, v in p.items())
+    from pamcert.simulation.montecarlo import perturbation_text
+
+    return perturbation_text(p) or "—"
 
 
 def _assumptions(result: CertificationResult) -> tuple[list[str], list[str]]:
@@ -1207,5 +1284,16 @@ def read_report_metadata(html_text: str) -> dict[str, str]:
 
 
 def figure_count(result: CertificationResult) -> int:
-    """Number of inline SVG figures the report of ``result`` contains."""
+    """Number of figures with an inline SVG the report of ``result`` contains (a scenario's
+    figure holds two drawings: the full run and its steady-state window)."""
     return sum(1 for f in report_figures(result).all() if f.svg is not None)
+
+
+_FIGURE_SAFE = re.compile(r"[A-Za-z0-9 ._,+()/-]{1,60}")
+
+
+def figure_name(name: str, fallback: str) -> str:
+    """A design-file name as drawn into a figure: itself when it is plain text (letters,
+    digits, spaces and ``._,+()/-``, at most 60 characters), else ``fallback``; anything
+    else stays in the escaped HTML around the figure only."""
+    return name if _FIGURE_SAFE.fullmatch(name) else fallback
