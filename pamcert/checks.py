@@ -9,6 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+__all__ = [
+    "STATUSES",
+    "Check",
+    "verdict_of",
+]
+
 Status = Literal["pass", "fail", "warn", "inconclusive", "skip"]
 STATUSES: tuple[Status, ...] = ("pass", "fail", "warn", "inconclusive", "skip")
 

@@ -11,6 +11,11 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "finite_or_none",
+    "jsonable",
+]
+
 
 def finite_or_none(x: Any) -> float | None:
     """``float(x)``, or None for None, NaN and ±inf.

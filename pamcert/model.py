@@ -17,6 +17,26 @@ import numpy as np
 from pamcert.checks import Check
 from pamcert.design.types import Design, Plant
 
+__all__ = [
+    "CONSISTENCY_TOL",
+    "ClosedLoop",
+    "LiftedModel",
+    "Model",
+    "PlantCoefficients",
+    "Pole",
+    "build_model",
+    "check_consistency",
+    "check_stability",
+    "closed_loop",
+    "consistency_error",
+    "discrete_pole",
+    "eso_error_matrix",
+    "lifted_coefficients",
+    "lifted_model",
+    "plant_coefficients",
+    "simulate_eso_errors",
+]
+
 
 @dataclass(frozen=True)
 class PlantCoefficients:

@@ -55,10 +55,10 @@ def test_neglected_dw_fails_unless_listed():
     dw = next(c for c in accepted.checks if c.id == "assume.dw")
     assert dw.status == "warn" and "accepted" in dw.message
     assert accepted.verdict == "certified"
-    assert accepted.verdict_text == "certified, neglecting dw"
+    assert accepted.verdict_text == "CERTIFIED, NEGLECTING dw"
     assert "CERTIFIED, NEGLECTING dw" in summary_line(accepted)
     data = accepted.to_dict()
-    assert data["verdict_text"] == "certified, neglecting dw"
+    assert data["verdict_text"] == "CERTIFIED, NEGLECTING dw"
     names = [a["name"] for a in data["assumptions"]]
     assert names == ["plant_box", "w_bound", "dw", "sampled_data", "initial_state",
                      "parameter_ranges"]
@@ -187,7 +187,15 @@ def test_certified_example_certifies_with_nothing_neglected():
                         "sampled_data": "out_of_scope", "initial_state": "given",
                         "parameter_ranges": "given"}
     eta = next(a for a in result.assumptions if a.name == "sampled_data")
-    # §14: at T = 10 ms the ε3 row needs 4.7× its bound and ε2 3.0× (w̄d = 10 given)
+    assert eta.extra["ratio"]["eps3"] > 1  # the sampled-plant scope would not certify it
+
+
+def test_sampled_data_ratios_of_the_reference_design():
+    # docs/derivation.md §14: for the reference design (ω_c = 10.5, ω_o = 40 rad/s) at
+    # T = 10 ms the ε3 row needs 4.7× its bound and ε2 3.0× (w̄d = 10 given)
+    design = load_design(EXAMPLES.parent / "tests" / "data" / "reference_dw_given.toml")
+    result = certify(design, simulate=False)
+    eta = next(a for a in result.assumptions if a.name == "sampled_data")
     assert round(eta.extra["ratio"]["eps3"], 1) == 4.7
     assert round(eta.extra["ratio"]["eps2"], 1) == 3.0
     assert "eps3 row needs 4.7× its bound" in next(
@@ -214,7 +222,7 @@ def test_html_report_has_the_ledger_and_lists_conditions_first():
                  "assume.initial_state", "assume.parameter_ranges"):
         assert f'<tr id="{name}">' in html
     box = html[html.index('id="verdict"'):html.index('class="headline"')]
-    assert "certified, neglecting dw" in box
+    assert "CERTIFIED, NEGLECTING dw" in box
     assert box.index("NEGLECTED") < box.index("GIVEN")  # neglected first, then given
     assert 'id="verdict-assumptions"' in box
 

@@ -479,7 +479,8 @@ def example():
     from pamcert import model
     from pamcert.design.loader import load_design
 
-    d = load_design(EXAMPLES / "certified.toml")
+    # the reference design of docs/derivation.md §11–§14 (fixed; the shipped example evolves)
+    d = load_design(EXAMPLES.parent / "tests" / "data" / "reference_dw_given.toml")
     return d, model.build_model(d), model
 
 

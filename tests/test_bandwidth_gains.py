@@ -33,13 +33,11 @@ def with_gains(lines: str) -> str:
 
 def test_certified_example_is_exactly_the_bandwidth_design():
     d = load_design(EXAMPLES / "certified.toml")
-    assert (d.gains.omega_c, d.gains.omega_o) == (10.5, 40.0)
+    assert (d.gains.omega_c, d.gains.omega_o) == (12.0, 80.0)
     b0 = plant_coefficients(d.plant, d.constraints.s1_max, d.constraints.u_max).b0
     np.testing.assert_allclose(b0, B0_HAND, rtol=1e-14)
-    np.testing.assert_allclose(d.gains.k, [10.5**2 / B0_HAND, 21 / B0_HAND], rtol=1e-12)
-    np.testing.assert_allclose(d.gains.beta, [120.0, 4800.0, 64000.0], rtol=1e-12)
-    # the rounded gains the example used to write: within 0.06 % of the exact ones
-    np.testing.assert_allclose(d.gains.k, [2217, 422], rtol=6e-4)
+    np.testing.assert_allclose(d.gains.k, [12.0**2 / B0_HAND, 24 / B0_HAND], rtol=1e-12)
+    np.testing.assert_allclose(d.gains.beta, [240.0, 19200.0, 512000.0], rtol=1e-12)
 
 
 def test_units_and_the_raw_form_of_the_other_pair():
@@ -83,8 +81,8 @@ def test_derived_gains_in_console_and_json(tmp_path, capsys):
     code = main(["check", str(f), "--no-sim", "--json", str(out_json)])
     out = capsys.readouterr().out
     assert code == 0
-    assert "gains k = (2217, 422.2), beta = (120, 4800, 6.4e+04)" in out
-    assert "(from omega_c = 10.5 rad/s, omega_o = 40 rad/s)" in out
+    assert "gains k = (2895, 482.5), beta = (240, 1.92e+04, 5.12e+05)" in out
+    assert "(from omega_c = 12 rad/s, omega_o = 80 rad/s)" in out
     g = json.loads(out_json.read_text())["design"]["gains"]
-    np.testing.assert_allclose(g["k"], [10.5**2 / B0_HAND, 21 / B0_HAND], rtol=1e-12)
-    assert g["beta"] == [120.0, 4800.0, 64000.0] and g["omega_c"] == 10.5
+    np.testing.assert_allclose(g["k"], [12.0**2 / B0_HAND, 24 / B0_HAND], rtol=1e-12)
+    assert g["beta"] == [240.0, 19200.0, 512000.0] and g["omega_c"] == 12.0

@@ -278,12 +278,12 @@ def test_example_design_template_is_table1_with_the_certified_bandwidths():
     cert = load_design(EXAMPLES / "certified.toml")
     assert d.plant == t2.plant
     assert d.T == t2.T and d.td == t2.td
-    assert (d.gains.omega_c, d.gains.omega_o) == (10.5, 40.0)
+    assert (d.gains.omega_c, d.gains.omega_o) == (cert.gains.omega_c, cert.gains.omega_o)
     np.testing.assert_array_equal(d.gains.k, cert.gains.k)
     np.testing.assert_array_equal(d.gains.beta, cert.gains.beta)
     np.testing.assert_array_equal(d.mpc.R, cert.mpc.R)
     np.testing.assert_array_equal(d.constraints.eps_max, t2.constraints.eps_max)
-    np.testing.assert_array_equal(d.constraints.r_max, t2.constraints.r_max)
+    np.testing.assert_array_equal(d.constraints.r_max, cert.constraints.r_max)  # r̄1 = 4°
     assert d.requirements == cert.requirements
     assert d.warnings == ()
     # every key of the template carries a comment

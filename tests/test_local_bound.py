@@ -25,7 +25,8 @@ from pamcert.design.loader import load_design
 from pamcert.pipeline import certify
 from pamcert.simulation.mpc import problem_from_certificate
 
-CERTIFIED = Path(__file__).resolve().parents[1] / "examples" / "certified.toml"
+# the q-only reference design of docs/derivation.md §15 (fixed; the shipped example evolves)
+CERTIFIED = Path(__file__).resolve().parent / "data" / "reference_q_only.toml"
 
 
 class _Inputs:

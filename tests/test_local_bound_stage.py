@@ -20,7 +20,8 @@ from pamcert.design.types import Requirements
 from pamcert.pipeline import certify
 from pamcert.simulation.local import LocalBoundTest, local_bound_metrics
 
-CERTIFIED = Path(__file__).resolve().parents[1] / "examples" / "certified.toml"
+# the q-only reference design of docs/derivation.md §15 (fixed; the shipped example evolves)
+CERTIFIED = Path(__file__).resolve().parent / "data" / "reference_q_only.toml"
 
 
 @pytest.fixture(scope="module")

@@ -2,3 +2,5 @@
 
 Each stage is a pure function ``stage(design, model, ...) -> (result, [Check])``.
 """
+
+__all__: list[str] = []  # the layer's modules are imported by name

@@ -23,6 +23,15 @@ from pamcert.design.types import Design
 from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 
+__all__ = [
+    "M_TRACKING",
+    "UltimateBound",
+    "box_radius",
+    "disturbance_radius",
+    "sigma_from",
+    "ultimate_bound",
+]
+
 M_TRACKING = np.array([[1.0, 0, -1, 0, 0, 0, 0, 0], [0, 1.0, 0, -1, 0, 0, 0, 0]])
 """e_s = (v1 − s1, v2 − s2) = r − ε = M ζ (Theorem 1). The paper prints M with
 +1 entries (the extraction lost the signs); ‖M‖₂ = √2 either way, so the bound is the same."""

@@ -13,6 +13,11 @@ from pamcert.design.types import Design
 from pamcert.formatting import format_number
 from pamcert.model import Model, consistency_error, lifted_coefficients, lifted_model
 
+__all__ = [
+    "PaperComparison",
+    "paper_vs_derivation",
+]
+
 
 @dataclass(frozen=True)
 class PaperComparison:

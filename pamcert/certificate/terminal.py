@@ -38,6 +38,18 @@ from pamcert.errors import SolverError
 from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
 
+__all__ = [
+    "PaperTerminal",
+    "SoundTerminal",
+    "TerminalSets",
+    "chebyshev_radius",
+    "lp_max",
+    "paper_terminal",
+    "sound_terminal",
+    "terminal_sets",
+    "zero_l_requirement",
+]
+
 Progress = Callable[[int, int], None]
 """progress(iteration, rows): called once per Kolmanovsky–Gilbert iteration."""
 

@@ -25,6 +25,18 @@ from pamcert.design.types import Design
 from pamcert.errors import DesignFileError
 from pamcert.model import Model
 
+__all__ = [
+    "DD_NEGLECTED",
+    "FORMULATIONS",
+    "PAPER_ROWS",
+    "SOUND_ROWS",
+    "Tightening",
+    "disturbance_generator",
+    "q_bound",
+    "support_sums",
+    "tighten",
+]
+
 SOUND_ROWS: tuple[str, ...] = (
     "r1", "r2", "eps1", "eps2", "eps3", "eps1(i-1)", "eps1(i-2)", "eps1(i-3)",
 )

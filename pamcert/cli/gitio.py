@@ -14,6 +14,13 @@ from pathlib import Path
 
 from pamcert.errors import DesignFileError, UsageError
 
+__all__ = [
+    "MAX_BLOB_BYTES",
+    "check_revision_name",
+    "design_commit",
+    "read_at_revision",
+]
+
 #: Largest blob read (the design-file limit, 1 MiB).
 MAX_BLOB_BYTES = 1024 * 1024
 

@@ -15,6 +15,11 @@ import csv
 import io
 import math
 
+__all__ = [
+    "COLUMNS",
+    "trajectory_csv",
+]
+
 COLUMNS: tuple[tuple[str, str, int | None], ...] = (
     # (column name, Run attribute, index into a 2-D array or None)
     ("time_s", "t", None),

@@ -25,6 +25,16 @@ from pamcert.result import CertificationResult
 if TYPE_CHECKING:
     from pamcert.comparison import DesignDiff
 
+__all__ = [
+    "annotation",
+    "check_annotation",
+    "error_annotation",
+    "escape_data",
+    "escape_property",
+    "render_diff_github",
+    "render_github",
+]
+
 
 def escape_data(text: str) -> str:
     """Escape a workflow-command message.

@@ -39,6 +39,17 @@ from pamcert.result import CertificationResult
 if TYPE_CHECKING:
     from pamcert.comparison import DesignDiff
 
+__all__ = [
+    "check_testcase",
+    "design_testsuite",
+    "diff_testsuite",
+    "error_testsuite",
+    "render_diff_junit",
+    "render_junit",
+    "render_suites",
+    "xml_text",
+]
+
 # Characters XML 1.0 cannot carry at all (even escaped): C0 controls except TAB, LF, CR,
 # surrogates, U+FFFE and U+FFFF.
 _XML_INVALID = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")

@@ -6,6 +6,11 @@ import math
 
 from pamcert.result import CertificationResult
 
+__all__ = [
+    "DEG",
+    "render_metrics",
+]
+
 DEG = 180.0 / math.pi
 
 

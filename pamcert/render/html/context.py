@@ -36,6 +36,30 @@ from pamcert.jsonutil import finite_or_none
 from pamcert.render.common import written_values
 from pamcert.result import CertificationResult
 
+__all__ = [
+    "HEADLINE_METRICS",
+    "MC_RUN_ROWS",
+    "METRIC_LABELS",
+    "STAGES",
+    "TEMPLATE_DIR",
+    "TEMPLATE_NAME",
+    "TERMINAL_PLANES",
+    "ZETA_NAMES",
+    "ZETA_UNITS",
+    "ReportFigure",
+    "ReportFigures",
+    "build_context",
+    "draw_figures",
+    "environment",
+    "figure_count",
+    "figure_name",
+    "fmt",
+    "metric_label",
+    "read_report_metadata",
+    "render_html",
+    "report_figures",
+]
+
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 TEMPLATE_NAME = "report.html.j2"
 

@@ -29,6 +29,30 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "BOUND_COLOUR",
+    "CONTROLLER_STYLE",
+    "LOCAL_COLOUR",
+    "PAPER_COLOUR",
+    "REQUIREMENT_COLOUR",
+    "SOUND_COLOUR",
+    "WINDOW_SAMPLES",
+    "Plane",
+    "RunSeries",
+    "ScenarioPlot",
+    "SetProjection",
+    "bound_figure",
+    "controller_style",
+    "cost_figure",
+    "decimate",
+    "poles_figure",
+    "scenario_figures",
+    "steady_window_figure",
+    "svg_string",
+    "terminal_figure",
+    "tightening_figure",
+]
+
 #: Colours and labels of the controllers (fixed, so every figure uses the same).
 CONTROLLER_STYLE: dict[str, tuple[str, str]] = {
     "rh-eso-mpc": ("#1f77b4", "RH-ESO + MPC"),
