@@ -28,14 +28,13 @@ import yaml
 from conftest import CERTIFIED_CORE, ROOT
 
 WORKFLOW = ROOT / "examples" / "ci" / "github-actions.yml"
-# the certified example with its gains written raw (k rounded from ω_c = 10.5 rad/s, β from
-# ω_o = 40 rad/s), so that the feature branch can change one number of them
-CERTIFIED = re.sub(r"omega_c = .*\n", "k = [2217, 422]\n",
-                   re.sub(r"omega_o = .*\n", "beta = [120, 4800, 64000]\n", CERTIFIED_CORE))
-assert "k = [2217, 422]" in CERTIFIED and "omega" not in CERTIFIED.split("[gains]")[1][:200]
-# a slower k2: model.stability regresses (margin 0.105 -> 0.045) and the design still
-# certifies (with k2 = 150 the terminal set is already empty under r̄1 = 4 deg, Δ̄d = 20)
-WORSE = CERTIFIED.replace("k = [2217, 422]", "k = [2217, 200]")
+# the certified example with its gains written raw (k rounded from ω_c = 12 rad/s, β from
+# ω_o = 80 rad/s), so that the feature branch can change one number of them
+CERTIFIED = re.sub(r"omega_c = .*\n", "k = [2895, 483]\n",
+                   re.sub(r"omega_o = .*\n", "beta = [240, 19200, 512000]\n", CERTIFIED_CORE))
+assert "k = [2895, 483]" in CERTIFIED and "omega" not in CERTIFIED.split("[gains]")[1][:200]
+# a slower k2: model.stability regresses (margin 0.115 -> 0.043)
+WORSE = CERTIFIED.replace("k = [2895, 483]", "k = [2895, 200]")
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")
 
 
@@ -154,15 +153,15 @@ def test_workflow_runs_locally(pull_request):
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
             f"gains.k%3A" not in diff.stdout)  # messages escape only %, CR, LF
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
-            f"gains.k: [2217, 422] -> [2217, 200]" in diff.stdout)
-    assert "gains.k  [2217, 422] -> [2217, 200]" in diff.stdout
+            f"gains.k: [2895, 483] -> [2895, 200]" in diff.stdout)
+    assert "gains.k  [2895, 483] -> [2895, 200]" in diff.stdout
     assert json.loads((reports / "diff.json").read_text())["regression"] is True
     # the check step still runs; the slower gains no longer certify: their local tracking
-    # bound for a settled step (docs/derivation.md §15, 0.0093 rad) exceeds the 0.5 deg
+    # bound for a settled step (docs/derivation.md §15) exceeds the 0.5 deg
     # requirement, which bound.local compares it with
     assert check.returncode == 1, check.stdout + check.stderr
     assert "1 of 2 designs certified" in check.stdout
-    assert "NOT CERTIFIED  certified  designs/gains.toml  (failed: bound.local)" in check.stdout
+    assert "NOT CERTIFIED  certified  designs/gains.toml  (1 failed: bound.local)" in check.stdout
     for name in ("junit.xml", "diff-junit.xml"):
         XSD.validate(str(reports / name))
     suites = ET.parse(reports / "junit.xml").getroot().findall("testsuite")

@@ -46,7 +46,9 @@ def _shortened(design):
                                monte_carlo=None if mc is None else dataclasses.replace(mc, runs=2))
 
 
-@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(p for p in EXAMPLES.glob("*.toml")  # design files
+                                         if not p.name.startswith("sweep_")),
+                         ids=lambda p: p.stem)
 def test_margin_sign_agrees_with_status_on_every_example(path):
     result = certify(_shortened(load_design(path)))
     assert len(result.checks) >= 10

@@ -264,7 +264,7 @@ def test_daqp_and_clarabel_agree_on_every_shipped_scenario():
     from pamcert.pipeline import certify
 
     compared = 0
-    for path in sorted(EXAMPLES.glob("*.toml")):
+    for path in sorted(p for p in EXAMPLES.glob("*.toml") if not p.name.startswith("sweep_")):
         d = load_design(path)
         mc = d.monte_carlo
         d = dataclasses.replace(d, monte_carlo=None if mc is None

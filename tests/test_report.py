@@ -265,7 +265,10 @@ def test_report_structure(request, which, verdict_text):
     assert report.read_report_metadata(html) == {
         "verdict": result.to_dict()["verdict"], "design-sha256": "—",
         "checks": str(len(result.checks))}
-    assert page.verdict.strip() == verdict_text == {
+    # the verdict as every output prints it (a design that lists neglected assumptions says
+    # so: "CERTIFIED, NEGLECTING dw")
+    assert page.verdict.strip() == result.verdict_text
+    assert result.verdict_text.startswith(verdict_text) and verdict_text == {
         "certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
         "inconclusive": "INCONCLUSIVE"}[result.to_dict()["verdict"]]
     rows = page.rows("check-row")

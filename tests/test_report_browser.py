@@ -147,7 +147,7 @@ def test_report_in_headless_chromium(results, name, tmp_path):
     assert seen["scripts"] == 0
     expected = {"certified": "CERTIFIED", "not_certified": "NOT CERTIFIED",
                 "inconclusive": "INCONCLUSIVE"}[result.to_dict()["verdict"]]
-    assert seen["verdict"] == expected
+    assert seen["verdict"] == result.verdict_text and result.verdict_text.startswith(expected)
     assert seen["check_rows"] == len(result.to_dict()["checks"])
     assert len(seen["figures"]) == figure_count(result) >= 4
     for fig in seen["figures"]:

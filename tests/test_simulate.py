@@ -331,13 +331,13 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
     res = certify(d)
     sim = [c for c in res.checks if c.id.startswith("sim.")]
     assert len(sim) == 8 * len(short) + 7  # seven cross-checks + smoothness; seven for MC
-    # the example's plants are continuous (the sampled-data residual is outside the design
-    # model's scope): every run is outside the local bound's assumptions, which its check says
-    # (a warning, not a contradiction)
+    # a run on a continuous plant is outside the local bound's assumptions (the sampled-data
+    # residual is outside the design model's scope), which its check says (a warning, not a
+    # contradiction); on the design plant it passes
     local = [c for c in sim if c.id.endswith(".local_bound")]
     assert len(local) == len(short) + 1
-    assert all(c.status == "warn" and "outside the local bound's assumptions" in c.message
-               for c in local)
+    assert all(c.status == "pass" or (c.status == "warn" and "outside the local bound's "
+                                      "assumptions" in c.message) for c in local)
     sim = [c for c in sim if not c.id.endswith(".local_bound")]
     vacuous = (".lyapunov", ".bound")  # σ contains the constraint box on this design
     bad = [(c.id, c.status, c.message) for c in sim if c.status not in ("pass", "skip")
@@ -511,7 +511,8 @@ def test_smoothness_metric_on_synthetic_signals():
 
 @pytest.mark.parametrize("R, chatters", [(0.5, True), ([0.5, 50, 50, 50], False)])
 def test_certified_example_chatters_on_the_sampled_plant_unless_l_is_weighted(R, chatters):
-    """examples/certified.toml on the RK4 plant (model1): with R = 0.5 the MPC settles into a
+    """The reference design (tests/data/reference_q_only.toml, docs/derivation.md §9) on the
+    RK4 plant (model1): with R = 0.5 the MPC settles into a
     period-2 cycle (u 59.2 <-> 125.0, |Δu| = 65.75; the linearised loop with the exact ZOH
     plant has an eigenvalue -1.23, on the Euler design model 0.93); the example's weight 50 on
     l removes it and the design stays certified. With requirements.du_max = 10 the chattering
@@ -521,7 +522,7 @@ def test_certified_example_chatters_on_the_sampled_plant_unless_l_is_weighted(R,
     from pamcert.design.loader import load_design
     from pamcert.pipeline import certify
 
-    d = load_design(EXAMPLES / "certified.toml")
+    d = load_design(EXAMPLES.parent / "tests" / "data" / "reference_q_only.toml")
     Rm = np.diag(np.broadcast_to(np.asarray(R, dtype=float), (4,)))
     d = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, R=Rm), monte_carlo=None,
                             scenarios=tuple(dataclasses.replace(s, duration=6.0)
@@ -590,7 +591,8 @@ def test_steady_offset_of_the_eso_controllers_is_b1_theta_over_k1_b0():
     from pamcert.pipeline import certify
     from pamcert.simulation.checks import steady_offset
 
-    d = load_design(EXAMPLES / "certified.toml")
+    # the reference design of docs/derivation.md (its gains give the reference offset)
+    d = load_design(EXAMPLES.parent / "tests" / "data" / "reference_q_only.toml")
     d = dataclasses.replace(d, monte_carlo=None, scenarios=tuple(
         s for s in d.scenarios if s.name == "step-8deg"))
     res = certify(d)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CERTIFIED_CORE, EXAMPLES
+from conftest import EXAMPLES, ROOT
 from test_report_browser import CHROMIUM_ARGS, chromium_path, missing
 from test_sweep_engine import dask_cluster, no_leaked_processes  # noqa: F401 (fixtures)
 
@@ -31,13 +31,19 @@ from pamcert.sweep.points import apply_overrides, grid_points
 from pamcert.sweep.report import pareto_front, render_sweep_html
 from pamcert.sweep.spec import load_sweep, parse_axis_option, parse_sweep_text
 
+# the base of the test sweeps: the q-only reference design of docs/derivation.md (fixed; the
+# shipped example evolves), its gains written as bandwidths (ω_c = 10.5, ω_o = 40 rad/s)
+SWEEP_BASE = re.sub(
+    r"\[gains\]\n(?:.*\n)*?(?=\n\[)", '[gains]\nomega_c = "10.5 rad/s"\nomega_o = "40 rad/s"\n',
+    (ROOT / "tests" / "data" / "reference_q_only.toml").read_text().split("[[scenario]]")[0])
+
 GRID4 = {"gains.omega_c": [1.5, 10.5, 150, 220], "gains.omega_o": [5, 40, 150, 250]}
 
 
 @pytest.fixture
 def base_file(tmp_path) -> Path:
     f = tmp_path / "base.toml"
-    f.write_text(CERTIFIED_CORE, encoding="utf-8")
+    f.write_text(SWEEP_BASE, encoding="utf-8")
     return f
 
 
@@ -129,7 +135,7 @@ def test_axis_option_shorthand():
 
 
 def test_overrides_switch_the_gain_form_and_index_lists():
-    data = tomllib.loads(CERTIFIED_CORE)
+    data = tomllib.loads(SWEEP_BASE)
     out = apply_overrides(data, {"gains.k": [70, 10], "constraints.r_max.1": "60 deg/s"})
     assert out["gains"] == {"k": [70, 10], "omega_o": "40 rad/s"}
     assert out["constraints"]["r_max"] == ["20 deg", "60 deg/s"]
@@ -177,7 +183,7 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
     assert main(["sweep", str(spec), "--scheduler", addr, "--out", str(out)]) == 0
     rows = engine.read_rows(out)
     assert len(rows) == 16 and len({r["point_hash"] for r in rows}) == 16
-    data = tomllib.loads(CERTIFIED_CORE)
+    data = tomllib.loads(SWEEP_BASE)
     base = {"design": data, "name": "certified", "simulate": False, "scenario": None,
             "qp_solver": "clarabel"}
     by = {(r["gains.omega_c"], r["gains.omega_o"]): r for r in rows}

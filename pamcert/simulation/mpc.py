@@ -296,8 +296,12 @@ class _DaqpBackend:
         self._H = np.ascontiguousarray(d.P_qp, dtype=np.float64)
         self._model = daqp.Model()
         n = self._H.shape[0]
-        flag, _ = self._model.setup(self._H, np.zeros(n), self._A, self._hi.copy(),
-                                    self._lo.copy(), np.zeros(len(d.lo0), dtype=np.int32))
+        # set up with every row open: the bounds of a step come with solve(); rows whose
+        # parameter-free bounds cross (lo0 > hi0: a tightened row with negative room) would
+        # make the setup itself "infeasible", where the steps must report it instead
+        m = len(d.lo0)
+        flag, _ = self._model.setup(self._H, np.zeros(n), self._A, np.full(m, self.BIG),
+                                    np.full(m, -self.BIG), np.zeros(m, dtype=np.int32))
         if flag < 0:
             raise SolverError(f"DAQP setup failed with exit flag {flag}")
         for k, v in self.settings.items():
