@@ -203,7 +203,8 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
 
 
 def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
-    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [5, 10.5, 20],
+    # three designs that certify on the base (its local bound meets the requirement)
+    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [8, 10.5, 15],
                                             "gains.omega_o": [40]})
     out = tmp_path / "out"
     # interrupted after its first chunk (one point per chunk, in process) ...

@@ -26,6 +26,7 @@ on the solver's status alone.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -464,6 +465,13 @@ def _paper_check(p: PaperTerminal, formulation: str, Ts: int) -> Check:
         msg = (f"{what} is positively invariant under zeta+ = A zeta + A^Ts D q: worst slack "
                f"{p.worst_slack:.4g} ({100 * p.worst_relative_slack:.3g} %) on row "
                f"{p.worst_row}")
+    elif not math.isfinite(p.worst_relative_slack):
+        # the row's own bound is not positive: the tightened set is empty at Ts, and the
+        # relative slack has no meaning; the margin is the (negative) absolute slack
+        status = "fail" if deciding else "warn"
+        msg = (f"{what} is empty: row {p.worst_row} has a bound <= 0 at Ts (see "
+               f"sets.state_nonempty / sets.input_nonempty) and misses it by "
+               f"{-p.worst_slack:.4g}")
     else:
         status = "fail" if deciding else "warn"
         msg = (f"{what} is not positively invariant under zeta+ = A zeta + A^Ts D q: row "
@@ -473,8 +481,9 @@ def _paper_check(p: PaperTerminal, formulation: str, Ts: int) -> Check:
                 if deciding else "")
     if not deciding:
         msg += "; informational: the sound formulation uses terminal.sound"
-    return Check("terminal.paper_invariant", status, p.worst_relative_slack, msg,
-                 key="mpc.formulation")
+    margin = (p.worst_relative_slack if math.isfinite(p.worst_relative_slack)
+              else p.worst_slack)
+    return Check("terminal.paper_invariant", status, margin, msg, key="mpc.formulation")
 
 
 def zero_l_requirement(Ts: int) -> str:
