@@ -392,3 +392,16 @@ def test_sweep_report_in_headless_chromium(tmp_path, base_file):
     assert all(b["marks"] == 3 for b in boxes)  # the base, Table 2, Table 3
     assert legends >= len(boxes) and pareto >= 1
     assert not math.isnan(float(boxes[0]["w"]))
+
+
+def test_rows_carry_the_local_bound_of_both_levels():
+    # the "bound" objective ranks by the settled-step local bound (docs/derivation.md §15): the
+    # row must carry the stage's numbers, not a placeholder
+    from pamcert import certify, parse_design
+    from pamcert.sweep.evaluate import certificate_row
+
+    result = certify(parse_design(SWEEP_BASE, name="base.toml"), simulate=False)
+    row = certificate_row(result)
+    assert row["local_bound"] == result.local_bound.bound("theta-v1", "q_ss") > 0
+    assert row["local_bound_moving"] == result.local_bound.bound("theta-v1", "q_max")
+    assert row["local_bound"] < row["local_bound_moving"]

@@ -16,7 +16,8 @@ when none) of every check; rho (ρ(A_ζ)), lambda_max_P (λmax(P)); room_state, 
 relative margins of ``sets.state_nonempty`` and ``sets.input_nonempty``) and room_min (the
 smaller: the smallest tightened room, a fraction of its bound); terminal_status,
 terminal_iterations, terminal_rows (the sound terminal set, §7); sigma (σ, §8),
-tracking_bound (its tracking-error bound [rad]), local_bound (§15, when the result has one);
+tracking_bound (its tracking-error bound [rad]), local_bound and local_bound_moving
+(|θ − v1| [rad] for a settled step and for any reference, §15, when the result has them);
 certify_s (wall-clock seconds of certify).
 
 With ``simulate = true``, over the rh-eso-mpc runs (the worst run): sim_max_tracking_error,
@@ -79,14 +80,14 @@ def input_variation(t: np.ndarray, u: np.ndarray, after: float) -> tuple[float, 
     return tv, float(du.max())
 
 
-def _local_bound(result: Any) -> float | None:
+def _local_bound(result: Any, level: str) -> float | None:
+    """The local bound of |θ − v1| [rad] at ``level`` ("q_ss": a settled step reference, the
+    level compared with ``requirements.tracking_error_max``; "q_max": any reference), or None
+    when the stage did not run or F is not invariant at that level (docs/derivation.md §15)."""
     lb = getattr(result, "local_bound", None)
     if lb is None:
         return None
-    for attr in ("bound", "value", "tracking_bound", "sigma"):
-        if hasattr(lb, attr):
-            return _finite(getattr(lb, attr))
-    return _finite(lb)
+    return _finite(lb.bound("theta-v1", level))
 
 
 def certificate_row(result: Any) -> dict[str, Any]:
@@ -121,7 +122,8 @@ def certificate_row(result: Any) -> dict[str, Any]:
     b = result.bound
     row["sigma"] = _finite(b.sigma) if b is not None else None
     row["tracking_bound"] = _finite(b.tracking_bound) if b is not None else None
-    row["local_bound"] = _local_bound(result)
+    row["local_bound"] = _local_bound(result, "q_ss")
+    row["local_bound_moving"] = _local_bound(result, "q_max")
     return row
 
 

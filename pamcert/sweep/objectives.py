@@ -39,8 +39,9 @@ OBJECTIVES: dict[str, Objective] = {
                       "smallest tightened room (state and input rows, §6)",
                       "fraction of its bound"),
     "bound": Objective("bound", "local_bound", True,
-                       "ultimate bound: the local bound (§15), else σ (§8)",
-                       "‖ζ‖²_P", fallback="sigma"),
+                       "local tracking-error bound |θ − v1| for a settled step (§15; σ of §8, "
+                       "in ‖ζ‖²_P, where the local bound is not claimed)",
+                       "rad", fallback="sigma"),
     "tracking": Objective("tracking", "sim_max_tracking_error", True,
                           "largest simulated tracking error after the settle time", "rad",
                           needs_simulation=True),

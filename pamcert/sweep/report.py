@@ -43,7 +43,7 @@ MARGIN_MAPS = (
     ("margin.terminal.sound", "terminal set: Chebyshev radius", "fraction of the tightened "
      "set's", "diverging"),
     ("sigma", "ultimate bound σ (§8)", "log10 of ‖ζ‖²_P", "log"),
-    ("local_bound", "local ultimate bound (§15)", "log10", "log"),
+    ("local_bound", "local bound |θ − v1|, settled step (§15) [rad]", "log10", "log"),
     ("sim_max_tracking_error", "simulated max tracking error", "log10 rad", "log"),
     ("sim_tv_u", "total variation of u after the settle time", "log10 of 1/s", "log"),
 )
