@@ -14,7 +14,7 @@ closed loop (plant RK4, TD, RH-ESO, Prob 1 every step); only the QP back end dif
 Targets on this machine: >= 3000 closed-loop steps/s on one core, >= 5x the cvxpy loop, and the
 5000-step (50 s) scenario in under 2 s.
 
-Run:  /work/venv/bin/python benchmarks/bench_closed_loop.py [--steps 5000] [--cvxpy-steps 500]
+Run:  python benchmarks/bench_closed_loop.py [--steps 5000] [--cvxpy-steps 500]
 """
 
 from __future__ import annotations
