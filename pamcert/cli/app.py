@@ -160,7 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(verdict, checks, poles, sets, bound, simulation, the design file). "
                     "Exit code as for check.",
         epilog="examples:\n  pamcert report examples/certified.toml\n"
-               "  pamcert report examples/*.toml          (regenerates reports/)\n"
+               "  SOURCE_DATE_EPOCH=1765000000 pamcert report examples/certified*.toml "
+               "examples/paper_*.toml\n"
+               "                                          (regenerates reports/, reproducibly)\n"
                "  pamcert report gains.toml -o review.html --no-sim\n")
     report.add_argument("files", nargs="+", metavar="FILE")
     report.add_argument("-o", "--out", metavar="PATH",
