@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 from conftest import CERTIFIED_CORE, DEG, EXAMPLES, make_design
 
-from pamcert.certificate.assumptions import (
-    assumption_checks,
-    assumption_ledger,
+from pamcert.certificate.assumptions import assumption_checks, assumption_ledger
+from pamcert.certificate.disturbance_bounds import (
     disturbance_rate_bound,
     lumped_disturbance_bound,
     nominal_coefficients,
@@ -278,7 +277,7 @@ def test_simulated_true_plant_stays_below_the_derived_bounds(mass):
                                     design.T).total
     assert run.metrics.max_abs_dd <= dd_bar
     # η1(i) = (θ(i+1) − θ(i))/T − θ'(i) of the simulated plant, against η̄1 = (T/2) θ̈̄
-    from pamcert.certificate.assumptions import sampled_residual_bound
+    from pamcert.certificate.disturbance_bounds import sampled_residual_bound
 
     eta = np.abs(np.diff(run.theta) / design.T - run.omega[:-1])
     eta_bar = sampled_residual_bound(box, theta, design.constraints.u_max, design.T).total

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import EXAMPLES
 
-import pamcert.certificate.assumptions as _bounds
+import pamcert.certificate.disturbance_bounds as _bounds
 import pamcert.certificate.support as _support
 from pamcert.certificate.intervals import PI, Interval
 

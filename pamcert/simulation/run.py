@@ -299,7 +299,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
     true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, d.plant.g / d.plant.l
     if plant_parameters:
-        from pamcert.certificate.assumptions import PARAMETERS, nominal_coefficients
+        from pamcert.certificate.disturbance_bounds import PARAMETERS, nominal_coefficients
 
         params = {k: float(getattr(d.plant, k)) for k in PARAMETERS}
         params.update({k: float(v) for k, v in plant_parameters.items()})
