@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # sweep_testfuncs: trivial evaluations 
 
 import sweep_testfuncs as tf  # noqa: E402
 
-from pamcert.sweep import engine  # noqa: E402
+from pamcert.sweep import engine, store  # noqa: E402
 from pamcert.sweep.driver import EVALUATE, base_of  # noqa: E402
 from pamcert.sweep.evaluate import evaluate_point  # noqa: E402
 
@@ -118,7 +118,7 @@ def main() -> None:
             print(f"    compute phase       : {comp:7.1f} s  {len(pts) / comp:5.2f} designs/s  "
                   f"speed-up {t_serial / comp:.2f}; {res.chunks} chunks, sizes "
                   f"{sorted(set(res.chunk_sizes))}")
-            rows = engine.read_rows(tmp / "sweep")
+            rows = store.read_rows(tmp / "sweep")
             ev = sum(r["eval_s"] for r in rows)
             print(f"    sum of in-worker evaluation times {ev:.1f} s = "
                   f"{ev / len(rows) * 1e3:.0f} ms/point in the workers (vs "

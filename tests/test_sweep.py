@@ -25,7 +25,7 @@ from test_sweep_engine import dask_cluster, no_leaked_processes  # noqa: F401 (f
 
 from pamcert.cli import main
 from pamcert.errors import DesignFileError
-from pamcert.sweep import driver, engine
+from pamcert.sweep import driver, engine, store
 from pamcert.sweep.evaluate import evaluate_point, input_variation
 from pamcert.sweep.points import apply_overrides, grid_points
 from pamcert.sweep.report import pareto_front, render_sweep_html
@@ -167,7 +167,7 @@ def test_invalid_points_become_error_rows(tmp_path, base_file):
     points = [{"sampling.T": "-1 ms"}, {"mpc.bogus": 1}, {"gains.omega_c": 10.5}]
     res = driver.run_points(base, key, points, tmp_path / "d", serial=True)
     assert (res.computed, res.errors) == (3, 2)
-    rows = {r["overrides"]: r for r in engine.read_rows(tmp_path / "d")}
+    rows = {r["overrides"]: r for r in store.read_rows(tmp_path / "d")}
     bad_t = rows[engine.canonical_json(points[0])]
     assert bad_t["status"] == "error" and "sampling.T: must be > 0" in bad_t["error"]
     assert "DesignFileError" in bad_t["error"]
@@ -181,7 +181,7 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
     spec = write_spec(tmp_path, base_file, GRID4)
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--scheduler", addr, "--out", str(out)]) == 0
-    rows = engine.read_rows(out)
+    rows = store.read_rows(out)
     assert len(rows) == 16 and len({r["point_hash"] for r in rows}) == 16
     data = tomllib.loads(SWEEP_BASE)
     base = {"design": data, "name": "certified", "simulate": False, "scenario": None,
@@ -219,14 +219,14 @@ def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
     with pytest.raises(engine.SweepInterrupted) as ei:
         driver.run_points(base, key, list(grid_points(sp)), out, serial=True, chunk_size=1,
                           progress=stop_after_one)
-    assert ei.value.result.computed == 1 and len(engine.read_rows(out)) == 1
+    assert ei.value.result.computed == 1 and len(store.read_rows(out)) == 1
     # ... then the default path (LocalCluster, 2 workers) computes only the two missing points
     capsys.readouterr()
     assert main(["sweep", str(spec), "--out", str(out), "--workers", "2", "--export",
                  "csv"]) == 0
     err = capsys.readouterr().err
     assert "computed 2 points (1 already stored, 0 invalid)" in err and "on 2 workers" in err
-    rows = engine.read_rows(out)
+    rows = store.read_rows(out)
     assert len(rows) == 3 and len({r["point_hash"] for r in rows}) == 3
     assert all(r["verdict"] == "certified" for r in rows)
     csv = (out / "sweep.csv").read_text().splitlines()
@@ -236,7 +236,7 @@ def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
     assert "computed 0 points (3 already stored" in capsys.readouterr().err
     assert main(["sweep", str(spec), "--out", str(out), "--serial", "--no-resume"]) == 0
     assert "computed 3 points (0 already stored" in capsys.readouterr().err
-    assert len(engine.read_rows(out)) == 3
+    assert len(store.read_rows(out)) == 3
 
 
 def test_ctrl_c_keeps_finished_chunks_and_the_rerun_computes_only_the_rest(tmp_path,
@@ -275,11 +275,11 @@ def test_ctrl_c_keeps_finished_chunks_and_the_rerun_computes_only_the_rest(tmp_p
         pytest.fail(f"the sweep finished before Ctrl-C; make the grid larger\n{stderr}")
     assert proc.returncode == 130, stderr
     assert "interrupted: kept" in stderr and "Traceback" not in stderr
-    kept = engine.read_rows(out)
+    kept = store.read_rows(out)
     assert 1 <= len(kept) < 12 and len({r["point_hash"] for r in kept}) == len(kept)
     assert (out / "sweep.html").exists()  # the map of what finished
     assert main(["sweep", str(spec), "--out", str(out), "--serial"]) == 0
-    rows = engine.read_rows(out)
+    rows = store.read_rows(out)
     assert len(rows) == 12 and len({r["point_hash"] for r in rows}) == 12
 
 
@@ -312,7 +312,7 @@ def test_tune_room_is_certified_and_beats_every_grid_point(tmp_path, base_file, 
     capsys.readouterr()
     row = evaluate_point({"design": tomllib.loads(tuned), "name": "t", "simulate": False},
                          {})
-    rows = [r for r in engine.read_rows(data) if r["status"] == "ok"]
+    rows = [r for r in store.read_rows(data) if r["status"] == "ok"]
     grid = [r for r in rows if r["verdict"] == "certified"]
     assert len(rows) >= 10 and grid  # 3 x 3 grid + the base + search moves
     assert row["verdict"] == "certified"
@@ -348,7 +348,7 @@ def test_sweep_report_in_headless_chromium(tmp_path, base_file):
                                                       "gains.omega_o": [40, 250]}))
     pts = list(grid_points(spec))
     driver.run_points(base, key, pts, tmp_path / "d", serial=True)
-    rows = engine.read_rows(tmp_path / "d")
+    rows = store.read_rows(tmp_path / "d")
     html = render_sweep_html(spec, rows, design)
     assert "<script" not in html and not re.search(r"(src|href)\s*=\s*[\"']?https?:", html)
     page_file = tmp_path / "sweep.html"

@@ -22,7 +22,7 @@ import pytest
 import sweep_testfuncs as tf
 from distributed import Client
 
-from pamcert.sweep import engine
+from pamcert.sweep import engine, store
 
 HERE = Path(__file__).resolve().parent
 DASK = Path(sys.executable).with_name("dask")
@@ -133,7 +133,7 @@ def dask_cluster(tmp_path_factory):
 
 
 def _rows_by_hash(out_dir, base_key=None):
-    rows = engine.read_rows(out_dir)
+    rows = store.read_rows(out_dir)
     by = {r["point_hash"]: r for r in rows}
     assert len(by) == len(rows), "duplicate point_hash in dataset"
     return by
@@ -187,9 +187,9 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
         where.write(b"PAR1 partial")
         raise OSError("disk full")
 
-    monkeypatch.setattr(engine.pq, "write_table", boom)
+    monkeypatch.setattr(store.pq, "write_table", boom)
     with pytest.raises(OSError):
-        engine._atomic_write_table(engine._rows_to_table([{"a": 1}]), target)
+        store.atomic_write_table(store.rows_to_table([{"a": 1}]), target)
     assert list((tmp_path / "points").iterdir()) == []
 
 
@@ -198,7 +198,7 @@ def test_non_importable_evaluate_is_rejected_before_starting_a_cluster(tmp_path)
         engine.run_sweep(lambda b, o: {}, {}, [{"x": 1}], tmp_path)
     assert not list((tmp_path / "points").glob("*")) if (tmp_path / "points").exists() else True
     res = engine.run_sweep(lambda b, o: {"v": o["x"] + 1}, {}, [{"x": 1}], tmp_path, serial=True)
-    assert res.computed == 1 and engine.read_rows(tmp_path)[0]["v"] == 2
+    assert res.computed == 1 and store.read_rows(tmp_path)[0]["v"] == 2
 
 
 def _returns_reserved(base, overrides):
@@ -211,10 +211,10 @@ def _returns_list(base, overrides):
 
 def test_bad_rows_become_error_rows_serial(tmp_path):
     res = engine.run_sweep(_returns_reserved, {}, [{"x": 1}], tmp_path / "a", serial=True)
-    [row] = engine.read_rows(tmp_path / "a")
+    [row] = store.read_rows(tmp_path / "a")
     assert res.errors == 1 and row["status"] == "error" and "reserved" in row["error"]
     engine.run_sweep(_returns_list, {}, [{"x": 1}], tmp_path / "b", serial=True)
-    [row] = engine.read_rows(tmp_path / "b")
+    [row] = store.read_rows(tmp_path / "b")
     assert row["status"] == "error" and "expected a dict" in row["error"]
 
 
@@ -222,16 +222,16 @@ def test_heterogeneous_schemas_unify_and_export_csv(tmp_path):
     pts = [{"x": i} for i in range(9)] + [{"x": 4}]  # one duplicate in the input
     res = engine.run_sweep(tf.evaluate_hetero, {}, pts, tmp_path, serial=True, chunk_size=1)
     assert (res.requested, res.duplicates, res.computed, res.chunks) == (9, 1, 9, 9)
-    t = engine.read_table(tmp_path, sort_by="x")
+    t = store.read_table(tmp_path, sort_by="x")
     assert t.num_rows == 9
-    assert list(t.column_names[:6]) == list(engine.META_COLUMNS)
+    assert list(t.column_names[:6]) == list(store.META_COLUMNS)
     assert t.schema.field("v").type == "string"  # int / str / float across files -> text
     rows = t.to_pylist()
     assert [r["v"] for r in rows[:3]] == ["0", "text-1", "2.5"]
     assert rows[0]["vec"] == [0, 1] and rows[1]["vec"] is None
     assert rows[1]["only_here"] is True and rows[0]["only_here"] is None
     assert rows[2]["nested"] == {"a": 2}
-    csv = engine.export_csv(tmp_path, tmp_path / "out.csv", sort_by="x")
+    csv = store.export_csv(tmp_path, tmp_path / "out.csv", sort_by="x")
     back = pacsv.read_csv(csv)
     assert back.num_rows == 9
     assert json.loads(back.column("vec").to_pylist()[0]) == [0, 1]
@@ -245,17 +245,17 @@ def test_leftover_duplicates_resolve_newest_and_compact(tmp_path):
     # what a crash between "write new file" and "drop rows from the old file" leaves
     t = pq.read_table(files[0])
     newer = t.set_column(t.schema.get_field_index("label"), "label",
-                         engine.pa.array(["NEW"] * t.num_rows))
-    engine._atomic_write_table(engine._with_meta(newer, time.time_ns()),
+                         store.pa.array(["NEW"] * t.num_rows))
+    store.atomic_write_table(store.with_meta(newer, time.time_ns()),
                                tmp_path / "points" / "part-zzzz.parquet")
     assert _raw_row_count(tmp_path) == 9
     rows = _rows_by_hash(tmp_path)  # read side: one row per hash, newest file wins
     assert len(rows) == 6 and sum(r["label"] == "NEW" for r in rows.values()) == 3
-    assert engine.stored_hashes(tmp_path) == set(rows)
+    assert store.stored_hashes(tmp_path) == set(rows)
     res = engine.run_sweep(tf.evaluate, BASE, POINTS16[:6], tmp_path, serial=True)
     assert res.computed == 0 and _raw_row_count(tmp_path) == 6  # compacted on start
-    assert engine.compact(tmp_path) == 0
-    assert sum(r["label"] == "NEW" for r in engine.read_rows(tmp_path)) == 3
+    assert store.compact(tmp_path) == 0
+    assert sum(r["label"] == "NEW" for r in store.read_rows(tmp_path)) == 3
 
 
 # -------------------------------------------------------- external cluster tests
@@ -312,7 +312,7 @@ def test_interrupt_then_resume_computes_only_missing(dask_cluster, tmp_path):
                          chunk_size=2, progress=stop_after_two)
     part = ei.value.result
     assert isinstance(ei.value, KeyboardInterrupt) and part.interrupted
-    assert part.computed == 4 and len(engine.read_rows(tmp_path)) == 4
+    assert part.computed == 4 and len(store.read_rows(tmp_path)) == 4
     res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr)
     assert (res.skipped, res.computed, res.superseded) == (4, 12, 0)
     assert len(_rows_by_hash(tmp_path)) == 16 and _raw_row_count(tmp_path) == 16
@@ -349,12 +349,12 @@ def test_error_point_becomes_error_row(dask_cluster, tmp_path):
     pts = POINTS16[:6] + [{"x": -1.0}, {"x": -2.0, "k": 1}]
     res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path, scheduler_address=addr)
     assert (res.computed, res.errors) == (8, 2)
-    errs = engine.read_rows(tmp_path, status="error")
+    errs = store.read_rows(tmp_path, status="error")
     assert len(errs) == 2
     for r in errs:
         assert r["error"].startswith("ValueError: negative x=")
         assert "sweep_testfuncs.py" in r["traceback"] and r["y"] is None
-    assert len(engine.read_rows(tmp_path, status="ok")) == 6
+    assert len(store.read_rows(tmp_path, status="ok")) == 6
     assert engine.run_sweep(tf.evaluate, BASE, pts, tmp_path).computed == 0
     res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path, scheduler_address=addr,
                            retry_errors=True)
@@ -375,7 +375,7 @@ def test_evaluate_not_importable_in_workers_is_a_sweep_error(dask_cluster, tmp_p
         engine.run_sweep(clientonly_funcs.f, {}, POINTS16, tmp_path / "out",
                          scheduler_address=addr)
     assert ei.value.result.computed == 0
-    assert engine.read_rows(tmp_path / "out") == []  # no bogus error rows persisted
+    assert store.read_rows(tmp_path / "out") == []  # no bogus error rows persisted
 
 
 # ------------------------------------------------------------ LocalCluster tests
@@ -388,7 +388,7 @@ def test_local_cluster_default_path_pins_blas(tmp_path, monkeypatch):
     pts = [{"x": i} for i in range(16)]
     res = engine.run_sweep(tf.evaluate_env, {}, pts, tmp_path, n_workers=2)
     assert (res.computed, res.errors, res.workers) == (16, 0, 2)
-    rows = engine.read_rows(tmp_path)
+    rows = store.read_rows(tmp_path)
     assert len(rows) == 16
     for r in rows:
         assert r["pid"] != os.getpid()
@@ -405,6 +405,6 @@ def test_worker_crash_isolated_to_one_error_row(tmp_path):
         res = engine.run_sweep(tf.evaluate_crash, BASE, pts, tmp_path, n_workers=2,
                                chunk_size=4)
     assert (res.computed, res.errors) == (16, 1)
-    [err] = engine.read_rows(tmp_path, status="error")
+    [err] = store.read_rows(tmp_path, status="error")
     assert err["x"] == 13 and "worker process died" in err["error"]
-    assert len(engine.read_rows(tmp_path, status="ok")) == 15
+    assert len(store.read_rows(tmp_path, status="ok")) == 15

@@ -109,7 +109,8 @@ def load_spec(file: str, axes: Sequence[str], simulate: bool | None) -> Any:
 
 def rows_of(out: Path, base_key: str, points: Sequence[dict]) -> list[dict]:
     """The stored rows of exactly these points (a folder may hold other sweeps too)."""
-    from pamcert.sweep.engine import point_hash, read_rows
+    from pamcert.sweep.engine import point_hash
+    from pamcert.sweep.store import read_rows
 
     want = {point_hash(base_key, p) for p in points}
     return [r for r in read_rows(out) if r.get("point_hash") in want]
@@ -182,9 +183,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise UsageError("--workers must be at least 1")
     spec = load_spec(args.file, args.axis, args.simulate)
     from pamcert.sweep.driver import base_of, run_points
-    from pamcert.sweep.engine import SweepInterrupted, export_csv
+    from pamcert.sweep.engine import SweepInterrupted
     from pamcert.sweep.points import grid_points
     from pamcert.sweep.report import render_sweep_html
+    from pamcert.sweep.store import export_csv
 
     base, design, key = base_of(spec.base, simulate=spec.simulate, scenario=spec.scenario,
                                 qp_solver=args.qp_solver)

@@ -435,7 +435,7 @@ def render_sweep_html(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], base: 
     ----------
     spec : SweepSpec
     rows : sequence of dict
-        The dataset's rows (:func:`pamcert.sweep.engine.read_rows`) of this sweep's points.
+        The dataset's rows (:func:`pamcert.sweep.store.read_rows`) of this sweep's points.
     base : pamcert.Design
         The base design (marked on the maps).
     b0 : float, optional
