@@ -1,17 +1,22 @@
-"""reports/ holds the report of every shipped example, exactly as a fresh run writes it.
+"""reports/ holds the report of every shipped example, as a fresh run decides it.
 
 The committed reports are reproducible outputs: generated with ``SOURCE_DATE_EPOCH`` set, they
-depend only on the design files and the software, so the test regenerates them with the
-command and the epoch the committed reports record (in a copy of the examples folder) and
-compares every file byte for byte.
+depend only on the design files and the software. Bytes, however, also depend on the exact
+versions of numpy, scipy, the solvers and matplotlib (SVG coordinates and solver iterates move
+in their last digits between releases), and a fresh install resolves the newest ones. So the
+test regenerates the reports with the command and the epoch the committed ones record and
+compares what the software *decides*: the verdict, every check's id and status in order, every
+margin to the precision the report prints, the number of figures and the command line.
+Byte-identity for the same software is tested separately (two runs, same bytes).
 """
 
 from __future__ import annotations
 
-import difflib
+import math
 import shlex
 import shutil
 from datetime import datetime
+from html.parser import HTMLParser
 
 import pytest
 from conftest import EXAMPLES, ROOT
@@ -79,17 +84,93 @@ def fresh_reports(tmp_path_factory):
     return work / "reports", epoch
 
 
+# Margins are printed with 3 significant digits (formatting.format_margin): a difference below
+# half a unit in the third digit cannot change what a reviewer reads, so margins agree when
+# |a - b| <= MARGIN_RTOL * max(|a|, |b|). The LMI margins are the exception: they are
+# lambda_min(S) / lambda_max(P) of an LMI proved in exact arithmetic, of order 1e-15..1e-17,
+# i.e. at the float resolution of lambda_min(S) itself (eps * ||A||^2 relative to lambda_max(P));
+# their value is solver noise and only their sign (the check's status) is a decision.
+MARGIN_RTOL = 5e-3
+SIGN_ONLY_PREFIXES = ("lmi.",)
+
+
+class _Decisions(HTMLParser):
+    """The check rows of a report: (id, status, margin) from the rows' data attributes."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.rows: list[tuple[str, str, float | None]] = []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "tr" and a.get("data-check") is not None:
+            margin = a.get("data-margin") or ""
+            self.rows.append((a["data-check"], a.get("data-status") or "",
+                              float(margin) if margin else None))
+
+
+def decisions(html_text: str) -> dict:
+    meta = read_report_metadata(html_text)
+    parser = _Decisions()
+    parser.feed(html_text)
+    parser.close()
+    return {"verdict": meta.get("verdict"), "checks": int(meta.get("checks", -1)),
+            "figures": meta.get("figures"), "command": meta.get("command"),
+            "rows": parser.rows}
+
+
+def margins_agree(check_id: str, a: float | None, b: float | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    if check_id.startswith(SIGN_ONLY_PREFIXES):
+        return math.copysign(1.0, a) == math.copysign(1.0, b)
+    return abs(a - b) <= MARGIN_RTOL * max(abs(a), abs(b))
+
+
+def decision_differences(committed: dict, fresh: dict) -> list[str]:
+    out = [f"{k}: committed {committed[k]!r}, fresh {fresh[k]!r}"
+           for k in ("verdict", "checks", "figures", "command") if committed[k] != fresh[k]]
+    ids_c = [(i, st) for i, st, _ in committed["rows"]]
+    ids_f = [(i, st) for i, st, _ in fresh["rows"]]
+    if ids_c != ids_f:
+        out.append(f"checks and statuses differ: committed {ids_c}, fresh {ids_f}")
+        return out
+    for (cid, _, a), (_, _, b) in zip(committed["rows"], fresh["rows"], strict=True):
+        if not margins_agree(cid, a, b):
+            out.append(f"{cid}: margin committed {a!r}, fresh {b!r}")
+    return out
+
+
+def test_decisions_can_differ():
+    """The comparison sees a changed status, a moved margin and a changed figure count."""
+    row = [("sets.state_nonempty", "pass", 0.25), ("lmi.feasible", "pass", 1.7e-17)]
+    base = {"verdict": "certified", "checks": 2, "figures": "4", "command": "c", "rows": row}
+    assert decision_differences(base, dict(base)) == []
+    noisy = dict(base, rows=[("sets.state_nonempty", "pass", 0.2504),
+                             ("lmi.feasible", "pass", 1.1e-17)])
+    assert decision_differences(base, noisy) == []
+    moved = dict(base, rows=[("sets.state_nonempty", "pass", 0.26), row[1]])
+    assert decision_differences(base, moved) == [
+        "sets.state_nonempty: margin committed 0.25, fresh 0.26"]
+    failed = dict(base, rows=[("sets.state_nonempty", "fail", -0.1), row[1]])
+    assert "checks and statuses differ" in decision_differences(base, failed)[0]
+    assert decision_differences(base, dict(base, figures="5")) == [
+        "figures: committed '4', fresh '5'"]
+    sign = dict(base, rows=[row[0], ("lmi.feasible", "fail", -1e-17)])
+    assert decision_differences(base, sign)
+
+
 @pytest.mark.parametrize("path", EXAMPLE_FILES, ids=lambda p: p.stem)
-def test_committed_report_is_what_a_fresh_run_writes(path, fresh_reports):
+def test_committed_report_decides_what_a_fresh_run_decides(path, fresh_reports):
     out, epoch = fresh_reports
     name = f"{load_design(path).name}.html"
-    committed = (REPORTS / name).read_text(encoding="utf-8")
-    fresh = (out / name).read_text(encoding="utf-8")
-    if committed != fresh:
-        diff = "".join(list(difflib.unified_diff(
-            committed.splitlines(keepends=True), fresh.splitlines(keepends=True),
-            f"reports/{name}", "fresh run", n=0))[:40])
-        pytest.fail(f"reports/{name} differs from a fresh run; {regenerate_hint(epoch)}\n{diff}",
+    committed = decisions((REPORTS / name).read_text(encoding="utf-8"))
+    fresh = decisions((out / name).read_text(encoding="utf-8"))
+    assert committed["rows"], f"reports/{name} has no check rows; {regenerate_hint(epoch)}"
+    differences = decision_differences(committed, fresh)
+    if differences:
+        pytest.fail(f"reports/{name} decides differently from a fresh run; "
+                    f"{regenerate_hint(epoch)}\n" + "\n".join(differences[:20]),
                     pytrace=False)
 
 

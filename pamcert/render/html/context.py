@@ -794,10 +794,18 @@ def _tightening_rows(result: CertificationResult) -> list[dict]:
     return rows
 
 
+def _margin_value(margin: float | None) -> str:
+    """A margin as a machine-readable attribute: the shortest round-trip decimal, or empty."""
+    if margin is None or not np.isfinite(margin):
+        return ""
+    return repr(float(margin))
+
+
 def _check_rows(result: CertificationResult) -> dict[int, dict]:
     """The table row of every check, by ``id(check)``; a check's number is its position."""
     return {id(c): {"number": n, "id": c.id, "status": c.status,
-                    "margin": format_margin(c.margin, "—"), "message": c.message, "key": c.key}
+                    "margin": format_margin(c.margin, "—"), "message": c.message, "key": c.key,
+                    "margin_value": _margin_value(c.margin)}
             for n, c in enumerate(result.checks, start=1)}
 
 
@@ -1195,6 +1203,7 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "local_bound_note": _local_bound_note(result),
         "check_groups": _checks(result, rows),
         "n_checks": len(result.checks),
+        "n_figures": sum(1 for f in figures.all() if f.svg is not None),
         "figures": list(figures.certificate),
         "cost_figure": figures.costs,
         "simulation_run": sim is not None,
