@@ -36,10 +36,6 @@ class Check:
         What was checked, the numbers, and (on failure) what to change.
     key : str or None
         The design-file key the check is mainly about (used for CI annotations).
-    resolution : float or None
-        The margin's numerical resolution: changes of the margin smaller than this are
-        rounding noise of its computation, not a change of the design (``None``: the margin
-        is accurate to its printed digits). :func:`pamcert.compare` ignores such changes.
 
     Examples
     --------
@@ -52,7 +48,6 @@ class Check:
     margin: float | None
     message: str
     key: str | None = None
-    resolution: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -66,16 +61,13 @@ class Check:
     def to_dict(self) -> dict:
         """JSON-serialisable form (schema 1 keys ``id, status, margin, message`` plus ``key``)."""
         margin = None if self.margin is None else float(self.margin)
-        out = {
+        return {
             "id": self.id,
             "status": self.status,
             "margin": margin,
             "message": self.message,
             "key": self.key,
         }
-        if self.resolution is not None:
-            out["resolution"] = float(self.resolution)
-        return out
 
 
 def verdict_of(checks: list[Check] | tuple[Check, ...]) -> Verdict:

@@ -221,23 +221,6 @@ def relative_margin_drop(old: float | None, new: float | None) -> float | None:
     return (old - new) / abs(old)
 
 
-def within_resolution(a: Check, b: Check) -> bool:
-    """Whether two margins of the same check differ by less than their numerical resolution.
-
-    Examples
-    --------
-    >>> within_resolution(Check("lmi.feasible", "pass", 1.7e-17, "", resolution=2e-7),
-    ...                   Check("lmi.feasible", "pass", 7.3e-18, "", resolution=2e-7))
-    True
-    >>> within_resolution(Check("x.y", "pass", 0.2, ""), Check("x.y", "pass", 0.1, ""))
-    False
-    """
-    res = [c.resolution for c in (a, b) if c.resolution is not None]
-    if not res or a.margin is None or b.margin is None:
-        return False
-    return abs(a.margin - b.margin) <= max(res)
-
-
 def _percent(fraction: float) -> str:
     """``0.734 -> '73%'``, ``2.65 -> '265%'``, ``1.2e-5 -> '0.0012%'``."""
     p = 100 * fraction
@@ -276,8 +259,6 @@ def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
             regression = True
             reason = ("no longer passes: pass -> " + s1 if s1 is not None
                       else "no longer checked (passed in BASE)")
-        elif s0 == "pass" and s1 == "pass" and within_resolution(a, b):
-            pass  # the margins differ by less than their own rounding noise: unchanged
         elif s0 == "pass" and s1 == "pass":
             drop = relative_margin_drop(m0, m1)
             if drop is not None and drop > max_margin_drop:

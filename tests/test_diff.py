@@ -326,39 +326,3 @@ def test_diff_subprocess_identical_file(repo):
                        text=True)
     assert p.returncode == 0, p.stderr
     assert "changed parameters: none" in p.stdout and "no regression" in p.stdout
-
-
-def test_margin_changes_within_resolution_are_not_changes():
-    """A margin that moves by less than its numerical resolution is unchanged, not a drop."""
-    res = 4e-8
-    base = [Check("lmi.feasible", "pass", 1.7e-17, "", resolution=res)]
-    head = [Check("lmi.feasible", "pass", 7.3e-18, "", resolution=res)]  # a 58 % "drop"
-    (change,) = compare_checks(base, head)
-    assert not change.regression and change.reason == ""
-    # the same drop on a check without a resolution is a regression, and a change larger than
-    # the resolution is still seen
-    (plain,) = compare_checks([Check("lmi.feasible", "pass", 1.7e-17, "")],
-                              [Check("lmi.feasible", "pass", 7.3e-18, "")])
-    assert plain.regression
-    (big,) = compare_checks([Check("x.y", "pass", 1.0, "", resolution=res)],
-                            [Check("x.y", "pass", 0.1, "", resolution=res)])
-    assert big.regression
-
-
-def test_lmi_margin_resolution_covers_its_rounding():
-    """The LMI margins' resolution bounds how far two float evaluations of S disagree."""
-    import numpy as np
-
-    from pamcert import certify
-
-    result = certify(EXAMPLES / "certified.toml", simulate=False)
-    feasible = next(c for c in result.checks if c.id == "lmi.feasible")
-    A = result.model.loop.A
-    P = result.lmi.P
-    Q = np.asarray(result.design.mpc.Q)
-    # two evaluation orders of the same S: their eigenvalues differ by rounding only
-    s1 = P - (A.T @ P) @ A - Q
-    s2 = P - A.T @ (P @ A) - Q
-    lam = [np.linalg.eigvalsh((s + s.T) / 2)[0] for s in (s1, s2)]
-    assert abs(lam[0] - lam[1]) / result.lmi.lambda_max_P <= feasible.resolution
-    assert feasible.resolution > abs(feasible.margin)  # this margin is below its noise

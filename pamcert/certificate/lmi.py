@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -481,14 +481,4 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         lyapunov_attempt=lyap_info,
         time_s=time.perf_counter() - t0,
     )
-    # Both margins are lambda_min(S)/lambda_max(P). Evaluating S = P - A'PA - Q in floating
-    # point errs by about n·eps·(||P|| + ||A||²||P|| + ||Q||), so relative to lambda_max(P)
-    # their float resolution is n·eps·(1 + ||A||² + ||Q||/lambda_max(P)); the value below it
-    # is set by the solver's P, not by the design (the exact check decides the status).
-    n = A.shape[0]
-    resolution = float(n * np.finfo(float).eps * (
-        1.0 + np.linalg.norm(A, 2) ** 2
-        + np.linalg.norm(Q, 2) / max(chosen.lam_max_P, np.finfo(float).tiny)))
-    feasible = replace(feasible, resolution=resolution)
-    exact = replace(exact, resolution=resolution)
     return result, [feasible, exact]
