@@ -264,7 +264,11 @@ def test_report_structure(request, which, verdict_text):
     page = Page(html)
     assert report.read_report_metadata(html) == {
         "verdict": result.to_dict()["verdict"], "design-sha256": "—",
-        "checks": str(len(result.checks))}
+        "checks": str(len(result.checks)), "figures": str(report.figure_count(result))}
+    # every check row carries its decision in data attributes (what the committed-report
+    # test compares)
+    decided = [(r["data-check"], r["data-status"]) for r in page.rows("check-row")]
+    assert decided == [(c.id, c.status) for c in result.checks]
     # the verdict as every output prints it (a design that lists neglected assumptions says
     # so: "CERTIFIED, NEGLECTING dw")
     assert page.verdict.strip() == result.verdict_text
