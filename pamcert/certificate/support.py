@@ -149,6 +149,9 @@ class InfiniteSupport:
         Whether the sums were done in exact rational arithmetic (then lower/upper are rigorous
         bounds for the given doubles A, G, E, w̄; otherwise they carry floating-point rounding,
         whose size the tests measure against the exact mode).
+    converged : bool
+        Every tail ≤ rtol·partial + atol. When False the term cap was reached first: ``upper``
+        still holds the (added) tail bound, so it is a valid upper bound, only less tight.
     """
 
     lower: np.ndarray
@@ -157,6 +160,7 @@ class InfiniteSupport:
     block: int
     alpha: float
     exact: bool
+    converged: bool = True
 
 
 def _find_block(A: np.ndarray, max_doublings: int) -> tuple[int, np.ndarray]:
@@ -187,7 +191,11 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
         Σ_{k ≥ K+p} |g Y_k| ≤ ‖g‖₁ Σ_{r<p} Σ_{n≥1} α^n ‖Y_{K+r}‖_∞
                            = ‖g‖₁ α/(1−α) Σ_{r<p} ‖Y_{K+r}‖_∞.
 
-    Summation stops when that tail is ≤ rtol·partial + atol for every row.
+    Summation runs in blocks of p terms and stops when the tail bound computed from the
+    last block (its p norms summed directly, not as a running window) is ≤ rtol·partial + atol
+    for every row, or after ``max_terms`` terms. The tail is always *added* to ``upper``, so
+    reaching the cap gives a valid (less tight) bound with ``converged = False``, never an
+    error.
 
     Parameters
     ----------
@@ -196,6 +204,7 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     rtol, atol : float
         Stopping rule for the tail (relative to the partial sum / absolute, before × w̄).
     max_terms : int
+        Cap on the number of terms (rounded up to a whole block of p).
     exact : bool
         Do the partial sums, α and the tail in exact dyadic-rational arithmetic (Python
         integers): the result is then a rigorous enclosure for the given double inputs, at the
@@ -210,7 +219,7 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     Raises
     ------
     ValueError
-        A is not Schur (no block p found), or ``max_terms`` reached before the tolerance.
+        A is not Schur (no block p found).
     """
     A, G, E = _prep(A, G, E)
     if exact:
@@ -225,23 +234,24 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     for a in range(L - 1):
         partial += np.abs(sum(X[a - t][:, t] for t in range(a + 1)))
     h = sum(np.linalg.matrix_power(A, L - 1 - t) @ E[:, t] for t in range(L))
-    y = np.asarray(h, dtype=float)
-    norms: list[float] = []
-    window = 0.0
-    for k in range(max_terms):
-        partial += np.abs(G @ y)
-        nk = float(np.max(np.abs(y)))
-        norms.append(nk)
-        window += nk
-        if k >= p:
-            window -= norms[k - p]
-        if k + 1 >= p:
-            tail = g1 * q * window
-            if np.all(tail <= rtol * partial + atol):
-                return InfiniteSupport(w_max * partial, w_max * (partial + tail),
-                                       L - 1 + k + 1, p, alpha, False)
-        y = A @ y
-    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+    # one block = the p vectors Y_k .. Y_{k+p-1} (columns), propagated by A^p; the tail after
+    # the block is bounded from the block's own norms, summed directly (a running window sum
+    # would keep a rounding residue that never falls below the tolerance, and then the
+    # stopping test can never pass once the true terms underflow)
+    Y = np.empty((A.shape[0], p))
+    Y[:, 0] = h
+    for r in range(1, p):
+        Y[:, r] = A @ Y[:, r - 1]
+    terms = 0
+    while True:
+        partial += np.abs(G @ Y).sum(axis=1)
+        terms += p
+        tail = g1 * (q * float(np.abs(Y).max(axis=0).sum()))
+        converged = bool(np.all(tail <= rtol * partial + atol))
+        if converged or terms >= max_terms:
+            return InfiniteSupport(w_max * partial, w_max * (partial + tail), L - 1 + terms,
+                                   p, alpha, False, converged)
+        Y = Ap @ Y
 
 
 # -- exact dyadic arithmetic for the rigorous mode ---------------------------------------------
@@ -322,7 +332,8 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
     e_acc = e
     norms: list[tuple[int, int]] = []
     win_int = 0  # Σ_{last p} ||Y||_inf = win_int · 2^e (same moving exponent as acc_int)
-    for k in range(max_terms):
+    cap = max(int(max_terms), p)  # a tail bound needs a full window of p terms
+    for k in range(cap):
         gv = _matvec(Gi, v)
         shift = e_acc - e
         if shift:
@@ -336,20 +347,23 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
         if k >= p:
             old_int, old_e = norms[k - p]
             win_int -= old_int << (old_e - e)
-        if k + 1 >= p and (k + 1 - p) % max(1, p // 8) == 0:
+        last = k + 1 == cap
+        if last or (k + 1 >= p and (k + 1 - p) % max(1, p // 8) == 0):
             scale = Fraction(2) ** (e_acc + eG)
             part = [ps + x * scale for ps, x in zip(partial, acc_int, strict=True)]
             window = win_int * Fraction(2) ** e
             tail = [gg * q * window for gg in g1]
             rt, at = Fraction(rtol), Fraction(atol)
-            if all(tl <= rt * pt + at for tl, pt in zip(tail, part, strict=True)):
+            converged = all(tl <= rt * pt + at for tl, pt in zip(tail, part, strict=True))
+            if converged or last:
                 W = Fraction(w)
                 lower = np.array([_round_down(W * pt) for pt in part])
                 upper = np.array([_round_up(W * (pt + tl))
                                   for pt, tl in zip(part, tail, strict=True)])
-                return InfiniteSupport(lower, upper, L - 1 + k + 1, p, _round_up(alpha), True)
+                return InfiniteSupport(lower, upper, L - 1 + k + 1, p, _round_up(alpha), True,
+                                       converged)
         v, e = _matvec(Ai, v), e + eA
-    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+    raise AssertionError("unreachable: the loop returns at its last term")
 
 
 # ----------------------------------------------------------------------------------------------
