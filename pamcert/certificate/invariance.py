@@ -12,7 +12,7 @@ arguments (no design, no model):
   Mayne (2005) with α and s chosen automatically (reported for comparison);
 - :func:`maximal_rpi` — the maximal RPI subset O of a polyhedron {H x ≤ h}
   (Kolmanovsky–Gilbert iteration in the observable subspace, redundancy by dual-verified LP
-  bounds, :func:`lp_max`, with the DAQP or scipy/HiGHS back end);
+  bounds from the kernel of :mod:`pamcert.certificate.sets`, HiGHS or DAQP back end);
 - :func:`transient_bound` — |g x(j+k)| ≤ max_{x∈O} |g A^k x| + h_{F_k}(g) after x(j) ∈ O.
 
 Soundness: the support bounds are rigorous in exact arithmetic; floating-point rounding of the
@@ -23,10 +23,21 @@ error measured against extended precision for the certified example (tests/test_
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pamcert.certificate.sets.kg import kolmanovsky_gilbert
+from pamcert.certificate.sets.lp import (
+    Backend,
+    LPSolver,
+    daqp_lp,
+    highs_backend,
+    lp_max,
+    scipy_lp,
+    stateless_backend,
+)
 
 __all__ = [
     "ROUNDING_MARGIN",
@@ -494,87 +505,6 @@ def rakovic_support(A: Array, disturbances: Sequence[Disturbance], directions: A
 # ------------------------------------------------------------------------------------------
 
 
-LPSolver = Callable[[Array, Array, Array, Array], tuple[str, "Array | None", "Array | None"]]
-"""An LP back end: ``solver(c, H, h, box) -> (status, y, dual)`` for max cᵀy over
-{H y ≤ h, |y_i| ≤ box_i}; status "optimal", "infeasible" or "failed"; ``dual`` ≥ 0 are the
-multipliers of the rows of H (only used to *verify* a bound, so any accuracy is safe)."""
-
-
-def scipy_lp(c: Array, H: Array, h: Array, box: Array) -> tuple[str, Array | None,
-                                                                 Array | None]:
-    """:data:`LPSolver` with scipy's HiGHS (the default; about 2 ms per LP here)."""
-    from scipy.optimize import linprog
-
-    bounds = [(-float(b), float(b)) for b in box]
-    res = linprog(-c, A_ub=H, b_ub=h, bounds=bounds, method="highs")
-    if res.status == 2:
-        return "infeasible", None, None
-    if res.status != 0:
-        return "failed", None, None
-    return "optimal", res.x, np.maximum(-res.ineqlin.marginals, 0.0)
-
-
-def daqp_lp(c: Array, H: Array, h: Array, box: Array) -> tuple[str, Array | None,
-                                                                Array | None]:
-    """:data:`LPSolver` with DAQP (a pamcert dependency; ~100× faster than scipy here).
-
-    DAQP solves the LP by proximal iterations, so its multipliers satisfy Hᵀy = c only to
-    ~1e-6; they are polished by least squares on the active rows (kept when nonnegative),
-    which makes the verified bound of :func:`lp_max` tight.
-    """
-    import daqp
-
-    d, m = H.shape[1], H.shape[0]
-    x, _f, flag, info = daqp.solve(np.zeros((d, d)), -np.asarray(c, dtype=float),
-                                   np.ascontiguousarray(H, dtype=float),
-                                   np.concatenate([box, h]),
-                                   np.concatenate([-box, np.full(m, -1e30)]))
-    if flag == -1:
-        return "infeasible", None, None
-    if flag not in (1, 2):
-        return "failed", None, None
-    lam = np.maximum(np.asarray(info["lam"], dtype=float)[d:], 0.0)
-    act = np.flatnonzero(lam > 0)
-    if 0 < len(act) <= d:
-        Ha = H[act]
-        try:  # square: exact multipliers; fewer rows: normal equations (a polish only)
-            y_act = (np.linalg.solve(Ha.T, c) if len(act) == d
-                     else np.linalg.solve(Ha @ Ha.T, Ha @ c))
-        except np.linalg.LinAlgError:
-            y_act = -np.ones(1)
-        if np.all(y_act >= 0):
-            lam = np.zeros(m)
-            lam[act] = y_act
-    return "optimal", np.asarray(x, dtype=float), lam
-
-
-@dataclass(frozen=True)
-class _LPMax:
-    value: float
-    upper: float
-    x: Array | None
-
-
-def lp_max(c: Array, H: Array, h: Array, box: Array, solver: LPSolver | None = None
-           ) -> _LPMax:
-    """max cᵀy over {H y ≤ h} with a dual-verified upper bound.
-
-    The set must lie in the box |y_i| ≤ box_i (the solvers also impose it). With y_d ≥ 0 the
-    multipliers and r = c − Hᵀ y_d, cᵀy = y_dᵀ H y + rᵀ y ≤ y_dᵀ h + Σ|r_i| box_i for every y of
-    the set: an upper bound that does not depend on the solver's accuracy (as in
-    :mod:`pamcert.certificate.terminal`). A failed solve returns +inf (a row is then kept: safe).
-    """
-    status, x, y = (solver or scipy_lp)(c, H, h, box)
-    if status == "infeasible":
-        return _LPMax(-math.inf, -math.inf, None)
-    if status != "optimal" or y is None:
-        return _LPMax(math.nan, math.inf, None)
-    r = c - H.T @ y
-    upper = float(y @ h) + float(np.abs(r) @ box)
-    upper += 1e-12 * (float(np.abs(y) @ np.abs(h)) + abs(upper))
-    return _LPMax(float(c @ x), upper, x)
-
-
 def observable_basis(A: Array, H: Array, *, rtol: float = 1e-9) -> Array:
     """Orthonormal rows B spanning the observable row space of (A, H): span{H A^k, k ≥ 0}.
 
@@ -710,7 +640,7 @@ def _mates(H: Array, h: Array, tol: float = 1e-12) -> Array:
 def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Array, *,
                 names: Sequence[str] | None = None, max_iterations: int = 300,
                 rank_rtol: float = 1e-9, lp_solver: LPSolver | None = None,
-                prune: bool = False) -> RPIPolytope:
+                prune: bool = False, backend: Backend | None = None) -> RPIPolytope:
     """Kolmanovsky–Gilbert iteration for the maximal RPI subset of X = {H x ≤ h}.
 
     O_0 = X, O_k = O_{k−1} ∩ {H A^k x ≤ h − Σ_{t<k} h_W((H A^t)ᵀ)} (every row of H); when every
@@ -746,8 +676,12 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     rank_rtol : float
         Rank threshold of :func:`observable_basis`.
     lp_solver : LPSolver, optional
-        :func:`scipy_lp` (default) or :func:`daqp_lp`.
+        An LP function (:func:`~pamcert.certificate.sets.lp.daqp_lp`,
+        :func:`~pamcert.certificate.sets.lp.scipy_lp`) solving every LP from scratch; default
+        (None): one incremental HiGHS model per LP region.
     prune : bool
+    backend : Backend, optional
+        The LP back end of the iteration itself (overrides ``lp_solver`` there).
     """
     A = np.asarray(A, dtype=float)
     H = np.atleast_2d(np.asarray(H, dtype=float))
@@ -756,6 +690,8 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     A_aug, E_aug, w, w_past = augment(A, disturbances)
     n, na = A.shape[0], len(w_past)
     lp_count = 0
+    if backend is None:
+        backend = highs_backend if lp_solver is None else stateless_backend(lp_solver)
 
     def lp(c, Hm, hm, bx):
         nonlocal lp_count
@@ -811,8 +747,10 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
                            na, A_y)
     crude = np.abs(np.linalg.pinv(H_y)) @ h
     box = crude.copy()
+    box_session = backend(H_y, h, crude)
     for i in range(d):
-        box[i] = min(lp(np.eye(d)[i], H_y, h, crude).upper, crude[i])
+        box[i] = min(box_session.maximize(np.eye(d)[i]).upper, crude[i])
+    lp_count += box_session.count
     # base family: (pruned) rows of X plus the box rows (X ∩ box = X)
     alive = np.ones(len(h), dtype=bool)
     if prune:
@@ -836,47 +774,23 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     base_names = [nm for nm, k in zip(names, alive, strict=True) if k]
     base_names += [f"box y{i} (upper)" for i in range(d)]
     base_names += [f"box y{i} (lower)" for i in range(d)]
+    reps = np.flatnonzero(mate >= np.arange(len(c)))  # one row of each ± pair
+    kg = kolmanovsky_gilbert(A_y, base_H[reps], c[reps], E_y, w, box,
+                             max_iterations=max_iterations, backend=backend,
+                             skip_redundant=True)
+    lp_count += kg.lp_count
+    status, iterations = kg.status, kg.iterations
     rows, rhs, rnames = list(base_H), list(c), list(base_names)
-    Ht = base_H.copy()
-    acc = np.zeros(len(c))
-    dead = np.zeros(len(c), dtype=bool)
-    status, iterations = "cap", max_iterations
-    for j in range(1, max_iterations + 1):
-        acc = acc + np.abs(Ht @ E_y) @ w
-        Ht = Ht @ A_y
-        new_rhs = c - acc
-        zero = np.linalg.norm(Ht, axis=1) <= 1e-13  # rows are unit at j = 0
-        dead |= zero  # 0 ≤ rhs: a past-disturbance row that has left the state
-        if np.any((new_rhs < 0) & ~zero) or np.any(new_rhs[zero] < -1e-12 * (1 + c[zero])):
-            status, iterations = "empty", j
-            break
-        Hc, hc = np.array(rows), np.array(rhs)
-        added = []
-        for k in np.flatnonzero(~dead):
-            km = int(mate[k])
-            if km < k:  # handled with its mate (exact negative, same bound)
-                continue
-            nk = float(np.linalg.norm(Ht[k]))
-            if nk == 0.0:
-                dead[k] = dead[km] = True
-                continue
-            v, b = Ht[k] / nk, float(new_rhs[k]) / nk
-            if float(np.abs(v) @ box) <= b:
-                redundant = True
-            else:  # O_{j−1} is symmetric: the LP for v decides −v as well
-                redundant = lp(v, Hc, hc, box).upper <= b
-            dead[k] = dead[km] = redundant
-            if not redundant:
-                added.append((k, v, b))
-                if km != k:
-                    added.append((km, -v, b))
-        for k, v, b in added:
-            rows.append(v)
+    for j, p, v, b in kg.added:
+        k = int(reps[p])
+        km = int(mate[k])
+        rows.append(v)
+        rhs.append(b)
+        rnames.append(f"{base_names[k]} A^{j}")
+        if km != k:
+            rows.append(-v)
             rhs.append(b)
-            rnames.append(f"{base_names[k]} A^{j}")
-        if not added:
-            status, iterations = "converged", j
-            break
+            rnames.append(f"{base_names[km]} A^{j}")
     if status == "empty":
         return RPIPolytope("empty", iterations, np.zeros((0, n + na)), np.zeros(0), Bm,
                            np.zeros((0, d)), (), lp_count, box, True, na, A_y, n_pruned)

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamcert.certificate.sets.kg import kolmanovsky_gilbert
+from pamcert.certificate.sets.lp import Backend, lp_max
 from pamcert.certificate.tightening import Tightening, tighten
 from pamcert.checks import Check
 from pamcert.design.types import Design
@@ -44,7 +46,6 @@ __all__ = [
     "SoundTerminal",
     "TerminalSets",
     "chebyshev_radius",
-    "lp_max",
     "paper_terminal",
     "sound_terminal",
     "terminal_sets",
@@ -203,41 +204,6 @@ class TerminalSets:
         return {"paper": self.paper.to_dict(), "sound": self.sound.to_dict()}
 
 
-@dataclass(frozen=True)
-class _LPMax:
-    value: float  # c'x at the LP's point (−inf: infeasible, +inf: unbounded)
-    upper: float  # verified upper bound on max c'ζ over the set
-    x: np.ndarray | None
-
-
-def lp_max(c: np.ndarray, H: np.ndarray, h: np.ndarray, box: np.ndarray | None) -> _LPMax:
-    """max cᵀζ over {H ζ ≤ h} with HiGHS, and a verified upper bound.
-
-    The bound is weak duality made robust: with y = max(0, dual) and r = c − Hᵀy,
-    cᵀζ = yᵀHζ + rᵀζ ≤ yᵀh + Σ|r_i| box_i for every ζ in the set, if the set lies in the box
-    |ζ_i| ≤ box_i (``box=None``: only when r = 0). It does not depend on the solver's accuracy.
-    """
-    from scipy.optimize import linprog
-
-    n = H.shape[1]
-    res = linprog(-c, A_ub=H, b_ub=h, bounds=[(None, None)] * n, method="highs")
-    if res.status == 2:
-        return _LPMax(-np.inf, -np.inf, None)
-    if res.status == 3:
-        return _LPMax(np.inf, np.inf, None)
-    if res.status != 0:
-        raise SolverError(f"HiGHS LP failed: {res.message}")
-    y = np.maximum(-res.ineqlin.marginals, 0.0)
-    r = c - H.T @ y
-    if box is None:
-        resid = 0.0 if np.all(r == 0) else np.inf
-    else:
-        resid = float(np.abs(r) @ box)
-    upper = float(y @ h) + resid
-    upper += 1e-12 * (float(np.abs(y) @ np.abs(h)) + abs(upper))  # rounding of the sums
-    return _LPMax(float(c @ res.x), upper, res.x)
-
-
 def _symmetric(rows: np.ndarray, rhs: np.ndarray, names: list[str]
                ) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     G = np.vstack([rows, -rows]) if len(rows) else np.zeros((0, 8))
@@ -274,7 +240,8 @@ def _base_set(t: Tightening) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
-                   progress: Progress | None = None) -> SoundTerminal:
+                   progress: Progress | None = None,
+                   backend: Backend | None = None) -> SoundTerminal:
     """Kolmanovsky–Gilbert iteration for O_∞ of the sound tightened set (docs/derivation.md §7).
 
     O_0 = X, O_j = O_{j−1} ∩ {ζ : |g_kᵀ A^j ζ| ≤ c_k − Σ_{t<j} Σ_m w̄_m |g_kᵀ A^t A^{Ts} E_m|}
@@ -296,6 +263,9 @@ def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
         Iteration cap (status "cap" when reached).
     progress : callable, optional
         ``progress(iteration, rows)`` after every iteration (rows: one-sided rows so far).
+    backend : Backend, optional
+        LP back end of :func:`pamcert.certificate.sets.kg.kolmanovsky_gilbert` (default: one
+        incremental HiGHS model).
     """
     if t.formulation != "sound":
         raise ValueError("sound_terminal needs the sound tightening (all 8 coordinates boxed)")
@@ -315,56 +285,22 @@ def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
         return SoundTerminal("empty", 0, np.zeros((0, 8)), np.zeros(0), None, 0, 0,
                              base_names[k], (), None, base_radius, max_iterations,
                              float(c[k]))
-    rows, rhs, names = [r for r in base], [float(x) for x in c], list(base_names)
-    lp_count = naive = 0
-    Ht = base.copy()  # base A^t
-    acc = np.zeros(len(c))
-    status, iterations, empty_row, empty_rhs = "cap", max_iterations, None, None
-    for j in range(1, max_iterations + 1):
-        acc = acc + np.abs(Ht @ E_Ts) @ wmax
-        Ht = Ht @ A
-        new_rhs = c - acc
-        naive += 2 * (len(rows) + len(c))
-        if np.any(new_rhs < 0):
-            k = int(np.argmin(new_rhs))
-            status, iterations = "empty", j
-            empty_row, empty_rhs = f"{base_names[k]} A^{j}", float(new_rhs[k])
-            if progress is not None:
-                progress(j, 2 * len(rows))
-            break
-        H_cur = np.vstack([np.array(rows), -np.array(rows)])
-        h_cur = np.concatenate([rhs, rhs])
-        added = []
-        for k in range(len(c)):
-            scale = float(np.linalg.norm(Ht[k]))  # rows are stored with unit norm
-            v, b = Ht[k] / scale, float(new_rhs[k]) / scale
-            if float(np.abs(v) @ box) <= b:
-                continue  # redundant on the box already
-            lp_count += 1
-            try:
-                redundant = lp_max(v, H_cur, h_cur, box).upper <= b
-            except SolverError:
-                redundant = False  # keeping a row is always safe
-            if not redundant:
-                added.append((k, v, b))
-        for k, v, b in added:
-            rows.append(v)
-            rhs.append(b)
-            names.append(f"{base_names[k]} A^{j}")
-        if progress is not None:
-            progress(j, 2 * len(rows))
-        if not added:
-            status, iterations = "converged", j
-            break
-    if status == "empty":
-        return SoundTerminal("empty", iterations, np.zeros((0, 8)), np.zeros(0), None,
-                             lp_count, naive, empty_row, (), None, base_radius,
-                             max_iterations, empty_rhs)
+    kg = kolmanovsky_gilbert(A, base, c, E_Ts, wmax, box, max_iterations=max_iterations,
+                             backend=backend, skip_redundant=False, progress=progress)
+    if kg.status == "empty":
+        k = int(kg.empty_pair)
+        row = f"{base_names[k]} A^{kg.iterations}"
+        return SoundTerminal("empty", kg.iterations, np.zeros((0, 8)), np.zeros(0), None,
+                             kg.lp_count, kg.naive_lp_count, row, (), None, base_radius,
+                             max_iterations, kg.empty_rhs)
+    rows = [*base, *(v for _, _, v, _ in kg.added)]
+    rhs = [*(float(x) for x in c), *(b for _, _, _, b in kg.added)]
+    names = [*base_names, *(f"{base_names[k]} A^{j}" for j, k, _, _ in kg.added)]
     G, g, row_names = _symmetric(np.array(rows), np.array(rhs), names)
     k_bind = int(np.argmin(g / np.linalg.norm(G, axis=1)))
-    return SoundTerminal(status, iterations, G, g, chebyshev_radius(G, g), lp_count, naive,
-                         None, row_names, _inradius(G, g), base_radius, max_iterations,
-                         binding_row=row_names[k_bind])
+    return SoundTerminal(kg.status, kg.iterations, G, g, chebyshev_radius(G, g), kg.lp_count,
+                         kg.naive_lp_count, None, row_names, _inradius(G, g), base_radius,
+                         max_iterations, binding_row=row_names[k_bind])
 
 
 def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening) -> PaperTerminal:
@@ -394,9 +330,8 @@ def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening) -> P
     for k, (v, ck) in enumerate(zip(pair_rows, pair_rhs, strict=True)):
         vA = v @ A
         push = float(np.abs(v @ E_Ts) @ wmax)
-        try:
-            res = lp_max(vA, H, h, box)
-        except SolverError:
+        res = lp_max(vA, H, h, box)
+        if res.upper == math.inf and res.x is None:  # the solver failed
             slacks[k] = -np.inf  # not verified
             witnesses.append(None)
             continue
