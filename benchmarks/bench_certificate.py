@@ -11,17 +11,29 @@ every iteration). Then the whole certificate for ``examples/certified.toml`` as 
 ``python -m pamcert check examples/certified.toml --no-sim`` in a subprocess (interpreter start
 and imports included; target < 2 s), next to the bare interpreter start measured in the same
 run as the baseline.
+
+Finally the certificate stage by stage as ``pamcert.certify(..., simulate=False)`` runs it, for
+``examples/certified.toml`` and ``examples/paper_table2.toml``, with the terminal set's
+Kolmanovsky–Gilbert iteration on today's kernel (one incremental HiGHS model, empty test from
+the right-hand sides first) beside the earlier path measured in the same run: every LP a fresh
+``scipy.optimize.linprog(method="highs")`` and the empty test only when its iteration is
+reached (injected here as the iteration's back end; targets: Table 2 >= 15x, certified >= 4x).
 """
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_S = 2.0
+TARGETS = {"certified.toml": 4.0, "paper_table2.toml": 15.0}
 
 
 def _timed(fn):
@@ -91,10 +103,76 @@ def bench_cli(path: Path, repeats: int = 3) -> None:
           f"{'met' if best < TARGET_S else 'NOT met'}; bare interpreter start {base:.3f} s")
 
 
+def linprog_lp(c, H, h, box):
+    """The earlier LP of the terminal set: a fresh scipy ``linprog`` per LP, free variables."""
+    from scipy.optimize import linprog
+
+    res = linprog(-c, A_ub=H, b_ub=h, bounds=[(None, None)] * H.shape[1], method="highs")
+    if res.status == 2:
+        return "infeasible", None, None
+    if res.status != 0:
+        return "failed", None, None
+    return "optimal", res.x, np.maximum(-res.ineqlin.marginals, 0.0)
+
+
+@contextmanager
+def earlier_terminal_path():
+    """The terminal set's iteration with the earlier back end (linprog per LP, no prescan)."""
+    from pamcert.certificate import terminal
+    from pamcert.certificate.sets import kg, lp
+
+    orig = terminal.kolmanovsky_gilbert
+    terminal.kolmanovsky_gilbert = functools.partial(
+        kg.kolmanovsky_gilbert, backend=lp.stateless_backend(linprog_lp), prescan=False)
+    try:
+        yield
+    finally:
+        terminal.kolmanovsky_gilbert = orig
+
+
+def bench_certify(path: Path, repeats: int = 3) -> None:
+    import pamcert
+
+    def run() -> tuple[float, object]:
+        t0 = time.perf_counter()
+        r = pamcert.certify(path, simulate=False)
+        return time.perf_counter() - t0, r
+
+    run()  # imports and caches warm
+    new, old = [], []
+    for _ in range(repeats):  # interleaved, so load changes hit both
+        t, r_new = run()
+        new.append(t)
+        with earlier_terminal_path():
+            t, r_old = run()
+        old.append(t)
+    same = [(c.id, c.status, c.margin) for c in r_new.checks] == [
+        (c.id, c.status, c.margin) for c in r_old.checks]
+    sn, so = r_new.terminal.sound, r_old.terminal.sound
+    rows = sn.G.shape == so.G.shape and bool(np.all(sn.G == so.G)) and bool(
+        np.all(sn.g == so.g))
+    ratio = min(old) / min(new)
+    target = TARGETS.get(path.name)
+    verdict = "" if target is None else (
+        f"; target >= {target:g}x {'met' if ratio >= target else 'NOT met'}")
+    print(f"\ncertify(simulate=False) {path.name}: best of {repeats}: {1e3 * min(new):.0f} ms "
+          f"(kernel: incremental HiGHS, prescan) vs {1e3 * min(old):.0f} ms (earlier: linprog "
+          f"per LP, empty test in the loop): {ratio:.1f}x{verdict}")
+    print(f"  terminal.sound {sn.status} at {sn.iterations}: {sn.lp_count} LPs vs "
+          f"{so.lp_count}; rows identical {rows}; every check's status and margin identical "
+          f"{same}")
+
+
 def main(argv: list[str]) -> int:
     files = [Path(a).resolve() for a in argv] or sorted((ROOT / "examples").glob("*.toml"))
     for f in files:
-        bench_file(f)
+        try:
+            bench_file(f)
+        except Exception as exc:  # noqa: BLE001 (a file that is not a design, e.g. a sweep)
+            print(f"\n{f.name}: skipped ({type(exc).__name__})")
+    for name in TARGETS:
+        if (ROOT / "examples" / name).exists():
+            bench_certify(ROOT / "examples" / name)
     certified = ROOT / "examples" / "certified.toml"
     if certified.exists() and (ROOT / "pamcert" / "cli.py").exists():
         bench_cli(certified)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamcert.certificate.sets.kg import kolmanovsky_gilbert
-from pamcert.certificate.sets.lp import Backend, lp_max
+from pamcert.certificate.sets.lp import Backend, highs_backend
 from pamcert.certificate.tightening import Tightening, tighten
 from pamcert.checks import Check
 from pamcert.design.types import Design
@@ -303,11 +303,13 @@ def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
                          max_iterations, binding_row=row_names[k_bind])
 
 
-def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening) -> PaperTerminal:
+def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening, *,
+                   backend: Backend | None = None) -> PaperTerminal:
     """LP invariance test of the paper's terminal set (see :class:`PaperTerminal`).
 
     One LP per symmetric row pair (the set and the disturbance are symmetric, so +g_k and −g_k
-    have the same slack): the paper's 10 state rows and 2 input rows need 6 LPs.
+    have the same slack): the paper's 10 state rows and 2 input rows need 6 LPs, solved on one
+    LP region (``backend``, default one incremental HiGHS model) with verified upper bounds.
     """
     Ts = t_paper.horizon
     pair_rows, pair_rhs, pair_names = _base_set(t_paper)
@@ -327,10 +329,11 @@ def paper_terminal(A: np.ndarray, t_paper: Tightening, t_sound: Tightening) -> P
         slacks[:] = np.nan
         return PaperTerminal(False, pair_names[k], float(pair_rhs[k]), G, g,
                              -np.inf, slacks, tuple(pair_names), None, row_names)
+    session = (backend or highs_backend)(H, h, box)  # one LP region, one objective per row
     for k, (v, ck) in enumerate(zip(pair_rows, pair_rhs, strict=True)):
         vA = v @ A
         push = float(np.abs(v @ E_Ts) @ wmax)
-        res = lp_max(vA, H, h, box)
+        res = session.maximize(vA)
         if res.upper == math.inf and res.x is None:  # the solver failed
             slacks[k] = -np.inf  # not verified
             witnesses.append(None)

@@ -15,7 +15,8 @@ tested again. Without it every pair is tested at every iteration: the set is the
 successor that is redundant only with equality (no verified slack) is then kept as a row, so
 the description can have a few more (redundant) rows. A negative right-hand
 side empties the (symmetric) set: since the right-hand sides do not depend on the LPs, that
-test runs first, over all iterations up to the cap, before any LP (status "empty").
+test runs first, over the iterations up to the cap, before any LP (status "empty"), and again
+at each iteration as it is reached.
 
 Rows whose image P_k A^j vanishes (norm ≤ 1e-13 of the base row's) have left the observable
 state: they are dropped, and they empty the set only if their right-hand side is negative
@@ -70,17 +71,18 @@ class KGResult:
 
 
 def _rhs_sequence(A: Array, P: Array, c: Array, E: Array, w: Array):
-    """Yield (j, P A^j, c − Σ_{t<j} |P A^t E| w̄, zero-row mask) for j = 1, 2, …."""
-    base_norm = np.linalg.norm(P, axis=1)
+    """Yield (j, P A^j, c − Σ_{t<j} |P A^t E| w̄, zero-row mask, last increment), j = 1, 2, …."""
+    base_sq = np.einsum("ij,ij->i", P, P)
     Ht = P.copy()
     acc = np.zeros(len(c))
     j = 0
     while True:
         j += 1
-        acc = acc + np.abs(Ht @ E) @ w
+        inc = np.abs(Ht @ E) @ w
+        acc = acc + inc
         Ht = Ht @ A
-        zero = np.linalg.norm(Ht, axis=1) <= _ZERO_ROW * base_norm
-        yield j, Ht, c - acc, zero
+        zero = np.einsum("ij,ij->i", Ht, Ht) <= _ZERO_ROW**2 * base_sq
+        yield j, Ht, c - acc, zero, inc
 
 
 def _emptied(rhs: Array, zero: Array, c: Array) -> bool:
@@ -92,25 +94,33 @@ def first_empty_iteration(A: Array, P: Array, c: Array, E: Array, w: Array,
     """(j, k, rhs): the first iteration ≤ ``max_iterations`` whose right-hand sides empty X.
 
     No LP: the right-hand sides c − Σ_{t<j} |P A^t E| w̄ depend on A, E, w̄ only. k is the pair
-    with the smallest right-hand side at j. None when no iteration up to the cap empties it.
+    with the smallest right-hand side at j. None when no iteration up to the cap empties it, or
+    when the scan stops early because the remaining decrease looks negligible: every
+    right-hand side exceeds 10 × its last increment × ρ/(1 − ρ) (ρ the spectral radius of A),
+    a geometric estimate, not a proof — :func:`kolmanovsky_gilbert` tests every iteration's
+    right-hand sides again, so an early stop can only cost LPs, never change the result.
     (X itself, j = 0, is the caller's to test: a negative c_k shows at j = 1 here.)
     """
+    A = np.asarray(A, dtype=float)
     P = np.atleast_2d(np.asarray(P, dtype=float))
     c = np.asarray(c, dtype=float)
-    seq = _rhs_sequence(np.asarray(A, dtype=float), P, c, np.asarray(E, dtype=float),
-                        np.asarray(w, dtype=float))
-    for j, _Ht, rhs, zero in seq:
+    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+    ratio = 10.0 * rho / (1.0 - rho) if rho < 1 else np.inf
+    seq = _rhs_sequence(A, P, c, np.asarray(E, dtype=float), np.asarray(w, dtype=float))
+    for j, _Ht, rhs, zero, inc in seq:
         if j > max_iterations:
             return None
         if _emptied(rhs, zero, c):
             k = int(np.argmin(rhs))
             return j, k, float(rhs[k])
+        if np.all(rhs > ratio * inc):
+            return None
     return None  # pragma: no cover (the generator never ends)
 
 
 def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: Array, *,
                         max_iterations: int = 500, backend: Backend | None = None,
-                        skip_redundant: bool = True,
+                        skip_redundant: bool = True, prescan: bool = True,
                         progress: Callable[[int, int], None] | None = None) -> KGResult:
     """O_∞ of {|P_k y| ≤ c_k} under y⁺ = A y + E w, |w| ≤ w̄ (see the module docstring).
 
@@ -132,6 +142,10 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
     skip_redundant : bool
         Do not test again a pair found redundant at an earlier iteration (fewer LPs, the same
         set; see the module docstring).
+    prescan : bool
+        Run the empty-set test over the iterations before any LP (:func:`first_empty_iteration`).
+        Each iteration's right-hand sides are tested again when it is reached, so the result
+        is the same without it; an empty set then costs the LPs of every iteration before.
     progress : callable, optional
         ``progress(iteration, one_sided_rows)`` after every iteration.
 
@@ -148,7 +162,7 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
     box = np.asarray(box, dtype=float)
     m = len(c)
     pairs = m
-    empty = first_empty_iteration(A, P, c, E, w, max_iterations)
+    empty = first_empty_iteration(A, P, c, E, w, max_iterations) if prescan else None
     if empty is not None:
         j, k, r = empty
         if progress is not None and j:
@@ -159,10 +173,15 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
     added: list[tuple[int, int, Array, float]] = []
     naive = 0
     status, iterations = "cap", max_iterations
-    for j, Ht, rhs, zero in _rhs_sequence(A, P, c, E, w):
+    for j, Ht, rhs, zero, _inc in _rhs_sequence(A, P, c, E, w):
         if j > max_iterations:
             break
         naive += 2 * (pairs + m)
+        if _emptied(rhs, zero, c):  # always tested: the prescan may have stopped early
+            k = int(np.argmin(rhs))
+            if progress is not None:
+                progress(j, 2 * pairs)
+            return KGResult("empty", j, (), session.count, naive, k, float(rhs[k]))
         dead |= zero
         new: list[tuple[int, int, Array, float]] = []
         for k in np.flatnonzero(~dead):
