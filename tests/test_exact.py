@@ -179,3 +179,22 @@ def test_matches_independent_ldl(rows, exponent):
     scale = max(np.max(np.abs(lam)), 2.0**exponent)
     if np.min(np.abs(lam)) > 1e-9 * scale:  # well-separated from 0: float agrees
         assert r.positive_definite == bool(lam[0] > 0)
+
+
+def test_dyadic_splitting_is_exact_for_vectors_matrices_and_subnormals():
+    """M = M_int · 2^(−k) exactly, with the smallest such k (oracle: Fraction of each double)."""
+    from pamcert.certificate.exact import dyadic
+
+    rng = np.random.default_rng(4)
+    for M in (rng.standard_normal(5), rng.standard_normal((3, 4)) * 1e-200,
+              np.array([[5e-324, 1.0], [-3.0, 2.5]]), np.array([4.0, -8.0])):
+        ints, k = dyadic(M)
+        flat_int = np.array(ints, dtype=object).ravel()
+        for x, n in zip(M.ravel(), flat_int, strict=True):
+            assert Fraction(int(n), 2**k) == Fraction(float(x))
+        # k is minimal: with k − 1 some entry would not be an integer (unless k = 0)
+        if k:
+            assert any(Fraction(float(x)) * 2 ** (k - 1) != int(Fraction(float(x))
+                                                                 * 2 ** (k - 1))
+                       for x in M.ravel())
+    assert dyadic(np.array([4.0, -8.0]))[1] == 0

@@ -35,6 +35,7 @@ import numpy as np
 
 __all__ = [
     "ExactPDResult",
+    "dyadic",
     "is_positive_definite_exact",
     "lmi_residual_exact",
     "positive_definite_exact",
@@ -103,11 +104,19 @@ def _common_denominator(R: list[list[Fraction]]) -> tuple[list[list[int]], int]:
     return [[x.numerator * (den // x.denominator) for x in row] for row in R], den
 
 
-def _dyadic(M: np.ndarray) -> tuple[list[list[int]], int]:
-    """Write a finite float matrix exactly as M_int · 2^(−k), k ≥ 0, M_int integers."""
-    pairs = [[float(x).as_integer_ratio() for x in row] for row in M]
-    k = max((d.bit_length() - 1 for row in pairs for _, d in row), default=0)
-    return [[n << (k - (d.bit_length() - 1)) for n, d in row] for row in pairs], k
+def dyadic(M: np.ndarray) -> tuple[list, int]:
+    """Write a finite float array exactly as M_int · 2^(−k), k ≥ 0, M_int integers.
+
+    The one dyadic splitting of the package (this module's exact tests and the exact mode of
+    :func:`pamcert.certificate.support.filtered_support_infinite` use it). ``M_int`` is nested
+    lists shaped like ``M`` (a list for a vector, a list of rows for a matrix); k is the
+    smallest exponent that makes every entry an integer (0 when all entries are integers).
+    """
+    arr = np.asarray(M, dtype=float)
+    flat = [float(x).as_integer_ratio() for x in arr.ravel()]
+    k = max((d.bit_length() - 1 for _, d in flat), default=0)
+    ints = [n << (k - (d.bit_length() - 1)) for n, d in flat]
+    return np.array(ints, dtype=object).reshape(arr.shape).tolist(), k
 
 
 def _leading_minors_positive(M: list[list[int]]) -> tuple[int | None, list[int]]:
@@ -256,9 +265,9 @@ def lmi_residual_scaled(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> tuple[li
             raise ValueError(f"{name} must be {n}x{n}, got shape {X.shape}")
         if not np.all(np.isfinite(X)):
             raise ValueError(f"{name} has non-finite entries")
-    Ai, ka = _dyadic(A)
-    Pi, kp = _dyadic(P)
-    Qi, kq = _dyadic(Q)
+    Ai, ka = dyadic(A)
+    Pi, kp = dyadic(P)
+    Qi, kq = dyadic(Q)
     At = [list(col) for col in zip(*Ai, strict=True)]
     APA = _matmul_int(_matmul_int(At, Pi), Ai)  # scale 2^(2ka + kp)
     sp, sa, sq = 2 * ka + kq, kq, 2 * ka + kp

@@ -17,6 +17,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from pamcert.certificate.exact import dyadic
 from pamcert.certificate.intervals import round_down as _round_down
 from pamcert.certificate.intervals import round_up as _round_up
 
@@ -257,12 +258,9 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
 # -- exact dyadic arithmetic for the rigorous mode ---------------------------------------------
 
 def _dyadic(M: np.ndarray) -> tuple[list, int]:
-    """Integers N and exponent e with M = N · 2^e exactly (nested lists like M)."""
-    flat = [float(x).as_integer_ratio() for x in np.asarray(M, dtype=float).ravel()]
-    k = max((den.bit_length() - 1 for _, den in flat), default=0)
-    ints = [num << (k - (den.bit_length() - 1)) for num, den in flat]
-    arr = np.array(ints, dtype=object).reshape(np.shape(M))
-    return arr.tolist(), -k
+    """Integers N and exponent e with M = N · 2^e exactly (e = −k of :func:`exact.dyadic`)."""
+    ints, k = dyadic(M)
+    return ints, -k
 
 
 def _matvec(M: list, v: list) -> list:
