@@ -228,7 +228,7 @@ def test_tail_bound_covers_the_remainder(inputs):
     G = np.vstack([inputs.rows.L_x[::5], *lb.tracking_directions(14).values()])
     long = _long_sum_longdouble(law.A_cl, dist[0].taps[0][:, 0], dist[0].w_max[0], G, 3000)
     for rtol in (1e-1, 1e-3, 1e-6):
-        sb = inv.mrpi_support(law.A_cl, dist, G, rtol=rtol, chunk=16)
+        sb = inv.mrpi_support(law.A_cl, dist, G, rtol=rtol)
         assert sb.converged
         assert np.all(sb.partial <= long * (1 + 1e-12))
         assert np.all(sb.upper >= long), rtol
@@ -241,16 +241,19 @@ def test_tail_bound_covers_the_remainder(inputs):
 
 
 def test_contraction_bound_extended_precision(inputs):
+    """The tail's block: a = ‖A^L‖_∞ ≤ 1/2 with L a power of 2, checked in extended precision
+    (the float64 power by squaring is within 1e-12 relative of it: far below the margin)."""
     A = inputs.law.A_cl
-    L, a = inv.contraction_block(A)
+    sb = inv.mrpi_support(A, inputs.levels["q_max"], np.eye(14)[:2])
+    L, a = sb.block_length, sb.contraction
+    assert L & (L - 1) == 0 and a <= 0.5
     P = np.eye(14, dtype=np.longdouble)
     for _ in range(L):
         P = P @ A.astype(np.longdouble)
-    # ‖·‖₂ ≤ ‖·‖_F; the float64 spectral norm must be within its margin of the extended one
-    assert a < 1
-    assert float(np.sqrt(np.sum(P * P))) >= a / (1 + 1e-8) * (1 - 1e-6)
-    sv = np.linalg.svd(np.asarray(P, dtype=float), compute_uv=False)[0]
-    assert sv <= a
+    exact = float(np.max(np.sum(np.abs(P), axis=1)))
+    assert exact <= a * (1 + 1e-12) and exact >= a * (1 - 1e-12)
+    # and the tail really is a/(1−a) × the last block's norms (per unit ‖g‖₁ = 1)
+    np.testing.assert_allclose(sb.tail, sb.tail_factor, rtol=1e-15)
 
 
 def test_rakovic_form_is_an_upper_bound(inputs, result):
@@ -492,7 +495,8 @@ def test_not_schur_is_reported(inputs):
     res = lb.level_bound(law, inputs.rows, inputs.levels["q_max"], s3_max=inputs.s3_max)
     assert res.status == "not_schur"
     with pytest.raises(ValueError):
-        inv.contraction_block(np.diag([1.1, 0.5]))
+        inv.mrpi_support(np.diag([1.1, 0.5]), [inv.Disturbance.scalar([1.0, 0.0], 1.0)],
+                         np.eye(2))
 
 
 def test_grouped_disturbance_through_every_stage(inputs):

@@ -47,7 +47,6 @@ __all__ = [
     "RakovicBound",
     "SupportBound",
     "augment",
-    "contraction_block",
     "daqp_lp",
     "finite_support",
     "impulse_coefficients",
@@ -206,17 +205,18 @@ class SupportBound:
     partial : ndarray (r,)
         S_N(g) = Σ_{j<N} Σ_m w̄_m |g C_j e_m| (a lower bound of h_F(g)).
     tail : ndarray (r,)
-        Proven bound of Σ_{j≥N}: ‖g‖₂ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i.
+        Proven bound of Σ_{j≥N}: ‖g‖₁ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i with
+        ν_i = Σ_m w̄_m ‖C_i e_m‖_∞.
     upper : ndarray (r,)
         (partial + tail)(1 + rounding_margin): the bound used for the claim.
     terms : int
         N, the number of exact terms.
     block_length : int
-        L, with a = ‖A^L‖₂ < 1.
+        L = 2^i, with a = ‖A^L‖_∞ ≤ 1/2.
     contraction : float
-        a (an upper bound of ‖A^L‖₂, see :func:`contraction_block`).
+        a (floating point; its rounding is covered by ``rounding_margin``).
     tail_factor : float
-        a/(1−a) Σ_{i=N−L}^{N−1} ν_i (the tail per unit ‖g‖₂).
+        a/(1−a) Σ_{i=N−L}^{N−1} ν_i (the tail per unit ‖g‖₁).
     converged : bool
         Every tail ≤ rtol·partial + atol (otherwise ``max_terms`` was reached; the bound is
         still valid, only less tight).
@@ -245,42 +245,8 @@ class SupportBound:
         return float(self.upper[hit[0]])
 
 
-def contraction_block(A: Array, *, target: float = 0.5, max_length: int = 20000
-                      ) -> tuple[int, float]:
-    """Smallest L ≤ ``max_length`` with ‖A^L‖₂ ≤ ``target`` (or the best L with ‖A^L‖₂ < 1).
-
-    Returns (L, a) where a bounds ‖A^L‖₂ from above: a = ‖Â^L‖_2 (1 + 1e-8) for the
-    floating-point power Â^L (its rounding is far below that margin for L ≤ 10⁴ on 14×14
-    matrices; the test suite checks it against extended precision).
-
-    Raises
-    ------
-    ValueError
-        If no L gives ‖A^L‖₂ < 1 (A is not Schur, or converges too slowly for the cap).
-    """
-    A = np.asarray(A, dtype=float)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    if not rho < 1.0:
-        raise ValueError(f"A is not Schur (spectral radius {rho:.6g})")
-    M = np.eye(A.shape[0])
-    best = (0, math.inf)
-    for L in range(1, max_length + 1):
-        M = M @ A
-        a = float(np.linalg.norm(M, 2)) * (1.0 + 1e-8)
-        if a < best[1]:
-            best = (L, a)
-        if a <= target:
-            return L, a
-        if not np.all(np.isfinite(M)):
-            break
-    if best[1] < 1.0:
-        return best
-    raise ValueError(f"no power A^L with L <= {max_length} has norm < 1 (rho = {rho:.6g})")
-
-
 def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Array, *,
-                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 200_000,
-                 chunk: int = 64, contraction_target: float = 0.5,
+                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 1_000_000,
                  rounding_margin: float = ROUNDING_MARGIN) -> SupportBound:
     """Rigorous upper bounds of the support function of the minimal RPI set.
 
@@ -294,28 +260,16 @@ def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Arra
         h_F(g) = Σ_{j≥0} Σ_m w̄_m |g C_j e_m|                                    (1)
 
     (support of a Minkowski sum = sum of supports; of a segment [−w̄, w̄]·c = w̄ |g c|). For a
-    filtered disturbance, (1) is the exact grouped support of docs/derivation.md §13 on the infinite
-    horizon: the coefficient of w(m) at lag j collects all taps, C_j = Σ_{t≤min(j,T')} A^{j−t}E_t.
+    filtered disturbance, (1) is the exact grouped support of docs/derivation.md §13 on the
+    infinite horizon: the coefficient of w(m) at lag j collects all taps.
 
-    Truncation and the tail bound (proof)
-    -------------------------------------
-    Let T' be the largest memory, so C_{j+1} = A C_j for j ≥ T', and let L ≥ 1 with
-    a ≥ ‖A^L‖₂, a < 1 (:func:`contraction_block`). Write ν_i = Σ_m w̄_m ‖C_i e_m‖₂. For
-    N ≥ T' + L and every j ≥ N write j = N − L + i + qL with 0 ≤ i < L and q ≥ 1; then
-    C_j = (A^L)^q C_{N−L+i} because N − L + i ≥ T'. By Cauchy–Schwarz and submultiplicativity,
-
-        |g C_j e_m| ≤ ‖g‖₂ ‖A^L‖₂^q ‖C_{N−L+i} e_m‖₂ ≤ ‖g‖₂ a^q ‖C_{N−L+i} e_m‖₂,
-
-    and summing over m, i and q ≥ 1 (a geometric series),
-
-        Σ_{j≥N} Σ_m w̄_m |g C_j e_m| ≤ ‖g‖₂ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i =: ‖g‖₂ τ_N.   (2)
-
-    So S_N(g) ≤ h_F(g) ≤ S_N(g) + ‖g‖₂ τ_N with S_N the exact partial sum of (1). (2) is the
-    bound "Σ_{q≥1} ‖A^L‖^q × (norm partial sum of L terms)" applied to the last L computed
-    terms, which is never weaker than applying it to the first ones (ν_{i+L} ≤ a ν_i). The
-    sums run until ‖g‖₂ τ_N ≤ rtol·S_N(g) + atol for every direction (or ``max_terms``); the
-    tail is always *added*, so the result is an upper bound whether or not it converged.
-    Finally (partial + tail) is multiplied by 1 + ``rounding_margin`` (floating point).
+    The series and its proven tail are :func:`pamcert.certificate.support.infinite_sum` (the
+    one implementation; its docstring has the proof): with p = 2^i and a = ‖A^p‖_∞ ≤ 1/2,
+    after N terms the rest is at most ‖g‖₁ · a/(1−a) · Σ_{last p terms} Σ_m w̄_m ‖C_i e_m‖_∞.
+    So S_N(g) ≤ h_F(g) ≤ S_N(g) + tail; the sums run until every tail ≤ rtol·S_N(g) + atol (or
+    ``max_terms``); the tail is always *added*, so the result is an upper bound whether or not
+    it converged. Finally (partial + tail) is multiplied by 1 + ``rounding_margin`` (floating
+    point).
 
     Parameters
     ----------
@@ -328,63 +282,34 @@ def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Arra
         Stop when every tail ≤ rtol·partial + atol.
     max_terms : int
         Cap on N.
-    chunk : int
-        Terms computed per block (C_{j+b} = A^b C_j for a block of b terms at once).
-    contraction_target : float
-        Target a of :func:`contraction_block`.
     rounding_margin : float
 
     Returns
     -------
     SupportBound
 
+    Raises
+    ------
+    ValueError
+        A is not Schur.
+
     Notes
     -----
     The mRPI set of an interval disturbance is symmetric, h_F(−g) = h_F(g), so |g x| ≤ h_F(g)
     on F.
     """
+    from pamcert.certificate.support import infinite_sum
+
     A = np.asarray(A, dtype=float)
     G = np.atleast_2d(np.asarray(directions, dtype=float))
-    n = A.shape[0]
-    taps, w, tmax = stack_disturbances(disturbances, n)
-    L, a = contraction_block(A, target=contraction_target)
-    gnorm = np.linalg.norm(G, axis=1)
-    M = len(w)
-    # exact terms C_0 .. C_{T'} (taps enter), then blocks of b terms propagated by A^b
-    S = np.zeros(G.shape[0])
-    nu: list[float] = []
-    Cj = taps[0]
-    for j in range(tmax):
-        S += np.abs(G @ Cj) @ w
-        nu.append(float(np.linalg.norm(Cj, axis=0) @ w))
-        Cj = A @ Cj + taps[j + 1]
-    b = max(1, int(chunk))
-    block = np.empty((n, b * M))
-    for i in range(b):
-        block[:, i * M:(i + 1) * M] = Cj
-        Cj = A @ Cj
-    Ab = np.linalg.matrix_power(A, b)
-    wt = np.tile(w, b)
-    N = tmax
-    converged = False
-    tail_factor = math.inf
-    while N < max_terms:
-        S += np.abs(G @ block) @ wt
-        nu.extend((np.linalg.norm(block, axis=0) * wt).reshape(b, M).sum(axis=1).tolist())
-        N += b
-        if N - L >= tmax:
-            tail_factor = a / (1.0 - a) * float(np.sum(nu[N - L: N]))
-            if np.all(gnorm * tail_factor <= rtol * S + atol):
-                converged = True
-                break
-        block = Ab @ block
-    if not math.isfinite(tail_factor):
-        raise ValueError(f"max_terms = {max_terms} is below T' + L = {tmax + L}")
-    tail = gnorm * tail_factor
-    upper = (S + tail) * (1.0 + rounding_margin)
-    return SupportBound(directions=G, partial=S, tail=tail, upper=upper, terms=N,
-                        block_length=L, contraction=a, tail_factor=tail_factor,
-                        converged=converged, rounding_margin=rounding_margin)
+    taps, w, _tmax = stack_disturbances(disturbances, A.shape[0])
+    res = infinite_sum(A, G, taps, w, rtol=rtol, atol=atol, max_terms=max_terms)
+    tail_factor = res.alpha / (1.0 - res.alpha) * res.window
+    upper = (res.partial + res.tail) * (1.0 + rounding_margin)
+    return SupportBound(directions=G, partial=res.partial, tail=res.tail, upper=upper,
+                        terms=res.terms, block_length=res.block, contraction=res.alpha,
+                        tail_factor=tail_factor, converged=res.converged,
+                        rounding_margin=rounding_margin)
 
 
 def finite_support(A: Array, disturbances: Sequence[Disturbance], directions: Array,

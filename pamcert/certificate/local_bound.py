@@ -499,7 +499,7 @@ class LevelBound:
         lines.append("  " + ", ".join(f"|{q}| <= {v:.4g}" for q, v in self.tracking.items()))
         s = self.support
         lines.append(f"  support: N = {s.terms} terms, L = {s.block_length}, "
-                     f"||A^L|| <= {s.contraction:.4g}, tail/||g|| <= {s.tail_factor:.3g}")
+                     f"||A^L||_inf <= {s.contraction:.4g}, tail/||g||_1 <= {s.tail_factor:.3g}")
         if self.rakovic is not None:
             r = self.rakovic
             lines.append(f"  Rakovic form: s = {r.s}, alpha = {r.alpha:.3g}: |theta-v1| <= "

@@ -22,12 +22,14 @@ from pamcert.certificate.intervals import round_down as _round_down
 from pamcert.certificate.intervals import round_up as _round_up
 
 __all__ = [
+    "InfiniteSum",
     "InfiniteSupport",
     "delta_d_directions",
     "eta1_directions",
     "filtered_support",
     "filtered_support_infinite",
     "independent_support",
+    "infinite_sum",
     "zeta_directions",
 ]
 
@@ -225,33 +227,100 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     A, G, E = _prep(A, G, E)
     if exact:
         return _infinite_exact(A, G, E, float(w_max), rtol, atol, max_terms, max_doublings)
-    L = E.shape[1]
+    taps = [E[:, t:t + 1] for t in range(E.shape[1])]
+    res = infinite_sum(A, G, taps, np.array([1.0]), rtol=rtol, atol=atol, max_terms=max_terms,
+                       max_doublings=max_doublings)
+    return InfiniteSupport(w_max * res.partial, w_max * (res.partial + res.tail), res.terms,
+                           res.block, res.alpha, False, res.converged)
+
+
+@dataclass(frozen=True)
+class InfiniteSum:
+    """Σ_{j≥0} Σ_m w̄_m |g C_j e_m| per row g, as a partial sum and a proven tail bound.
+
+    Attributes
+    ----------
+    partial, tail : ndarray (nrows,)
+        The sum of the first ``terms`` terms, and the bound of the rest (see
+        :func:`infinite_sum`).
+    terms : int
+    block : int
+        p with α = ‖A^p‖_∞ ≤ 1/2.
+    alpha : float
+        ‖A^p‖_∞ (floating point).
+    window : float
+        Σ_{i in the last block} Σ_m w̄_m ‖C_i e_m‖_∞: tail = ‖g‖₁ · α/(1−α) · window.
+    converged : bool
+        Every tail ≤ rtol·partial + atol (False: the term cap came first; still a bound).
+    """
+
+    partial: np.ndarray
+    tail: np.ndarray
+    terms: int
+    block: int
+    alpha: float
+    window: float
+    converged: bool
+
+
+def infinite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.ndarray, *,
+                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 1_000_000,
+                 max_doublings: int = 30) -> InfiniteSum:
+    """The one infinite-horizon support series of the package, with its proven tail.
+
+    For x⁺ = A x + Σ_{t≤T'} E_t w(i−t), |w_m| ≤ w̄_m, the impulse coefficients are
+    C_j = Σ_{t≤min(j,T')} A^{j−t} E_t (``taps[t]`` = E_t, shape (n, M)), and the support of the
+    reachable set in direction g is Σ_{j≥0} Σ_m w̄_m |g C_j e_m|. For j ≥ T', C_{j+1} = A C_j.
+    With p = 2^i such that α = ‖A^p‖_∞ ≤ 1/2 (repeated squaring; exists iff A is Schur), every
+    term after a block of p terms N−p … N−1 (all with index ≥ T') satisfies
+    |g C_{N−p+r+qp} e_m| ≤ ‖g‖₁ α^q ‖C_{N−p+r} e_m‖_∞ (q ≥ 1), so
+
+        Σ_{j≥N} Σ_m w̄_m |g C_j e_m| ≤ ‖g‖₁ · α/(1−α) · Σ_{r<p} Σ_m w̄_m ‖C_{N−p+r} e_m‖_∞.
+
+    The sum runs in blocks of p terms (a block is propagated by A^p); after each block the
+    tail is computed from that block's norms summed directly, and the series stops when it is
+    ≤ rtol·partial + atol for every row or after ``max_terms`` terms. The tail is always
+    returned to be *added*: reaching the cap gives a valid bound, never an error. Floating
+    point throughout (the caller adds its rounding margin, or uses the exact mode of
+    :func:`filtered_support_infinite`).
+
+    Raises
+    ------
+    ValueError
+        A is not Schur (no block p found).
+    """
+    A = np.asarray(A, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    w = np.asarray(w, dtype=float).ravel()
+    tmax = len(taps) - 1
     p, Ap = _find_block(A, max_doublings)
     alpha = float(np.max(np.abs(Ap).sum(axis=1)))
     q = alpha / (1.0 - alpha)
     g1 = np.abs(G).sum(axis=1)
-    X = _rows_AkE(A, G, E, L - 1) if L > 1 else None
     partial = np.zeros(G.shape[0])
-    for a in range(L - 1):
-        partial += np.abs(sum(X[a - t][:, t] for t in range(a + 1)))
-    h = sum(np.linalg.matrix_power(A, L - 1 - t) @ E[:, t] for t in range(L))
-    # one block = the p vectors Y_k .. Y_{k+p-1} (columns), propagated by A^p; the tail after
-    # the block is bounded from the block's own norms, summed directly (a running window sum
-    # would keep a rounding residue that never falls below the tolerance, and then the
-    # stopping test can never pass once the true terms underflow)
-    Y = np.empty((A.shape[0], p))
-    Y[:, 0] = h
-    for r in range(1, p):
-        Y[:, r] = A @ Y[:, r - 1]
-    terms = 0
+    Cj = np.asarray(taps[0], dtype=float)
+    for j in range(tmax):  # the coefficients before every tap has entered
+        partial += np.abs(G @ Cj) @ w
+        Cj = A @ Cj + taps[j + 1]
+    # one block = C_j .. C_{j+p−1} side by side (n × pM), propagated by A^p; the tail after a
+    # block is bounded from that block's own norms, summed directly (a running window sum
+    # would keep a rounding residue that never falls below the tolerance once the true terms
+    # underflow, and the stopping test could then never pass)
+    M = len(w)
+    Y = np.empty((A.shape[0], p * M))
+    for r in range(p):
+        Y[:, r * M:(r + 1) * M] = Cj
+        Cj = A @ Cj
+    wt = np.tile(w, p)
+    terms = tmax
     while True:
-        partial += np.abs(G @ Y).sum(axis=1)
+        partial += np.abs(G @ Y) @ wt
         terms += p
-        tail = g1 * (q * float(np.abs(Y).max(axis=0).sum()))
+        window = float(np.abs(Y).max(axis=0) @ wt)
+        tail = g1 * (q * window)
         converged = bool(np.all(tail <= rtol * partial + atol))
         if converged or terms >= max_terms:
-            return InfiniteSupport(w_max * partial, w_max * (partial + tail), L - 1 + terms,
-                                   p, alpha, False, converged)
+            return InfiniteSum(partial, tail, terms, p, alpha, window, converged)
         Y = Ap @ Y
 
 
