@@ -726,27 +726,43 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
 
 
 def transient_bound(poly: RPIPolytope, A: Array, disturbances: Sequence[Disturbance], g: Array,
-                    horizon: int, *, lp_solver: LPSolver | None = None) -> Array:
+                    horizon: int, *, lp_solver: LPSolver | None = None,
+                    backend: Backend | None = None,
+                    stop_below: float | None = None) -> Array:
     """b_k ≥ |g x(j+k)| for k = 0..horizon when x(j) ∈ O (docs/derivation.md §15).
 
     x(j+k) = A^k x(j) + (response to the k disturbances since j), so
     |g x(j+k)| ≤ max_{x∈O} |g A^k x| + h_{F_k}(g). The first term is a dual-verified LP over
-    O (symmetric: one LP per k); it is +inf while g A^k has a component outside the
-    observable subspace (that part of x is not bounded by O). b_k tends to h_F(g).
+    O (symmetric: one LP per k, all on one LP region: ``backend``, or ``lp_solver`` solved from
+    scratch, default one incremental HiGHS model); it is +inf while g A^k has a component
+    outside the observable subspace (that part of x is not bounded by O). b_k tends to h_F(g).
+    With ``stop_below`` the array ends at the first k with min_{k'≤k} b_{k'} ≤ stop_below.
+    (The one implementation: :func:`pamcert.certificate.local_bound.transient_bounds` takes
+    the running minimum of it per tracking quantity.)
     """
     if poly.status != "converged":
         raise ValueError(f"O is not a converged RPI set (status {poly.status!r})")
+    if backend is None:
+        backend = highs_backend if lp_solver is None else stateless_backend(lp_solver)
     g = np.asarray(g, dtype=float)
     A_aug = augment(A, disturbances)[0]
     v = np.concatenate([g, np.zeros(A_aug.shape[0] - g.shape[0])])
     hk = finite_support(A, disturbances, g, horizon)[:, 0]
-    out = np.empty(horizon + 1)
+    out: list[float] = []
     Bm = poly.basis
+    session = None
+    best = math.inf
     for k in range(horizon + 1):
         vy = Bm @ v
-        if np.linalg.norm(v - vy @ Bm) > 1e-9 * max(np.linalg.norm(v), 1e-300):
-            out[k] = math.inf
+        if np.linalg.norm(v - vy @ Bm) > 1e-9 * max(float(np.linalg.norm(v)), 1e-300):
+            bk = math.inf
         else:
-            out[k] = lp_max(vy, poly.G_y, poly.g, poly.box, lp_solver).upper + hk[k]
+            if session is None:
+                session = backend(poly.G_y, poly.g, poly.box)
+            bk = session.maximize(vy).upper + float(hk[k])
+        out.append(bk)
+        best = min(best, bk)
+        if stop_below is not None and best <= stop_below:
+            break
         v = v @ A_aug
-    return out
+    return np.asarray(out)

@@ -42,11 +42,10 @@ from pamcert.certificate.invariance import (
     RPIPolytope,
     SupportBound,
     daqp_lp,
-    finite_support,
-    lp_max,
     maximal_rpi,
     mrpi_support,
     rakovic_support,
+    transient_bound,
 )
 from pamcert.certificate.qp import QPData, qp_from_certificate
 from pamcert.checks import Check
@@ -855,26 +854,10 @@ def transient_bounds(result: LocalBoundResult, quantities: Sequence[str] | None 
     if o is None or o.status != "converged":
         raise ValueError("O is not available (not computed or not converged)")
     lv = result.levels["q_max"]
-    A = result.law.A_cl
     dirs = tracking_directions(result.law.n_x, quantities)
-    hk = finite_support(A, lv.disturbances, np.vstack(list(dirs.values())), max_horizon)
-    Bm = o.basis
     out = {}
-    for col, (name, g) in enumerate(dirs.items()):
-        target = lv.tracking[name] * (1.0 + rtol)
-        v = np.asarray(g, dtype=float)
-        vals: list[float] = []
-        best = math.inf
-        for k in range(max_horizon + 1):
-            vy = Bm @ v
-            if np.linalg.norm(v - vy @ Bm) > 1e-9 * max(float(np.linalg.norm(v)), 1e-300):
-                bk = math.inf  # g A^k sees a direction O does not bound
-            else:
-                bk = lp_max(vy, o.G_y, o.g, o.box, lp_solver).upper + float(hk[k, col])
-            best = min(best, bk)
-            vals.append(best)
-            if best <= target:
-                break
-            v = v @ A
-        out[name] = np.asarray(vals)
+    for name, g in dirs.items():
+        b = transient_bound(o, result.law.A_cl, lv.disturbances, g, max_horizon,
+                            lp_solver=lp_solver, stop_below=lv.tracking[name] * (1.0 + rtol))
+        out[name] = np.minimum.accumulate(b)
     return out
