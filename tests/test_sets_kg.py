@@ -45,6 +45,18 @@ def test_one_state_by_hand():
     assert (res2.status, res2.iterations, res2.empty_rhs) == ("empty", 3, res.empty_rhs)
 
 
+def test_a_slightly_negative_limit_still_empties():
+    """a = 0.5, w̄ = 0.5 + 1e-4: rhs_j = 1 − 2 w̄ (1 − 0.5^j) tends to −2e-4 and first goes
+    negative at j = 13 (hand: 0.5^j < 1 − 1/(2 w̄) ≈ 2.0e-4 ⇔ j ≥ 13), by about −8e-5."""
+    one = np.ones((1, 1))
+    wbar = 0.5 + 1e-4
+    res = kg.kolmanovsky_gilbert(np.array([[0.5]]), one, np.array([1.0]), one,
+                                 np.array([wbar]), np.array([1.0]))
+    assert (res.status, res.iterations) == ("empty", 13)
+    assert res.empty_rhs == pytest.approx(1 - 2 * wbar * (1 - 0.5**13), rel=1e-9)
+    assert -1e-4 < res.empty_rhs < 0
+
+
 def _rotation_system(seed):
     rng = np.random.default_rng(seed)
     th = rng.uniform(0.3, 1.2)

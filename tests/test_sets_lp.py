@@ -42,8 +42,25 @@ def test_verified_upper_by_hand():
     assert 1.5 <= exact <= 1.5 * (1 + 1e-11)  # the 1e-12 rounding allowance, no more
     # no multipliers at all: the box alone bounds cᵀy by Σ|c_i| box_i = 2
     assert lp.verified_upper(c, H, h, box, np.zeros(5)) == pytest.approx(2.0, rel=1e-11)
-    # negative multipliers are clipped to 0 (a negative λ would not give a bound)
+    # negative multipliers are clipped to 0: unclipped, λ = −1 on y1 ≤ 1 would "prove"
+    # max(−y1 + y2) ≤ −1 + |0|·1 + |1|·1 = 0, below the true maximum 2 at (−1, 1)
+    c2 = np.array([-1.0, 1.0])
+    assert lp.verified_upper(c2, H, h, box, np.array([-1.0, 0, 0, 0, 0])) >= 2.0
     assert lp.verified_upper(c, H, h, box, np.array([0, 0, 0, 0, -5.0])) >= 2.0
+
+
+def test_rounding_allowance_covers_the_float_sums():
+    """λᵀh rounds down in floating point (1 + 2^-60 is 1.0): the bound must still be at or
+    above the exact value λᵀh + Σ|r_i| box_i, checked in rational arithmetic."""
+    from fractions import Fraction
+
+    H = np.array([[1.0], [1.0]])
+    h = np.array([1.0, 2.0**-60])
+    lam = np.array([0.5, 0.5])
+    c = np.array([1.0])  # r = c − Hᵀλ = 0 exactly
+    exact = Fraction(1, 2) + Fraction(1, 2) * Fraction(2) ** -60
+    assert float(lam @ h) < exact  # the plain float sum is below the exact one
+    assert Fraction(lp.verified_upper(c, H, h, np.array([10.0]), lam)) >= exact
 
 
 def test_a_wrong_dual_still_gives_an_upper_bound():

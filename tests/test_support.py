@@ -101,6 +101,22 @@ def test_truncated_tail_is_the_exact_geometric_remainder(a):
                                rtol=1e-13)
 
 
+def test_tail_scales_with_the_one_norm_of_the_row():
+    """A = 0.9 I, E = (1, 1), g = (1, 1): |g A^k E| = 2·0.9^k and ‖A^k E‖_∞ = 0.9^k, so the
+    tail bound ‖g‖₁ α/(1−α) Σ_block ‖·‖_∞ is exactly the remainder; with ‖g‖_∞ it would be half
+    of it. Total Σ 2·0.9^k = 20 (up to the rounding of the double 0.9)."""
+    A = 0.9 * np.eye(2)
+    G = np.array([[1.0, 1.0]])
+    E = np.array([[1.0], [1.0]])
+    res = support.filtered_support_infinite(A, G, E, 1.0, max_terms=1)
+    assert not res.converged
+    a = Fraction(0.9)
+    total = float(2 / (1 - a))
+    partial = float(2 * (1 - a**res.block) / (1 - a))
+    assert total - partial > 1e-3 * total  # the tail matters here
+    np.testing.assert_allclose([res.lower[0], res.upper[0]], [partial, total], rtol=1e-13)
+
+
 def test_cap_gives_an_upper_bound_not_an_error():
     """A tolerance that cannot be met (rtol = 0, terms never exactly 0) ends at the cap with a
     bound that still encloses the infinite sum (here in closed form)."""
