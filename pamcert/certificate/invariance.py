@@ -317,14 +317,14 @@ def finite_support(A: Array, disturbances: Sequence[Disturbance], directions: Ar
     """h_{F_k}(g) for k = 0..horizon: array (horizon+1, r), exact (no tail).
 
     F_k = {x(k) : x(0) = 0, w(i) = 0 for i < 0, |w_m(i)| ≤ w̄_m}, the k-step reachable set;
-    h_{F_k}(g) = Σ_{j<k} Σ_m w̄_m |g C_j e_m|.
+    h_{F_k}(g) = Σ_{j<k} Σ_m w̄_m |g C_j e_m| (:func:`pamcert.certificate.support.finite_sum`,
+    the one implementation).
     """
-    G = np.atleast_2d(np.asarray(directions, dtype=float))
-    Cs, w = impulse_coefficients(A, disturbances, int(horizon))
-    out = np.zeros((int(horizon) + 1, G.shape[0]))
-    for j in range(int(horizon)):
-        out[j + 1] = out[j] + np.abs(G @ Cs[j]) @ w
-    return out
+    from pamcert.certificate.support import finite_sum
+
+    A = np.asarray(A, dtype=float)
+    taps, w, _tmax = stack_disturbances(disturbances, A.shape[0])
+    return finite_sum(A, directions, taps, w, horizon)
 
 
 # ------------------------------------------------------------------------------------------

@@ -1,13 +1,23 @@
-"""Exact ("grouped") support of a disturbance that enters through a short filter.
+"""Support functions of disturbances that enter through a short filter: one implementation each.
 
 A disturbance d that enters the closed loop as J(i) = Σ_t E_t d(i − t) (Δd of
 docs/derivation.md §13 and the sampled-data residual η1 of §14, three taps each) appears in
-several successive steps with the same value. :func:`filtered_support` gives the exact worst
-case of a row over |d| ≤ d̄ (grouped by the value d(m)); :func:`independent_support` the older
-form that treats every tap of every step as independent (never smaller, by the triangle
-inequality); :func:`filtered_support_infinite` the grouped support over an infinite horizon
-with a rigorous tail. :func:`delta_d_directions`, :func:`eta1_directions` and
-:func:`zeta_directions` are the taps of §13, §14 and their image in ζ = [r; ε_s] (§4).
+several successive steps with the same value. The two series every support computation of the
+package goes through are here:
+
+- :func:`finite_sum` — Σ_{j<s} Σ_m w̄_m |g C_j e_m| for s = 0..horizon, zero disturbance
+  before the start (the s-step reachable set);
+- :func:`infinite_sum` — the same for s → ∞, in blocks, with a proven geometric tail.
+
+On top of them: :func:`filtered_support` gives the exact worst case of a row over |d| ≤ d̄
+when the L−1 values *before* the start are bounded too (grouped by the value d(m): the finite
+sum plus boundary terms); :func:`independent_support` the older form that treats every tap of
+every step as independent (never smaller, by the triangle inequality);
+:func:`filtered_support_infinite` the grouped support over an infinite horizon, in floating
+point or as a rigorous enclosure in exact dyadic arithmetic. :func:`delta_d_directions`,
+:func:`eta1_directions` and :func:`zeta_directions` are the taps of §13, §14 and their image
+in ζ = [r; ε_s] (§4). The mRPI support and the k-step support of the local bound
+(:mod:`pamcert.certificate.invariance`) call the same two series.
 """
 
 from __future__ import annotations
@@ -28,13 +38,14 @@ __all__ = [
     "eta1_directions",
     "filtered_support",
     "filtered_support_infinite",
+    "finite_sum",
     "independent_support",
     "infinite_sum",
     "zeta_directions",
 ]
 
 # ----------------------------------------------------------------------------------------------
-# 6. Exact support of a filtered disturbance (§13)
+# Exact support of a filtered disturbance (docs/derivation.md §13)
 # ----------------------------------------------------------------------------------------------
 
 def _prep(A: np.ndarray, G: np.ndarray, E: np.ndarray | list) -> tuple[np.ndarray, ...]:
@@ -106,10 +117,9 @@ def filtered_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_max: 
     if horizon == 0:
         return out
     X = _rows_AkE(A, G, E, horizon)
-    inner = np.zeros(G.shape[0])
+    inner_all = finite_sum(A, G, [E[:, t:t + 1] for t in range(L)], np.ones(1), horizon)
     for s in range(1, horizon + 1):
-        a = s - 1
-        inner += np.abs(sum(X[a - t][:, t] for t in range(min(L - 1, a) + 1)))
+        inner = inner_all[s]
         boundary = np.zeros(G.shape[0])
         for a in range(s, s + L - 1):
             ts = range(a - s + 1, min(L - 1, a) + 1)
@@ -126,11 +136,34 @@ def independent_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_ma
     Same arguments and shape as :func:`filtered_support`; never smaller than it.
     """
     A, G, E = _prep(A, G, E)
+    return w_max * finite_sum(A, G, [E], np.ones(E.shape[1]), horizon)
+
+
+def finite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.ndarray,
+               horizon: int) -> np.ndarray:
+    """S[s] = Σ_{j<s} Σ_m w̄_m |g C_j e_m| for s = 0..horizon: the one finite-horizon support.
+
+    C_j = Σ_{t≤min(j,T')} A^{j−t} E_t (``taps[t]`` = E_t, shape (n, M)) are the impulse
+    coefficients of x⁺ = A x + Σ_t E_t w(i−t) from x(0) = 0 with *zero* disturbance before the
+    start (w(i) = 0 for i < 0), so S[s] is the support of the s-step reachable set. The
+    bounded-past convention of :func:`filtered_support` adds its boundary terms to this;
+    :func:`independent_support` is this with every tap an independent component at lag 0.
+
+    Returns
+    -------
+    ndarray, shape (horizon + 1, nrows)
+        S[0] = 0, cumulative in s.
+    """
+    A = np.asarray(A, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    w = np.asarray(w, dtype=float).ravel()
+    horizon = int(horizon)
+    tmax = len(taps) - 1
     out = np.zeros((horizon + 1, G.shape[0]))
-    if horizon == 0:
-        return out
-    X = _rows_AkE(A, G, E, horizon)
-    out[1:] = w_max * np.cumsum(np.abs(X).sum(axis=2), axis=0)
+    Cj = np.asarray(taps[0], dtype=float)
+    for j in range(horizon):
+        out[j + 1] = out[j] + np.abs(G @ Cj) @ w
+        Cj = A @ Cj + (taps[j + 1] if j + 1 <= tmax else 0.0)
     return out
 
 
@@ -434,7 +467,7 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
 
 
 # ----------------------------------------------------------------------------------------------
-# 7. The J directions of §13 and §14
+# The J directions of docs/derivation.md §13 and §14
 # ----------------------------------------------------------------------------------------------
 
 def delta_d_directions(T: float) -> np.ndarray:
