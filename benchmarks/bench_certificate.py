@@ -22,7 +22,6 @@ reached (injected here as the iteration's back end; targets: Table 2 >= 15x, cer
 
 from __future__ import annotations
 
-import functools
 import subprocess
 import sys
 import time
@@ -117,17 +116,26 @@ def linprog_lp(c, H, h, box):
 
 @contextmanager
 def earlier_terminal_path():
-    """The terminal set's iteration with the earlier back end (linprog per LP, no prescan)."""
+    """The terminal stage's earlier LP path: a fresh linprog per LP, the empty test in the loop.
+
+    Both terminal sets are switched: the sound set's iteration (its back end forced, whatever
+    the caller passes) and the paper set's invariance LPs.
+    """
     from pamcert.certificate import terminal
     from pamcert.certificate.sets import kg, lp
 
-    orig = terminal.kolmanovsky_gilbert
-    terminal.kolmanovsky_gilbert = functools.partial(
-        kg.kolmanovsky_gilbert, backend=lp.stateless_backend(linprog_lp), prescan=False)
+    earlier = lp.stateless_backend(linprog_lp)
+
+    def iteration(*args, **kwargs):
+        kwargs.update(backend=earlier, prescan=False)
+        return kg.kolmanovsky_gilbert(*args, **kwargs)
+
+    saved = terminal.kolmanovsky_gilbert, terminal.highs_backend
+    terminal.kolmanovsky_gilbert, terminal.highs_backend = iteration, earlier
     try:
         yield
     finally:
-        terminal.kolmanovsky_gilbert = orig
+        terminal.kolmanovsky_gilbert, terminal.highs_backend = saved
 
 
 def bench_certify(path: Path, repeats: int = 3) -> None:
@@ -139,13 +147,15 @@ def bench_certify(path: Path, repeats: int = 3) -> None:
         return time.perf_counter() - t0, r
 
     run()  # imports and caches warm
-    new, old = [], []
+    new, old, stage_new, stage_old = [], [], [], []
     for _ in range(repeats):  # interleaved, so load changes hit both
         t, r_new = run()
         new.append(t)
+        stage_new.append(r_new.timings["terminal"])
         with earlier_terminal_path():
             t, r_old = run()
         old.append(t)
+        stage_old.append(r_old.timings["terminal"])
     same = [(c.id, c.status, c.margin) for c in r_new.checks] == [
         (c.id, c.status, c.margin) for c in r_old.checks]
     sn, so = r_new.terminal.sound, r_old.terminal.sound
@@ -158,6 +168,10 @@ def bench_certify(path: Path, repeats: int = 3) -> None:
     print(f"\ncertify(simulate=False) {path.name}: best of {repeats}: {1e3 * min(new):.0f} ms "
           f"(kernel: incremental HiGHS, prescan) vs {1e3 * min(old):.0f} ms (earlier: linprog "
           f"per LP, empty test in the loop): {ratio:.1f}x{verdict}")
+    st_ratio = min(stage_old) / min(stage_new)
+    print(f"  terminal stage alone (both terminal sets): {1e3 * min(stage_new):.1f} ms vs "
+          f"{1e3 * min(stage_old):.1f} ms: {st_ratio:.1f}x" + ("" if target is None else (
+              f"; target >= {target:g}x {'met' if st_ratio >= target else 'NOT met'}")))
     print(f"  terminal.sound {sn.status} at {sn.iterations}: {sn.lp_count} LPs vs "
           f"{so.lp_count}; rows identical {rows}; every check's status and margin identical "
           f"{same}")
