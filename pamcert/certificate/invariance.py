@@ -12,7 +12,7 @@ arguments (no design, no model):
   Mayne (2005) with α and s chosen automatically (reported for comparison);
 - :func:`maximal_rpi` — the maximal RPI subset O of a polyhedron {H x ≤ h}
   (Kolmanovsky–Gilbert iteration in the observable subspace, redundancy by dual-verified LP
-  bounds, :func:`lp_max`, with the DAQP or scipy/HiGHS back end);
+  bounds from the kernel of :mod:`pamcert.certificate.sets`, HiGHS or DAQP back end);
 - :func:`transient_bound` — |g x(j+k)| ≤ max_{x∈O} |g A^k x| + h_{F_k}(g) after x(j) ∈ O.
 
 Soundness: the support bounds are rigorous in exact arithmetic; floating-point rounding of the
@@ -23,10 +23,21 @@ error measured against extended precision for the certified example (tests/test_
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pamcert.certificate.sets.kg import kolmanovsky_gilbert
+from pamcert.certificate.sets.lp import (
+    Backend,
+    LPSolver,
+    daqp_lp,
+    highs_backend,
+    lp_max,
+    scipy_lp,
+    stateless_backend,
+)
 
 __all__ = [
     "ROUNDING_MARGIN",
@@ -36,7 +47,6 @@ __all__ = [
     "RakovicBound",
     "SupportBound",
     "augment",
-    "contraction_block",
     "daqp_lp",
     "finite_support",
     "impulse_coefficients",
@@ -195,17 +205,18 @@ class SupportBound:
     partial : ndarray (r,)
         S_N(g) = Σ_{j<N} Σ_m w̄_m |g C_j e_m| (a lower bound of h_F(g)).
     tail : ndarray (r,)
-        Proven bound of Σ_{j≥N}: ‖g‖₂ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i.
+        Proven bound of Σ_{j≥N}: ‖g‖₁ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i with
+        ν_i = Σ_m w̄_m ‖C_i e_m‖_∞.
     upper : ndarray (r,)
         (partial + tail)(1 + rounding_margin): the bound used for the claim.
     terms : int
         N, the number of exact terms.
     block_length : int
-        L, with a = ‖A^L‖₂ < 1.
+        L = 2^i, with a = ‖A^L‖_∞ ≤ 1/2.
     contraction : float
-        a (an upper bound of ‖A^L‖₂, see :func:`contraction_block`).
+        a (floating point; its rounding is covered by ``rounding_margin``).
     tail_factor : float
-        a/(1−a) Σ_{i=N−L}^{N−1} ν_i (the tail per unit ‖g‖₂).
+        a/(1−a) Σ_{i=N−L}^{N−1} ν_i (the tail per unit ‖g‖₁).
     converged : bool
         Every tail ≤ rtol·partial + atol (otherwise ``max_terms`` was reached; the bound is
         still valid, only less tight).
@@ -234,42 +245,8 @@ class SupportBound:
         return float(self.upper[hit[0]])
 
 
-def contraction_block(A: Array, *, target: float = 0.5, max_length: int = 20000
-                      ) -> tuple[int, float]:
-    """Smallest L ≤ ``max_length`` with ‖A^L‖₂ ≤ ``target`` (or the best L with ‖A^L‖₂ < 1).
-
-    Returns (L, a) where a bounds ‖A^L‖₂ from above: a = ‖Â^L‖_2 (1 + 1e-8) for the
-    floating-point power Â^L (its rounding is far below that margin for L ≤ 10⁴ on 14×14
-    matrices; the test suite checks it against extended precision).
-
-    Raises
-    ------
-    ValueError
-        If no L gives ‖A^L‖₂ < 1 (A is not Schur, or converges too slowly for the cap).
-    """
-    A = np.asarray(A, dtype=float)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    if not rho < 1.0:
-        raise ValueError(f"A is not Schur (spectral radius {rho:.6g})")
-    M = np.eye(A.shape[0])
-    best = (0, math.inf)
-    for L in range(1, max_length + 1):
-        M = M @ A
-        a = float(np.linalg.norm(M, 2)) * (1.0 + 1e-8)
-        if a < best[1]:
-            best = (L, a)
-        if a <= target:
-            return L, a
-        if not np.all(np.isfinite(M)):
-            break
-    if best[1] < 1.0:
-        return best
-    raise ValueError(f"no power A^L with L <= {max_length} has norm < 1 (rho = {rho:.6g})")
-
-
 def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Array, *,
-                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 200_000,
-                 chunk: int = 64, contraction_target: float = 0.5,
+                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 1_000_000,
                  rounding_margin: float = ROUNDING_MARGIN) -> SupportBound:
     """Rigorous upper bounds of the support function of the minimal RPI set.
 
@@ -283,28 +260,16 @@ def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Arra
         h_F(g) = Σ_{j≥0} Σ_m w̄_m |g C_j e_m|                                    (1)
 
     (support of a Minkowski sum = sum of supports; of a segment [−w̄, w̄]·c = w̄ |g c|). For a
-    filtered disturbance, (1) is the exact grouped support of docs/derivation.md §13 on the infinite
-    horizon: the coefficient of w(m) at lag j collects all taps, C_j = Σ_{t≤min(j,T')} A^{j−t}E_t.
+    filtered disturbance, (1) is the exact grouped support of docs/derivation.md §13 on the
+    infinite horizon: the coefficient of w(m) at lag j collects all taps.
 
-    Truncation and the tail bound (proof)
-    -------------------------------------
-    Let T' be the largest memory, so C_{j+1} = A C_j for j ≥ T', and let L ≥ 1 with
-    a ≥ ‖A^L‖₂, a < 1 (:func:`contraction_block`). Write ν_i = Σ_m w̄_m ‖C_i e_m‖₂. For
-    N ≥ T' + L and every j ≥ N write j = N − L + i + qL with 0 ≤ i < L and q ≥ 1; then
-    C_j = (A^L)^q C_{N−L+i} because N − L + i ≥ T'. By Cauchy–Schwarz and submultiplicativity,
-
-        |g C_j e_m| ≤ ‖g‖₂ ‖A^L‖₂^q ‖C_{N−L+i} e_m‖₂ ≤ ‖g‖₂ a^q ‖C_{N−L+i} e_m‖₂,
-
-    and summing over m, i and q ≥ 1 (a geometric series),
-
-        Σ_{j≥N} Σ_m w̄_m |g C_j e_m| ≤ ‖g‖₂ · a/(1−a) · Σ_{i=N−L}^{N−1} ν_i =: ‖g‖₂ τ_N.   (2)
-
-    So S_N(g) ≤ h_F(g) ≤ S_N(g) + ‖g‖₂ τ_N with S_N the exact partial sum of (1). (2) is the
-    bound "Σ_{q≥1} ‖A^L‖^q × (norm partial sum of L terms)" applied to the last L computed
-    terms, which is never weaker than applying it to the first ones (ν_{i+L} ≤ a ν_i). The
-    sums run until ‖g‖₂ τ_N ≤ rtol·S_N(g) + atol for every direction (or ``max_terms``); the
-    tail is always *added*, so the result is an upper bound whether or not it converged.
-    Finally (partial + tail) is multiplied by 1 + ``rounding_margin`` (floating point).
+    The series and its proven tail are :func:`pamcert.certificate.support.infinite_sum` (the
+    one implementation; its docstring has the proof): with p = 2^i and a = ‖A^p‖_∞ ≤ 1/2,
+    after N terms the rest is at most ‖g‖₁ · a/(1−a) · Σ_{last p terms} Σ_m w̄_m ‖C_i e_m‖_∞.
+    So S_N(g) ≤ h_F(g) ≤ S_N(g) + tail; the sums run until every tail ≤ rtol·S_N(g) + atol (or
+    ``max_terms``); the tail is always *added*, so the result is an upper bound whether or not
+    it converged. Finally (partial + tail) is multiplied by 1 + ``rounding_margin`` (floating
+    point).
 
     Parameters
     ----------
@@ -317,63 +282,34 @@ def mrpi_support(A: Array, disturbances: Sequence[Disturbance], directions: Arra
         Stop when every tail ≤ rtol·partial + atol.
     max_terms : int
         Cap on N.
-    chunk : int
-        Terms computed per block (C_{j+b} = A^b C_j for a block of b terms at once).
-    contraction_target : float
-        Target a of :func:`contraction_block`.
     rounding_margin : float
 
     Returns
     -------
     SupportBound
 
+    Raises
+    ------
+    ValueError
+        A is not Schur.
+
     Notes
     -----
     The mRPI set of an interval disturbance is symmetric, h_F(−g) = h_F(g), so |g x| ≤ h_F(g)
     on F.
     """
+    from pamcert.certificate.support import infinite_sum
+
     A = np.asarray(A, dtype=float)
     G = np.atleast_2d(np.asarray(directions, dtype=float))
-    n = A.shape[0]
-    taps, w, tmax = stack_disturbances(disturbances, n)
-    L, a = contraction_block(A, target=contraction_target)
-    gnorm = np.linalg.norm(G, axis=1)
-    M = len(w)
-    # exact terms C_0 .. C_{T'} (taps enter), then blocks of b terms propagated by A^b
-    S = np.zeros(G.shape[0])
-    nu: list[float] = []
-    Cj = taps[0]
-    for j in range(tmax):
-        S += np.abs(G @ Cj) @ w
-        nu.append(float(np.linalg.norm(Cj, axis=0) @ w))
-        Cj = A @ Cj + taps[j + 1]
-    b = max(1, int(chunk))
-    block = np.empty((n, b * M))
-    for i in range(b):
-        block[:, i * M:(i + 1) * M] = Cj
-        Cj = A @ Cj
-    Ab = np.linalg.matrix_power(A, b)
-    wt = np.tile(w, b)
-    N = tmax
-    converged = False
-    tail_factor = math.inf
-    while N < max_terms:
-        S += np.abs(G @ block) @ wt
-        nu.extend((np.linalg.norm(block, axis=0) * wt).reshape(b, M).sum(axis=1).tolist())
-        N += b
-        if N - L >= tmax:
-            tail_factor = a / (1.0 - a) * float(np.sum(nu[N - L: N]))
-            if np.all(gnorm * tail_factor <= rtol * S + atol):
-                converged = True
-                break
-        block = Ab @ block
-    if not math.isfinite(tail_factor):
-        raise ValueError(f"max_terms = {max_terms} is below T' + L = {tmax + L}")
-    tail = gnorm * tail_factor
-    upper = (S + tail) * (1.0 + rounding_margin)
-    return SupportBound(directions=G, partial=S, tail=tail, upper=upper, terms=N,
-                        block_length=L, contraction=a, tail_factor=tail_factor,
-                        converged=converged, rounding_margin=rounding_margin)
+    taps, w, _tmax = stack_disturbances(disturbances, A.shape[0])
+    res = infinite_sum(A, G, taps, w, rtol=rtol, atol=atol, max_terms=max_terms)
+    tail_factor = res.alpha / (1.0 - res.alpha) * res.window
+    upper = (res.partial + res.tail) * (1.0 + rounding_margin)
+    return SupportBound(directions=G, partial=res.partial, tail=res.tail, upper=upper,
+                        terms=res.terms, block_length=res.block, contraction=res.alpha,
+                        tail_factor=tail_factor, converged=res.converged,
+                        rounding_margin=rounding_margin)
 
 
 def finite_support(A: Array, disturbances: Sequence[Disturbance], directions: Array,
@@ -381,14 +317,14 @@ def finite_support(A: Array, disturbances: Sequence[Disturbance], directions: Ar
     """h_{F_k}(g) for k = 0..horizon: array (horizon+1, r), exact (no tail).
 
     F_k = {x(k) : x(0) = 0, w(i) = 0 for i < 0, |w_m(i)| ≤ w̄_m}, the k-step reachable set;
-    h_{F_k}(g) = Σ_{j<k} Σ_m w̄_m |g C_j e_m|.
+    h_{F_k}(g) = Σ_{j<k} Σ_m w̄_m |g C_j e_m| (:func:`pamcert.certificate.support.finite_sum`,
+    the one implementation).
     """
-    G = np.atleast_2d(np.asarray(directions, dtype=float))
-    Cs, w = impulse_coefficients(A, disturbances, int(horizon))
-    out = np.zeros((int(horizon) + 1, G.shape[0]))
-    for j in range(int(horizon)):
-        out[j + 1] = out[j] + np.abs(G @ Cs[j]) @ w
-    return out
+    from pamcert.certificate.support import finite_sum
+
+    A = np.asarray(A, dtype=float)
+    taps, w, _tmax = stack_disturbances(disturbances, A.shape[0])
+    return finite_sum(A, directions, taps, w, horizon)
 
 
 # ------------------------------------------------------------------------------------------
@@ -492,87 +428,6 @@ def rakovic_support(A: Array, disturbances: Sequence[Disturbance], directions: A
 # ------------------------------------------------------------------------------------------
 # 5. the polytope O and the transient bound
 # ------------------------------------------------------------------------------------------
-
-
-LPSolver = Callable[[Array, Array, Array, Array], tuple[str, "Array | None", "Array | None"]]
-"""An LP back end: ``solver(c, H, h, box) -> (status, y, dual)`` for max cᵀy over
-{H y ≤ h, |y_i| ≤ box_i}; status "optimal", "infeasible" or "failed"; ``dual`` ≥ 0 are the
-multipliers of the rows of H (only used to *verify* a bound, so any accuracy is safe)."""
-
-
-def scipy_lp(c: Array, H: Array, h: Array, box: Array) -> tuple[str, Array | None,
-                                                                 Array | None]:
-    """:data:`LPSolver` with scipy's HiGHS (the default; about 2 ms per LP here)."""
-    from scipy.optimize import linprog
-
-    bounds = [(-float(b), float(b)) for b in box]
-    res = linprog(-c, A_ub=H, b_ub=h, bounds=bounds, method="highs")
-    if res.status == 2:
-        return "infeasible", None, None
-    if res.status != 0:
-        return "failed", None, None
-    return "optimal", res.x, np.maximum(-res.ineqlin.marginals, 0.0)
-
-
-def daqp_lp(c: Array, H: Array, h: Array, box: Array) -> tuple[str, Array | None,
-                                                                Array | None]:
-    """:data:`LPSolver` with DAQP (a pamcert dependency; ~100× faster than scipy here).
-
-    DAQP solves the LP by proximal iterations, so its multipliers satisfy Hᵀy = c only to
-    ~1e-6; they are polished by least squares on the active rows (kept when nonnegative),
-    which makes the verified bound of :func:`lp_max` tight.
-    """
-    import daqp
-
-    d, m = H.shape[1], H.shape[0]
-    x, _f, flag, info = daqp.solve(np.zeros((d, d)), -np.asarray(c, dtype=float),
-                                   np.ascontiguousarray(H, dtype=float),
-                                   np.concatenate([box, h]),
-                                   np.concatenate([-box, np.full(m, -1e30)]))
-    if flag == -1:
-        return "infeasible", None, None
-    if flag not in (1, 2):
-        return "failed", None, None
-    lam = np.maximum(np.asarray(info["lam"], dtype=float)[d:], 0.0)
-    act = np.flatnonzero(lam > 0)
-    if 0 < len(act) <= d:
-        Ha = H[act]
-        try:  # square: exact multipliers; fewer rows: normal equations (a polish only)
-            y_act = (np.linalg.solve(Ha.T, c) if len(act) == d
-                     else np.linalg.solve(Ha @ Ha.T, Ha @ c))
-        except np.linalg.LinAlgError:
-            y_act = -np.ones(1)
-        if np.all(y_act >= 0):
-            lam = np.zeros(m)
-            lam[act] = y_act
-    return "optimal", np.asarray(x, dtype=float), lam
-
-
-@dataclass(frozen=True)
-class _LPMax:
-    value: float
-    upper: float
-    x: Array | None
-
-
-def lp_max(c: Array, H: Array, h: Array, box: Array, solver: LPSolver | None = None
-           ) -> _LPMax:
-    """max cᵀy over {H y ≤ h} with a dual-verified upper bound.
-
-    The set must lie in the box |y_i| ≤ box_i (the solvers also impose it). With y_d ≥ 0 the
-    multipliers and r = c − Hᵀ y_d, cᵀy = y_dᵀ H y + rᵀ y ≤ y_dᵀ h + Σ|r_i| box_i for every y of
-    the set: an upper bound that does not depend on the solver's accuracy (as in
-    :mod:`pamcert.certificate.terminal`). A failed solve returns +inf (a row is then kept: safe).
-    """
-    status, x, y = (solver or scipy_lp)(c, H, h, box)
-    if status == "infeasible":
-        return _LPMax(-math.inf, -math.inf, None)
-    if status != "optimal" or y is None:
-        return _LPMax(math.nan, math.inf, None)
-    r = c - H.T @ y
-    upper = float(y @ h) + float(np.abs(r) @ box)
-    upper += 1e-12 * (float(np.abs(y) @ np.abs(h)) + abs(upper))
-    return _LPMax(float(c @ x), upper, x)
 
 
 def observable_basis(A: Array, H: Array, *, rtol: float = 1e-9) -> Array:
@@ -710,7 +565,7 @@ def _mates(H: Array, h: Array, tol: float = 1e-12) -> Array:
 def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Array, *,
                 names: Sequence[str] | None = None, max_iterations: int = 300,
                 rank_rtol: float = 1e-9, lp_solver: LPSolver | None = None,
-                prune: bool = False) -> RPIPolytope:
+                prune: bool = False, backend: Backend | None = None) -> RPIPolytope:
     """Kolmanovsky–Gilbert iteration for the maximal RPI subset of X = {H x ≤ h}.
 
     O_0 = X, O_k = O_{k−1} ∩ {H A^k x ≤ h − Σ_{t<k} h_W((H A^t)ᵀ)} (every row of H); when every
@@ -746,8 +601,12 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     rank_rtol : float
         Rank threshold of :func:`observable_basis`.
     lp_solver : LPSolver, optional
-        :func:`scipy_lp` (default) or :func:`daqp_lp`.
+        An LP function (:func:`~pamcert.certificate.sets.lp.daqp_lp`,
+        :func:`~pamcert.certificate.sets.lp.scipy_lp`) solving every LP from scratch; default
+        (None): one incremental HiGHS model per LP region.
     prune : bool
+    backend : Backend, optional
+        The LP back end of the iteration itself (overrides ``lp_solver`` there).
     """
     A = np.asarray(A, dtype=float)
     H = np.atleast_2d(np.asarray(H, dtype=float))
@@ -756,6 +615,8 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     A_aug, E_aug, w, w_past = augment(A, disturbances)
     n, na = A.shape[0], len(w_past)
     lp_count = 0
+    if backend is None:
+        backend = highs_backend if lp_solver is None else stateless_backend(lp_solver)
 
     def lp(c, Hm, hm, bx):
         nonlocal lp_count
@@ -811,8 +672,10 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
                            na, A_y)
     crude = np.abs(np.linalg.pinv(H_y)) @ h
     box = crude.copy()
+    box_session = backend(H_y, h, crude)
     for i in range(d):
-        box[i] = min(lp(np.eye(d)[i], H_y, h, crude).upper, crude[i])
+        box[i] = min(box_session.maximize(np.eye(d)[i]).upper, crude[i])
+    lp_count += box_session.count
     # base family: (pruned) rows of X plus the box rows (X ∩ box = X)
     alive = np.ones(len(h), dtype=bool)
     if prune:
@@ -836,47 +699,23 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     base_names = [nm for nm, k in zip(names, alive, strict=True) if k]
     base_names += [f"box y{i} (upper)" for i in range(d)]
     base_names += [f"box y{i} (lower)" for i in range(d)]
+    reps = np.flatnonzero(mate >= np.arange(len(c)))  # one row of each ± pair
+    kg = kolmanovsky_gilbert(A_y, base_H[reps], c[reps], E_y, w, box,
+                             max_iterations=max_iterations, backend=backend,
+                             skip_redundant=True)
+    lp_count += kg.lp_count
+    status, iterations = kg.status, kg.iterations
     rows, rhs, rnames = list(base_H), list(c), list(base_names)
-    Ht = base_H.copy()
-    acc = np.zeros(len(c))
-    dead = np.zeros(len(c), dtype=bool)
-    status, iterations = "cap", max_iterations
-    for j in range(1, max_iterations + 1):
-        acc = acc + np.abs(Ht @ E_y) @ w
-        Ht = Ht @ A_y
-        new_rhs = c - acc
-        zero = np.linalg.norm(Ht, axis=1) <= 1e-13  # rows are unit at j = 0
-        dead |= zero  # 0 ≤ rhs: a past-disturbance row that has left the state
-        if np.any((new_rhs < 0) & ~zero) or np.any(new_rhs[zero] < -1e-12 * (1 + c[zero])):
-            status, iterations = "empty", j
-            break
-        Hc, hc = np.array(rows), np.array(rhs)
-        added = []
-        for k in np.flatnonzero(~dead):
-            km = int(mate[k])
-            if km < k:  # handled with its mate (exact negative, same bound)
-                continue
-            nk = float(np.linalg.norm(Ht[k]))
-            if nk == 0.0:
-                dead[k] = dead[km] = True
-                continue
-            v, b = Ht[k] / nk, float(new_rhs[k]) / nk
-            if float(np.abs(v) @ box) <= b:
-                redundant = True
-            else:  # O_{j−1} is symmetric: the LP for v decides −v as well
-                redundant = lp(v, Hc, hc, box).upper <= b
-            dead[k] = dead[km] = redundant
-            if not redundant:
-                added.append((k, v, b))
-                if km != k:
-                    added.append((km, -v, b))
-        for k, v, b in added:
-            rows.append(v)
+    for j, p, v, b in kg.added:
+        k = int(reps[p])
+        km = int(mate[k])
+        rows.append(v)
+        rhs.append(b)
+        rnames.append(f"{base_names[k]} A^{j}")
+        if km != k:
+            rows.append(-v)
             rhs.append(b)
-            rnames.append(f"{base_names[k]} A^{j}")
-        if not added:
-            status, iterations = "converged", j
-            break
+            rnames.append(f"{base_names[km]} A^{j}")
     if status == "empty":
         return RPIPolytope("empty", iterations, np.zeros((0, n + na)), np.zeros(0), Bm,
                            np.zeros((0, d)), (), lp_count, box, True, na, A_y, n_pruned)
@@ -887,27 +726,43 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
 
 
 def transient_bound(poly: RPIPolytope, A: Array, disturbances: Sequence[Disturbance], g: Array,
-                    horizon: int, *, lp_solver: LPSolver | None = None) -> Array:
+                    horizon: int, *, lp_solver: LPSolver | None = None,
+                    backend: Backend | None = None,
+                    stop_below: float | None = None) -> Array:
     """b_k ≥ |g x(j+k)| for k = 0..horizon when x(j) ∈ O (docs/derivation.md §15).
 
     x(j+k) = A^k x(j) + (response to the k disturbances since j), so
     |g x(j+k)| ≤ max_{x∈O} |g A^k x| + h_{F_k}(g). The first term is a dual-verified LP over
-    O (symmetric: one LP per k); it is +inf while g A^k has a component outside the
-    observable subspace (that part of x is not bounded by O). b_k tends to h_F(g).
+    O (symmetric: one LP per k, all on one LP region: ``backend``, or ``lp_solver`` solved from
+    scratch, default one incremental HiGHS model); it is +inf while g A^k has a component
+    outside the observable subspace (that part of x is not bounded by O). b_k tends to h_F(g).
+    With ``stop_below`` the array ends at the first k with min_{k'≤k} b_{k'} ≤ stop_below.
+    (The one implementation: :func:`pamcert.certificate.local_bound.transient_bounds` takes
+    the running minimum of it per tracking quantity.)
     """
     if poly.status != "converged":
         raise ValueError(f"O is not a converged RPI set (status {poly.status!r})")
+    if backend is None:
+        backend = highs_backend if lp_solver is None else stateless_backend(lp_solver)
     g = np.asarray(g, dtype=float)
     A_aug = augment(A, disturbances)[0]
     v = np.concatenate([g, np.zeros(A_aug.shape[0] - g.shape[0])])
     hk = finite_support(A, disturbances, g, horizon)[:, 0]
-    out = np.empty(horizon + 1)
+    out: list[float] = []
     Bm = poly.basis
+    session = None
+    best = math.inf
     for k in range(horizon + 1):
         vy = Bm @ v
-        if np.linalg.norm(v - vy @ Bm) > 1e-9 * max(np.linalg.norm(v), 1e-300):
-            out[k] = math.inf
+        if np.linalg.norm(v - vy @ Bm) > 1e-9 * max(float(np.linalg.norm(v)), 1e-300):
+            bk = math.inf
         else:
-            out[k] = lp_max(vy, poly.G_y, poly.g, poly.box, lp_solver).upper + hk[k]
+            if session is None:
+                session = backend(poly.G_y, poly.g, poly.box)
+            bk = session.maximize(vy).upper + float(hk[k])
+        out.append(bk)
+        best = min(best, bk)
+        if stop_below is not None and best <= stop_below:
+            break
         v = v @ A_aug
-    return out
+    return np.asarray(out)

@@ -1,13 +1,23 @@
-"""Exact ("grouped") support of a disturbance that enters through a short filter.
+"""Support functions of disturbances that enter through a short filter: one implementation each.
 
 A disturbance d that enters the closed loop as J(i) = Σ_t E_t d(i − t) (Δd of
 docs/derivation.md §13 and the sampled-data residual η1 of §14, three taps each) appears in
-several successive steps with the same value. :func:`filtered_support` gives the exact worst
-case of a row over |d| ≤ d̄ (grouped by the value d(m)); :func:`independent_support` the older
-form that treats every tap of every step as independent (never smaller, by the triangle
-inequality); :func:`filtered_support_infinite` the grouped support over an infinite horizon
-with a rigorous tail. :func:`delta_d_directions`, :func:`eta1_directions` and
-:func:`zeta_directions` are the taps of §13, §14 and their image in ζ = [r; ε_s] (§4).
+several successive steps with the same value. The two series every support computation of the
+package goes through are here:
+
+- :func:`finite_sum` — Σ_{j<s} Σ_m w̄_m |g C_j e_m| for s = 0..horizon, zero disturbance
+  before the start (the s-step reachable set);
+- :func:`infinite_sum` — the same for s → ∞, in blocks, with a proven geometric tail.
+
+On top of them: :func:`filtered_support` gives the exact worst case of a row over |d| ≤ d̄
+when the L−1 values *before* the start are bounded too (grouped by the value d(m): the finite
+sum plus boundary terms); :func:`independent_support` the older form that treats every tap of
+every step as independent (never smaller, by the triangle inequality);
+:func:`filtered_support_infinite` the grouped support over an infinite horizon, in floating
+point or as a rigorous enclosure in exact dyadic arithmetic. :func:`delta_d_directions`,
+:func:`eta1_directions` and :func:`zeta_directions` are the taps of §13, §14 and their image
+in ζ = [r; ε_s] (§4). The mRPI support and the k-step support of the local bound
+(:mod:`pamcert.certificate.invariance`) call the same two series.
 """
 
 from __future__ import annotations
@@ -17,21 +27,25 @@ from fractions import Fraction
 
 import numpy as np
 
+from pamcert.certificate.exact import dyadic
 from pamcert.certificate.intervals import round_down as _round_down
 from pamcert.certificate.intervals import round_up as _round_up
 
 __all__ = [
+    "InfiniteSum",
     "InfiniteSupport",
     "delta_d_directions",
     "eta1_directions",
     "filtered_support",
     "filtered_support_infinite",
+    "finite_sum",
     "independent_support",
+    "infinite_sum",
     "zeta_directions",
 ]
 
 # ----------------------------------------------------------------------------------------------
-# 6. Exact support of a filtered disturbance (§13)
+# Exact support of a filtered disturbance (docs/derivation.md §13)
 # ----------------------------------------------------------------------------------------------
 
 def _prep(A: np.ndarray, G: np.ndarray, E: np.ndarray | list) -> tuple[np.ndarray, ...]:
@@ -103,10 +117,9 @@ def filtered_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_max: 
     if horizon == 0:
         return out
     X = _rows_AkE(A, G, E, horizon)
-    inner = np.zeros(G.shape[0])
+    inner_all = finite_sum(A, G, [E[:, t:t + 1] for t in range(L)], np.ones(1), horizon)
     for s in range(1, horizon + 1):
-        a = s - 1
-        inner += np.abs(sum(X[a - t][:, t] for t in range(min(L - 1, a) + 1)))
+        inner = inner_all[s]
         boundary = np.zeros(G.shape[0])
         for a in range(s, s + L - 1):
             ts = range(a - s + 1, min(L - 1, a) + 1)
@@ -123,11 +136,34 @@ def independent_support(A: np.ndarray, G: np.ndarray, E: np.ndarray | list, w_ma
     Same arguments and shape as :func:`filtered_support`; never smaller than it.
     """
     A, G, E = _prep(A, G, E)
+    return w_max * finite_sum(A, G, [E], np.ones(E.shape[1]), horizon)
+
+
+def finite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.ndarray,
+               horizon: int) -> np.ndarray:
+    """S[s] = Σ_{j<s} Σ_m w̄_m |g C_j e_m| for s = 0..horizon: the one finite-horizon support.
+
+    C_j = Σ_{t≤min(j,T')} A^{j−t} E_t (``taps[t]`` = E_t, shape (n, M)) are the impulse
+    coefficients of x⁺ = A x + Σ_t E_t w(i−t) from x(0) = 0 with *zero* disturbance before the
+    start (w(i) = 0 for i < 0), so S[s] is the support of the s-step reachable set. The
+    bounded-past convention of :func:`filtered_support` adds its boundary terms to this;
+    :func:`independent_support` is this with every tap an independent component at lag 0.
+
+    Returns
+    -------
+    ndarray, shape (horizon + 1, nrows)
+        S[0] = 0, cumulative in s.
+    """
+    A = np.asarray(A, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    w = np.asarray(w, dtype=float).ravel()
+    horizon = int(horizon)
+    tmax = len(taps) - 1
     out = np.zeros((horizon + 1, G.shape[0]))
-    if horizon == 0:
-        return out
-    X = _rows_AkE(A, G, E, horizon)
-    out[1:] = w_max * np.cumsum(np.abs(X).sum(axis=2), axis=0)
+    Cj = np.asarray(taps[0], dtype=float)
+    for j in range(horizon):
+        out[j + 1] = out[j] + np.abs(G @ Cj) @ w
+        Cj = A @ Cj + (taps[j + 1] if j + 1 <= tmax else 0.0)
     return out
 
 
@@ -149,6 +185,9 @@ class InfiniteSupport:
         Whether the sums were done in exact rational arithmetic (then lower/upper are rigorous
         bounds for the given doubles A, G, E, w̄; otherwise they carry floating-point rounding,
         whose size the tests measure against the exact mode).
+    converged : bool
+        Every tail ≤ rtol·partial + atol. When False the term cap was reached first: ``upper``
+        still holds the (added) tail bound, so it is a valid upper bound, only less tight.
     """
 
     lower: np.ndarray
@@ -157,6 +196,7 @@ class InfiniteSupport:
     block: int
     alpha: float
     exact: bool
+    converged: bool = True
 
 
 def _find_block(A: np.ndarray, max_doublings: int) -> tuple[int, np.ndarray]:
@@ -187,7 +227,11 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
         Σ_{k ≥ K+p} |g Y_k| ≤ ‖g‖₁ Σ_{r<p} Σ_{n≥1} α^n ‖Y_{K+r}‖_∞
                            = ‖g‖₁ α/(1−α) Σ_{r<p} ‖Y_{K+r}‖_∞.
 
-    Summation stops when that tail is ≤ rtol·partial + atol for every row.
+    Summation runs in blocks of p terms and stops when the tail bound computed from the
+    last block (its p norms summed directly, not as a running window) is ≤ rtol·partial + atol
+    for every row, or after ``max_terms`` terms. The tail is always *added* to ``upper``, so
+    reaching the cap gives a valid (less tight) bound with ``converged = False``, never an
+    error.
 
     Parameters
     ----------
@@ -196,6 +240,7 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     rtol, atol : float
         Stopping rule for the tail (relative to the partial sum / absolute, before × w̄).
     max_terms : int
+        Cap on the number of terms (rounded up to a whole block of p).
     exact : bool
         Do the partial sums, α and the tail in exact dyadic-rational arithmetic (Python
         integers): the result is then a rigorous enclosure for the given double inputs, at the
@@ -210,49 +255,114 @@ def filtered_support_infinite(A: np.ndarray, G: np.ndarray, E: np.ndarray | list
     Raises
     ------
     ValueError
-        A is not Schur (no block p found), or ``max_terms`` reached before the tolerance.
+        A is not Schur (no block p found).
     """
     A, G, E = _prep(A, G, E)
     if exact:
         return _infinite_exact(A, G, E, float(w_max), rtol, atol, max_terms, max_doublings)
-    L = E.shape[1]
+    taps = [E[:, t:t + 1] for t in range(E.shape[1])]
+    res = infinite_sum(A, G, taps, np.array([1.0]), rtol=rtol, atol=atol, max_terms=max_terms,
+                       max_doublings=max_doublings)
+    return InfiniteSupport(w_max * res.partial, w_max * (res.partial + res.tail), res.terms,
+                           res.block, res.alpha, False, res.converged)
+
+
+@dataclass(frozen=True)
+class InfiniteSum:
+    """Σ_{j≥0} Σ_m w̄_m |g C_j e_m| per row g, as a partial sum and a proven tail bound.
+
+    Attributes
+    ----------
+    partial, tail : ndarray (nrows,)
+        The sum of the first ``terms`` terms, and the bound of the rest (see
+        :func:`infinite_sum`).
+    terms : int
+    block : int
+        p with α = ‖A^p‖_∞ ≤ 1/2.
+    alpha : float
+        ‖A^p‖_∞ (floating point).
+    window : float
+        Σ_{i in the last block} Σ_m w̄_m ‖C_i e_m‖_∞: tail = ‖g‖₁ · α/(1−α) · window.
+    converged : bool
+        Every tail ≤ rtol·partial + atol (False: the term cap came first; still a bound).
+    """
+
+    partial: np.ndarray
+    tail: np.ndarray
+    terms: int
+    block: int
+    alpha: float
+    window: float
+    converged: bool
+
+
+def infinite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.ndarray, *,
+                 rtol: float = 1e-12, atol: float = 0.0, max_terms: int = 1_000_000,
+                 max_doublings: int = 30) -> InfiniteSum:
+    """The one infinite-horizon support series of the package, with its proven tail.
+
+    For x⁺ = A x + Σ_{t≤T'} E_t w(i−t), |w_m| ≤ w̄_m, the impulse coefficients are
+    C_j = Σ_{t≤min(j,T')} A^{j−t} E_t (``taps[t]`` = E_t, shape (n, M)), and the support of the
+    reachable set in direction g is Σ_{j≥0} Σ_m w̄_m |g C_j e_m|. For j ≥ T', C_{j+1} = A C_j.
+    With p = 2^i such that α = ‖A^p‖_∞ ≤ 1/2 (repeated squaring; exists iff A is Schur), every
+    term after a block of p terms N−p … N−1 (all with index ≥ T') satisfies
+    |g C_{N−p+r+qp} e_m| ≤ ‖g‖₁ α^q ‖C_{N−p+r} e_m‖_∞ (q ≥ 1), so
+
+        Σ_{j≥N} Σ_m w̄_m |g C_j e_m| ≤ ‖g‖₁ · α/(1−α) · Σ_{r<p} Σ_m w̄_m ‖C_{N−p+r} e_m‖_∞.
+
+    The sum runs in blocks of p terms (a block is propagated by A^p); after each block the
+    tail is computed from that block's norms summed directly, and the series stops when it is
+    ≤ rtol·partial + atol for every row or after ``max_terms`` terms. The tail is always
+    returned to be *added*: reaching the cap gives a valid bound, never an error. Floating
+    point throughout (the caller adds its rounding margin, or uses the exact mode of
+    :func:`filtered_support_infinite`).
+
+    Raises
+    ------
+    ValueError
+        A is not Schur (no block p found).
+    """
+    A = np.asarray(A, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    w = np.asarray(w, dtype=float).ravel()
+    tmax = len(taps) - 1
     p, Ap = _find_block(A, max_doublings)
     alpha = float(np.max(np.abs(Ap).sum(axis=1)))
     q = alpha / (1.0 - alpha)
     g1 = np.abs(G).sum(axis=1)
-    X = _rows_AkE(A, G, E, L - 1) if L > 1 else None
     partial = np.zeros(G.shape[0])
-    for a in range(L - 1):
-        partial += np.abs(sum(X[a - t][:, t] for t in range(a + 1)))
-    h = sum(np.linalg.matrix_power(A, L - 1 - t) @ E[:, t] for t in range(L))
-    y = np.asarray(h, dtype=float)
-    norms: list[float] = []
-    window = 0.0
-    for k in range(max_terms):
-        partial += np.abs(G @ y)
-        nk = float(np.max(np.abs(y)))
-        norms.append(nk)
-        window += nk
-        if k >= p:
-            window -= norms[k - p]
-        if k + 1 >= p:
-            tail = g1 * q * window
-            if np.all(tail <= rtol * partial + atol):
-                return InfiniteSupport(w_max * partial, w_max * (partial + tail),
-                                       L - 1 + k + 1, p, alpha, False)
-        y = A @ y
-    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+    Cj = np.asarray(taps[0], dtype=float)
+    for j in range(tmax):  # the coefficients before every tap has entered
+        partial += np.abs(G @ Cj) @ w
+        Cj = A @ Cj + taps[j + 1]
+    # one block = C_j .. C_{j+p−1} side by side (n × pM), propagated by A^p; the tail after a
+    # block is bounded from that block's own norms, summed directly (a running window sum
+    # would keep a rounding residue that never falls below the tolerance once the true terms
+    # underflow, and the stopping test could then never pass)
+    M = len(w)
+    Y = np.empty((A.shape[0], p * M))
+    for r in range(p):
+        Y[:, r * M:(r + 1) * M] = Cj
+        Cj = A @ Cj
+    wt = np.tile(w, p)
+    terms = tmax
+    while True:
+        partial += np.abs(G @ Y) @ wt
+        terms += p
+        window = float(np.abs(Y).max(axis=0) @ wt)
+        tail = g1 * (q * window)
+        converged = bool(np.all(tail <= rtol * partial + atol))
+        if converged or terms >= max_terms:
+            return InfiniteSum(partial, tail, terms, p, alpha, window, converged)
+        Y = Ap @ Y
 
 
 # -- exact dyadic arithmetic for the rigorous mode ---------------------------------------------
 
 def _dyadic(M: np.ndarray) -> tuple[list, int]:
-    """Integers N and exponent e with M = N · 2^e exactly (nested lists like M)."""
-    flat = [float(x).as_integer_ratio() for x in np.asarray(M, dtype=float).ravel()]
-    k = max((den.bit_length() - 1 for _, den in flat), default=0)
-    ints = [num << (k - (den.bit_length() - 1)) for num, den in flat]
-    arr = np.array(ints, dtype=object).reshape(np.shape(M))
-    return arr.tolist(), -k
+    """Integers N and exponent e with M = N · 2^e exactly (e = −k of :func:`exact.dyadic`)."""
+    ints, k = dyadic(M)
+    return ints, -k
 
 
 def _matvec(M: list, v: list) -> list:
@@ -322,7 +432,8 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
     e_acc = e
     norms: list[tuple[int, int]] = []
     win_int = 0  # Σ_{last p} ||Y||_inf = win_int · 2^e (same moving exponent as acc_int)
-    for k in range(max_terms):
+    cap = max(int(max_terms), p)  # a tail bound needs a full window of p terms
+    for k in range(cap):
         gv = _matvec(Gi, v)
         shift = e_acc - e
         if shift:
@@ -336,24 +447,27 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
         if k >= p:
             old_int, old_e = norms[k - p]
             win_int -= old_int << (old_e - e)
-        if k + 1 >= p and (k + 1 - p) % max(1, p // 8) == 0:
+        last = k + 1 == cap
+        if last or (k + 1 >= p and (k + 1 - p) % max(1, p // 8) == 0):
             scale = Fraction(2) ** (e_acc + eG)
             part = [ps + x * scale for ps, x in zip(partial, acc_int, strict=True)]
             window = win_int * Fraction(2) ** e
             tail = [gg * q * window for gg in g1]
             rt, at = Fraction(rtol), Fraction(atol)
-            if all(tl <= rt * pt + at for tl, pt in zip(tail, part, strict=True)):
+            converged = all(tl <= rt * pt + at for tl, pt in zip(tail, part, strict=True))
+            if converged or last:
                 W = Fraction(w)
                 lower = np.array([_round_down(W * pt) for pt in part])
                 upper = np.array([_round_up(W * (pt + tl))
                                   for pt, tl in zip(part, tail, strict=True)])
-                return InfiniteSupport(lower, upper, L - 1 + k + 1, p, _round_up(alpha), True)
+                return InfiniteSupport(lower, upper, L - 1 + k + 1, p, _round_up(alpha), True,
+                                       converged)
         v, e = _matvec(Ai, v), e + eA
-    raise ValueError(f"tail not below tolerance after {max_terms} terms")
+    raise AssertionError("unreachable: the loop returns at its last term")
 
 
 # ----------------------------------------------------------------------------------------------
-# 7. The J directions of §13 and §14
+# The J directions of docs/derivation.md §13 and §14
 # ----------------------------------------------------------------------------------------------
 
 def delta_d_directions(T: float) -> np.ndarray:
