@@ -10,8 +10,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 __all__ = [
+    "ROOT_CAUSE_STAGES",
     "STATUSES",
     "Check",
+    "cause_rank",
     "verdict_of",
 ]
 
@@ -19,6 +21,10 @@ Status = Literal["pass", "fail", "warn", "inconclusive", "skip"]
 STATUSES: tuple[Status, ...] = ("pass", "fail", "warn", "inconclusive", "skip")
 
 Verdict = Literal["certified", "not_certified", "inconclusive"]
+
+#: stages whose failures explain others (an assumption, a sampled-data condition, an empty
+#: set, a terminal set): listed before the checks they explain, the simulation's last
+ROOT_CAUSE_STAGES: tuple[str, ...] = ("assume", "sampled", "sets", "terminal")
 
 
 @dataclass(frozen=True)
@@ -89,3 +95,19 @@ def verdict_of(checks: list[Check] | tuple[Check, ...]) -> Verdict:
     if not deciding or any(c.status != "pass" for c in deciding):
         return "inconclusive"
     return "certified"
+
+
+def cause_rank(check: Check) -> int:
+    """Where a failing check goes in a list of failures: 0 for a root cause
+    (:data:`ROOT_CAUSE_STAGES`), 2 for a simulation cross-check (``sim.*``, explained by the
+    root causes), 1 for the others.
+
+    Examples
+    --------
+    >>> [cause_rank(Check(i, "fail", None, "")) for i in ("assume.w_bound", "lmi.exact",
+    ...                                                    "sim.a.assumptions")]
+    [0, 1, 2]
+    """
+    if check.stage in ROOT_CAUSE_STAGES:
+        return 0
+    return 2 if check.stage == "sim" else 1

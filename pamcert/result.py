@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from pamcert._version import __version__
 from pamcert.certificate.ledger import PaperComparison
-from pamcert.checks import Check, Verdict, verdict_of
+from pamcert.checks import Check, Verdict, cause_rank, verdict_of
 from pamcert.design.types import Design
 from pamcert.jsonutil import jsonable
 from pamcert.model import Model
@@ -168,9 +168,14 @@ class CertificationResult:
         return dataclasses.replace(self, timings={}, simulation=sim)
 
     def failing(self) -> list[Check]:
-        """Checks that decide against certification (fail first, then inconclusive)."""
+        """Checks that decide against certification: fail first, then inconclusive; within
+        each, root causes (``assume.*``, ``sampled.*``, ``sets.*``, ``terminal.*``) before the
+        simulation checks they explain (:func:`pamcert.checks.cause_rank`)."""
         bad = [c for c in self.checks if c.status == "fail"]
-        return bad + [c for c in self.checks if c.status == "inconclusive"]
+        bad.sort(key=cause_rank)
+        undecided = [c for c in self.checks if c.status == "inconclusive"]
+        undecided.sort(key=cause_rank)
+        return bad + undecided
 
     def to_dict(self, *, include_trajectories: bool = False) -> dict:
         """The JSON result, schema 1."""

@@ -161,7 +161,8 @@ def test_workflow_runs_locally(pull_request):
     # requirement, which bound.local compares it with
     assert check.returncode == 1, check.stdout + check.stderr
     assert "1 of 2 designs certified" in check.stdout
-    assert "NOT CERTIFIED  certified  designs/gains.toml  (1 failed: bound.local)" in check.stdout
+    assert ('NOT CERTIFIED  design "certified"  designs/gains.toml  (1 failed: bound.local)'
+            in check.stdout)
     for name in ("junit.xml", "diff-junit.xml"):
         XSD.validate(str(reports / name))
     suites = ET.parse(reports / "junit.xml").getroot().findall("testsuite")

@@ -347,10 +347,10 @@ def test_many_files_text_summary(files, tmp_path, stand_in, capsys):
     code, out, err = run(["check", *paths, "-q"], capsys)
     assert code == 2
     lines = out.strip().splitlines()
-    assert lines[0].startswith("CERTIFIED  good")
+    assert lines[0].startswith('CERTIFIED  design "good"')
     assert lines[1].startswith(f"BAD INPUT  {bad}:{line_of(TABLE2, 'N = ')}: plant.N:")
-    assert lines[2].startswith("NOT CERTIFIED  weak") and "failed: lmi.exact" in lines[2]
-    assert lines[3].startswith("INCONCLUSIVE  unsure")
+    assert lines[2].startswith('NOT CERTIFIED  design "weak"') and "failed: lmi.exact" in lines[2]
+    assert lines[3].startswith('INCONCLUSIVE  design "unsure"')
     assert lines[4] == ("1 of 4 designs certified (1 not certified, 1 inconclusive, "
                         "1 with errors)")
     assert f"error: {bad}" in err and "plant.N" in err
@@ -424,7 +424,7 @@ def test_github_annotations_point_at_key_lines(files, stand_in, capsys):
     assert props["line"] == str(line_of(TABLE2, "k = "))  # gains.k
     assert msg == "weak: S not PD: reduce k1, now 70 [margin -0.5]"
     assert cmds[1][1]["line"] == str(line_of(TABLE2, "tracking_error_max"))
-    assert "NOT CERTIFIED  weak" in out and "1 of 2 designs certified" in out
+    assert 'NOT CERTIFIED  design "weak"' in out and "1 of 2 designs certified" in out
 
 
 def test_github_bad_input_annotation(tmp_path, capsys):
@@ -624,7 +624,7 @@ def test_report_command_goes_on_after_a_bad_file(files, tmp_path, stand_in, monk
     bad = write(tmp_path, "bad.toml", TABLE2.replace("N = 8", "N = 8.5"))
     code, out, err = run(["report", bad, files["weak"], "-o", tmp_path / "r"], capsys)
     assert code == 2 and f"error: {bad}:" in err and "plant.N" in err
-    assert os.listdir(tmp_path / "r") == ["weak.html"] and "NOT CERTIFIED  weak" in out
+    assert os.listdir(tmp_path / "r") == ["weak.html"] and 'NOT CERTIFIED  design "weak"' in out
     code, _, err = run(["report", files["good"], files["weak"], "-o", tmp_path / "r.html"],
                        capsys)
     assert code == 2 and "e.g. --out reports" in err

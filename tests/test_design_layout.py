@@ -135,7 +135,7 @@ def test_init_writes_a_design_that_check_certifies(tmp_path, capsys):
     capsys.readouterr()
     assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("CERTIFIED  bandwidth-example") and "certificate only" not in out
+    assert out.startswith('CERTIFIED  design "bandwidth-example"') and "certificate only" not in out
     lines = path.read_text(encoding="utf-8").splitlines()
     uncommented = [ln for ln in lines if "=" in ln and not ln.lstrip().startswith("#")
                    and "#" not in ln]

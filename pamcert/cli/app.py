@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(check)
     check.add_argument("-q", "--quiet", action="store_true",
                        help="print one summary line per design")
+    check.add_argument("-v", "--verbose", action="store_true",
+                       help="print every check with its full message (default: failing and "
+                            "undecided checks in full, warnings grouped by cause, the other "
+                            "checks one line each)")
 
     diff = command(
         "diff", help="compare two designs: changed parameters, checks before -> after "

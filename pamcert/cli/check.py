@@ -59,7 +59,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         if fmt == "text" and not args.quiet:
             from pamcert.render import render_text
 
-            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout)))
+            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout),
+                                         verbose=getattr(args, "verbose", False)))
             sys.stdout.flush()
 
     results = [o for o in outcome if not isinstance(o, InputError)]

@@ -816,6 +816,8 @@ def _checks(result: CertificationResult, rows: dict[int, dict]) -> list[dict]:
 
 
 def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
+    from pamcert.render.grouping import group_warnings
+
     v = result.verdict
     counts = Counter(c.status for c in result.checks)
     summary = ", ".join(f"{counts[s]} {s}" for s in ("pass", "fail", "inconclusive", "warn",
@@ -842,6 +844,9 @@ def _banner(result: CertificationResult, rows: dict[int, dict]) -> dict:
         "summary": summary or "no checks",
         "failing": [rows[id(c)] for c in result.failing()],
         "warnings": [rows[id(c)] for c in result.checks if c.status == "warn"],
+        "warning_groups": [{"label": g.label, "count": len(g.checks), "ids": g.ids,
+                            "checks": [rows[id(c)] for c in g.checks]}
+                           for g in group_warnings(result.checks)],
     }
 
 
