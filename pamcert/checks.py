@@ -22,9 +22,10 @@ STATUSES: tuple[Status, ...] = ("pass", "fail", "warn", "inconclusive", "skip")
 
 Verdict = Literal["certified", "not_certified", "inconclusive"]
 
-#: stages whose failures explain others (an assumption, a sampled-data condition, an empty
-#: set, a terminal set): listed before the checks they explain, the simulation's last
-ROOT_CAUSE_STAGES: tuple[str, ...] = ("assume", "sampled", "sets", "terminal")
+#: stages whose failures explain the others (a premise of the certificate that does not hold,
+#: a sampled-data condition): listed first; the certificate's own stages (model, lmi, sets,
+#: terminal, bound) follow in pipeline order, the simulation's cross-checks last
+ROOT_CAUSE_STAGES: tuple[str, ...] = ("assume", "sampled")
 
 
 @dataclass(frozen=True)
@@ -98,13 +99,14 @@ def verdict_of(checks: list[Check] | tuple[Check, ...]) -> Verdict:
 
 
 def cause_rank(check: Check) -> int:
-    """Where a failing check goes in a list of failures: 0 for a root cause
-    (:data:`ROOT_CAUSE_STAGES`), 2 for a simulation cross-check (``sim.*``, explained by the
-    root causes), 1 for the others.
+    """Where a failing check goes in a list of failures (a stable sort keeps pipeline order
+    within a rank): 0 for a root cause (:data:`ROOT_CAUSE_STAGES`), 1 for the certificate's
+    stages (``model``, ``lmi``, ``sets``, ``terminal``, ``bound``, ...), 2 for a simulation
+    cross-check (``sim.*``), which the others explain.
 
     Examples
     --------
-    >>> [cause_rank(Check(i, "fail", None, "")) for i in ("assume.w_bound", "lmi.exact",
+    >>> [cause_rank(Check(i, "fail", None, "")) for i in ("assume.w_bound", "sets.input_nonempty",
     ...                                                    "sim.a.assumptions")]
     [0, 1, 2]
     """

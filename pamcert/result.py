@@ -169,8 +169,9 @@ class CertificationResult:
 
     def failing(self) -> list[Check]:
         """Checks that decide against certification: fail first, then inconclusive; within
-        each, root causes (``assume.*``, ``sampled.*``, ``sets.*``, ``terminal.*``) before the
-        simulation checks they explain (:func:`pamcert.checks.cause_rank`)."""
+        each, the root causes (``assume.*``, ``sampled.*``) first, then the certificate's stages
+        in pipeline order (``sets.*``, ``terminal.*``, ...), then the simulation checks they
+        explain (:func:`pamcert.checks.cause_rank`)."""
         bad = [c for c in self.checks if c.status == "fail"]
         bad.sort(key=cause_rank)
         undecided = [c for c in self.checks if c.status == "inconclusive"]

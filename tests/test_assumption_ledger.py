@@ -92,10 +92,13 @@ def test_w_bound_rules():
                                   k0=100.0, N=8))
     ref = c["kw"] * (15 * DEG) ** 2 * 1000 + 9.8 / 0.3 * math.sin(15 * DEG)
     assert ref <= led["w_bound"].derived <= ref * (1 + 1e-14)
-    # a mass range makes b0' differ from b0: the given 10 is below the derived bound: given
+    # a mass range makes b0' differ from b0: the given 10 is below the derived bound: given,
+    # and the design itself refutes it (the vertex m = 0.9 kg at ±15°, ±ū reaches ~14.6), so
+    # the check fails with that witness
     design = dataclasses.replace(make_design("fast"), plant_range={"m": (0.9, 1.1)})
     led, checks = ledger_checks(design)
-    assert led["w_bound"].status == "given" and checks["assume.w_bound"].status == "warn"
+    assert led["w_bound"].status == "given" and checks["assume.w_bound"].status == "fail"
+    assert "refuted by the design itself: at m = 0.9 kg" in checks["assume.w_bound"].message
     b0 = c["b0"]
     ref = (b0 / 0.9 - b0) * 1000 + abs(c["b1"] / 0.9 - c["b1"]) * 15 * DEG \
         + c["kw"] / 0.9 * (15 * DEG) ** 2 * 1000 + 9.8 / 0.3 * math.sin(15 * DEG)

@@ -116,8 +116,9 @@ def test_summary_line_counts_inconclusive_apart_and_puts_root_causes_first(shipp
     result = dataclasses.replace(shipped, checks=tuple(bad))
     line = summary_line(result)
     assert line.startswith("NOT CERTIFIED") and ' design "certified"  ' in line
-    assert line.endswith("(4 failed, 1 inconclusive: assume.w_bound, sets.input_nonempty, "
-                         "lmi.exact, sim.a.constraints, sim.budget)")
+    # assume first, the certificate's stages in pipeline order, the simulation last
+    assert line.endswith("(4 failed, 1 inconclusive: assume.w_bound, lmi.exact, "
+                         "sets.input_nonempty, sim.a.constraints, sim.budget)")
     assert failure_counts([bad[2]]) == "1 inconclusive"
 
 

@@ -34,6 +34,13 @@ from pamcert.certificate.disturbance_bounds import (
     plant_coefficient_ranges,
     sampled_residual_bound,
 )
+from pamcert.certificate.witnesses import (
+    INTEGRATED_REL,
+    disturbance_rate_witness,
+    exceeds,
+    lumped_disturbance_witness,
+    sampled_residual_witness,
+)
 from pamcert.checks import Check
 from pamcert.design.types import Design
 from pamcert.jsonutil import finite_or_none, jsonable
@@ -375,6 +382,12 @@ def assumption_ledger(design: Design, model: Model,
             "w_bound", "given", float(c.w_max), wd, "rad/s^2",
             f"given w̄d = {c.w_max:.6g} is below the derived bound {wd:.6g} over {box_text} "
             f"with θ̄ = {_deg(a.theta_max)}°", terms=w.terms))
+    if out[-1].status == "given" and wd is not None:
+        # the derived bound is an upper bound: only a point of the box decides (a witness)
+        wit = lumped_disturbance_witness(_nominal_parameters(design), design.plant_range or None,
+                                         a.theta_max, c.u_max)
+        out[-1] = dataclasses.replace(out[-1], extra={**out[-1].extra,
+                                                      "witness": wit.to_dict()})
 
     # A3 -------------------------------------------------------------------------------------
     dd = a.dd_derived
@@ -385,12 +398,20 @@ def assumption_ledger(design: Design, model: Model,
                     f"; the a-priori bound of §13 with {du_text}, θ̄ = {_deg(a.theta_max)}°, "
                     f"θ̄' = {_deg(a.omega_max)}°/s is {ddv:.6g} rad/s^3")
     if c.dw_max is not None:
+        extra_dw: dict[str, Any] = {}
+        if c.du_max is not None and ddv is not None and c.dw_max < ddv:
+            # an input-rate bound makes the admissible input steps known: a witness decides
+            wit_dd = disturbance_rate_witness(_nominal_parameters(design),
+                                              design.plant_range or None, a.theta_max,
+                                              a.omega_max, c.u_max, design.T, c.du_max)
+            if wit_dd is not None:
+                extra_dw["witness"] = wit_dd.to_dict()
         out.append(_assumption(
             "dw", "proved" if ddv is not None and c.dw_max >= ddv else "given",
             float(c.dw_max), ddv, "rad/s^3",
             f"dw_max = {c.dw_max:.6g} rad/s^3 enters the tightening, the terminal set and σ "
             f"through F_e J, one step at a time (§13)"
-            + derived_text, terms=None if dd is None else dd.terms))
+            + derived_text, terms=None if dd is None else dd.terms, **extra_dw))
     elif c.du_max is not None and a.dd_used is not None:
         out.append(_assumption(
             "dw", "given", a.dd_used, ddv, "rad/s^3",
@@ -434,6 +455,12 @@ def assumption_ledger(design: Design, model: Model,
                 "sampled_data", "neglected", None, None, "rad/s",
                 "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra))
         else:
+            if c.w_max is not None:  # θ̈̄ used the given w̄d: a witness checks it
+                wit_eta = sampled_residual_witness(_nominal_parameters(design),
+                                                   design.plant_range or None, a.theta_max,
+                                                   a.omega_max, c.u_max, design.T)
+                if wit_eta is not None:
+                    extra = {**extra, "witness": wit_eta.to_dict()}
             out.append(_assumption(
                 "sampled_data", "proved", etav, etav, "rad/s",
                 "sampled-plant scope: " + eta_text + " over the plant box enters the "
@@ -580,6 +607,12 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
     for a in ledger:
         obs: Observation | None = None
         exceeded: list[str] = []
+        keys: list[str] = []  # the design-file key of each exceeded quantity
+
+        def hit(text: str, key: str, exceeded: list[str] = exceeded,
+                keys: list[str] = keys) -> None:
+            exceeded.append(text)
+            keys.append(key)
         margin: float | None = None
         evidence = ""
         if a.name == "plant_box":
@@ -593,13 +626,15 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                 parts.append(f"|θ| ≤ {_deg(o_th.value)}° ({o_th.where()})")
                 margin = (th - o_th.value) / th
                 if o_th.value > th:
-                    exceeded.append(f"|θ| = {_deg(o_th.value)}° > θ̄ = {_deg(th)}°")
+                    hit(f"|θ| = {_deg(o_th.value)}° > θ̄ = {_deg(th)}°",
+                        "constraints.ref_max" if a.status == "proved" else "constraints.s1_max")
             if o_om is not None:
                 parts.append(f"|θ'| ≤ {_deg(o_om.value)}°/s ({o_om.where()})")
                 m2 = (om - o_om.value) / om
                 margin = m2 if margin is None else min(margin, m2)
                 if o_om.value > om:
-                    exceeded.append(f"|θ'| = {_deg(o_om.value)}°/s > θ̄' = {_deg(om)}°/s")
+                    hit(f"|θ'| = {_deg(o_om.value)}°/s > θ̄' = {_deg(om)}°/s",
+                        "constraints.ref_max" if a.status == "proved" else "constraints.s2_max")
             if c.ref_max is not None:
                 o_v1 = _largest(simulation, design, "v1", "")
                 o_v2 = _largest(simulation, design, "v2", "")
@@ -608,9 +643,9 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                     if o is not None:
                         parts.append(f"{what} ≤ {_deg(o.value)}{u} ({o.where()})")
                         if o.value > lim * (1 + 1e-9):
-                            exceeded.append(f"the TD output {what} = {_deg(o.value)}{u} exceeds "
-                                            f"constraints.ref_max = {_deg(lim)}{u} "
-                                            f"({o.where()})")
+                            hit(f"the TD output {what} = {_deg(o.value)}{u} exceeds "
+                                f"constraints.ref_max = {_deg(lim)}{u} ({o.where()})",
+                                "constraints.ref_max")
             evidence = "; simulated " + ", ".join(parts) if parts else ""
         elif a.name == "w_bound":
             obs = _largest(simulation, design, "w_d", "max_abs_w_d")
@@ -618,7 +653,7 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                 evidence = f"; simulated |w_d| ≤ {obs.value:.4g} ({obs.where()})"
                 margin = (a.value - obs.value) / a.value
                 if obs.value > a.value:
-                    exceeded.append(f"|w_d| = {obs.value:.4g} > w̄d = {a.value:.4g}")
+                    hit(f"|w_d| = {obs.value:.4g} > w̄d = {a.value:.4g}", "constraints.w_max")
         elif a.name == "dw":
             obs = _largest(simulation, design, "dd", "max_abs_dd")
             if obs is not None:
@@ -626,13 +661,16 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                 if a.value:
                     margin = (a.value - obs.value) / a.value
                     if obs.value > a.value:
-                        exceeded.append(f"|Δd| = {obs.value:.4g} > Δ̄d = {a.value:.4g} rad/s^3")
+                        hit(f"|Δd| = {obs.value:.4g} > Δ̄d = {a.value:.4g} rad/s^3",
+                            "constraints.dw_max" if c.dw_max is not None
+                            else "constraints.du_max")
             if c.du_max is not None and c.dw_max is None:
                 o_du = _input_rate(simulation, design)
                 if o_du is not None:
                     evidence += f"; |Δu| ≤ {o_du.value:.4g} ({o_du.where()})"
                     if o_du.value > c.du_max:
-                        exceeded.append(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}")
+                        hit(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}",
+                            "constraints.du_max")
         elif a.name == "sampled_data":
             obs = _sampled_residual(simulation, design)
             if obs is not None:
@@ -640,11 +678,11 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                 if a.derived:
                     margin = (a.derived - obs.value) / a.derived
                     if obs.value > a.derived and a.status == "proved":
-                        exceeded.append(f"|η1| = {obs.value:.4g} > η̄1 = {a.derived:.4g}")
+                        hit(f"|η1| = {obs.value:.4g} > η̄1 = {a.derived:.4g}", "certificate.scope")
         elif a.name == "initial_state":
             bad = _step0_infeasible(simulation, design)
             if bad:
-                exceeded.append("Prob 1 is not feasible at step 0 of " + ", ".join(bad))
+                hit("Prob 1 is not feasible at step 0 of " + ", ".join(bad), "scenario")
             elif simulated:
                 evidence = "; Prob 1 was feasible at step 0 of every scenario simulated"
         elif a.name == "parameter_ranges" and simulated:
@@ -657,6 +695,14 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
         a = dataclasses.replace(a, observed=obs)
         out_ledger.append(a)
         msg = f"{a.label} {a.title}: {a.status.replace('_', ' ')} — {a.note}{evidence}"
+        refuted = _refuting_witness(a, design)
+        if refuted is not None:
+            text, key = refuted
+            margin = _witness_margin(a)
+            status = "fail"
+            msg += "; refuted by the design itself: " + text
+            checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=key))
+            continue
         if a.status == "proved":
             if exceeded:
                 status, msg = "fail", (msg + "; but a simulation contradicts it: "
@@ -668,7 +714,7 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
             if exceeded:
                 status = "fail"
                 msg += "; exceeded in simulation: " + "; ".join(exceeded) + \
-                    f". Raise or derive the value ({_KEYS[a.name]}) or change the scenario"
+                    f". Raise or derive the value ({keys[0]}) or change the scenario"
             else:
                 status = "warn"
                 if not simulated:
@@ -683,8 +729,54 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                 status = "fail"
                 msg += (f'. Give a bound ({_KEYS[a.name]}) or accept the neglect explicitly '
                         f'with [certificate] neglect = ["{a.name}"]')
-        checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=_KEYS[a.name]))
+        key = keys[0] if status == "fail" and keys else _KEYS[a.name]
+        checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=key))
     return tuple(out_ledger), checks
+
+
+#: assumption -> (the quantity, the value it is compared with, the key to change, the
+#: witness's error margin)
+_WITNESSED = {
+    "w_bound": ("|w_d|", "w̄d", "constraints.w_max", None),
+    "dw": ("|Δd|", "Δ̄d", "constraints.dw_max", INTEGRATED_REL),
+    "sampled_data": ("|η1|", "η̄1", "constraints.w_max", INTEGRATED_REL),
+}
+
+
+def _refuting_witness(a: Assumption, design: Design) -> tuple[str, str] | None:
+    """(message, key) when the ledger's witness exceeds the value the certificate uses."""
+    wit = a.extra.get("witness")
+    if not wit or a.value is None or a.name not in _WITNESSED:
+        return None
+    what, sym, key, rel = _WITNESSED[a.name]
+    value = float(wit["value"])
+    if not (exceeds(value, a.value) if rel is None else exceeds(value, a.value, rel)):
+        return None
+    unit = f" {a.unit}" if a.unit else ""
+    if a.name == "w_bound":
+        where = "a point of the plant box: |θ| ≤ θ̄, |u| ≤ ū"
+        where += ", parameters in [plant.range]" if design.plant_range else ""
+        fix = (f"Raise constraints.w_max to at least {value:.4g}"
+               + (" or narrow [plant.range]" if design.plant_range else ""))
+        if design.constraints.w_max is None:
+            fix = f"Write constraints.w_max = {a.derived:.6g} (the derived bound)"
+    elif a.name == "dw":
+        where = (f"two periods of the true plant from the plant box, input step |Δu| ≤ "
+                 f"du_max = {design.constraints.du_max:g}")
+        fix = f"Raise constraints.dw_max to at least {value:.4g} or lower constraints.du_max"
+    else:
+        where = "one period of the true plant from the plant box; θ̈̄ used the given w̄d"
+        fix = "Raise constraints.w_max (θ̈̄ uses it) or remove it to use the derived bound"
+    return (f"at {wit['where']} ({where}): {what} = {value:.4g} > {sym} = {a.value:.4g}{unit}. "
+            f"{fix}", key)
+
+
+def _witness_margin(a: Assumption) -> float | None:
+    """(value used − witnessed value) / value used, negative for a refuting witness."""
+    wit = a.extra.get("witness")
+    if not wit or not a.value:
+        return None
+    return (a.value - float(wit["value"])) / a.value
 
 
 def neglected_names(ledger: tuple[Assumption, ...]) -> list[str]:

@@ -40,7 +40,9 @@ from pamcert.simulation.run import Run, SimSetup
 __all__ = [
     "CHECK_KINDS",
     "CHECKS",
+    "EXCEEDED_HINTS",
     "assumptions_hold",
+    "exceeded_assumptions",
     "box_zeta_norm_max",
     "vacuous_reason",
     "check_assumptions",
@@ -175,6 +177,33 @@ def assumptions_hold(setup: SimSetup, m: RunMetrics) -> tuple[bool, list[str], f
     return bool(ok), items, (min(margins) if margins else math.nan)
 
 
+#: an exceeded assumption of the simulation -> (the design-file key, what to change)
+EXCEEDED_HINTS: dict[str, tuple[str, str]] = {
+    "w_d": ("constraints.w_max",
+            "Increase constraints.w_max (the bound w̄d of the lumped disturbance)"),
+    "q": ("constraints.r_max",
+          "Increase q_max = T r_s + T b1 (s1_max + r1_max) through constraints.r_max, "
+          "constraints.s1_max or td.r"),
+    "dd": ("constraints.dw_max",
+           "Increase constraints.dw_max (the bound Δ̄d of the disturbance rate)"),
+}
+
+
+def exceeded_assumptions(setup: SimSetup, m: RunMetrics) -> list[str]:
+    """Which of the run's assumptions were exceeded, in the order of
+    :func:`assumptions_hold`: ``"w_d"`` (|w_d| > w̄d), ``"q"`` (|q| > q̄), ``"dd"``
+    (|Δd| > Δ̄d, only when ``constraints.dw_max`` is given); keys of :data:`EXCEEDED_HINTS`."""
+    out = []
+    if m.max_abs_w_d is not None and m.max_abs_w_d > float(setup.model.w_max):
+        out.append("w_d")
+    if m.max_abs_q is not None and m.max_abs_q > setup.tightening.q_max:
+        out.append("q")
+    dw = setup.design.constraints.dw_max
+    if dw is not None and m.max_abs_dd is not None and m.max_abs_dd > dw:
+        out.append("dd")
+    return out
+
+
 def check_feasible(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
     """``<pre>.feasible``: Prob 1 solved (and verified) at every step, no divergence.
 
@@ -288,12 +317,15 @@ def check_assumptions(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
         return Check(f"{pre}.assumptions", "pass", finite_or_none(margin),
                      f"{label}: the certificate's assumptions hold in simulation: {txt}",
                      key="constraints.w_max")
+    exceeded = exceeded_assumptions(setup, run.metrics)
+    hints = [EXCEEDED_HINTS[e][1] for e in exceeded]
+    key = EXCEEDED_HINTS[exceeded[0]][0] if exceeded else "constraints.w_max"
+    hint = "; ".join(hints) + ", or reduce" if hints else "Reduce"
     return Check(
         f"{pre}.assumptions", "fail", finite_or_none(margin),
         f"{label}: an assumption of the certificate is violated in this scenario, so the "
-        f"certificate does not cover it: {txt}.{_diverged(run)} Increase constraints.w_max (or "
-        f"r_max / s1_max for q_max), or reduce the disturbance of the scenario",
-        key="constraints.w_max")
+        f"certificate does not cover it: {txt}.{_diverged(run)} {hint} the disturbance of "
+        f"the scenario", key=key)
 
 
 def check_lyapunov(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -> Check:
