@@ -13,7 +13,12 @@ A check ``c`` regresses from BASE to HEAD when
 2. it passes in both, its BASE margin ``m0`` is positive and its relative margin drop
    ``(m0 − m1) / |m0|`` exceeds ``max_margin_drop`` (default 0.5: the margin more than
    halved), or
-3. it is new in HEAD (not run for BASE) and fails or is inconclusive.
+3. it is new in HEAD (not run for BASE) and fails or is inconclusive, or
+4. it warned in BASE and fails or is inconclusive in HEAD (a warning that turned into a
+   failure: the change made it decide against certification).
+
+A margin change inside the margin's numerical noise (:func:`margin_noise`) is no change: it
+is neither an improvement, nor a drop, nor a regression.
 
 ``pamcert diff`` exits 1 when any check regresses, else 0. Checks that were not passing in
 BASE cannot regress by rule 1 or 2: a design that was not certified and still is not is not
@@ -35,7 +40,7 @@ from pamcert.result import RESULT_SCHEMA, CertificationResult
 
 __all__ = ["DEFAULT_MAX_MARGIN_DROP", "CheckChange", "DesignDiff", "ParameterChange",
            "changed_parameters", "compare", "compare_checks", "diff_results",
-           "relative_margin_drop", "typed_values"]
+           "margin_noise", "relative_margin_drop", "typed_values"]
 
 #: Default of ``--max-margin-drop``: a passing margin may shrink by at most half.
 DEFAULT_MAX_MARGIN_DROP = 0.5
@@ -88,10 +93,13 @@ class CheckChange:
     regression: bool
     reason: str  # why it regressed (or improved); "" when nothing changed
     key: str | None = None
+    within_noise: bool = False  # the margins differ by no more than their numerical noise
 
     @property
     def relative_drop(self) -> float | None:
-        """(m0 − m1)/|m0| (see :func:`relative_margin_drop`)."""
+        """(m0 − m1)/|m0| (see :func:`relative_margin_drop`); 0 within the noise."""
+        if self.within_noise:
+            return 0.0
         return relative_margin_drop(self.old_margin, self.new_margin)
 
     @property
@@ -107,7 +115,8 @@ class CheckChange:
             return "improved"
         if self.old_status != self.new_status:
             return "changed"
-        if self.old_margin is not None and self.new_margin is not None:
+        if self.old_margin is not None and self.new_margin is not None \
+                and not self.within_noise:
             if self.new_margin > self.old_margin:
                 return "improved"
             if self.new_margin < self.old_margin:
@@ -121,6 +130,7 @@ class CheckChange:
             "before": {"status": self.old_status, "margin": self.old_margin},
             "after": {"status": self.new_status, "margin": self.new_margin},
             "relative_margin_drop": self.relative_drop,
+            "within_noise": self.within_noise,
         })
 
 
@@ -221,6 +231,44 @@ def relative_margin_drop(old: float | None, new: float | None) -> float | None:
     return (old - new) / abs(old)
 
 
+_EPS = 2.220446049250313e-16  # float64 machine epsilon
+
+#: relative noise of a simulated margin: the QP solver's tolerance (DAQP and Clarabel solve to
+#: about 1e-9 relative), which moves the trajectory and so the margins computed from it
+SIM_MARGIN_REL_NOISE = 1e-9
+
+
+def margin_noise(result: CertificationResult, check: Check) -> float:
+    """The absolute numerical noise of ``check``'s margin in ``result``: two runs whose
+    margins differ by less are the same to the precision the margin is computed with.
+
+    * ``lmi.*``: the margin is λmin(S)/λmax(P) with S = P − AᵀPA − Q formed in floating
+      point. Forming S from P (n = 8) commits an error of at most n·eps·(|A|ᵀ|P||A| + |P|)
+      entrywise (the standard bound for a matrix product), so λmin(S)/λmax(P) is known to
+      n·eps·‖|A|ᵀ|P||A| + |P|‖₂/λmax(P) (in units of λmin(P): that times cond(P)). With
+      the result's P (otherwise the normwise n·eps·(1 + ‖A‖²)). The certified example: a
+      margin 3.4e-14 with a noise of 4.5e-15, so a change by 0.4 % is no change.
+    * ``sim.*``: relative :data:`SIM_MARGIN_REL_NOISE` of the margin (the QP tolerance).
+    * the others: relative 64·eps of the margin (a few dozen operations on O(1) numbers).
+    """
+    m = check.margin
+    scale = 0.0 if m is None or not math.isfinite(m) else abs(m)
+    if check.stage == "lmi":
+        import numpy as np
+
+        A = np.asarray(result.model.loop.A, dtype=float)
+        n = A.shape[0]
+        lmi = result.lmi
+        if lmi is not None and getattr(lmi, "P", None) is not None:
+            P = np.abs(np.asarray(lmi.P, dtype=float))
+            bound = np.linalg.norm(np.abs(A).T @ P @ np.abs(A) + P, 2)
+            return n * _EPS * float(bound) / float(lmi.lambda_max_P)
+        return n * _EPS * (1.0 + float(np.linalg.norm(A, 2)) ** 2)
+    if check.stage == "sim":
+        return SIM_MARGIN_REL_NOISE * scale
+    return 64 * _EPS * scale
+
+
 def _percent(fraction: float) -> str:
     """``0.734 -> '73%'``, ``2.65 -> '265%'``, ``1.2e-5 -> '0.0012%'``."""
     p = 100 * fraction
@@ -228,7 +276,8 @@ def _percent(fraction: float) -> str:
 
 
 def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
-                   max_margin_drop: float = DEFAULT_MAX_MARGIN_DROP) -> list[CheckChange]:
+                   max_margin_drop: float = DEFAULT_MAX_MARGIN_DROP,
+                   noise: Mapping[str, float] | None = None) -> list[CheckChange]:
     """Pair the checks of BASE and HEAD by id and apply the regression rule (module doc).
 
     Parameters
@@ -236,6 +285,9 @@ def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
     base, head : sequence of Check
     max_margin_drop : float
         Largest tolerated relative drop of a passing margin, ``>= 0``.
+    noise : mapping of check id to float, optional
+        Absolute numerical noise of each margin (:func:`margin_noise`); a margin that moved by
+        no more is reported unchanged. Default: no noise (every difference counts).
 
     Returns
     -------
@@ -255,6 +307,12 @@ def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
         s0 = None if a is None else a.status
         s1 = None if b is None else b.status
         regression, reason = False, ""
+        tol = 0.0 if noise is None else float(noise.get(cid, 0.0))
+        same = (m0 is not None and m1 is not None and math.isfinite(m0) and math.isfinite(m1)
+                and m1 != m0 and abs(m1 - m0) <= tol)
+        shown = m1
+        if same:
+            m1 = m0  # the same margin to its precision: no change to report
         if s0 == "pass" and s1 != "pass":
             regression = True
             reason = ("no longer passes: pass -> " + s1 if s1 is not None
@@ -271,10 +329,28 @@ def compare_checks(base: Sequence[Check], head: Sequence[Check], *,
         elif s0 is None and s1 in ("fail", "inconclusive"):
             regression = True
             reason = f"new check, {s1}"
+        elif s0 == "warn" and s1 in ("fail", "inconclusive"):
+            regression = True
+            reason = f"a warning now decides against certification: warn -> {s1}"
         elif s0 != s1:
             reason = f"{s0 or 'not run'} -> {s1 or 'not run'}"
         key = (b or a).key if (b or a) is not None else None
-        out.append(CheckChange(cid, s0, s1, m0, m1, regression, reason, key))
+        if same:
+            reason = reason or "within numerical noise"
+        out.append(CheckChange(cid, s0, s1, m0, shown, regression, reason, key, same))
+    return out
+
+
+def _noise(base: CertificationResult, head: CertificationResult) -> dict[str, float]:
+    """Per check id, the larger of the BASE and HEAD margin noises."""
+    out: dict[str, float] = {}
+    for r in (base, head):
+        for c in r.checks:
+            try:
+                v = margin_noise(r, c)
+            except (AttributeError, ValueError):  # a result without a model
+                v = 0.0
+            out[c.id] = max(out.get(c.id, 0.0), v)
     return out
 
 
@@ -285,7 +361,8 @@ def diff_results(base: CertificationResult, head: CertificationResult, *,
         base=base, head=head,
         parameters=tuple(changed_parameters(base.design, head.design)),
         checks=tuple(compare_checks(base.checks, head.checks,
-                                    max_margin_drop=max_margin_drop)),
+                                    max_margin_drop=max_margin_drop,
+                                    noise=_noise(base, head))),
         max_margin_drop=float(max_margin_drop),
     )
 
