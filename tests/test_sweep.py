@@ -185,7 +185,7 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
     assert len(rows) == 16 and len({r["point_hash"] for r in rows}) == 16
     data = tomllib.loads(SWEEP_BASE)
     base = {"design": data, "name": "certified", "simulate": False, "scenario": None,
-            "qp_solver": "clarabel"}
+            "qp_solver": "daqp"}
     by = {(r["gains.omega_c"], r["gains.omega_o"]): r for r in rows}
     verdicts = {}
     for wc in GRID4["gains.omega_c"]:
@@ -329,6 +329,23 @@ def test_tune_with_an_empty_region_says_so_and_writes_nothing(tmp_path, base_fil
     assert code == 1 and not out.exists()
     assert "certified region is empty on gains.omega_c" in text
     assert "closest point: gains.omega_c = 1.5" in text and "fails terminal.sound" in text
+
+
+def test_tune_keeps_its_dataset_beside_the_output_not_in_the_current_directory(
+        tmp_path, base_file, capsys, monkeypatch):
+    work, out_dir = tmp_path / "cwd", tmp_path / "designs"
+    work.mkdir()
+    out_dir.mkdir()
+    monkeypatch.chdir(work)
+    code = main(["tune", str(base_file), "--objective", "room", "--over", "omega_c",
+                 "--grid", "2", "--range", "omega_c=1:1.5", "--serial", "--out",
+                 str(out_dir / "tuned.toml")])
+    capsys.readouterr()
+    assert code == 1  # the empty region: what matters here is where the dataset went
+    assert list(work.iterdir()) == []
+    datasets = list((out_dir / ".pamcert-tune").iterdir())
+    assert len(datasets) == 1 and datasets[0].name.endswith("-room")
+    assert store.read_rows(datasets[0])
 
 
 # ------------------------------------------------------------------------------ report

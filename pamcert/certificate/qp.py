@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "EMPTY_TERMINAL_ROW",
     "NH",
     "NL",
     "NP",
@@ -27,6 +28,9 @@ __all__ = [
     "prediction_maps",
     "qp_from_certificate",
 ]
+
+#: the name of the one row (0 ≤ −1) that stands for an empty terminal set in Prob 1
+EMPTY_TERMINAL_ROW = "empty terminal set"
 
 NZ, NH, NL = 8, 4, 3  # ζ, h = [c; l], l
 NP = NZ + 2 * NL + 1  # parameters p = [ζ̂(0); l̄; ŝ3]
@@ -396,7 +400,7 @@ def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.nda
     if status == "empty":
         # the maximal RPI set is empty: no ζ̂(Ts) can satisfy it, Prob 1 is infeasible
         G_T, g_T = np.zeros((1, NZ)), np.array([-1.0])
-        tnames = ("terminal set (maximal RPI subset) is empty",)
+        tnames = (EMPTY_TERMINAL_ROW,)
         notes.append("the sound terminal set is empty: Prob 1 is infeasible at every step")
     elif G_T is None or len(np.atleast_2d(G_T)) == 0:
         # the tightened set at Ts, input pair included: the shifted candidate of Lemma 1 applies

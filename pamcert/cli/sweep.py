@@ -72,8 +72,9 @@ def add_engine_options(p: argparse.ArgumentParser, *, out: bool = True) -> None:
                    help="run in this process, without Dask (debugging, baselines)")
     p.add_argument("--no-resume", action="store_true",
                    help="recompute points already stored in DIR")
-    p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="clarabel",
-                   help="QP solver of the simulated MPC (default clarabel)")
+    p.add_argument("--qp-solver", choices=("clarabel", "daqp"), default="daqp",
+                   help="QP solver of the simulated MPC (default daqp, as for check; "
+                        "clarabel: the interior-point solver, same verdicts, slower)")
 
 
 def load_spec(file: str, axes: Sequence[str], simulate: bool | None) -> Any:

@@ -16,7 +16,7 @@ from typing import Any
 
 from pamcert.errors import UsageError
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "default_data_dir", "run"]
 
 EXAMPLES = """\
 examples:
@@ -58,10 +58,24 @@ def add_parser(sub: Any, command: Any) -> None:
     p.add_argument("--scenario", metavar="NAME",
                    help="the scenario simulated per point for tracking/smoothness")
     p.add_argument("--data", metavar="DIR",
-                   help="the sweep dataset (default sweeps/tune-<design>-<objective>)")
+                   help="the sweep dataset (default .pamcert-tune/<design>-<objective> in "
+                        "the folder of --out, never the current directory)")
     p.add_argument("--rounds", type=int, default=12, metavar="N",
                    help="most compass-search rounds (default 12)")
     add_engine_options(p, out=False)
+
+
+def default_data_dir(out: str, design: str, objective: str) -> Path:
+    """Where ``tune`` keeps its sweep dataset without ``--data``: a hidden folder beside the
+    tuned file (``designs/.pamcert-tune/<design>-<objective>`` for ``--out
+    designs/tuned.toml``), so a run never writes into the current directory.
+
+    Examples
+    --------
+    >>> default_data_dir("designs/tuned.toml", "arm", "room").as_posix()
+    'designs/.pamcert-tune/arm-room'
+    """
+    return Path(out).parent / ".pamcert-tune" / f"{design}-{objective}"
 
 
 def _ranges(items: Sequence[str]) -> dict[str, tuple[float, float]]:
@@ -135,7 +149,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         scenario = args.scenario or design.scenarios[0].name
     base, _, key = base_of(args.file, simulate=obj.needs_simulation, scenario=scenario,
                            qp_solver=args.qp_solver)
-    data = Path(args.data or Path("sweeps") / f"tune-{design.name}-{obj.name}")
+    data = Path(args.data or default_data_dir(args.out, design.name, obj.name))
     print(f"tune {design.name}: objective {obj.name} ({obj.label}) over {', '.join(over)}"
           + (f", simulating scenario {scenario}" if scenario else "")
           + f"; dataset {data}", file=sys.stderr)
@@ -186,7 +200,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         tuned = pamcert.parse_design(new_text, name=str(args.out))
         print(f"re-certifying {args.out} as pamcert check does (all scenarios)...",
               file=sys.stderr)
-        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver="clarabel")
+        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver=args.qp_solver)
         if check.verdict == "certified":
             atomic_write_text(args.out, new_text, protected=(args.file,))
             print(f"{obj.name}: {obj.label}")

@@ -191,16 +191,22 @@ class Source:
     as_written: dict[str, TomlValue] = field(default_factory=dict)
 
     def line_of(self, key: str | None) -> int | None:
-        """Line of ``key`` in the file, or of its nearest parent table; None if unknown.
+        """Line of ``key`` in the file, or of its nearest parent table; None if unknown. An
+        array element (``constraints.eps_max[2]``) is on the line of its array.
 
         Examples
         --------
         >>> Source("d.toml", "", key_lines={"plant": 3}).line_of("plant.R")
         3
+        >>> Source("d.toml", "", key_lines={"c": 1, "c.eps_max": 9}).line_of("c.eps_max[2]")
+        9
         """
         while key:
             if key in self.key_lines:
                 return self.key_lines[key]
+            if key.endswith("]") and "[" in key:
+                key = key[:key.rindex("[")]
+                continue
             key = key.rpartition(".")[0]
         return None
 

@@ -33,6 +33,7 @@ from typing import Any
 
 from pamcert.checks import Check
 from pamcert.design.scenario import Scenario
+from pamcert.formatting import format_number
 from pamcert.jsonutil import finite_or_none
 from pamcert.simulation.metrics import LYAPUNOV_REL_TOL, RunMetrics
 from pamcert.simulation.run import Run, SimSetup
@@ -294,7 +295,8 @@ def check_constraints(setup: SimSetup, scenario: Scenario, run: Run, pre: str) -
     return Check(
         f"{pre}.constraints", "fail", margin,
         f"{label}: constraints violated at {cm.violation_steps} steps (first at step "
-        f"{first}, t = {cm.first_violation_time} s; rows {', '.join(bad_rows)}); worst "
+        f"{first}, t = {format_number(cm.first_violation_time, 6)} s; rows "
+        f"{', '.join(bad_rows)}); worst "
         f"row {row}: max |.| = {_fmt(None if rowinfo is None else rowinfo.max_abs)} vs bound "
         f"{_fmt(None if rowinfo is None else rowinfo.bound)} ({_fmt(100 * worst)} % over) at "
         f"step {cm.worst_step}; input saturated at {m.saturated_steps} steps."

@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pamcert.certificate.qp import (
+    EMPTY_TERMINAL_ROW,
     NL,
     NP,
     NZ,
@@ -78,11 +79,30 @@ __all__ = [
     "QPData",
     "QPSolution",
     "build_qp",
+    "infeasible_row_text",
     "l_history_maps",
     "prediction_maps",
     "problem_from_certificate",
     "qp_from_certificate",
 ]
+
+
+def infeasible_row_text(row: str | None, violation: float) -> str:
+    """Why Prob 1 is infeasible before any decision: a row of the parameters (the state)
+    violated, as a sentence.
+
+    Examples
+    --------
+    >>> infeasible_row_text("terminal +eps3 A^1", 0.25)
+    'the given state violates row terminal +eps3 A^1 (relative 0.25); no decision can change it'
+    >>> infeasible_row_text(EMPTY_TERMINAL_ROW, 1.0)[:60]
+    'the terminal set (the maximal RPI subset) is empty, so no st'
+    """
+    if row == EMPTY_TERMINAL_ROW:
+        return ("the terminal set (the maximal RPI subset) is empty, so no state satisfies "
+                "Prob 1's terminal constraint; no decision can change it")
+    return (f"the given state violates row {row} (relative {violation:.3g}); no decision can "
+            f"change it")
 
 
 SOLVERS = ("clarabel", "daqp", "auto", "clarabel-condensed")
@@ -478,9 +498,8 @@ class MPCProblem:
         q, b, v, mp = self._split(p)
         viol, row = self._parameter_rows_violation(v)
         if viol > self.feas_tol:
-            return QPSolution("infeasible", None, math.nan,
-                              f"the given state violates row {row} (relative {viol:.3g}); no "
-                              f"decision can change it", math.nan, 0.0, 0)
+            return QPSolution("infeasible", None, math.nan, infeasible_row_text(row, viol),
+                              math.nan, 0.0, 0)
         t0 = time.perf_counter()
         status, text, z, iters, res = self._attempt(q, b, False, p)
         if status != "solved" and self._backend.has_careful:
