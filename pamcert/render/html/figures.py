@@ -206,7 +206,7 @@ def poles_figure(tracking: np.ndarray, eso: np.ndarray, n_structural: int, *,
     eso = np.asarray(eso, dtype=complex)
     all_poles = np.concatenate([tracking, eso])
     with _rc():
-        fig = _new_figure(7.2, 3.3)
+        fig = _new_figure(7.2, 3.7)
         ax1, ax2 = fig.subplots(1, 2)
         circle = np.exp(1j * np.linspace(0, 2 * np.pi, 721))
         for ax in (ax1, ax2):
@@ -242,8 +242,11 @@ def poles_figure(tracking: np.ndarray, eso: np.ndarray, n_structural: int, *,
             ax2.set_xlim(cx - half, cx + half)
             ax2.set_ylim(cy - half, cy + half)
             ax2.set_title(f"zoom on the slowest poles (1 − ρ = {1.0 - rho:.3g})")
-        ax2.legend(loc="best", framealpha=0.9)
-        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.14, top=0.9, wspace=0.3)
+        # one legend below both panels: inside the zoom it would cover the poles it shows
+        handles, labels = ax1.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False,
+                   bbox_to_anchor=(0.5, 0.0))
+        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.22, top=0.9, wspace=0.3)
         return svg_string(fig, key="poles", label=label)
 
 
@@ -265,7 +268,7 @@ def tightening_figure(row_names: Sequence[str], bounds: np.ndarray, phi: np.ndar
     bounds = np.asarray(bounds, dtype=float)
     s = np.arange(phi.shape[0])
     with _rc():
-        fig = _new_figure(7.2, 3.7)
+        fig = _new_figure(7.2, 4.0)
         ax, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.35, 1.0]})
         used = 100.0 * phi / np.where(bounds > 0, bounds, np.nan)[None, :]
         colours = ("#1f77b4", "#17becf", "#d62728", "#ff7f0e", "#9467bd", "#8c564b",
@@ -303,9 +306,11 @@ def tightening_figure(row_names: Sequence[str], bounds: np.ndarray, phi: np.ndar
         _lean(ax2.yaxis)
         ax2.set_xlabel("prediction step s")
         ax2.set_title("input row [-]: room must stay > 0")
-        ax2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=6.3,
+        # one column: two columns of these long labels are wider than the panel and were cut
+        # at the figure's right edge
+        ax2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=1, fontsize=6.3,
                    frameon=False)
-        fig.subplots_adjust(left=0.085, right=0.985, bottom=0.3, top=0.92, wspace=0.22)
+        fig.subplots_adjust(left=0.085, right=0.985, bottom=0.33, top=0.92, wspace=0.22)
         return svg_string(fig, key="tightening", label=label)
 
 
@@ -625,6 +630,49 @@ def _clear_canvas(fig: Any, axs: np.ndarray) -> None:
         ax.set_autoscale_on(True)
 
 
+#: height of a 6.3 pt label in a scenario panel, as a fraction of the panel's height (the
+#: panels are about 115 pt high in the report's layout; 6.3 pt text with its padding ≈ 8 pt)
+TAG_HEIGHT = 0.075
+
+
+def tag_positions(fractions: Sequence[float], above: Sequence[bool],
+                  height: float = TAG_HEIGHT, gap: float = 0.008) -> list[float]:
+    """Lower edges (axes fraction) of labels for horizontal lines at ``fractions``: each
+    label sits just above (or below) its line, and labels that would overlap are pushed
+    apart, upward first, then back down from the top of the panel.
+
+    Examples
+    --------
+    >>> [round(x, 3) for x in tag_positions([0.50, 0.51, 0.49], [True, True, False])]
+    [0.51, 0.593, 0.405]
+    """
+    want = [f + 0.01 if up else f - 0.01 - height for f, up in zip(fractions, above,
+                                                                     strict=True)]
+    order = sorted(range(len(want)), key=lambda i: want[i])
+    pos = list(want)
+    for a, b in zip(order, order[1:], strict=False):
+        pos[b] = max(pos[b], pos[a] + height + gap)
+    top = 1.0 - height
+    for a, b in zip(order[::-1], order[-2::-1], strict=False):
+        pos[a] = min(pos[a], top)
+        pos[b] = min(pos[b], pos[a] - height - gap)
+    return [max(x, 0.0) for x in pos]
+
+
+def _place_tags(ax: Any, tags: Sequence[tuple[float, str, str, str]]) -> None:
+    """Draw the line labels of a log panel at the right edge without overlaps."""
+    if not tags:
+        return
+    lo, hi = ax.get_ylim()
+    span = math.log10(hi) - math.log10(lo)
+    fracs = [(math.log10(y) - math.log10(lo)) / span if y > 0 else 0.0 for y, *_ in tags]
+    pos = tag_positions(fracs, [va == "bottom" for *_, va in tags])
+    for (_, text, colour, _), y in zip(tags, pos, strict=True):
+        ax.text(0.99, y, text, transform=ax.transAxes, ha="right", va="bottom",
+                fontsize=6.3, color=colour,
+                bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.5})
+
+
 def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     from matplotlib.lines import Line2D
 
@@ -674,12 +722,11 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     a_eps.set_title("ESO errors ε/hε: ε1 solid, ε2 dashed, ε3 dotted")
     # tracking error; reference lines labelled in place (a legend would hide them)
     a_err.set_yscale("log")
-    right = a_err.get_yaxis_transform()  # x in axes coordinates, y in data
+
+    tags: list[tuple[float, str, str, str]] = []
 
     def tag(y: float, text: str, colour: str, va: str = "bottom") -> None:
-        a_err.text(0.99, y, text, transform=right, ha="right", va=va, fontsize=6.3,
-                   color=colour, bbox={"fc": "white", "ec": "none", "alpha": 0.7,
-                                       "pad": 0.5})
+        tags.append((y, text, colour, va))  # placed once the limits are known
 
     if tracking_bound is not None:
         a_err.axhline(tracking_bound, color=BOUND_COLOUR, ls="--", lw=1.0)
@@ -704,6 +751,7 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     _fit_log(a_err, extra=[v for v in (tracking_bound, requirement, s1_max,
                                        *(b for _, b in p.local_bounds)) if v],
              headroom=0.8)
+    _place_tags(a_err, tags)
     a_err.set_title("tracking error [rad] (log)")
     # RH-ESO decisions
     for run in mpc_runs:
