@@ -404,7 +404,7 @@ def test_sweep_report_in_headless_chromium(tmp_path, base_file):
             browser.close()
     assert not seen["errors"] and not seen["blocked"]
     assert title == f"pamcert sweep {spec.name}"
-    assert len(boxes) >= 4 and all(b["w"] > 50 and b["h"] > 50 for b in boxes)
+    assert len(boxes) >= 4 and all(b["w"] >= 480 and b["h"] > 50 for b in boxes)
     assert all(b["cells"] == 6 for b in boxes)  # 3 x 2 points, one cell each
     assert all(b["marks"] == 3 for b in boxes)  # the base, Table 2, Table 3
     assert legends >= len(boxes) and pareto >= 1

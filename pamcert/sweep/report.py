@@ -29,24 +29,50 @@ from pamcert.design.loader import nominal_b0
 from pamcert.sweep.objectives import OBJECTIVES, best_row, objective_value
 from pamcert.sweep.spec import Axis, SweepSpec
 
-__all__ = ["PAPER_DESIGNS", "MARGIN_MAPS", "pareto_front", "render_sweep_html"]
+__all__ = ["AXIS_SYMBOLS", "MARGIN_MAPS", "MARK_SHAPES", "MIN_MAP_WIDTH", "PAPER_DESIGNS",
+           "axis_label", "pareto_front", "render_sweep_html"]
 
 #: The paper's gain tables (Xu et al. 2025): name -> (k, β).
 PAPER_DESIGNS = {"Table 2": ((70.0, 10.0), (150.0, 550.0, 100.0)),
                  "Table 3": ((130.0, 10.0), (150.0, 550.0, 100.0))}
 
-#: Heatmaps after the verdict: column, title, unit, kind ("diverging" around 0, or "log").
+#: Heatmaps after the verdict: column, title, unit, kind ("diverging" around 0, or "log"),
+#: and the factor from the column's value to the unit shown (100 for a fraction shown in %).
 MARGIN_MAPS = (
-    ("room_min", "smallest tightened room, min(sets.state_nonempty, sets.input_nonempty)",
-     "fraction of its bound", "diverging"),
-    ("margin.model.stability", "stability margin 1 − ρ(A_ζ)", "—", "diverging"),
-    ("margin.terminal.sound", "terminal set: Chebyshev radius", "fraction of the tightened "
-     "set's", "diverging"),
-    ("sigma", "ultimate bound σ (§8)", "log10 of ‖ζ‖²_P", "log"),
-    ("local_bound", "local bound |θ − v1|, settled step (§15) [rad]", "log10", "log"),
-    ("sim_max_tracking_error", "simulated max tracking error", "log10 rad", "log"),
-    ("sim_tv_u", "total variation of u after the settle time", "log10 of 1/s", "log"),
+    ("room_min", "smallest room", "%", "diverging", 100.0),
+    ("margin.model.stability", "stability margin 1 − ρ(A_ζ)", "—", "diverging", 1.0),
+    ("margin.terminal.sound", "terminal set: Chebyshev radius", "% of the tightened set's",
+     "diverging", 100.0),
+    ("sigma", "ultimate bound σ (§8)", "‖ζ‖²_P", "log", 1.0),
+    ("local_bound", "local bound |θ − v1|, settled step (§15)", "rad", "log", 1.0),
+    ("sim_max_tracking_error", "simulated max tracking error", "rad", "log", 1.0),
+    ("sim_tv_u", "total variation of u after the settle time", "1/s", "log", 1.0),
 )
+
+#: How an axis is named on a map: the paper's symbol, then the unit in brackets.
+AXIS_SYMBOLS = {"gains.omega_c": "ω_c", "gains.omega_o": "ω_o", "sampling.T": "T",
+                "mpc.horizon": "Ts", "constraints.u_max": "ū", "constraints.w_max": "w̄d",
+                "constraints.dw_max": "Δ̄d"}
+
+#: Marker shape per marked design (the base, the paper's Table 2 and Table 3): distinct
+#: shapes, so the two paper designs, which sit close together, are told apart without labels.
+MARK_SHAPES = {"Table 2": "square", "Table 3": "triangle"}
+
+
+def axis_label(axis: Axis) -> str:
+    """``ω_c [rad/s]`` — an axis's symbol and unit (its key when it has no symbol).
+
+    Examples
+    --------
+    >>> from pamcert.sweep.spec import Axis
+    >>> axis_label(Axis("gains.omega_c", (1.0, 2.0), unit="rad/s"))
+    'ω_c [rad/s]'
+    >>> axis_label(Axis("mpc.R", (1.0, 2.0)))
+    'mpc.R'
+    """
+    name = AXIS_SYMBOLS.get(axis.key, axis.key)
+    return f"{name} [{axis.unit}]" if axis.unit else name
+
 
 _CATEGORY_COLOURS = ("#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
                      "#17becf", "#7f7f7f", "#aec7e8", "#ffbb78")
@@ -184,12 +210,27 @@ def _hashable(vals: Sequence[Any]) -> bool:
     return True
 
 
-_CELL, _LEFT, _TOP, _BOTTOM = 26, 70, 10, 46
+_CELL, _LEFT, _TOP, _BOTTOM, _RIGHT = 26, 78, 10, 46, 12
+MIN_MAP_WIDTH = 480
+"""Smallest width of a map [px]: cells grow until the map is at least this wide."""
+
+
+def _marker(shape: str, cx: float, cy: float) -> str:
+    """An open marker (circle, square or triangle) of radius ~5 px centred at (cx, cy); paths,
+    not rects, so a map's cells stay its only rects."""
+    style = 'fill="none" stroke="#000" stroke-width="2"'
+    if shape == "square":
+        return (f'<path d="M{cx - 4.5:.1f} {cy - 4.5:.1f}h9v9h-9z" {style}/>')
+    if shape == "triangle":
+        return (f'<path d="M{cx:.1f} {cy - 6:.1f}L{cx + 5.5:.1f} {cy + 4:.1f}'
+                f'H{cx - 5.5:.1f}z" {style}/>')
+    return f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" {style}/>'
 
 
 def _heatmap_svg(grid: _Grid, colour_of, title: str, marks, legend: str) -> str:
     cell = max(10, min(_CELL, 520 // max(grid.nx, 1)))
-    w = _LEFT + grid.nx * cell + 10
+    cell = max(cell, math.ceil((MIN_MAP_WIDTH - _LEFT - _RIGHT) / max(grid.nx, 1)))
+    w = _LEFT + grid.nx * cell + _RIGHT
     h = _TOP + grid.ny * cell + _BOTTOM
     parts = [f'<svg xmlns="http://www.w3.org/2000/svg" class="heatmap" width="{w}" '
              f'height="{h}" viewBox="0 0 {w} {h}" role="img" aria-label="{_esc(title)}">']
@@ -199,23 +240,23 @@ def _heatmap_svg(grid: _Grid, colour_of, title: str, marks, legend: str) -> str:
         y = _TOP + (grid.ny - 1 - j) * cell
         parts.append(f'<rect x="{x}" y="{y}" width="{cell}" height="{cell}" fill="{colour}" '
                      f'stroke="#fff" stroke-width="0.5"><title>{_esc(tip)}</title></rect>')
-    step_x = max(1, grid.nx // 8)
+    step_x = max(1, math.ceil(grid.nx * 38 / max(grid.nx * cell, 1)))  # ≥ 38 px per label
     for i, v in enumerate(grid.ax.values):
-        if i % step_x == 0 or i == grid.nx - 1:
+        if i % step_x == 0 or (i == grid.nx - 1 and i % step_x >= step_x / 2):
             parts.append(f'<text x="{_LEFT + (i + 0.5) * cell}" y="{_TOP + grid.ny * cell + 14}"'
                          f' font-size="10" text-anchor="middle">{_esc(_fmt(v, 3))}</text>')
     parts.append(f'<text x="{_LEFT + grid.nx * cell / 2}" y="{h - 8}" font-size="12" '
-                 f'text-anchor="middle">{_esc(grid.ax.key)}</text>')
+                 f'text-anchor="middle">{_esc(axis_label(grid.ax))}</text>')
     if grid.ay is not None:
-        step_y = max(1, grid.ny // 8)
+        step_y = max(1, math.ceil(grid.ny * 14 / max(grid.ny * cell, 1)))
         for j, v in enumerate(grid.ay.values):
             if j % step_y == 0 or j == grid.ny - 1:
                 y = _TOP + (grid.ny - 1 - j + 0.5) * cell + 3
                 parts.append(f'<text x="{_LEFT - 4}" y="{y}" font-size="10" '
                              f'text-anchor="end">{_esc(_fmt(v, 3))}</text>')
-        parts.append(f'<text x="12" y="{_TOP + grid.ny * cell / 2}" font-size="12" '
-                     f'text-anchor="middle" transform="rotate(-90 12 '
-                     f'{_TOP + grid.ny * cell / 2})">{_esc(grid.ay.key)}</text>')
+        parts.append(f'<text x="14" y="{_TOP + grid.ny * cell / 2}" font-size="12" '
+                     f'text-anchor="middle" transform="rotate(-90 14 '
+                     f'{_TOP + grid.ny * cell / 2})">{_esc(axis_label(grid.ay))}</text>')
     for n_mark, (name, coords) in enumerate(marks):
         px = coords.get(grid.ax.key)
         py = coords.get(grid.ay.key) if grid.ay is not None else 0.0
@@ -231,11 +272,15 @@ def _heatmap_svg(grid: _Grid, colour_of, title: str, marks, legend: str) -> str:
         cx = _LEFT + (fx + 0.5) * cell
         cy = _TOP + (grid.ny - 1 - fy + 0.5) * cell
         label = name + (" (off the map)" if off else "")
-        # alternate the labels above-right and below-left, so neighbouring marks stay legible
-        tx, ty, anchor = ((cx + 7, cy - 6, "start") if n_mark % 2 == 0
-                          else (cx - 7, cy + 15, "end"))
-        parts.append(f'<g class="mark"><circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" '
-                     f'stroke="#000" stroke-width="2"/><text x="{tx:.1f}" y="{ty:.1f}" '
+        # the label on the side with room (never cut at the map's edge), alternating above
+        # and below so that neighbouring marks stay legible
+        right_side = cx < _LEFT + grid.nx * cell / 2
+        dy = -7 if n_mark % 2 == 0 else 16
+        ty = min(max(cy + dy, _TOP + 11), _TOP + grid.ny * cell - 2)
+        tx, anchor = (cx + 8, "start") if right_side else (cx - 8, "end")
+        shape = MARK_SHAPES.get(name, "circle")
+        parts.append(f'<g class="mark" data-shape="{shape}">{_marker(shape, cx, cy)}'
+                     f'<text x="{tx:.1f}" y="{ty:.1f}" '
                      f'text-anchor="{anchor}" font-size="11" font-weight="bold" fill="#000" '
                      f'stroke="#fff" stroke-width="3" paint-order="stroke">{_esc(label)}'
                      f'</text><title>{_esc(label)} at {_esc(_fmt(px))}, {_esc(_fmt(py))}'
@@ -282,10 +327,11 @@ def _point_text(grid: _Grid, r: Mapping[str, Any]) -> str:
     return ", ".join(f"{k} = {r.get(k)}" for k in keys)
 
 
-def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, marks) -> str:
+def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, marks,
+                factor: float = 1.0) -> str:
     vals = [r.get(column) for r in grid.cells.values()]
-    nums = [float(v) for v in vals if isinstance(v, int | float) and not isinstance(v, bool)
-            and math.isfinite(v)]
+    nums = [float(v) * factor for v in vals
+            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)]
     if kind == "log":
         nums = [math.log10(v) for v in nums if v > 0]
     if not nums:
@@ -293,6 +339,7 @@ def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, mark
     lo, hi = min(nums), max(nums)
     # each sign on its own scale: one badly violated point must not wash out the others
     pos, neg = max(hi, 0.0), max(-lo, 0.0)
+    shown = f" {unit}" if unit not in ("", "—") else ""
 
     def diverging(v: float) -> str:
         return _colour_diverging(v, pos) if v >= 0 else _colour_diverging(v, neg)
@@ -302,24 +349,29 @@ def _margin_map(grid: _Grid, column: str, title: str, unit: str, kind: str, mark
         if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v) or (
                 kind == "log" and v <= 0):
             return _MISSING, f"{_point_text(grid, r)}: {column} not defined"
-        tip = f"{_point_text(grid, r)}: {column} = {_fmt(float(v))}"
+        v = float(v) * factor
+        tip = f"{_point_text(grid, r)}: {column} = {_fmt(v)}{shown}"
         if kind == "log":
             t = (math.log10(v) - lo) / (hi - lo) if hi > lo else 0.5
             return _colour_sequential(t), tip
-        return diverging(float(v)), tip
+        return diverging(v), tip
 
-    if kind == "log":
-        legend = (_swatch(_colour_sequential(0), f"{_fmt(lo, 3)}")
-                  + _swatch(_colour_sequential(0.5), f"{_fmt((lo + hi) / 2, 3)}")
-                  + _swatch(_colour_sequential(1), f"{_fmt(hi, 3)}")
-                  + _swatch(_MISSING, "not defined") + f"<br>unit: {_esc(unit)}")
-    else:
-        legend = ((_swatch(diverging(-neg), f"{_fmt(-neg, 3)} (violated)") if neg else "")
-                  + _swatch(diverging(0.0), "0")
-                  + (_swatch(diverging(pos), f"{_fmt(pos, 3)} (holds)") if pos else "")
+    if kind == "log":  # the legend in the quantity's own unit; the colours are logarithmic
+        legend = (_swatch(_colour_sequential(0), f"{_fmt(10 ** lo, 3)}{shown}")
+                  + _swatch(_colour_sequential(0.5), f"{_fmt(10 ** ((lo + hi) / 2), 3)}{shown}")
+                  + _swatch(_colour_sequential(1), f"{_fmt(10 ** hi, 3)}{shown}")
                   + _swatch(_MISSING, "not defined")
-                  + f"<br>unit: {_esc(unit)}; positive = holds by that much")
-    return _heatmap_svg(grid, colour_of, f"{title} [{column}]", marks, legend)
+                  + f"<br>log colour scale; column {_esc(column)}")
+    else:
+        legend = ((_swatch(diverging(-neg), f"{_fmt(-neg, 3)}{shown} (violated)") if neg
+                   else "")
+                  + _swatch(diverging(0.0), "0")
+                  + (_swatch(diverging(pos), f"{_fmt(pos, 3)}{shown} (holds)") if pos else "")
+                  + _swatch(_MISSING, "not defined")
+                  + f"<br>positive = holds by that much; column {_esc(column)}"
+                  + (" = min(sets.state_nonempty, sets.input_nonempty)"
+                     if column == "room_min" else ""))
+    return _heatmap_svg(grid, colour_of, f"{title} [{unit}]", marks, legend)
 
 
 def pareto_front(points: Sequence[tuple[float, float]], *, maximise_x: bool = True,
@@ -486,8 +538,8 @@ def render_sweep_html(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], base: 
                 + ", ".join(f"{_esc(k)} = {_esc(_fmt(v))}" for k, v in grid.fixed.items())
                 + ".</p>")
     maps = [_verdict_map(grid, marks)[0]]
-    for column, title, unit, kind in MARGIN_MAPS:
-        maps.append(_margin_map(grid, column, title, unit, kind, marks))
+    for column, title, unit, kind, factor in MARGIN_MAPS:
+        maps.append(_margin_map(grid, column, title, unit, kind, marks, factor))
     sections.append(f"<h2>Maps</h2>{note}<p class='note'>Marked: "
                     + ", ".join(_esc(n) for n, _ in marks)
                     + ". Table 2 and 3 give raw gains; on bandwidth axes they sit at "
