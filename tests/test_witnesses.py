@@ -210,3 +210,45 @@ def test_sim_assumption_hint_names_the_exceeded_key(kw, key, phrase):
 def test_sim_assumption_pass_keeps_its_key():
     c = _sim_check()
     assert c.status == "pass" and np.isfinite(c.margin)
+
+
+# ---- the assume.* checks: the key of a failure is the exceeded quantity's ------------------
+
+def _fake_simulation(**arrays):
+    n = len(next(iter(arrays.values())))
+    fields = {k: None for k in ("theta", "omega", "v1", "v2", "w_d", "dd", "u_applied")}
+    fields.update({k: np.asarray(v, dtype=float) for k, v in arrays.items()})
+    run = SimpleNamespace(controller="rh-eso-mpc", scenario="s",
+                          qp_status=np.array(["solved"] * n), metrics=SimpleNamespace(),
+                          **fields)
+    return SimpleNamespace(runs=(run,), scenarios=(SimpleNamespace(name="s"),),
+                           monte_carlo=None)
+
+
+def _checks_with(text, sim):
+    design = parse_design_text(text, path="k.toml")
+    _, checks = assumption_checks(design, assumption_ledger(design, build_model(design)), sim)
+    return {c.id: c for c in checks}
+
+
+def test_assume_dw_from_du_max_exceeded_input_rate_points_at_du_max():
+    # no dw_max, du_max = 300: Δ̄d is derived from du_max (given); a simulated input step of
+    # 500 exceeds du_max, so the key to change is constraints.du_max
+    text, n = re.subn(r"^dw_max = 20 [^\n]*", "du_max = 300", CERTIFIED_CORE, flags=re.M)
+    assert n == 1
+    c = _checks_with(text, _fake_simulation(u_applied=[0.0, 500.0, 500.0], dd=[0, 1, 0]))
+    dw = c["assume.dw"]
+    assert dw.status == "fail" and dw.key == "constraints.du_max"
+    assert "|Δu| = 500 > du_max = 300" in dw.message and "(constraints.du_max)" in dw.message
+
+
+def test_assume_dw_exceeded_rate_points_at_dw_max():
+    c = _checks_with(CERTIFIED_CORE, _fake_simulation(dd=[0.0, 25.0, 3.0]))
+    assert c["assume.dw"].status == "fail" and c["assume.dw"].key == "constraints.dw_max"
+
+
+def test_assume_plant_box_exceeded_reference_points_at_ref_max():
+    # the TD output above constraints.ref_max (10°): the key is ref_max
+    c = _checks_with(CERTIFIED_CORE, _fake_simulation(v1=[0.0, 12 * DEG, 0.0]))
+    box = c["assume.plant_box"]
+    assert box.status == "fail" and box.key == "constraints.ref_max"
