@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from pamcert.checks import Check
 from pamcert.render.console import failure_counts, render_text, summary_line
-from pamcert.render.grouping import group_warnings, id_pattern
+from pamcert.render.grouping import group_warnings
 
 SIGMA = ("scenario '{s}': cannot decide on this design: sigma = {x} >= max |zeta|_Q^2 = 3.8 "
          "over the constraint box")
@@ -44,8 +44,8 @@ def test_shipped_example_reads_in_ten_seconds(shipped):
         if c.status in ("pass", "skip"):
             assert any(re.match(rf"\s+{c.status.upper()}\s+{re.escape(c.id)}\s", ln)
                        for ln in lines), c.id
-        elif c.status == "warn":
-            assert c.id in text or id_pattern([c.id]) in text, c.id
+    for g in groups:  # a group's line names its checks (the id, or the short pattern)
+        assert (g.checks[0].id if len(g.checks) == 1 else g.ids) in text, g.label
     # the ten sigma-vacuous messages are one line (plus its wrap), not ten paragraphs
     assert text.count("cannot decide") == 1
     assert len([c for c in shipped.checks if "cannot decide on this design" in c.message]) >= 8
@@ -106,6 +106,13 @@ def test_generic_cause_groups_by_text_with_numbers_masked():
     groups = group_warnings([a, b, c])
     assert [len(g.checks) for g in groups] == [2, 1]
     assert groups[0].ids == "sampled.*.rate"
+
+
+def test_id_pattern_keeps_every_check_recoverable():
+    from pamcert.render.grouping import id_pattern
+
+    assert id_pattern(["sim.a.bound", "sim.b.bound"]) == "sim.*.bound"
+    assert id_pattern(["assume.dw", "assume.x", "lmi.exact"]) == "assume.{dw, x}, lmi.exact"
 
 
 def test_summary_line_counts_inconclusive_apart_and_puts_root_causes_first(shipped):

@@ -713,8 +713,11 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
         elif a.status == "given":
             if exceeded:
                 status = "fail"
-                msg += "; exceeded in simulation: " + "; ".join(exceeded) + \
-                    f". Raise or derive the value ({keys[0]}) or change the scenario"
+                msg += "; exceeded in simulation: " + "; ".join(exceeded) + ". " + (
+                    "Start each scenario where Prob 1 is feasible (its initial state, "
+                    "mpc.initial_state), or make Prob 1 feasible there (the terminal.* and "
+                    "sets.* checks say what is empty)" if a.name == "initial_state" else
+                    f"Raise or derive the value ({keys[0]}) or change the scenario")
             else:
                 status = "warn"
                 if not simulated:

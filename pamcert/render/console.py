@@ -152,18 +152,17 @@ def render_text(result: CertificationResult, *, color: bool = False,
         groups = group_warnings(result.checks)
         if groups:
             lines.append("  warnings (do not decide the verdict), by cause:")
-        for g in groups:
-            status = paint(f"{'WARN':<12}", _COLOURS["warn"], color)
-            if len(g.checks) == 1:  # its message, cut to two lines
+        for g in groups:  # one line each (a group's long id list wraps, rarely)
+            status = paint("WARN", _COLOURS["warn"], color)
+            if len(g.checks) == 1:  # its message, cut to the line
                 c = g.checks[0]
                 text = _short(f"{c.id} (margin {format_margin(c.margin)}): {c.message}",
-                              2 * (line_width - 15) - 10)
-                lines.append(f"  {status} " + "\n".join(wrap(text, line_width, first=15,
-                                                            indent=15)))
+                              line_width - 8)
+                lines.append(f"  {status}  {text}")
             else:
                 text = f"{g.label} — {len(g.checks)} checks: {g.ids}"
-                lines.append(f"  {status} " + "\n".join(wrap(text, line_width, first=15,
-                                                            indent=15)))
+                lines.append(f"  {status}  " + "\n".join(wrap(text, line_width, first=8,
+                                                             indent=8)))
         rest = [c for c in result.checks if c.status in ("pass", "skip")]
         if rest:
             lines.append(head if not bad else "  the other checks:")

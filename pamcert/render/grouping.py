@@ -34,7 +34,7 @@ KNOWN_CAUSES: tuple[tuple[str, str], ...] = (
     ("cannot decide on this design",
      "σ-based cross-checks: cannot decide (σ vacuous)"),
     ("is outside the local bound's assumptions",
-     "local-bound cross-checks: run outside the bound's assumptions (not the design plant)"),
+     "local-bound cross-checks: plant outside their assumptions"),
     ("informational", "informational comparison with the paper"),
 )
 
@@ -54,7 +54,7 @@ def cause_of(check: Check) -> tuple[str, str]:
     ...                "design: sigma = 3 >= 2"))[0]
     'known:cannot decide on this design'
     >>> cause_of(Check("assume.dw", "warn", None, "A3 rate |Δd| ≤ Δ̄d: given — dw_max = 2"))
-    ('ledger:given', 'assumptions given, not proved by the certificate')
+    ('ledger:given', 'assumptions given, not proved')
     """
     text = _strip_prefix(check.message)
     for phrase, label in KNOWN_CAUSES:
@@ -63,7 +63,7 @@ def cause_of(check: Check) -> tuple[str, str]:
     m = _LEDGER.match(text)
     if m:
         status = m.group(1)
-        label = ("assumptions given, not proved by the certificate" if status == "given"
+        label = ("assumptions given, not proved" if status == "given"
                  else f"assumptions {status}")
         return f"ledger:{status}", label
     # the first clause of the message, its numbers masked: the same sentence about another
@@ -75,20 +75,38 @@ def cause_of(check: Check) -> tuple[str, str]:
 
 def id_pattern(ids: Sequence[str]) -> str:
     """The check ids of a group, short: the middle parts of three-part ids (the scenario)
-    become ``*``.
+    become ``*``, and two-part ids of one stage share it in braces.
 
     Examples
     --------
     >>> id_pattern(["sim.a.bound", "sim.b.bound", "sim.a.lyapunov"])
     'sim.*.bound, sim.*.lyapunov'
     >>> id_pattern(["assume.dw", "assume.initial_state"])
-    'assume.dw, assume.initial_state'
+    'assume.{dw, initial_state}'
+    >>> id_pattern(["assume.dw"])
+    'assume.dw'
     """
-    out = []
+    out: list[str] = []
+    by_stage: dict[str, list[str]] = {}
     for i in ids:
         parts = i.split(".")
-        out.append(f"{parts[0]}.*.{parts[-1]}" if len(parts) >= 3 else i)
-    return ", ".join(dict.fromkeys(out))
+        if len(parts) >= 3:
+            out.append(f"{parts[0]}.*.{parts[-1]}")
+        elif len(parts) == 2:
+            by_stage.setdefault(parts[0], []).append(parts[1])
+            out.append(f"stage:{parts[0]}")
+        else:
+            out.append(i)
+    text = []
+    for item in dict.fromkeys(out):
+        if item.startswith("stage:"):
+            stage = item[len("stage:"):]
+            names = list(dict.fromkeys(by_stage[stage]))
+            text.append(f"{stage}.{names[0]}" if len(names) == 1
+                        else f"{stage}.{{{', '.join(names)}}}")
+        else:
+            text.append(item)
+    return ", ".join(text)
 
 
 @dataclass(frozen=True)
