@@ -28,7 +28,7 @@ EVALUATE = "pamcert.sweep.evaluate:evaluate_point"
 
 
 def base_of(path: str | os.PathLike[str], *, simulate: bool = False,
-            scenario: str | None = None, qp_solver: str = "clarabel"
+            scenario: str | None = None, qp_solver: str = "daqp"
             ) -> tuple[dict[str, Any], Any, str]:
     """The chunk payload of a base design, its validated Design and the sweep's base key.
 
@@ -76,7 +76,7 @@ def run_points(base: dict[str, Any], base_key: str, points: Sequence[dict[str, A
 def run_spec(spec: SweepSpec, out_dir: str | os.PathLike[str], **kw: Any
              ) -> tuple[Any, Any, list[dict[str, Any]]]:
     """Run a sweep file: (SweepResult, base Design, the points asked for)."""
-    qp = kw.pop("qp_solver", "clarabel")
+    qp = kw.pop("qp_solver", "daqp")
     base, design, key = base_of(spec.base, simulate=spec.simulate, scenario=spec.scenario,
                                 qp_solver=qp)
     points = list(grid_points(spec))

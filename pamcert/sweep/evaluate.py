@@ -41,7 +41,7 @@ __all__ = ["certificate_row", "evaluate_point", "input_variation", "make_base"]
 
 
 def make_base(data: dict, *, name: str, simulate: bool = False, scenario: str | None = None,
-              qp_solver: str = "clarabel") -> dict[str, Any]:
+              qp_solver: str = "daqp") -> dict[str, Any]:
     """What every chunk carries: the base design data and how to certify each point."""
     return {"design": data, "name": name, "simulate": bool(simulate), "scenario": scenario,
             "qp_solver": qp_solver}
@@ -187,7 +187,7 @@ def evaluate_point(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str,
     t0 = time.perf_counter()
     result = pamcert.certify(design, simulate=bool(base.get("simulate")),
                              scenario=base.get("scenario"),
-                             qp_solver=base.get("qp_solver", "clarabel"))
+                             qp_solver=base.get("qp_solver", "daqp"))
     row = certificate_row(result)
     if base.get("simulate"):
         row.update(_simulation_row(result))
