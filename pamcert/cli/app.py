@@ -140,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compare BASE and HEAD: the parameters that changed (as written) and, "
                     "per check, status and margin before -> after. A regression is a check "
                     "that passed in BASE and no longer does, a passing margin that dropped "
-                    "by more than --max-margin-drop (relative), or a new check that fails. "
+                    "by more than --max-margin-drop (relative), a warning that now fails, "
+                    "or a new check that fails; a margin change inside its numerical noise "
+                    "is no change. "
                     "Exit 1 on a regression, 0 otherwise, 2 on bad input.",
         epilog="examples:\n"
                "  pamcert diff old.toml new.toml\n"
