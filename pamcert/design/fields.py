@@ -50,6 +50,7 @@ __all__ = [
     "nonnegative_number_type",
     "number_list_type",
     "positive_int_type",
+    "quantity_array_type",
     "quantity_list",
     "quantity_list_type",
     "quantity_type",
@@ -230,6 +231,44 @@ def quantity_list_type(
         "minItems": n,
         "maxItems": n,
     }
+    return Annotated[tuple, PlainValidator(validate), WithJsonSchema(schema), Expect(want)]
+
+
+def quantity_array_type(
+    kind: str, example: Sequence[Any], *, positive: bool = True, max_items: int = 1000
+) -> Any:
+    """Annotated type for a list of 1 to ``max_items`` quantities of one ``kind``.
+
+    Validates to a tuple of SI floats; an error in item ``i`` is reported at ``key.i``.
+
+    Parameters
+    ----------
+    kind : str
+        The :data:`~pamcert.design.units.KINDS` of every item.
+    example : sequence
+        A valid list as written, shown in messages.
+    positive : bool
+        Require every item > 0.
+    max_items : int
+        Longest list accepted.
+
+    Examples
+    --------
+    >>> class M(StrictModel):
+    ...     t: quantity_array_type("time", ["0 s", "2 s"], positive=False)
+    >>> M(t=["0 s", "500 ms"]).t
+    (0.0, 0.5)
+    """
+    noun = expected_text(kind).split(" such as ")[0].split(" ", 1)[1]
+    want = f"a list of 1 to {max_items} {noun} values such as {describe_value(list(example))}"
+
+    def validate(value: Any) -> tuple[float, ...]:
+        if not isinstance(value, list) or not 1 <= len(value) <= max_items:
+            raise invalid_value(f"expected {want}, got {describe_value(value)}")
+        return quantity_list(value, (kind,) * len(value), want, positive=positive)
+
+    schema = {"type": "array", "items": _quantity_schema(kind, positive, None),
+              "minItems": 1, "maxItems": max_items}
     return Annotated[tuple, PlainValidator(validate), WithJsonSchema(schema), Expect(want)]
 
 

@@ -120,6 +120,8 @@ def _warnings(d: Design, written: Mapping[str, TomlValue]) -> tuple[str, ...]:
         angles[f"{sc.key}.reference.value"] = ref.value if ref.kind == "step" else None
         angles[f"{sc.key}.reference.amplitude"] = ref.amplitude if ref.kind == "sine" else None
         angles[f"{sc.key}.reference.offset"] = ref.offset
+        for j, v in enumerate(ref.values if ref.kind == "steps" else ()):
+            angles[f"{sc.key}.reference.values.{j}"] = v
         angles[f"{sc.key}.initial.s.0"] = sc.s0[0]
     for key, x in angles.items():
         if x is None or abs(x) <= 2 * math.pi:

@@ -20,6 +20,8 @@ A scenario (all values SI after validation, angles in radians)::
     reference = { kind = "step", value = "10 deg" }
     # reference = { kind = "sine", amplitude = "10 deg", frequency = "0.06 Hz",
     #               phase = "90 deg", offset = "0 deg" }
+    # reference = { kind = "steps", times = ["0 s", "4 s"], values = ["5 deg", "-3 deg"] }
+    #   (values[k] from times[k] on, 0 before times[0]; times increasing, before the end)
     initial = { s = ["0 deg", "0 deg/s"], s_hat = ["0 deg", "0 deg/s", "0 rad/s^2"] }
     controllers = ["rh-eso-mpc", "adrc", "pd"]
     adrc = { k = [70, 10], beta = [150, 550, 100] }   # optional, default: [gains]
@@ -170,7 +172,14 @@ def parse_scenarios(
         ref = m.reference
         reference = Reference(kind=ref.kind, value=ref.value or 0.0,
                               amplitude=ref.amplitude or 0.0, frequency=ref.frequency or 0.0,
-                              phase=ref.phase, offset=ref.offset)
+                              phase=ref.phase, offset=ref.offset,
+                              times=tuple(ref.times or ()), values=tuple(ref.values or ()))
+        if ref.kind == "steps" and ref.times[-1] >= m.duration:
+            local.append((f"{key}.reference.times", f"{label}: the last step time "
+                          f"{ref.times[-1]:g} s is not before the end of the run "
+                          f"(duration = {m.duration:g} s)"))
+            problems += local
+            continue
         adrc = None
         if m.adrc is not None and (m.adrc.k is not None or m.adrc.beta is not None):
             adrc = AdrcGains(k=m.adrc.k, beta=m.adrc.beta)  # None entries: design's gains

@@ -32,6 +32,7 @@ from pamcert.design.fields import (
     nonnegative_number_type,
     number_list_type,
     positive_int_type,
+    quantity_array_type,
     quantity_list,
     quantity_list_type,
     quantity_type,
@@ -417,6 +418,8 @@ ControllerChoice = choice_type(CONTROLLERS)
 ReferenceKindChoice = choice_type(get_args(ReferenceKind))
 Substeps = positive_int_type(4, maximum=1000)
 Runs = positive_int_type(20, maximum=MAX_RUNS)
+StepTimes = quantity_array_type("time", ["0 s", "4 s"], positive=False, max_items=1000)
+StepValues = quantity_array_type("angle", ["5 deg", "-3 deg"], positive=False, max_items=1000)
 InitialS = quantity_list_type(("angle", "angular_rate"), ["0 deg", "0 deg/s"], positive=False)
 
 _OBSERVER_KINDS = ("angle", "angular_rate", "angular_acceleration")
@@ -437,33 +440,57 @@ ObserverStart = Annotated[Any, PlainValidator(_observer_start),
 
 
 class ReferenceModel(StrictModel):
-    """reference = { kind = "step", value } or { kind = "sine", amplitude, frequency, … }."""
+    """reference = { kind = "step", value }, { kind = "sine", amplitude, frequency, … } or
+    { kind = "steps", times = [...], values = [...] }."""
 
-    kind: ReferenceKindChoice = Field(description='"step" or "sine"')
+    kind: ReferenceKindChoice = Field(description='"step", "sine" or "steps"')
     value: AngleAny = Field(default=None, description="step value: an angle")
     amplitude: AngleAny = Field(default=None, description="sine amplitude: an angle")
     frequency: Frequency = Field(default=None, description="sine frequency [Hz]")
     phase: AngleAny = Field(default=0.0, description="sine phase: an angle")
     offset: AngleAny = Field(default=0.0, description="sine offset: an angle")
+    times: StepTimes = Field(
+        default=None, description="steps: the times at which the reference switches to the "
+        "matching entry of values (increasing, >= 0; before the first time it is 0)")
+    values: StepValues = Field(
+        default=None, description="steps: the angle held from each time on (as many as times)")
 
     @model_validator(mode="after")
     def _kind_keys(self) -> ReferenceModel:
+        owners = {"value": "step", "amplitude": "sine", "frequency": "sine", "times": "steps",
+                  "values": "steps"}
+        extra = [k for k, kind in owners.items()
+                 if kind != self.kind and getattr(self, k) is not None]
+        if extra:
+            verb = "belongs" if len(extra) == 1 else "belong"
+            owner = " / ".join(dict.fromkeys(owners[k] for k in extra))
+            raise invalid_value(f"{' and '.join(extra)} {verb} to a {owner} reference, not "
+                                f"to kind = \"{self.kind}\"")
         if self.kind == "step":
             if self.value is None:
                 raise invalid_value("a step reference needs value (an angle such as "
                                     "\"10 deg\")")
-            extra = [k for k in ("amplitude", "frequency") if getattr(self, k) is not None]
-            if extra:
-                verb = "belongs" if len(extra) == 1 else "belong"
-                raise invalid_value(f"{' and '.join(extra)} {verb} to a sine reference, not "
-                                    f"to kind = \"step\"")
-        else:
+        elif self.kind == "sine":
             missing = [k for k in ("amplitude", "frequency") if getattr(self, k) is None]
             if missing:
                 raise invalid_value(f"a sine reference needs {' and '.join(missing)}")
-            if self.value is not None:
-                raise invalid_value("value belongs to a step reference; a sine reference "
-                                    "has amplitude, frequency, phase, offset")
+        else:
+            missing = [k for k in ("times", "values") if getattr(self, k) is None]
+            if missing:
+                raise invalid_value(f"a steps reference needs {' and '.join(missing)} "
+                                    '(e.g. times = ["0 s", "4 s"], values = ["5 deg", '
+                                    '"-3 deg"])')
+            if len(self.times) != len(self.values):
+                raise invalid_value(f"a steps reference needs as many values as times, got "
+                                    f"{len(self.times)} times and {len(self.values)} values",
+                                    ("values",))
+            for i, (a, b) in enumerate(zip(self.times, self.times[1:], strict=False)):
+                if not b > a:
+                    raise invalid_value(f"times must increase: times[{i + 1}] = {b:g} s is "
+                                        f"not after times[{i}] = {a:g} s", ("times", i + 1))
+            if self.times[0] < 0:
+                raise invalid_value(f"times must be >= 0 s, got {self.times[0]:g} s",
+                                    ("times", 0))
         return self
 
 

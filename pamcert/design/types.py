@@ -7,6 +7,7 @@ stage consumes; its ``scenarios`` are :class:`Scenario` objects and its ``monte_
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, TypeAlias, TypedDict, get_args
@@ -57,7 +58,7 @@ Controller: TypeAlias = Literal["rh-eso-mpc", "adrc", "pd"]
 #: The plant a scenario simulates: eq. (1), eq. (37), or the design model eq. (3).
 PlantModel: TypeAlias = Literal["model1", "model37", "design"]
 #: The shape of a scenario's reference.
-ReferenceKind: TypeAlias = Literal["step", "sine"]
+ReferenceKind: TypeAlias = Literal["step", "sine", "steps"]
 #: What a certificate covers (docs/derivation.md §11).
 Scope: TypeAlias = Literal["design-model", "sampled-plant"]
 #: Every scope, default first.
@@ -212,13 +213,17 @@ class Source:
 
 @dataclass(frozen=True)
 class Reference:
-    """The reference v0(t) [rad]: a step ``value`` or ``offset + amplitude sin(2π f t + φ)``.
+    """The reference v0(t) [rad]: a step ``value``, ``offset + amplitude sin(2π f t + φ)``, or
+    a staircase (``steps``): ``values[k]`` from ``times[k]`` on, 0 before ``times[0]``.
 
     Examples
     --------
     >>> r = Reference("sine", amplitude=1.0, frequency=0.25, phase=0.0)
     >>> round(r(1.0), 12)
     1.0
+    >>> s = Reference("steps", times=(0.0, 2.0), values=(0.1, -0.1))
+    >>> s(1.99), s(2.0), Reference("steps", times=(1.0,), values=(0.2,))(0.5)
+    (0.1, -0.1, 0.0)
     """
 
     kind: ReferenceKind
@@ -227,17 +232,34 @@ class Reference:
     frequency: float = 0.0  # Hz
     phase: float = 0.0  # rad
     offset: float = 0.0  # rad
+    times: tuple[float, ...] = ()  # [s], increasing (steps)
+    values: tuple[float, ...] = ()  # [rad] (steps)
 
     def __call__(self, t: float) -> float:
         if self.kind == "step":
             return self.value
+        if self.kind == "steps":
+            k = bisect.bisect_right(self.times, t)
+            return self.values[k - 1] if k else 0.0
         return self.offset + self.amplitude * math.sin(
             2 * math.pi * self.frequency * t + self.phase)
 
-    def to_dict(self) -> dict[str, str | float]:
+    @property
+    def peak(self) -> float:
+        """The largest |v0(t)| over all t [rad]."""
+        if self.kind == "step":
+            return abs(self.value)
+        if self.kind == "steps":
+            return max((abs(v) for v in self.values), default=0.0)
+        return abs(self.offset) + abs(self.amplitude)
+
+    def to_dict(self) -> dict[str, object]:
         """The reference as JSON-ready data, SI units in the key names."""
         if self.kind == "step":
             return {"kind": "step", "value_rad": self.value}
+        if self.kind == "steps":
+            return {"kind": "steps", "times_s": list(self.times),
+                    "values_rad": list(self.values)}
         return {"kind": "sine", "amplitude_rad": self.amplitude, "frequency_hz": self.frequency,
                 "phase_rad": self.phase, "offset_rad": self.offset}
 

@@ -408,6 +408,8 @@ def steady_offset(setup: SimSetup, scenario: Scenario) -> tuple[float, float] | 
         theta = abs(float(ref.value))
     elif ref.kind == "sine":
         theta = abs(float(ref.offset or 0.0)) + abs(float(ref.amplitude))
+    elif ref.kind == "steps" and ref.values:
+        theta = abs(float(ref.values[-1]))  # the level the run settles on
     else:
         return None
     c = setup.model.coefficients
