@@ -35,6 +35,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from pamcert.design.example import example_design_text
+from pamcert.design.falsify_table import parse_falsify
 from pamcert.design.fields import is_number
 from pamcert.design.keylines import KeyLineScanner, flatten_values
 from pamcert.design.keylines import scan as scan_text
@@ -273,6 +274,13 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
         monte_carlo = parse_monte_carlo(dict(model.monte_carlo), scenarios, path=path,
                                         key_lines=key_lines)
 
+    falsify = parse_falsify(None if model.falsify is None else dict(model.falsify), scenarios,
+                            Constraints(s1_max=c.s1_max, s2_max=c.s2_max, u_max=c.u_max,
+                                        w_max=c.w_max, r_max=np.array(c.r_max),
+                                        eps_max=np.array(c.eps_max), dw_max=c.dw_max,
+                                        ref_max=None if c.ref_max is None
+                                        else np.array(c.ref_max)),
+                            path=path, key_lines=key_lines)
     written = flatten_values(data)
     source = Source(
         path=path,
@@ -334,6 +342,7 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
             neglect=tuple(model.certificate.neglect),
             given=tuple(model.certificate.given),
         ),
+        falsify=falsify,
     )
     return dataclasses.replace(design, warnings=_warnings(design, written))
 

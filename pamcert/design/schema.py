@@ -61,6 +61,7 @@ __all__ = [
     "ConstraintsSection",
     "DesignFileModel",
     "DesignSection",
+    "FalsifyModel",
     "GainsSection",
     "InitialModel",
     "MPCSection",
@@ -400,6 +401,11 @@ class DesignFileModel(StrictModel):
         default=None,
         description="[monte_carlo] table (optional): validated by the simulation stage.",
     )
+    falsify: dict[str, Any] | None = Field(
+        default=None,
+        description="[falsify] table (optional): the search space of `pamcert falsify` "
+        "beyond the certified envelope (pamcert.design.falsify_table).",
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -552,6 +558,47 @@ class MonteCarloModel(StrictModel):
         "a range [lo, hi] such as [0.5, 1.5]")] = None
 
 
+FalsifyFamilyChoice = choice_type(("step", "steps", "sine"))
+Budget = positive_int_type(400, maximum=MAX_RUNS)
+StepCount = positive_int_type(3, maximum=20)
+
+
+class FalsifyModel(StrictModel):
+    """The [falsify] table: what ``pamcert falsify`` searches besides the reference envelope."""
+
+    budget: Budget = described("Simulations of one search (default 400).", 400, default=400)
+    seed: Seed = described("Seed of the search (default 0).", 0, default=0)
+    duration: Duration = described("Length of every searched scenario (default 10 s).",
+                                   "10 s", default=10.0)
+    plants: Annotated[list[PlantChoice] | None, Expect(
+        'an array of plants such as ["model1", "model37"]')] = described(
+        'Plants searched (default: "model1", and "model37" when d or f are known).',
+        ["model1", "model37"], default=None)
+    references: Annotated[list[FalsifyFamilyChoice] | None, Expect(
+        'an array of reference kinds such as ["step", "steps", "sine"]')] = described(
+        "Reference shapes searched (default all three).", ["step", "steps", "sine"],
+        default=None)
+    steps: StepCount = described("Levels of a searched steps reference (default 3).", 3,
+                                 default=3)
+    frequency: Annotated[list[Any] | None, Expect(
+        'a range [lo, hi] such as ["0.01 Hz", "0.5 Hz"]')] = described(
+        "Range of a searched sine's frequency (default 0.01 Hz to 0.5 Hz).",
+        ["0.01 Hz", "0.5 Hz"], default=None)
+    initial_s: Annotated[list[list[Any]] | None, Expect(
+        'ranges [[θ_lo, θ_hi], [ω_lo, ω_hi]] such as [["-2 deg", "2 deg"], [0, 0]]')] = \
+        described("Ranges of the initial plant state (θ(0), θ'(0)) searched (default 0); the "
+                  "observer and the TD start on it, so the MPC's initial state is 0.",
+                  [["-2 deg", "2 deg"], ["-2 deg/s", "2 deg/s"]], default=None)
+    disturbance_scale: Annotated[list[Any] | None, Expect(
+        "a range [lo, hi] such as [0.5, 1.5]")] = described(
+        "Range of the factor on model 37's d and f (default [1, 1]).", [0.5, 1.5],
+        default=None)
+    d: ExpressionText = described(
+        "Model 37's d (default: the first model37 scenario's).", "2*sin(t/20)", default=None)
+    f: ExpressionText = described(
+        "Model 37's f (default: the first model37 scenario's).", "sin(theta/2)", default=None)
+
+
 # --------------------------------------------------------------------------------------------
 # JSON Schema
 # --------------------------------------------------------------------------------------------
@@ -602,4 +649,8 @@ def design_json_schema() -> dict[str, Any]:
     schema["properties"]["monte_carlo"] = {
         **monte_carlo,
         "description": schema["properties"]["monte_carlo"].get("description", "")}
+    falsify = FalsifyModel.model_json_schema(by_alias=True, ref_template="#/$defs/{model}")
+    schema["$defs"].update(falsify.pop("$defs", {}))
+    schema["properties"]["falsify"] = {
+        **falsify, "description": schema["properties"]["falsify"].get("description", "")}
     return schema

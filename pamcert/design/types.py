@@ -31,6 +31,7 @@ __all__ = [
     "Constraints",
     "Controller",
     "Design",
+    "FalsifySettings",
     "Formulation",
     "Gains",
     "InitialState",
@@ -415,6 +416,38 @@ class MonteCarlo:
 
 
 @dataclass(frozen=True)
+class FalsifySettings:
+    """A validated ``[falsify]`` table (SI): the search space of ``pamcert falsify`` besides
+    the reference envelope ``constraints.ref_max`` and ``[plant.range]``.
+
+    ``initial_s``: ((θ_lo, θ_hi), (ω_lo, ω_hi)); ``frequency`` and ``disturbance_scale``:
+    (lo, hi); ``d``, ``f``: model 37's terms (None: none).
+    """
+
+    budget: int = 400
+    seed: int = 0
+    duration: float = 10.0
+    plants: tuple[PlantModel, ...] = ("model1",)
+    references: tuple[str, ...] = ("step", "steps", "sine")
+    steps: int = 3
+    frequency: tuple[float, float] = (0.01, 0.5)
+    initial_s: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    disturbance_scale: tuple[float, float] = (1.0, 1.0)
+    d: Expression | None = None
+    f: Expression | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        """The table as JSON-ready data."""
+        return {"budget": self.budget, "seed": self.seed, "duration_s": self.duration,
+                "plants": list(self.plants), "references": list(self.references),
+                "steps": self.steps, "frequency_hz": list(self.frequency),
+                "initial_s": [list(r) for r in self.initial_s],
+                "disturbance_scale": list(self.disturbance_scale),
+                "d": None if self.d is None else self.d.source,
+                "f": None if self.f is None else self.f.source}
+
+
+@dataclass(frozen=True)
 class Design:
     """A validated design file (schema 1)."""
 
@@ -435,3 +468,5 @@ class Design:
     #: not listed is exactly its nominal value.
     plant_range: dict[str, tuple[float, float]] = field(default_factory=dict)
     certificate: CertificateSettings = field(default_factory=CertificateSettings)
+    #: The validated ``[falsify]`` table (defaults when the file has none).
+    falsify: FalsifySettings = field(default_factory=FalsifySettings)
