@@ -34,6 +34,8 @@ examples:
   pamcert sweep examples/sweep_bandwidth.toml           map the certified region (Dask)
   pamcert tune examples/certified.toml --objective room --out tuned.toml
                                                         best certified design on the axes
+  pamcert falsify examples/certified.toml               search the envelope for a
+                                                        scenario that fails a check
 
 exit codes: 0 certified, 1 not certified or inconclusive, 2 bad input or internal error
             (several files: the worst of them); diff: 1 on a regression, 0 otherwise
@@ -129,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(check)
     check.add_argument("-q", "--quiet", action="store_true",
                        help="print one summary line per design")
+    check.add_argument("--falsify", type=int, metavar="N",
+                       help="after the checks, search the certified envelope with N "
+                            "simulations (pamcert falsify): a counterexample fails its "
+                            "check; otherwise the lowest margin joins the assumptions")
+    check.add_argument("--falsify-out", metavar="DIR",
+                       help="where --falsify writes (default falsify/<design name>)")
 
     diff = command(
         "diff", help="compare two designs: changed parameters, checks before -> after "
@@ -185,11 +193,13 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
 
     command("schema", help="print the JSON Schema of the design file")
+    from pamcert.cli import falsify as falsify_cli
     from pamcert.cli import sweep as sweep_cli
     from pamcert.cli import tune as tune_cli
 
     sweep_cli.add_parser(sub, command)
     tune_cli.add_parser(sub, command)
+    falsify_cli.add_parser(sub, command)
     for p in sub.choices.values():  # after the command, too; SUPPRESS keeps the global one
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show tracebacks on errors")
@@ -199,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
 COMMANDS = {"check": ("check", "run"), "diff": ("diff", "run"), "report": ("report", "run"),
             "simulate": ("simulate", "run"), "init": ("init", "run_init"),
             "schema": ("init", "run_schema"), "sweep": ("sweep", "run"),
-            "tune": ("tune", "run")}
+            "tune": ("tune", "run"), "falsify": ("falsify", "run")}
 
 
 def _command(name: str):

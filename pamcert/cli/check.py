@@ -53,6 +53,11 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             outcome[slots[j]] = error
             print_error(error)
             continue
+        if getattr(args, "falsify", None):
+            from pamcert.cli.falsify import falsify_result
+
+            result = falsify_result(result, args.falsify, jobs=args.jobs, out=Path(
+                args.falsify_out or Path("falsify") / result.design.name))
         outcome[slots[j]] = result
         if html_paths:
             reports.append((result, html_paths[j]))

@@ -49,15 +49,21 @@ __all__ = [
     "EVALUATE",
     "SIM_TARGETS",
     "Candidate",
+    "Outcome",
     "SearchResult",
     "SearchSpace",
     "counterexample_text",
     "decode",
     "default_targets",
     "evaluate_falsify_point",
+    "falsify",
     "make_falsify_base",
+    "context_of",
+    "seed_context",
+    "simulate_candidate",
     "search",
     "serial_map",
+    "summarise",
     "target_margins",
     "td_envelope",
 ]
@@ -370,7 +376,7 @@ def target_margins(setup: Any, ledger: Sequence[Any], scenario: Any, run: Any,
             if c.status == "fail":
                 margin = FAILED_WITHOUT_MARGIN if margin is None else min(margin, 0.0)
             elif margin is None:
-                continue
+                margin = math.inf  # passed, without a margin (e.g. sim.feasible)
             out[t] = (float(margin), c.status == "fail", c.message)
     for t, (margin, what) in _assumption_margins(setup.design, ledger, run).items():
         if t in targets:
@@ -707,3 +713,70 @@ def counterexample_text(design_text: str, design: Any, row: Mapping[str, Any], t
                 lines.append(f"{k} = {json.dumps(text)}")
     body = design_text if design_text.endswith("\n") else design_text + "\n"
     return name, body + "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# A whole falsification: the falsifier, the baseline, what they found
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What a falsification found.
+
+    ``searches``: the falsifier's :class:`SearchResult` then the baseline's (if run);
+    ``found``: target → the failing row with the lowest margin for it; ``lowest``: target →
+    ``{"margin", "describe", "method", "row"}`` over every inside row.
+    """
+
+    targets: tuple[str, ...]
+    searches: list[SearchResult]
+    found: dict[str, dict]
+    lowest: dict[str, dict]
+
+    @property
+    def evaluations(self) -> int:
+        return sum(len(s.rows) for s in self.searches)
+
+    def worst(self) -> tuple[str, dict] | None:
+        """(target, row) of the lowest margin over all targets."""
+        if not self.lowest:
+            return None
+        t = min(self.lowest, key=lambda k: self.lowest[k]["margin"])
+        return t, self.lowest[t]["row"]
+
+
+def summarise(targets: Sequence[str], searches: list[SearchResult]) -> Outcome:
+    """The :class:`Outcome` of finished searches."""
+    found: dict[str, dict] = {}
+    lowest: dict[str, dict] = {}
+    for s in searches:
+        for r in s.rows:
+            if not r.get("inside"):
+                continue
+            failed = set((r.get("failed") or "").split(",")) - {""}
+            for t in targets:
+                m = r.get(f"margin.{t}")
+                if m is None or (isinstance(m, float) and math.isnan(m)):
+                    continue
+                if t not in lowest or m < lowest[t]["margin"]:
+                    lowest[t] = {"margin": float(m), "describe": r.get("describe"),
+                                 "method": s.method, "row": r}
+                if t in failed and (t not in found or m < found[t][f"margin.{t}"]):
+                    found[t] = r
+    return Outcome(targets=tuple(targets), searches=searches, found=found, lowest=lowest)
+
+
+def falsify(dim: int, targets: Sequence[str], map_points: Callable[[list[dict]], list[dict]],
+            *, budget: int, seed: int, baseline: int = 0, max_seconds: float | None = None,
+            stop_at_first: bool = True,
+            on_batch: Callable[[SearchResult], None] | None = None) -> Outcome:
+    """The falsifier (``budget`` evaluations) then the Monte Carlo baseline (``baseline``)."""
+    searches = [search(dim, map_points, method="de", budget=budget, seed=seed,
+                       max_seconds=max_seconds, stop_at_first=stop_at_first,
+                       on_batch=on_batch)]
+    if baseline > 0:
+        searches.append(search(dim, map_points, method="mc", budget=baseline, seed=seed,
+                               max_seconds=max_seconds, stop_at_first=stop_at_first,
+                               on_batch=on_batch))
+    return summarise(targets, searches)
