@@ -1,0 +1,204 @@
+"""Falsification (pamcert.sweep.falsify, ``pamcert falsify``, ``pamcert check --falsify``).
+
+The reference numbers come from the simulation itself, never from the falsifier: an 8.9 deg
+step on model (1) of the certified example reaches |Δd| = 16.79 rad/s^3 (its TD output stays
+at |v2| ≤ 29.67 deg/s < 30 deg/s), so with dw_max = 16.4 instead of 20 a counterexample exists
+inside the envelope; the tests check that a real optimiser on a small budget finds one, and
+that ``pamcert check`` fails every file written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import EXAMPLES
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import pamcert
+from pamcert import cli
+from pamcert.design.types import Reference
+from pamcert.sweep import falsify as F
+
+CERTIFIED = (EXAMPLES / "certified.toml").read_text(encoding="utf-8")
+VARIANT = CERTIFIED.replace("\ndw_max = 20 ", "\ndw_max = 16.4 ", 1)
+# a search space with every kind of coordinate: initial states, both plants, scaled d and f
+WIDE = CERTIFIED + '''
+[falsify]
+initial_s = [["-2 deg", "2 deg"], ["-3 deg/s", "3 deg/s"]]
+disturbance_scale = [0.5, 1.5]
+plants = ["model1", "model37", "design"]
+steps = 3
+'''
+
+
+def _context(text: str, name: str) -> tuple[dict, dict]:
+    design = pamcert.parse_design(text, name=name)
+    result = pamcert.certify(design, simulate=False)
+    ctx = F.context_of(result)
+    base = F.make_falsify_base(text, name, targets=F.default_targets(design,
+                                                                        result.assumptions))
+    F.seed_context(base, ctx)
+    return ctx, base
+
+
+@pytest.fixture(scope="module")
+def wide():
+    return _context(WIDE, "wide.toml")
+
+
+@pytest.fixture(scope="module")
+def variant():
+    return _context(VARIANT, "variant.toml")
+
+
+def test_variant_really_has_a_violation_inside_the_envelope(variant):
+    # the premise of the search tests, from the simulation alone: an 8.9 deg step
+    ctx, _ = variant
+    ref = Reference("step", value=math.radians(8.9))
+    cand = F.Candidate("model1", ref, (0.0, 0.0), 1.0, 1.0, True, (0.0, 0.0), {})
+    _, run = F.simulate_candidate(ctx, cand)
+    assert np.nanmax(np.abs(run.v2)) <= ctx["design"].constraints.ref_max[1]
+    assert run.metrics.max_abs_dd > 16.4
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.floats(0.0, 1.0), min_size=16, max_size=16))
+def test_every_evaluated_scenario_is_inside_the_envelope(wide, xs):
+    ctx, _ = wide
+    space, design = ctx["space"], ctx["design"]
+    cand = F.decode(space, xs[:space.dim], design)
+    if not cand.inside:  # not simulated, so not evaluated
+        return
+    scen, run = F.simulate_candidate(ctx, cand)
+    v1, v2 = design.constraints.ref_max
+    # the simulation's own TD record, not the falsifier's envelope computation
+    assert np.nanmax(np.abs(run.v1)) <= v1
+    assert np.nanmax(np.abs(run.v2)) <= v2
+    (tlo, thi), (wlo, whi) = design.falsify.initial_s
+    assert tlo <= scen.s0[0] <= thi and wlo <= scen.s0[1] <= whi
+    assert scen.plant in design.falsify.plants
+    lo, hi = design.falsify.disturbance_scale
+    assert cand.scale == 1.0 if scen.plant == "model1" else lo <= cand.scale <= hi
+    assert str(run.qp_status[0]) in ("solved", "inaccurate")  # A5: feasible at step 0
+    if scen.reference.kind == "steps":
+        times = scen.reference.times
+        assert all(b > a for a, b in zip(times, times[1:], strict=False))
+        assert 0.0 <= times[0] and times[-1] < scen.duration
+
+
+def test_search_space_names_every_searched_quantity(wide):
+    ctx, _ = wide
+    names = ctx["space"].names
+    for n in ("family", "plant", "level.2", "gap.0", "amplitude", "frequency", "phase",
+              "offset", "theta0", "omega0", "scale"):
+        assert n in names
+
+
+@pytest.mark.parametrize("method", ["de", "mc"])
+def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
+    ctx, base = variant
+    res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0)
+    assert res.first_violation is not None, "no counterexample in 80 evaluations"
+    v1, v2 = ctx["design"].constraints.ref_max
+    for r in res.rows:
+        if r["inside"]:
+            assert r["v1_max"] <= v1 and r["v2_max"] <= v2
+    found = [r for r in res.rows if "assume.dw" in r["failed"].split(",")]
+    assert found and all(r["margin.assume.dw"] < 0 for r in found)
+
+
+def test_search_is_reproducible_with_its_seed(variant):
+    ctx, base = variant
+    runs = [F.search(ctx["space"].dim, F.serial_map(base), method="de", budget=16, seed=5,
+                     stop_at_first=False) for _ in range(2)]
+    assert [r["objective"] for r in runs[0].rows] == [r["objective"] for r in runs[1].rows]
+
+
+def _check_json(path: Path, scenario: str, tmp_path: Path, capsys) -> dict:
+    out = tmp_path / f"{path.stem}.json"
+    code = cli.main(["check", str(path), "--scenario", scenario, "--quiet", "--json",
+                     str(out)])
+    capsys.readouterr()
+    assert code == 1
+    data = json.loads(out.read_text())
+    data = data["results"][0] if "results" in data else data
+    return {c["id"]: c for c in data["checks"]}
+
+
+def test_cli_writes_counterexamples_that_check_fails(tmp_path, capsys):
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    out = tmp_path / "out"
+    code = cli.main(["falsify", str(design), "--budget", "40", "--baseline", "16",
+                     "--serial", "--seed", "0", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 1, text
+    files = sorted(out.glob("falsify-*.toml"))
+    assert (out / "falsify-dw-1.toml") in files
+    assert (out / "falsify.html").read_text().count("<svg") >= 2
+    assert list((out / "evaluations" / "points").glob("*.parquet"))
+    for f in files:
+        name = f.stem
+        target = {"dw": "assume.dw", "assumptions": "sim.assumptions",
+                  "constraints": "sim.constraints"}[name.split("-")[1]]
+        checks = _check_json(f, name, tmp_path, capsys)
+        cid = target if target.startswith("assume.") else f"sim.{name}.{target[4:]}"
+        assert checks[cid]["status"] == "fail", checks[cid]["message"]
+        # the replay is the evaluated run: its margin is the one in the file's comment
+        written = float(f.read_text().split(f"# margin of {target}: ")[1].split()[0])
+        assert checks[cid]["margin"] == pytest.approx(written, rel=1e-5, abs=1e-6)
+
+
+@pytest.mark.parametrize(("table", "key"), [
+    ("budget = 0", "falsify.budget"),
+    ('initial_s = [["-20 deg", "20 deg"], [0, 0]]', "falsify.initial_s.0"),
+    ("disturbance_scale = [2, 1]", "falsify.disturbance_scale"),
+    ('plants = ["model2"]', "falsify.plants"),
+    ('frequency = ["0 Hz", "1 Hz"]', "falsify.frequency"),
+    ("references = []", "falsify.references"),
+    ('d = "2*sin(x)"', "falsify.d"),
+    ("colour = 1", "falsify.colour"),
+])
+def test_bad_falsify_tables_exit_2_naming_the_key(tmp_path, capsys, table, key):
+    f = tmp_path / "bad.toml"
+    f.write_text(CERTIFIED + f"\n[falsify]\n{table}\n", encoding="utf-8")
+    code = cli.main(["falsify", str(f), "--serial", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert key in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_reference_envelope_and_bad_targets_exit_2(tmp_path, capsys):
+    f = tmp_path / "noenv.toml"
+    f.write_text(CERTIFIED.replace('ref_max = ["10 deg", "30 deg/s"]\n', ""),
+                 encoding="utf-8")
+    assert cli.main(["falsify", str(f), "--serial", "--out", str(tmp_path / "o")]) == 2
+    assert "constraints.ref_max" in capsys.readouterr().err
+    g = tmp_path / "ok.toml"
+    g.write_text(CERTIFIED, encoding="utf-8")
+    assert cli.main(["falsify", str(g), "--serial", "--target", "sim.colour",
+                     "--out", str(tmp_path / "o")]) == 2
+    assert "sim.colour" in capsys.readouterr().err
+
+
+def test_check_falsify_fails_the_given_assumption_with_the_file(tmp_path, capsys):
+    from pamcert.cli.falsify import falsify_result
+
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    result = pamcert.certify(pamcert.load_design(design), simulate=False)
+    new = falsify_result(result, 40, out=tmp_path / "fz")
+    dw = next(c for c in new.checks if c.id == "assume.dw")
+    assert dw.status == "fail"
+    assert "falsification, " in dw.message and str(tmp_path / "fz") in dw.message
+    note = next(a for a in new.assumptions if a.name == "dw").note
+    assert "falsification, " in note
+    from pamcert.render.html.context import _ledger
+
+    assert any("falsification, " in row["note"] for row in _ledger(new))
