@@ -1,0 +1,81 @@
+"""Falsifier against Monte Carlo: evaluations to the first counterexample, over seeds.
+
+Usage::
+
+    python benchmarks/bench_falsify.py [--dw-max 16.4] [--references step,sine]
+                                       [--seeds 5] [--budget 150]
+
+On ``examples/certified.toml`` with ``dw_max`` replaced (16.4 rad/s^3 by default: an 8.9 deg
+step inside the envelope reaches 16.79) and, optionally, the searched reference kinds
+restricted (``[falsify] references``), runs the differential-evolution falsifier and the
+uniform Monte Carlo baseline with the same evaluation function, in this process, for each seed,
+and prints the evaluations each needed to find the first counterexample (censored at the
+budget: ">N"), and the median and mean of both measured in the same run. A median below the
+baseline's is the falsifier beating Monte Carlo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dw-max", type=float, default=16.4)
+    ap.add_argument("--references", default="", help="e.g. step,sine (default: all kinds)")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--budget", type=int, default=150)
+    args = ap.parse_args()
+
+    import pamcert
+    from pamcert.sweep import falsify as F
+
+    text = (ROOT / "examples" / "certified.toml").read_text(encoding="utf-8")
+    text = text.replace("\ndw_max = 20 ", f"\ndw_max = {args.dw_max!r} ", 1)
+    if args.references:
+        kinds = ", ".join(f'"{k.strip()}"' for k in args.references.split(","))
+        text += f"\n[falsify]\nreferences = [{kinds}]\n"
+    design = pamcert.parse_design(text, name="bench.toml")
+    result = pamcert.certify(design, simulate=False)
+    ctx = F.context_of(result)
+    targets = ("assume.dw",)
+    base = F.make_falsify_base(text, "bench.toml", targets=targets)
+    F.seed_context(base, ctx)
+    dim = ctx["space"].dim
+    print(f"dw_max = {args.dw_max} rad/s^3, search space {dim} coordinates "
+          f"({', '.join(ctx['space'].names)}), target assume.dw, budget {args.budget}, "
+          f"population {F.population_size(dim, args.budget)}")
+    found: dict[str, list[float]] = {"de": [], "mc": []}
+    t0 = time.perf_counter()
+    for seed in range(args.seeds):
+        line = [f"seed {seed}:"]
+        for method in ("de", "mc"):
+            res = F.search(dim, F.serial_map(base), method=method, budget=args.budget,
+                           seed=seed)
+            n = res.first_violation
+            found[method].append(float(n) if n is not None else float("inf"))
+            best = res.best()
+            line.append(f"{method} {n if n is not None else f'>{args.budget}'} "
+                        f"(lowest margin {best['objective']:.4g})")
+        print("  ".join(line), flush=True)
+
+    def stat(xs: list[float], fn) -> str:
+        v = fn(xs)
+        return f">{args.budget}" if v == float("inf") else f"{v:.1f}"
+
+    for method, label in (("de", "falsifier (DE from a Latin hypercube)"),
+                          ("mc", "Monte Carlo baseline")):
+        xs = found[method]
+        print(f"{label}: median {stat(xs, statistics.median)}, mean {stat(xs, statistics.mean)}"
+              f" evaluations to the first counterexample; found in "
+              f"{sum(x != float('inf') for x in xs)}/{len(xs)} seeds")
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
