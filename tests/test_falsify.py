@@ -33,6 +33,10 @@ initial_s = [["-2 deg", "2 deg"], ["-3 deg/s", "3 deg/s"]]
 disturbance_scale = [0.5, 1.5]
 plants = ["model1", "model37", "design"]
 steps = 3
+
+[plant.range]
+m = ["0.9 kg", "1.1 kg"]
+k0 = [90, 110]
 '''
 
 
@@ -67,7 +71,7 @@ def test_variant_really_has_a_violation_inside_the_envelope(variant):
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.floats(0.0, 1.0), min_size=16, max_size=16))
+@given(st.lists(st.floats(0.0, 1.0), min_size=24, max_size=24))
 def test_every_evaluated_scenario_is_inside_the_envelope(wide, xs):
     ctx, _ = wide
     space, design = ctx["space"], ctx["design"]
@@ -84,6 +88,9 @@ def test_every_evaluated_scenario_is_inside_the_envelope(wide, xs):
     assert scen.plant in design.falsify.plants
     lo, hi = design.falsify.disturbance_scale
     assert cand.scale == 1.0 if scen.plant == "model1" else lo <= cand.scale <= hi
+    for name, value in scen.true_plant:
+        plo, phi = design.plant_range[name]
+        assert plo <= value <= phi
     assert str(run.qp_status[0]) in ("solved", "inaccurate")  # A5: feasible at step 0
     if scen.reference.kind == "steps":
         times = scen.reference.times
@@ -95,8 +102,46 @@ def test_search_space_names_every_searched_quantity(wide):
     ctx, _ = wide
     names = ctx["space"].names
     for n in ("family", "plant", "level.2", "gap.0", "amplitude", "frequency", "phase",
-              "offset", "theta0", "omega0", "scale"):
+              "offset", "theta0", "omega0", "scale", "plant.m", "plant.k0"):
         assert n in names
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.floats(0.0, 1.0), min_size=24, max_size=24))
+def test_counterexample_text_replays_the_evaluated_scenario_exactly(wide, xs):
+    ctx, base = wide
+    space, design = ctx["space"], ctx["design"]
+    point = {"method": "de", "eval": 3, **{f"x{i}": x for i, x in enumerate(xs[:space.dim])}}
+    row = {**point, **F.evaluate_falsify_point(base, point)}
+    if not row["inside"]:
+        return
+    row["margin.assume.plant_box"] = row.get("margin.assume.plant_box", 0.5)
+    name, text = F.counterexample_text(WIDE, design, row, "assume.plant_box", 1, seed=0,
+                                       method="de")
+    replay = pamcert.parse_design(text, name="replay.toml").scenarios[-1]
+    want = F.scenario_of(F.decode(space, xs[:space.dim], design), design, name)
+    assert replay.name == name == "falsify-plant-box-1"
+    for field in ("duration", "plant", "reference", "s0", "s_hat0", "true_plant",
+                  "controllers"):
+        assert getattr(replay, field) == getattr(want, field), field
+    for k in ("d", "f"):
+        a, b = getattr(replay, k), getattr(want, k)
+        assert (a is None and b is None) or a.source == b.source
+
+
+def test_true_plant_must_lie_inside_the_plant_range(tmp_path):
+    from pamcert.errors import DesignFileError
+
+    scen = ('\n[[scenario]]\nname = "tp"\nduration = "1 s"\nreference = { kind = "step", '
+            'value = "1 deg" }\ntrue_plant = { m = "%s" }\n')
+    ok = pamcert.parse_design(WIDE + scen % "1.05 kg", name="a.toml")
+    assert ok.scenarios[-1].true_plant == (("m", 1.05),)
+    with pytest.raises(DesignFileError) as err:
+        pamcert.parse_design(WIDE + scen % "1.2 kg", name="a.toml")
+    assert err.value.key == "scenario.4.true_plant.m" and "outside" in str(err.value)
+    with pytest.raises(DesignFileError) as err:
+        pamcert.parse_design(CERTIFIED + scen % "1.05 kg", name="a.toml")
+    assert err.value.key == "scenario.4.true_plant.m" and "[plant.range]" in str(err.value)
 
 
 @pytest.mark.parametrize("method", ["de", "mc"])

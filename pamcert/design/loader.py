@@ -268,7 +268,11 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
 
     c = model.constraints
     raw_scenarios = [dict(s) for s in (model.scenario or [])]
-    scenarios = parse_scenarios(raw_scenarios, path=path, key_lines=key_lines)
+    plant_range = {} if model.plant.range is None else {
+        k: (float(v[0]), float(v[1])) for k, v in model.plant.range.model_dump().items()
+        if v is not None}
+    scenarios = parse_scenarios(raw_scenarios, path=path, key_lines=key_lines,
+                                plant_range=plant_range)
     monte_carlo: MonteCarlo | None = None
     if model.monte_carlo is not None:
         monte_carlo = parse_monte_carlo(dict(model.monte_carlo), scenarios, path=path,
@@ -334,9 +338,7 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
         scenarios=scenarios,
         monte_carlo=monte_carlo,
         source=source,
-        plant_range={} if model.plant.range is None else {
-            k: (float(v[0]), float(v[1])) for k, v in model.plant.range.model_dump().items()
-            if v is not None},
+        plant_range=plant_range,
         certificate=CertificateSettings(
             scope=model.certificate.scope,  # type: ignore[arg-type]  # a choice_type
             neglect=tuple(model.certificate.neglect),

@@ -30,6 +30,9 @@ A scenario (all values SI after validation, angles in radians)::
     f = "sin(theta/2)"
     formulation = "paper"           # optional: override [mpc].formulation for this scenario
     initial_state = "oracle"        # optional: override [mpc].initial_state
+    true_plant = { m = "1.05 kg" }  # optional: the simulated plant's parameters that differ
+                                    # from [plant], inside [plant.range] (the controller
+                                    # keeps [plant])
 
 ``initial.v`` (optional, [angle, angular rate]) starts the TD; default ``initial.s``.
 ``initial.s_hat = "plant"`` starts the observer on the plant: ŝ(0) = (θ(0), θ'(0), w_d(0))
@@ -86,7 +89,8 @@ MAX_SCENARIOS = 1000
 
 
 def parse_scenarios(
-    raw: list[dict[str, Any]], *, path: str, key_lines: Mapping[str, int]
+    raw: list[dict[str, Any]], *, path: str, key_lines: Mapping[str, int],
+    plant_range: Mapping[str, tuple[float, float]] | None = None,
 ) -> tuple[Scenario, ...]:
     """Validate the ``[[scenario]]`` tables; return :class:`Scenario` objects.
 
@@ -98,6 +102,8 @@ def parse_scenarios(
         The design file, for messages.
     key_lines : mapping
         Key → line of the file (:func:`pamcert.design.keylines.scan_key_lines`).
+    plant_range : mapping, optional
+        ``[plant.range]`` (SI): a scenario's ``true_plant`` must lie inside it.
 
     Returns
     -------
@@ -166,6 +172,22 @@ def parse_scenarios(
                 exprs[name] = parse_expression(text, path=path, key=f"{key}.{name}")
             except DesignFileError as exc:
                 local.append((f"{key}.{name}", f"{label}: {exc.message}"))
+        true_plant: list[tuple[str, float]] = []
+        if m.true_plant is not None:
+            for pname, value in m.true_plant.model_dump().items():
+                if value is None:
+                    continue
+                rng = (plant_range or {}).get(pname)
+                if rng is None:
+                    local.append((f"{key}.true_plant.{pname}",
+                                  f"{label}: the true plant may differ from [plant] only "
+                                  f"inside a declared range: add [plant.range] {pname}"))
+                elif not rng[0] <= value <= rng[1]:
+                    local.append((f"{key}.true_plant.{pname}",
+                                  f"{label}: {pname} = {value:.6g} (SI) is outside "
+                                  f"[plant.range] {pname} = [{rng[0]:.6g}, {rng[1]:.6g}]"))
+                else:
+                    true_plant.append((pname, float(value)))
         problems += local
         if local:
             continue
@@ -193,7 +215,7 @@ def parse_scenarios(
             controllers=ctrls, adrc=adrc,
             pd=None if m.pd is None else PdGains(kp=m.pd.kp, kd=m.pd.kd),
             d=exprs.get("d"), f=exprs.get("f"), formulation=m.formulation,
-            initial_state=m.initial_state,
+            initial_state=m.initial_state, true_plant=tuple(true_plant),
         ))
     if problems:
         raise problems_to_error(problems, path=path, key_lines=key_lines)

@@ -74,6 +74,7 @@ __all__ = [
     "SamplingSection",
     "ScenarioModel",
     "TDSection",
+    "TruePlantModel",
     "design_json_schema",
 ]
 
@@ -522,6 +523,21 @@ class PdModel(StrictModel):
     kd: Gain
 
 
+class TruePlantModel(StrictModel):
+    """true_plant = { m = "1.05 kg", k0 = 95 }: the simulated plant's parameters that differ
+    from [plant] (the controller keeps [plant]); each inside its [plant.range]."""
+
+    R: Length = Field(default=None, description="moment arm R̃: a length")
+    l: Length = Field(default=None, description="driving-link length l̃: a length")  # noqa: E741
+    L0: Length = Field(default=None, description="PAM rest length L0: a length")
+    b: Length = Field(default=None, description="rayon length b: a length")
+    p0: Pressure = Field(default=None, description="preload pressure p0: a pressure")
+    m: Mass = Field(default=None, description="mass m: a mass")
+    g: Acceleration = Field(default=None, description="g: an acceleration")
+    k0: PositiveNumber = Field(default=None, description="valve gain k0: a number")
+    N: PositiveNumber = Field(default=None, description="fibre turns N: a number")
+
+
 class ScenarioModel(StrictModel):
     """One [[scenario]] table."""
 
@@ -542,6 +558,7 @@ class ScenarioModel(StrictModel):
     f: ExpressionText = None
     formulation: FormulationChoice = None
     initial_state: InitialStateChoice = None
+    true_plant: TruePlantModel | None = None
 
 
 class MonteCarloModel(StrictModel):

@@ -307,6 +307,9 @@ class Scenario:
         None: the design's [gains].
     pd : PdGains or None
     d, f : Expression or None
+    true_plant : tuple of (str, float)
+        Parameters of the simulated plant that differ from ``[plant]`` (inside
+        ``[plant.range]``); the controller keeps the nominal ones.
     formulation, initial_state : str or None
         Overrides of ``[mpc].formulation`` / ``[mpc].initial_state`` for this scenario (None:
         the design's). A scenario with another formulation than the design's is simulated with
@@ -330,6 +333,8 @@ class Scenario:
     description: str = ""
     formulation: Formulation | None = None
     initial_state: InitialState | None = None
+    #: (name, SI value) of the simulated plant's parameters that differ from [plant]
+    true_plant: tuple[tuple[str, float], ...] = ()
 
     @property
     def key(self) -> str:
@@ -360,6 +365,7 @@ class Scenario:
             "f": None if self.f is None else self.f.source,
             "formulation": self.formulation,
             "initial_state": self.initial_state,
+            "true_plant": dict(self.true_plant) or None,
         }
 
 

@@ -275,6 +275,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     plant_parameters : dict, optional
         Parameters of the true plant that differ from ``[plant]`` (a Monte Carlo draw from
         ``[plant.range]``); the controller keeps the nominal b0, b1 (docs/derivation.md §12).
+        Default: the scenario's ``true_plant``.
     deadline : float, optional
         A :func:`time.monotonic` time; checked every :data:`PROGRESS_EVERY` steps.
     on_steps : callable, optional
@@ -298,6 +299,8 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     s0 = scenario.s0 if s0 is None else s0
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
     true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, d.plant.g / d.plant.l
+    if plant_parameters is None and scenario.true_plant:
+        plant_parameters = dict(scenario.true_plant)
     if plant_parameters:
         from pamcert.certificate.disturbance_bounds import PARAMETERS, nominal_coefficients
 

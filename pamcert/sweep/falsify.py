@@ -98,7 +98,8 @@ class SearchSpace:
     ``names`` lists the coordinates in order: ``family``, ``plant`` (when there is a choice),
     ``level.k`` (k < steps; ``level.0`` is a step's value), ``gap.k`` (the staircase's
     switching times), ``amplitude``, ``frequency``, ``phase``, ``offset`` (a sine),
-    ``theta0``, ``omega0``, ``scale`` (when their range is not a point).
+    ``theta0``, ``omega0``, ``scale`` (when their range is not a point), ``plant.<name>``
+    (a true-plant parameter with a range in ``[plant.range]``).
     """
 
     names: tuple[str, ...]
@@ -111,6 +112,7 @@ class SearchSpace:
     frequency: tuple[float, float]
     initial_s: tuple[tuple[float, float], tuple[float, float]]
     disturbance_scale: tuple[float, float]
+    plant_range: tuple[tuple[str, float, float], ...] = ()
 
     @classmethod
     def of(cls, design: Any) -> SearchSpace:
@@ -145,11 +147,17 @@ class SearchSpace:
                 names.append(name)
         if fs.disturbance_scale[1] > fs.disturbance_scale[0]:
             names.append("scale")
+        from pamcert.certificate.disturbance_bounds import PARAMETERS
+
+        prange = tuple((k, *design.plant_range[k]) for k in PARAMETERS
+                       if k in design.plant_range
+                       and design.plant_range[k][1] > design.plant_range[k][0])
+        names += [f"plant.{k}" for k, _, _ in prange]
         return cls(names=tuple(names), families=tuple(fs.references), plants=tuple(fs.plants),
                    steps=fs.steps, duration=float(fs.duration), T=float(design.T),
                    ref_max=(float(c.ref_max[0]), float(c.ref_max[1])),
                    frequency=tuple(fs.frequency), initial_s=tuple(fs.initial_s),
-                   disturbance_scale=tuple(fs.disturbance_scale))
+                   disturbance_scale=tuple(fs.disturbance_scale), plant_range=prange)
 
     @property
     def dim(self) -> int:
@@ -173,6 +181,7 @@ class Candidate:
     inside: bool
     v_max: tuple[float, float]
     params: dict[str, Any]
+    true_plant: tuple[tuple[str, float], ...] = ()
 
     def describe(self) -> str:
         """``step 8.9°`` / ``steps [1.0°, -3.2°] at [0, 4.1] s`` / ``sine 9.1° 0.12 Hz``."""
@@ -191,6 +200,9 @@ class Candidate:
                          f"{math.degrees(self.s0[1]):.3g}°/s")
         if self.scale != 1.0:
             extra.append(f"d, f × {self.scale:.4g}")
+        if self.true_plant:
+            extra.append("true plant " + ", ".join(f"{k} = {v:.4g}" for k, v in
+                                                    self.true_plant))
         return txt + " " + ", ".join(extra)
 
 
@@ -265,6 +277,8 @@ def decode(space: SearchSpace, x: Sequence[float], design: Any) -> Candidate:
     s0 = (tlo + (thi - tlo) * u.get("theta0", 0.5), wlo + (whi - wlo) * u.get("omega0", 0.5))
     slo, shi = space.disturbance_scale
     scale = slo + (shi - slo) * u.get("scale", 0.5) if plant != "model1" else 1.0
+    true_plant = tuple((k, lo + (hi - lo) * u[f"plant.{k}"]) for k, lo, hi in space.plant_range)
+    params.update({f"plant.{k}": v for k, v in true_plant})
 
     def inside(r: Any) -> tuple[bool, tuple[float, float]]:
         m = td_envelope(design, r, s0, D)
@@ -275,7 +289,8 @@ def decode(space: SearchSpace, x: Sequence[float], design: Any) -> Candidate:
     if not ok:
         ok0, vm0 = inside(_scaled(ref, 0.0))
         if not ok0:
-            return Candidate(plant, _scaled(ref, 0.0), s0, scale, 0.0, False, vm0, params)
+            return Candidate(plant, _scaled(ref, 0.0), s0, scale, 0.0, False, vm0, params,
+                             true_plant)
         lo, hi, vm = 0.0, 1.0, vm0
         for _ in range(30):  # α to ~1e-9 of the levels: far below what the TD resolves
             mid = 0.5 * (lo + hi)
@@ -288,7 +303,7 @@ def decode(space: SearchSpace, x: Sequence[float], design: Any) -> Candidate:
         ref = _scaled(ref, alpha)
     params.update(_reference_params(ref))
     params.update({"theta0": s0[0], "omega0": s0[1], "scale": scale, "alpha": alpha})
-    return Candidate(plant, ref, s0, scale, alpha, True, vm, params)
+    return Candidate(plant, ref, s0, scale, alpha, True, vm, params, true_plant)
 
 
 def _reference_params(ref: Any) -> dict[str, Any]:
@@ -458,7 +473,8 @@ def scenario_of(cand: Candidate, design: Any, name: str) -> Any:
                                         key=f"falsify.{k}")
     return Scenario(name=name, index=len(design.scenarios), duration=fs.duration,
                     plant=cand.plant, reference=cand.reference, s0=cand.s0, s_hat0="plant",
-                    controllers=("rh-eso-mpc",), d=exprs["d"], f=exprs["f"])
+                    controllers=("rh-eso-mpc",), d=exprs["d"], f=exprs["f"],
+                    true_plant=cand.true_plant)
 
 
 def simulate_candidate(ctx: Mapping[str, Any], cand: Candidate, name: str = "falsify"
@@ -620,6 +636,8 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
             on_batch(res)
         if stop_at_first and any(r.get("inside") and r.get("failed") for r in rows):
             raise _Stop("found")
+        if len(res.rows) >= budget:  # a batch cut to the budget: the optimiser cannot go on
+            raise _Stop("budget")
         # outside points get a penalty above any margin, so the search moves back inside
         return [float(r["objective"]) if r.get("inside") else 1e3 for r in rows]
 
@@ -704,6 +722,12 @@ def counterexample_text(design_text: str, design: Any, row: Mapping[str, Any], t
         f"initial = {{ s = {_toml_list([row['theta0'], row['omega0']])}, s_hat = \"plant\" }}",
         'controllers = ["rh-eso-mpc"]',
     ]
+    plant = {k[len("plant."):]: float(v) for k, v in row.items()
+             if k.startswith("plant.") and v is not None
+             and not (isinstance(v, float) and math.isnan(v))}
+    if plant:
+        lines.append("true_plant = { " + ", ".join(f"{k} = {v!r}" for k, v in plant.items())
+                     + " }")
     if row["plant"] != "model1":
         scale = float(row["scale"])
         for k in ("d", "f"):
