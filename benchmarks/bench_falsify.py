@@ -30,6 +30,9 @@ def main() -> None:
     ap.add_argument("--references", default="", help="e.g. step,sine (default: all kinds)")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--budget", type=int, default=150)
+    ap.add_argument("--methods", default="de,mc",
+                    help="comma-separated: de (differential evolution), cma (CMA-ES, needs the "
+                         "cma package), mc (Monte Carlo)")
     args = ap.parse_args()
 
     import pamcert
@@ -50,11 +53,12 @@ def main() -> None:
     print(f"dw_max = {args.dw_max} rad/s^3, search space {dim} coordinates "
           f"({', '.join(ctx['space'].names)}), target assume.dw, budget {args.budget}, "
           f"population {F.population_size(dim, args.budget)}")
-    found: dict[str, list[float]] = {"de": [], "mc": []}
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    found: dict[str, list[float]] = {m: [] for m in methods}
     t0 = time.perf_counter()
     for seed in range(args.seeds):
         line = [f"seed {seed}:"]
-        for method in ("de", "mc"):
+        for method in methods:
             res = F.search(dim, F.serial_map(base), method=method, budget=args.budget,
                            seed=seed)
             n = res.first_violation
@@ -68,9 +72,10 @@ def main() -> None:
         v = fn(xs)
         return f">{args.budget}" if v == float("inf") else f"{v:.1f}"
 
-    for method, label in (("de", "falsifier (DE from a Latin hypercube)"),
-                          ("mc", "Monte Carlo baseline")):
-        xs = found[method]
+    labels = {"de": "differential evolution from a Latin hypercube",
+              "cma": "CMA-ES from the best Latin-hypercube point", "mc": "Monte Carlo baseline"}
+    for method in methods:
+        label, xs = labels[method], found[method]
         print(f"{label}: median {stat(xs, statistics.median)}, mean {stat(xs, statistics.mean)}"
               f" evaluations to the first counterexample; found in "
               f"{sum(x != float('inf') for x in xs)}/{len(xs)} seeds")

@@ -247,3 +247,11 @@ def test_check_falsify_fails_the_given_assumption_with_the_file(tmp_path, capsys
     from pamcert.render.html.context import _ledger
 
     assert any("falsification, " in row["note"] for row in _ledger(new))
+
+
+def test_cma_method_respects_the_budget(variant):
+    pytest.importorskip("cma")
+    ctx, base = variant
+    res = F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
+                   stop_at_first=False)
+    assert len(res.rows) == 14 and res.stopped == "budget"

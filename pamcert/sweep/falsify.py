@@ -601,7 +601,8 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
     map_points : callable
         ``map_points(points) -> rows`` in the same order; a point is ``{"method", "eval",
         "x0", …}``, a row carries ``inside``, ``objective``, ``failed``.
-    method : {"de", "mc"}
+    method : {"de", "cma", "mc"}
+        ``"cma"``: CMA-ES (the ``cma`` package) from the best point of a Latin hypercube.
     budget : int
         Most evaluations.
     seed : int
@@ -648,6 +649,21 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
         elif method == "mc":
             while True:
                 evaluate(rng.random((pop, dim)))
+        elif method == "cma":
+            import cma
+
+            init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
+            f0 = evaluate(init)
+            x0 = init[int(np.argmin(f0))]
+            while True:  # CMA-ES from the best Latin-hypercube point; restart when it stops
+                es = cma.CMAEvolutionStrategy(
+                    list(x0), 0.2, {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)),
+                                    "verbose": -9, "tolfun": 0.0, "tolx": 1e-6,
+                                    "CMA_stds": None})
+                while not es.stop():
+                    xs = [np.clip(np.asarray(x, dtype=float), 0.0, 1.0) for x in es.ask()]
+                    es.tell(xs, evaluate(xs))
+                x0 = rng.random(dim)
         elif method == "de":
             init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
 
@@ -659,7 +675,7 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
                                    polish=False, updating="deferred", workers=workers,
                                    rng=rng, mutation=(0.5, 1.0), recombination=0.7)
         else:
-            raise ValueError(f"unknown method {method!r} (de or mc)")
+            raise ValueError(f"unknown method {method!r} (de, cma or mc)")
     except _Stop as stop:
         res.stopped = stop.why
     res.elapsed_s = time.perf_counter() - t0

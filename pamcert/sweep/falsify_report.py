@@ -201,6 +201,10 @@ def render_falsify_html(*, design: Any, targets: Sequence[str],
             parts.append(f"<tr><td>{_esc(tgt)}</td><td>—</td><td>never decided (warn, skip "
                          "or inconclusive in every run)</td><td></td></tr>")
             continue
+        if math.isinf(lo["margin"]):
+            parts.append(f"<tr><td>{_esc(tgt)}</td><td class=\"pass\">no margin</td>"
+                         "<td>passed in every run</td><td></td></tr>")
+            continue
         cls = "fail" if lo["margin"] < 0 else "pass"
         parts.append(f"<tr><td>{_esc(tgt)}</td><td class=\"{cls}\">{_fmt(lo['margin'])}</td>"
                      f"<td>{_esc(lo['describe'])}</td><td>{_esc(lo['method'])}</td></tr>")
