@@ -255,3 +255,17 @@ def test_cma_method_respects_the_budget(variant):
     res = F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
                    stop_at_first=False)
     assert len(res.rows) == 14 and res.stopped == "budget"
+
+
+def test_check_option_falsify_reports_the_counterexample(tmp_path, capsys):
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    out = tmp_path / "result.json"
+    code = cli.main(["check", str(design), "--no-sim", "--falsify", "40", "--falsify-out",
+                     str(tmp_path / "fz"), "--quiet", "--json", str(out)])
+    capsys.readouterr()
+    assert code == 1
+    data = json.loads(out.read_text())
+    dw = next(c for c in data["checks"] if c["id"] == "assume.dw")
+    assert dw["status"] == "fail" and "falsify-dw-1.toml" in dw["message"]
+    assert (tmp_path / "fz" / "falsify-dw-1.toml").exists()
