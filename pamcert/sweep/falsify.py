@@ -321,9 +321,14 @@ def _reference_params(ref: Any) -> dict[str, Any]:
 
 
 def default_targets(design: Any, ledger: Sequence[Any]) -> tuple[str, ...]:
-    """Every simulation check that can fail (``sim.requirement`` only with a requirement
-    that speaks for any reference: it is not, so it is left to ``--target``) and every
-    assumption whose simulated quantity the certificate relies on (given or proved)."""
+    """The default targets: every simulation check that can fail, and every assumption whose
+    simulated quantity the certificate relies on (given or proved, with a value).
+
+    ``sim.requirement`` is left out: it compares θ with the raw reference v0 after the
+    settle time, which any reference that still moves after it fails trivially (a
+    performance requirement for settled steps, not a claim of the certificate); it can be
+    targeted explicitly.
+    """
     out = [t for t in SIM_TARGETS if t != "sim.requirement"]
     status = {a.name: a for a in ledger}
     for t in ASSUMPTION_TARGETS:
