@@ -365,7 +365,7 @@ class Scenario:
             "f": None if self.f is None else self.f.source,
             "formulation": self.formulation,
             "initial_state": self.initial_state,
-            "true_plant": dict(self.true_plant) or None,
+            **({"true_plant": dict(self.true_plant)} if self.true_plant else {}),
         }
 
 
