@@ -265,6 +265,15 @@ def certify(
             design, model, tight, terminal, P))
         checks += local_checks
 
+    sampled = None
+    if why:
+        checks.append(Check("sampled.stability", "skip", None,
+                            f"the real sampled loop is not analysed: {why}", key="mpc"))
+    else:
+        sampled, sampled_checks = timed("sampled", lambda: _sampled_stage(
+            design, model, tight, terminal, P, local))
+        checks += sampled_checks
+
     simulation = None
     wanted = simulation_steps(design, scenario) if simulate else 0
     if simulate and design.scenarios and max_sim_steps is not None and wanted > max_sim_steps:
@@ -295,7 +304,7 @@ def certify(
             if estimate is not None and estimate["seconds"] > max_sim_seconds:
                 checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
                 return _result(design, checks, model, lmi, tight, tight_other, terminal,
-                               bound, local, None, timings)
+                               bound, local, None, timings, sampled)
 
             def sim_progress(done: int, total: int, label: str) -> None:
                 if progress is not None:
@@ -310,11 +319,23 @@ def certify(
             checks += sim_checks
 
     return _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, timings)
+                   simulation, timings, sampled)
+
+
+def _sampled_stage(design, model, tight, terminal, P, local):
+    """The real sampled loop (docs/derivation.md §17): the unconstrained MPC law of the local
+    bound stage (built here when that stage returned none) closed around the continuous plant
+    under a zero-order hold; check ``sampled.stability``."""
+    from pamcert.certificate.local_bound import local_bound_inputs
+    from pamcert.certificate.sampled_loop import sampled_stability
+
+    law = local.law if local is not None else local_bound_inputs(
+        design, model, tight, terminal, P)[1]
+    return sampled_stability(design, model, law.K0)
 
 
 def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
-            timings) -> CertificationResult:
+            timings, sampled=None) -> CertificationResult:
     """The assumption ledger (with the simulation's evidence, when there is one), the
     paper-vs-derivation table, and the one result of every stage."""
     from pamcert.certificate.assumptions import (
@@ -347,6 +368,7 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
         terminal=terminal,
         bound=bound,
         local_bound=local,
+        sampled=sampled,
         simulation=simulation,
         paper_vs_derivation=tuple(comparisons),
         assumptions=ledger,

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from pamcert.certificate.bound import UltimateBound
     from pamcert.certificate.lmi import LmiResult
     from pamcert.certificate.local_bound import LocalBoundResult
+    from pamcert.certificate.sampled_loop import RobustStability
     from pamcert.certificate.terminal import TerminalSets
     from pamcert.certificate.tightening import Tightening
     from pamcert.simulation.stage import SimulationResult
@@ -74,7 +75,9 @@ class CertificationResult:
         Every check of every stage, in pipeline order.
     model, lmi, tightening, terminal, bound, local_bound, simulation
         Stage results (None when the stage did not run); ``local_bound`` is the invariant
-        set of the unconstrained MPC loop (docs/derivation.md §15), JSON ``bound.local``.
+        set of the unconstrained MPC loop (docs/derivation.md §15), JSON ``bound.local``;
+        ``sampled`` the stability proof of the real sampled loop (docs/derivation.md §17),
+        JSON ``sampled.stability``.
     paper_vs_derivation : tuple of PaperComparison
     assumptions : tuple of Assumption
         The ledger A1–A6 (docs/derivation.md §11), with the simulation evidence.
@@ -93,6 +96,7 @@ class CertificationResult:
     terminal: TerminalSets | None = None
     bound: UltimateBound | None = None
     local_bound: LocalBoundResult | None = None
+    sampled: RobustStability | None = None
     simulation: SimulationResult | None = None
     paper_vs_derivation: tuple[PaperComparison, ...] = ()
     assumptions: tuple[Assumption, ...] = ()
@@ -202,6 +206,8 @@ class CertificationResult:
             out["bound"] = self.bound.to_dict()
         if self.local_bound is not None:
             out.setdefault("bound", {})["local"] = self.local_bound.to_dict()
+        if self.sampled is not None:
+            out["sampled"] = {"stability": self.sampled.to_dict()}
         if self.simulation is not None:
             out["simulation"] = self.simulation.to_dict(
                 include_trajectories=include_trajectories)

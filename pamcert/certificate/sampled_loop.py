@@ -1,0 +1,698 @@
+"""The real sampled loop near the reference (docs/derivation.md §17).
+
+The certificate stages prove properties of the Euler design model (3). The arm is a continuous
+plant under a zero-order hold, and near the reference, where no row of Prob 1 is active, the
+whole loop — plant, RH-ESO, TD, the MPC's unconstrained law with its l̄ memory and the
+reconstruction of ζ̂(0) — is linear. This module builds that loop exactly and proves (or
+refutes) its stability over the plant-parameter box.
+
+State (16 entries, :data:`STATE_NAMES`), one sample:
+
+    X = [θ, θ' | ŝ1, ŝ2, ŝ3 | v1, v2 | ε1(i−1), ε1(i−2), ε1(i−3) | l(i−1) | l(i−2)]
+
+Plant: on [t_i, t_i + T) with u(i) held, θ'' = −a1 θ + b0' u + ρ(t), a1 = b1' + (g/l̃') cos θ0
+− 2 kw' θ0 u0 and b0' (+ kw' θ0²) the true plant linearised about an operating point (θ0, u0);
+ρ collects the remainder (the gravity curvature, kw' (θ² u − θ0² u − 2 θ0 u0 (θ − θ0)),
+model 37's d and f, the constant of the linearisation). Exact zero-order hold:
+
+    [θ; θ'](i+1) = Φ(a1) [θ; θ'](i) + Γ(a1) (b0' u(i)) + diag(Γ(a1)) ρ̃(i),
+
+Φ = expm(A_c T), Γ = ∫₀ᵀ expm(A_c τ) dτ e2, A_c = [[0, 1], [−a1, 0]], |ρ̃_k(i)| ≤ sup |ρ| on
+the period (the two entries of Γ are positive for √a1 T < π/2, so the held-equivalent input of
+each plant row is a weighted mean of ρ).
+
+Controller (nominal b0, b1, as the simulator runs it): ε1(i) = θ − ŝ1; r = (v1 − ŝ1, v2 − ŝ2);
+ε2(i), ε3(i) reconstructed from rows 2–3 of the lifted model (Δd = 0); p = [ζ̂(0); l̄; ŝ3];
+[c; l] = K0 p (the first move of the unconstrained QP, :func:`~pamcert.certificate.local_bound
+.unconstrained_law`); u = k1 r1 + k2 r2 + c − ŝ3/b0; the ESO (9)–(11) with e1 = ε1(i); the TD
+v1⁺ = v1 + T v2, v2⁺ = v2 + T fhan with fhan a bounded input (|fhan| ≤ r_s).
+
+Closed loop: X(i+1) = M(a1, b0') X(i) + N w(i), w = [fhan, ρ̃1, ρ̃2].
+
+Stability over the box (:func:`robust_stability`): M is affine in the six plant numbers
+(Φ11, Φ12, Φ21, Φ22, b0'Γ1, b0'Γ2); Φ and Γ are power series in a1 (entire functions), so on
+the box a1 ∈ [a_lo, a_hi], b0' ∈ [β_lo, β_hi] every M equals a convex combination of the four
+corner matrices M_k (bilinear interpolation reproduces b0'·(linear function of a1) exactly)
+plus an interpolation remainder Δ in the plant rows with ‖Δ‖₂ ≤ ε (the second-derivative bound
+of the series). With P ≻ 0 and P − M_kᵀ P M_k − q I ≻ 0 proved in exact rational arithmetic at
+every corner and λ_max(P) ≤ λ̄ proved the same way,
+
+    Mᵀ P M ⪯ (1 + τ) Σ λ_k M_kᵀ P M_k + (1 + 1/τ) Δᵀ P Δ ⪯ P + [τ λ̄ − (1 + τ) q + (1 + 1/τ) ε² λ̄] I,
+
+so P − Mᵀ P M ≻ 0 — ρ(M) < 1 — for every plant of the box when the bracket is negative
+(τ = ε). Without ``[plant.range]`` the box still spans the operating angles |θ0| ≤ s̄1.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pamcert.checks import Check
+from pamcert.design.types import Design
+from pamcert.model import Model, lifted_coefficients
+
+__all__ = [
+    "INPUT_NAMES",
+    "STATE_NAMES",
+    "ControllerMaps",
+    "Mode",
+    "ParameterBox",
+    "RobustStability",
+    "SampledLoop",
+    "controller_maps",
+    "dominant_mode",
+    "parameter_box",
+    "plant_zoh",
+    "plant_zoh_series",
+    "robust_stability",
+    "sampled_loop",
+    "sampled_stability",
+]
+
+Array = np.ndarray
+
+STATE_NAMES: tuple[str, ...] = (
+    "theta", "dtheta", "s1_hat", "s2_hat", "s3_hat", "v1", "v2",
+    "eps1(i-1)", "eps1(i-2)", "eps1(i-3)",
+    "l1(i-1)", "l2(i-1)", "l3(i-1)", "l1(i-2)", "l2(i-2)", "l3(i-2)")
+"""The entries of X, in order."""
+
+INPUT_NAMES: tuple[str, ...] = ("fhan", "rho_theta", "rho_dtheta")
+"""The entries of w: the TD's fhan and the held-equivalent plant remainder of each plant row."""
+
+N_X = len(STATE_NAMES)
+LOOP_STATES: tuple[int, ...] = tuple(k for k in range(N_X) if k not in (5, 6))
+"""Indices of X without the TD state (v1, v2): the TD is an autonomous block of M (its rows
+do not depend on the loop), driven by fhan; the loop's stability is that of the rest."""
+_TH, _OM, _S1, _S2, _S3, _V1, _V2, _E1, _E2, _E3 = range(10)
+_L1 = slice(10, 13)
+_L2 = slice(13, 16)
+
+_SERIES_TERMS = 12
+
+
+# ------------------------------------------------------------------------------------------
+# plant: exact zero-order hold
+# ------------------------------------------------------------------------------------------
+
+
+def plant_zoh(a1: float, T: float) -> tuple[Array, Array]:
+    """Φ = expm(A_c T) and Γ = ∫₀ᵀ expm(A_c τ) dτ e2 of θ'' = −a1 θ + v, A_c = [[0,1],[−a1,0]].
+
+    Computed as one matrix exponential of the augmented matrix [[A_c, e2], [0, 0]] T (the
+    standard zero-order-hold construction).
+
+    Examples
+    --------
+    >>> Phi, Gam = plant_zoh(0.0, 0.1)   # double integrator
+    >>> Phi.round(12).tolist(), Gam.round(12).tolist()
+    ([[1.0, 0.1], [0.0, 1.0]], [0.005, 0.1])
+    """
+    from scipy.linalg import expm
+
+    Maug = np.zeros((3, 3))
+    Maug[0, 1] = 1.0
+    Maug[1, 0] = -float(a1)
+    Maug[1, 2] = 1.0
+    E = expm(Maug * float(T))
+    return E[:2, :2].copy(), E[:2, 2].copy()
+
+
+def _series_coefficients(T: float, n: int = _SERIES_TERMS) -> dict[str, Array]:
+    """Coefficients c_j of the five plant functions as power series Σ c_j a1^j.
+
+    cos(√a T) = Σ (−a)^j T^{2j}/(2j)!, sin(√a T)/√a = Σ (−a)^j T^{2j+1}/(2j+1)!,
+    −√a sin(√a T) = −a · sin(√a T)/√a, (1 − cos(√a T))/a = Σ (−a)^j T^{2j+2}/(2j+2)!.
+    """
+    j = np.arange(n)
+    sgn = (-1.0) ** j
+    c11 = sgn * np.array([T ** (2 * k) / math.factorial(2 * k) for k in j])
+    c12 = sgn * np.array([T ** (2 * k + 1) / math.factorial(2 * k + 1) for k in j])
+    c21 = np.concatenate([[0.0], -c12[:-1]])
+    g1 = sgn * np.array([T ** (2 * k + 2) / math.factorial(2 * k + 2) for k in j])
+    return {"phi11": c11, "phi12": c12, "phi21": c21, "phi22": c11, "gamma1": g1,
+            "gamma2": c12}
+
+
+def plant_zoh_series(a1: float, T: float) -> tuple[Array, Array]:
+    """Φ, Γ of :func:`plant_zoh` from their power series in a1 (valid for any real a1)."""
+    c = _series_coefficients(T)
+    powers = float(a1) ** np.arange(_SERIES_TERMS)
+    v = {k: float(ck @ powers) for k, ck in c.items()}
+    return (np.array([[v["phi11"], v["phi12"]], [v["phi21"], v["phi22"]]]),
+            np.array([v["gamma1"], v["gamma2"]]))
+
+
+def _second_derivative_bound(coef: Array, a_max: float) -> float:
+    """max over |a| ≤ a_max of |f''(a)| for f = Σ c_j a^j (a term-wise upper bound)."""
+    j = np.arange(len(coef))
+    terms = j * (j - 1) * np.abs(coef) * np.where(j >= 2, a_max ** np.maximum(j - 2, 0), 0.0)
+    # the truncated tail of the series is below the last kept term by orders of magnitude
+    return float(terms.sum() * (1.0 + 1e-12))
+
+
+# ------------------------------------------------------------------------------------------
+# controller: fixed linear maps
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControllerMaps:
+    """The controller's linear maps on X (nominal b0, b1; the plant enters only through θ).
+
+    Attributes
+    ----------
+    P_map : ndarray (15, 16)
+        p = [ζ̂(0) (8); l̄ (6); ŝ3] = P_map X, ζ̂(0) reconstructed as the simulator does.
+    H_map : ndarray (4, 16)
+        h = [c; l] = K0 p = H_map X.
+    K_u : ndarray (16,)
+        u = K_u X (u = k1 r1 + k2 r2 + c − ŝ3/b0, unsaturated).
+    M_ctrl : ndarray (16, 16)
+        Rows 2.. of the closed loop (ESO, TD, histories); rows 0, 1 (plant) are zero.
+    N_ctrl : ndarray (16, 3)
+        The fhan column (T in the v2 row); the plant-remainder columns are added per plant.
+    """
+
+    P_map: Array
+    H_map: Array
+    K_u: Array
+    M_ctrl: Array
+    N_ctrl: Array
+
+
+def controller_maps(design: Design, model: Model, K0: Array) -> ControllerMaps:
+    """The fixed part of the real loop for the unconstrained first move h*(0) = K0 p.
+
+    Parameters
+    ----------
+    design, model
+    K0 : ndarray (4, 15)
+        :attr:`~pamcert.certificate.local_bound.LinearLaw.K0` (its ŝ3 column must be zero).
+    """
+    T = float(design.T)
+    b0, b1 = float(model.coefficients.b0), float(model.coefficients.b1)
+    k1, k2 = (float(x) for x in design.gains.k)
+    be = [float(x) for x in design.gains.beta]
+    m = lifted_coefficients(T, b1, np.asarray(be))
+    e = np.eye(N_X)
+    eps1 = e[_TH] - e[_S1]
+    l1p, l2p = e[_L1], e[_L2]            # rows: l(i−1) components, l(i−2) components
+    eps2 = (m["m21"] * eps1 + m["m22"] * e[_E1] + m["m23"] * e[_E2]
+            + m["m24"] * l1p[0] + m["m25"] * l2p[0] + m["m26"] * l1p[1] + m["m27"] * l2p[1]
+            + m["m28"] * l2p[2])
+    eps3 = (m["m31"] * eps1 + m["m32"] * e[_E1] + m["m33"] * eps2
+            + m["m34"] * l1p[0] + m["m35"] * l1p[1] + m["m36"] * l1p[2])
+    r1 = e[_V1] - e[_S1]
+    r2 = e[_V2] - e[_S2]
+    P_map = np.vstack([r1, r2, eps1, eps2, eps3, e[_E1], e[_E2], e[_E3], l1p, l2p, e[_S3]])
+    K0 = np.asarray(K0, dtype=float)
+    if K0.shape != (4, 15):
+        raise ValueError(f"K0 must have shape (4, 15), got {K0.shape}")
+    H_map = K0 @ P_map
+    c_row, l_rows = H_map[0], H_map[1:4]
+    K_u = k1 * r1 + k2 * r2 + c_row - e[_S3] / b0
+    M = np.zeros((N_X, N_X))
+    M[_S1] = e[_S1] + T * e[_S2] + T * be[0] * eps1 + T * l_rows[0]
+    M[_S2] = -T * b1 * e[_S1] + e[_S2] + T * e[_S3] + T * b0 * K_u + T * be[1] * eps1 \
+        + T * l_rows[1]
+    M[_S3] = e[_S3] + T * be[2] * eps1 + T * l_rows[2]
+    M[_V1] = e[_V1] + T * e[_V2]
+    M[_V2] = e[_V2]
+    M[_E1] = eps1
+    M[_E2] = e[_E1]
+    M[_E3] = e[_E2]
+    M[_L1] = l_rows
+    M[_L2] = l1p
+    N = np.zeros((N_X, len(INPUT_NAMES)))
+    N[_V2, 0] = T
+    return ControllerMaps(P_map=P_map, H_map=H_map, K_u=K_u, M_ctrl=M, N_ctrl=N)
+
+
+# ------------------------------------------------------------------------------------------
+# the closed loop for one plant
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """X(i+1) = M X(i) + N w(i) for one plant (a1, b0').
+
+    Attributes
+    ----------
+    M : ndarray (16, 16)
+    N : ndarray (16, 3)
+        Columns :data:`INPUT_NAMES`.
+    Phi, Gamma : ndarray (2, 2), (2,)
+        The plant's zero-order hold.
+    a1, b0_true : float
+    maps : ControllerMaps
+    """
+
+    M: Array
+    N: Array
+    Phi: Array
+    Gamma: Array
+    a1: float
+    b0_true: float
+    maps: ControllerMaps
+
+    @property
+    def M_loop(self) -> Array:
+        """M without the TD (its rows do not depend on the rest: an autonomous block whose
+        eigenvalues 1, 1 belong to the TD driven by fhan, not to the loop); (14, 14)."""
+        return self.M[np.ix_(LOOP_STATES, LOOP_STATES)]
+
+    @property
+    def spectral_radius(self) -> float:
+        """ρ of the loop (:attr:`M_loop`; the TD block is excluded)."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.M_loop))))
+
+    def u(self, X: Array) -> Array:
+        """The (unsaturated) input u = K_u X of states X (..., 16)."""
+        return np.asarray(X) @ self.maps.K_u
+
+    def simulate(self, X0: Array, w: Array) -> Array:
+        """X(0..n) for inputs w (n, 3)."""
+        w = np.asarray(w, dtype=float)
+        out = np.empty((len(w) + 1, N_X))
+        out[0] = X0
+        for i in range(len(w)):
+            out[i + 1] = self.M @ out[i] + self.N @ w[i]
+        return out
+
+
+def sampled_loop(maps: ControllerMaps, a1: float, b0_true: float, T: float, *,
+                 zoh: tuple[Array, Array] | None = None) -> SampledLoop:
+    """The real loop for the plant θ'' = −a1 θ + b0' u (+ ρ), zero-order hold.
+
+    Parameters
+    ----------
+    maps : ControllerMaps
+    a1, b0_true : float
+        The true plant's linearised stiffness and input gain.
+    T : float
+    zoh : (Φ, Γ), optional
+        Another discretisation of the plant (default: :func:`plant_zoh`, exact); the tests
+        use the Euler pair (I + A_c T, [0, T]) to show that the difference is visible.
+    """
+    Phi, Gam = plant_zoh(a1, T) if zoh is None else (np.asarray(zoh[0]), np.asarray(zoh[1]))
+    M = maps.M_ctrl.copy()
+    M[_TH, _TH:_OM + 1] = Phi[0]
+    M[_OM, _TH:_OM + 1] = Phi[1]
+    M[_TH] += Gam[0] * b0_true * maps.K_u
+    M[_OM] += Gam[1] * b0_true * maps.K_u
+    N = maps.N_ctrl.copy()
+    N[_TH, 1] = Gam[0]
+    N[_OM, 2] = Gam[1]
+    return SampledLoop(M=M, N=N, Phi=Phi, Gamma=Gam, a1=float(a1), b0_true=float(b0_true),
+                       maps=maps)
+
+
+# ------------------------------------------------------------------------------------------
+# the parameter box
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParameterBox:
+    """a1 ∈ [a_lo, a_hi], b0' ∈ [beta_lo, beta_hi] and how they were obtained."""
+
+    a_lo: float
+    a_hi: float
+    beta_lo: float
+    beta_hi: float
+    theta_op: float
+    u_op: float
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def corners(self) -> list[tuple[float, float]]:
+        """(a1, b0') at the four corners."""
+        return [(a, b) for a in (self.a_lo, self.a_hi) for b in (self.beta_lo, self.beta_hi)]
+
+    @property
+    def nominal_only(self) -> bool:
+        """No ``[plant.range]``: only the operating point varies."""
+        return not self.ranges
+
+    def describe(self) -> str:
+        rng = ("nominal plant" if not self.ranges else "plant ranges " + ", ".join(
+            f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in self.ranges.items()))
+        return (f"{rng}; operating angles |theta0| <= {math.degrees(self.theta_op):.4g} deg "
+                f"(|u0| <= {self.u_op:.4g}): a1 in [{self.a_lo:.6g}, {self.a_hi:.6g}] 1/s^2, "
+                f"b0' in [{self.beta_lo:.6g}, {self.beta_hi:.6g}]")
+
+
+def parameter_box(design: Design) -> ParameterBox:
+    """The box of (a1, b0') the real loop must be stable on.
+
+    a1 = b1' + (g/l̃') cos θ0 − 2 kw' θ0 u0 and b0' + kw' θ0² over the parameter box and every
+    operating point |θ0| ≤ s̄1 with its equilibrium input |u0| ≤ (b1' s̄1 + (g/l̃') sin s̄1)/b0'
+    (outward-rounded interval bounds of the coefficients).
+    """
+    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
+
+    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
+    rng = dict(design.plant_range or {})
+    box = plant_coefficient_ranges(nom, rng or None)
+    th = min(float(design.constraints.s1_max), math.pi / 2)
+    b0lo, b0hi = box["b0"]
+    b1lo, b1hi = box["b1"]
+    kwlo, kwhi = box["kw"]
+    gllo, glhi = box["g_over_l"]
+    u_op = (b1hi * th + glhi * math.sin(th)) / b0lo
+    kw_term = 2.0 * kwhi * th * u_op
+    up = 1.0 + 1e-15
+    return ParameterBox(a_lo=(b1lo + gllo * math.cos(th) - kw_term) / up,
+                        a_hi=(b1hi + glhi + kw_term) * up,
+                        beta_lo=b0lo / up, beta_hi=(b0hi + kwhi * th * th) * up,
+                        theta_op=th, u_op=u_op, ranges=rng)
+
+
+# ------------------------------------------------------------------------------------------
+# the dominant mode
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Mode:
+    """An eigenvalue z of the real loop, described for a reviewer."""
+
+    z: complex
+    T: float
+
+    @property
+    def modulus(self) -> float:
+        return float(abs(self.z))
+
+    @property
+    def period_samples(self) -> float:
+        """2π / |arg z| (2 for a real negative z, inf for a real positive one)."""
+        ang = abs(math.atan2(self.z.imag, self.z.real))
+        return math.inf if ang == 0.0 else 2.0 * math.pi / ang
+
+    @property
+    def alternating(self) -> bool:
+        """Real negative (within 1e-9): the sign flips every sample."""
+        return self.z.real < 0 and abs(self.z.imag) <= 1e-9 * abs(self.z)
+
+    def describe(self) -> str:
+        z = self.z
+        zs = (f"{z.real:.6g}" if abs(z.imag) <= 1e-9 * abs(z)
+              else f"{z.real:.6g} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4g}j")
+        per = self.period_samples
+        if self.alternating:
+            kind = "alternates every sample (period 2 samples)"
+        elif math.isinf(per):
+            kind = "real positive (no oscillation)"
+        else:
+            kind = (f"period {per:.3g} samples = {per * self.T:.3g} s "
+                    f"({1 / (per * self.T):.3g} Hz)")
+        return f"z = {zs}, |z| = {self.modulus:.6g}, {kind}"
+
+    def to_dict(self) -> dict:
+        per = self.period_samples
+        return {"z": [float(self.z.real), float(self.z.imag)], "modulus": self.modulus,
+                "period_samples": None if math.isinf(per) else float(per),
+                "alternating": self.alternating}
+
+
+def dominant_mode(M: Array, T: float) -> Mode:
+    """The eigenvalue of largest modulus (the one with the smallest period among ties)."""
+    ev = np.linalg.eigvals(M)
+    k = int(np.argmax(np.abs(ev) - 1e-12 * np.abs(np.angle(ev))))
+    z = complex(ev[k])
+    if abs(z.imag) > 0 and z.imag < 0:
+        z = z.conjugate()
+    return Mode(z=z, T=float(T))
+
+
+# ------------------------------------------------------------------------------------------
+# robust stability: a common quadratic Lyapunov function, proved exactly
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobustStability:
+    """Outcome of :func:`robust_stability`.
+
+    Attributes
+    ----------
+    proved : bool
+        ρ(M) < 1 for every plant of the box (proved).
+    rho_corners : list of float
+        ρ(M_k) at the corners (floating point).
+    rho_max : float
+        max of ``rho_corners`` and of a 5×5 grid of the box (a lower bound of the worst ρ,
+        evidence, not proof).
+    worst : Mode
+        The dominant mode at the plant with the largest ρ found.
+    worst_plant : (a1, b0')
+    nominal : Mode
+        The dominant mode of the nominal plant at θ0 = 0.
+    epsilon : float
+        ‖Δ‖₂ bound of the interpolation remainder (plus rounding allowance).
+    q, lambda_max : float
+        P − M_kᵀ P M_k ⪰ q I at every corner and λ_max(P) ≤ lambda_max (exact).
+    slack : float
+        (1 + τ) q − τ λ̄ − (1 + 1/τ) ε² λ̄ (> 0 for a proof).
+    message : str
+    seconds : float
+    """
+
+    proved: bool
+    rho_corners: list[float]
+    rho_max: float
+    worst: Mode
+    worst_plant: tuple[float, float]
+    nominal: Mode
+    epsilon: float
+    q: float
+    lambda_max: float
+    slack: float
+    message: str
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return {"proved": self.proved, "rho_corners": [float(r) for r in self.rho_corners],
+                "rho_max": float(self.rho_max), "worst_mode": self.worst.to_dict(),
+                "worst_plant": {"a1": self.worst_plant[0], "b0": self.worst_plant[1]},
+                "nominal_mode": self.nominal.to_dict(), "epsilon": float(self.epsilon),
+                "q": float(self.q), "lambda_max_P": float(self.lambda_max),
+                "slack": float(self.slack), "message": self.message,
+                "seconds": float(self.seconds)}
+
+
+def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
+    """Entry-wise bound |Δ| (14×14, loop coordinates) of M(a1, b0') minus the bilinear
+    interpolation of the corners: nonzero in the two plant rows only.
+
+    Φ_ij(a1) − (linear interpolation) ≤ (Δa)²/8 max|Φ_ij''|, and b0' Γ_r(a1) minus its
+    bilinear interpolation is b0' (Γ_r − linear interpolation), ≤ b̄0' (Δa)²/8 max|Γ_r''|
+    (each times |K_u| in the row's input part). A rounding allowance of the float corner rows
+    (64 ulp of each entry's magnitude) is added.
+    """
+    c = _series_coefficients(T)
+    amax = max(abs(box.a_lo), abs(box.a_hi))
+    h2 = (box.a_hi - box.a_lo) ** 2 / 8.0
+    dphi = np.array([[h2 * _second_derivative_bound(c["phi11"], amax),
+                      h2 * _second_derivative_bound(c["phi12"], amax)],
+                     [h2 * _second_derivative_bound(c["phi21"], amax),
+                      h2 * _second_derivative_bound(c["phi22"], amax)]])
+    dgam = np.array([box.beta_hi * h2 * _second_derivative_bound(c[k], amax)
+                     for k in ("gamma1", "gamma2")])
+    Phi, Gam = plant_zoh_series(amax, T)
+    ku = np.abs(np.asarray(K_u, dtype=float)[list(LOOP_STATES)])
+    n = len(LOOP_STATES)
+    E = np.zeros((n, n))
+    ulp = 64.0 * np.finfo(float).eps
+    for r in (0, 1):
+        E[r] = (dgam[r] + ulp * box.beta_hi * abs(Gam[r])) * ku
+        E[r, 0:2] += dphi[r] + ulp * (np.abs(Phi[r]) + 1.0)
+    return E
+
+
+def _candidate_P(Ms: Sequence[Array]) -> list[Array]:
+    """Lyapunov matrices to try: of the average corner matrix, scaled towards the unit circle
+    (M/r for r between ρ and 1: a P whose decrease is robust to the corner differences)."""
+    from pamcert.certificate.lmi import lyapunov_solution
+
+    Mc = sum(Ms) / len(Ms)
+    rho = max(float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms)
+    out = []
+    eye = np.eye(Mc.shape[0])
+    for t in (0.5, 0.25, 0.75, 0.1, 0.9, 1.0):
+        r = rho + t * (1.0 - rho)
+        if not r > rho:
+            continue
+        try:
+            out.append(lyapunov_solution(Mc / r, eye))
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+    return [P for P in out if np.all(np.isfinite(P))]
+
+
+def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
+                     exact: bool = True) -> RobustStability:
+    """Prove ρ(M(a1, b0')) < 1 on the whole box, or say why not (module docstring).
+
+    Parameters
+    ----------
+    maps : ControllerMaps
+    box : ParameterBox
+    T : float
+    exact : bool
+        Decide the matrix inequalities in exact rational arithmetic (the proof); False uses
+        floating-point eigenvalues only (a quick estimate, never called a proof).
+    """
+    from pamcert.certificate.exact import lmi_verify_exact, positive_definite_exact
+
+    t0 = time.perf_counter()
+    corners = box.corners()
+    Ms = []
+    for a, b in corners:
+        Phi, Gam = plant_zoh_series(a, T)
+        Ms.append(sampled_loop(maps, a, b, T, zoh=(Phi, Gam)).M_loop)
+    rho_c = [float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms]
+    # evidence: a grid of the box (and the corners); the worst mode found
+    worst_rho, worst_pl, worst_M = -1.0, corners[0], Ms[0]
+    for a in np.linspace(box.a_lo, box.a_hi, 5):
+        for b in np.linspace(box.beta_lo, box.beta_hi, 5):
+            M = sampled_loop(maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop
+            r = float(np.max(np.abs(np.linalg.eigvals(M))))
+            if r > worst_rho:
+                worst_rho, worst_pl, worst_M = r, (float(a), float(b)), M
+    worst = dominant_mode(worst_M, T)
+    a_nom = 0.5 * (box.a_lo + box.a_hi)
+    nominal = dominant_mode(Ms[0] if len(Ms) == 1 else sampled_loop(
+        maps, a_nom, 0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
+    # balance the corner matrices by a diagonal similarity of powers of two (exact in
+    # floating point; ρ and the Lyapunov argument are invariant under it)
+    from scipy.linalg import matrix_balance
+
+    _, (scale, _perm) = matrix_balance(sum(Ms) / len(Ms), permute=False, separate=True)
+    scale = np.exp2(np.round(np.log2(scale)))
+    Ms = [M / scale[:, None] * scale[None, :] for M in Ms]
+    E = _interpolation_remainder(box, T, maps.K_u) / scale[:, None] * scale[None, :]
+    eps = float(np.linalg.norm(E))            # Frobenius ≥ spectral norm
+
+    def result(proved: bool, q: float, lam: float, slack: float, msg: str) -> RobustStability:
+        return RobustStability(proved, rho_c, worst_rho, worst, worst_pl, nominal, eps, q, lam,
+                               slack, msg, time.perf_counter() - t0)
+
+    if worst_rho >= 1.0:
+        return result(False, math.nan, math.nan, math.nan,
+                      f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
+                      f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
+    best = None
+    for P in _candidate_P(Ms):
+        P = 0.5 * (P + P.T)
+        lam_f = float(np.linalg.eigvalsh(P)[-1])
+        qs = [float(np.linalg.eigvalsh(P - M.T @ P @ M)[0]) for M in Ms]
+        q_f = min(qs)
+        if not q_f > 0:
+            continue
+        slack_f = (1 + eps) * q_f - (2 * eps + eps * eps) * lam_f
+        if best is None or slack_f / lam_f > best[0]:
+            best = (slack_f / lam_f, P, q_f, lam_f)
+    if best is None or best[0] <= 0:
+        return result(False, math.nan, math.nan, math.nan,
+                      "no common quadratic Lyapunov function found for the corner plants "
+                      "(floating point): stability over the box is not proved")
+    _, P, q_f, lam_f = best
+    # P rounded to 24 significant bits: any symmetric P serves as the certificate, and short
+    # mantissas keep the exact integer arithmetic small (the decrease changes by ~1e-7 λ̄)
+    mant, ex = np.frexp(P)
+    P = np.ldexp(np.round(mant * 2.0 ** 24) / 2.0 ** 24, ex)
+    P = 0.5 * (P + P.T)
+    q = 0.5 * q_f                       # exact checks with margins: q below, λ̄ above
+    lam = 1.01 * lam_f
+    slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
+    if slack <= 0:
+        return result(False, q, lam, slack,
+                      f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
+                      f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
+    if not exact:
+        return result(False, q, lam, slack, "floating-point estimate only (not a proof)")
+    n = len(LOOP_STATES)
+    qI = q * np.eye(n)
+    for k, M in enumerate(Ms):
+        rp, rs = lmi_verify_exact(M, P, qI)
+        if not (rp.positive_definite and rs.positive_definite):
+            return result(False, q, lam, slack,
+                          f"corner {k + 1} (a1 = {corners[k][0]:.6g}, b0' = "
+                          f"{corners[k][1]:.6g}) not verified exactly: "
+                          f"{rs.message if rp.positive_definite else rp.message}")
+    rl = positive_definite_exact(lam * np.eye(n) - P, name="lambda_max I - P")
+    if not rl.positive_definite:
+        return result(False, q, lam, slack, f"lambda_max(P) bound not verified: {rl.message}")
+    return result(True, q, lam, slack,
+                  f"common quadratic Lyapunov function proved in exact rational arithmetic at "
+                  f"the 4 corners (P - M_k'PM_k >= {q:.3g} I, lambda_max(P) <= {lam:.4g}), "
+                  f"interpolation remainder epsilon = {eps:.3g}, slack {slack:.3g} > 0")
+
+
+# ------------------------------------------------------------------------------------------
+# the stage
+# ------------------------------------------------------------------------------------------
+
+
+def _moves(mode: Mode) -> str:
+    if mode.alternating:
+        return ("it is the sampled plant's O(T^2) feed-through of u into theta(i+1) against the "
+                "MPC's l acting on the eps1 history: a larger weight on l (mpc.R entries 2-4), "
+                "a smaller omega_o or a smaller T moves it inside")
+    return ("a smaller omega_c or omega_o, a larger weight on l (mpc.R) or a smaller T moves "
+            "it inside")
+
+
+def sampled_stability(design: Design, model: Model, K0: Array
+                      ) -> tuple[RobustStability, list[Check]]:
+    """Stage: the real sampled loop is stable for every plant of the box (check
+    ``sampled.stability``).
+
+    Parameters
+    ----------
+    design, model
+    K0 : ndarray (4, 15)
+        The unconstrained MPC's first move (:class:`~pamcert.certificate.local_bound.LinearLaw`).
+
+    Checks
+    ------
+    ``sampled.stability``
+        Pass when ρ(M) < 1 is proved over the box (exact common quadratic Lyapunov function);
+        margin 1 − ρ_max (the largest ρ found on the box). Fail when ρ ≥ 1 somewhere (the
+        message names the mode: z, |z|, period, "alternates every sample: u will chatter",
+        and what moves it) or when stability is not proved.
+    """
+    maps = controller_maps(design, model, K0)
+    box = parameter_box(design)
+    res = robust_stability(maps, box, float(design.T))
+    mode = res.worst
+    margin = float(1.0 - res.rho_max)
+    where = (f"at a1 = {res.worst_plant[0]:.5g} 1/s^2, b0' = {res.worst_plant[1]:.5g} "
+             f"({box.describe()})")
+    if res.proved:
+        return res, [Check("sampled.stability", "pass", margin,
+                           f"the real sampled loop (continuous plant under zero-order hold, "
+                           f"RH-ESO, TD, unconstrained MPC law, reconstructed zeta_hat(0)) is "
+                           f"stable for every plant of the box: largest rho = "
+                           f"{res.rho_max:.6g}, dominant mode {mode.describe()} {where}; "
+                           f"{res.message}", key="gains")]
+    if res.rho_max >= 1.0:
+        chat = ": u will chatter" if mode.alternating else ""
+        alt = (" alternates every sample" + chat) if mode.alternating else ""
+        return res, [Check("sampled.stability", "fail", margin,
+                           f"the real sampled loop is unstable near the reference: dominant "
+                           f"mode {mode.describe()}{';' if alt else ''}{alt} {where}; the "
+                           f"design model (3) cannot show this; {_moves(mode)}",
+                           key="gains")]
+    return res, [Check("sampled.stability", "fail", margin,
+                       f"stability of the real sampled loop not proved over the box: largest "
+                       f"rho found {res.rho_max:.6g} < 1 (dominant mode {mode.describe()} "
+                       f"{where}), but {res.message}; {_moves(mode)}", key="gains")]
