@@ -267,8 +267,10 @@ def certify(
 
     sampled = None
     if why:
-        checks.append(Check("sampled.stability", "skip", None,
-                            f"the real sampled loop is not analysed: {why}", key="mpc"))
+        checks += [Check(i, "skip", None, f"the real sampled loop is not analysed: {why}",
+                         key="mpc")
+                   for i in ("sampled.stability", "sampled.local_invariant",
+                             "sampled.local_bound")]
     else:
         sampled, sampled_checks = timed("sampled", lambda: _sampled_stage(
             design, model, tight, terminal, P, local))
@@ -327,11 +329,25 @@ def _sampled_stage(design, model, tight, terminal, P, local):
     bound stage (built here when that stage returned none) closed around the continuous plant
     under a zero-order hold; check ``sampled.stability``."""
     from pamcert.certificate.local_bound import local_bound_inputs
-    from pamcert.certificate.sampled_loop import sampled_stability
+    from pamcert.certificate.sampled_loop import (
+        sampled_local_bound,
+        sampled_local_checks,
+        sampled_stability,
+    )
 
-    law = local.law if local is not None else local_bound_inputs(
-        design, model, tight, terminal, P)[1]
-    return sampled_stability(design, model, law.K0)
+    if local is not None:
+        law, rows = local.law, local.rows
+    else:
+        _, law, rows, _ = local_bound_inputs(design, model, tight, terminal, P)
+    stab, checks = sampled_stability(design, model, law.K0)
+    if stab.rho_max < 1.0:
+        lb = sampled_local_bound(design, model, law.K0, rows)
+        checks += sampled_local_checks(design, lb)
+    else:
+        lb = None
+        checks += sampled_local_checks(design, None, "the real sampled loop is unstable "
+                                       "(sampled.stability)")
+    return (stab, lb), checks
 
 
 def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
@@ -368,7 +384,8 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
         terminal=terminal,
         bound=bound,
         local_bound=local,
-        sampled=sampled,
+        sampled=None if sampled is None else sampled[0],
+        sampled_local=None if sampled is None else sampled[1],
         simulation=simulation,
         paper_vs_derivation=tuple(comparisons),
         assumptions=ledger,

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from pamcert.certificate.bound import UltimateBound
     from pamcert.certificate.lmi import LmiResult
     from pamcert.certificate.local_bound import LocalBoundResult
-    from pamcert.certificate.sampled_loop import RobustStability
+    from pamcert.certificate.sampled_loop import RobustStability, SampledLocalBound
     from pamcert.certificate.terminal import TerminalSets
     from pamcert.certificate.tightening import Tightening
     from pamcert.simulation.stage import SimulationResult
@@ -97,6 +97,7 @@ class CertificationResult:
     bound: UltimateBound | None = None
     local_bound: LocalBoundResult | None = None
     sampled: RobustStability | None = None
+    sampled_local: SampledLocalBound | None = None
     simulation: SimulationResult | None = None
     paper_vs_derivation: tuple[PaperComparison, ...] = ()
     assumptions: tuple[Assumption, ...] = ()
@@ -208,6 +209,8 @@ class CertificationResult:
             out.setdefault("bound", {})["local"] = self.local_bound.to_dict()
         if self.sampled is not None:
             out["sampled"] = {"stability": self.sampled.to_dict()}
+            if self.sampled_local is not None:
+                out["sampled"]["local"] = self.sampled_local.to_dict()
         if self.simulation is not None:
             out["simulation"] = self.simulation.to_dict(
                 include_trajectories=include_trajectories)

@@ -233,3 +233,46 @@ def test_box_contains_every_operating_point(shipped):
         assert box.a_lo <= a1 <= box.a_hi
         assert box.beta_lo <= c.b0 + c.kw * th * th <= box.beta_hi
     assert dataclasses.asdict(box)["ranges"] == {}
+
+
+def test_sampled_local_bound_covers_simulated_trajectories(shipped):
+    """Random bounded remainders and references within the envelope: the linear real loop
+    never leaves the bound on |θ − v1| (the support is an upper bound of every trajectory
+    from rest)."""
+    d, r = shipped
+    res = r.sampled_local
+    assert res is not None
+    lv = res.levels["q_ss"]
+    maps = sl.controller_maps(d, r.model, r.local_bound.law.K0)
+    coef = r.model.coefficients
+    loop = sl.sampled_loop(maps, coef.b1 + d.plant.g / d.plant.l, coef.b0, d.T)
+    rng = np.random.default_rng(7)
+    v1 = 0.9 * lv.v_max[0]
+    worst = 0.0
+    for _ in range(5):
+        X = np.zeros(16)
+        X[5] = v1
+        # start on the equilibrium of the constant reference (the linear loop from rest at v1)
+        for _ in range(3000):
+            X = loop.M @ X
+        for _ in range(600):
+            w = np.array([0.0, *rng.choice([-1.0, 1.0], 2) * lv.w_max[1]])
+            X = loop.M @ X + loop.N @ w
+            worst = max(worst, abs(X[0] - X[5]))
+    assert worst <= lv.theta_v1
+    assert worst >= 1e-3 * lv.theta_v1  # the bound is not vacuous by orders of magnitude
+
+
+def test_sampled_scope_makes_the_local_checks_decide(shipped):
+    d, _ = shipped
+    ds = dataclasses.replace(d, certificate=dataclasses.replace(d.certificate,
+                                                                scope="sampled-plant"))
+    res = sl.SampledLocalBound(levels={k: dataclasses.replace(v, invariant=False,
+                                                              consistent=True)
+                                       for k, v in shipped[1].sampled_local.levels.items()},
+                               rho_bar=0.1, rho_terms={}, theta_max=0.1, omega_max=0.1,
+                               spectral_radius=0.9)
+    inv, bnd = sl.sampled_local_checks(ds, res)
+    assert inv.status == "fail" and bnd.status == "skip"
+    inv_dm, _ = sl.sampled_local_checks(d, res)
+    assert inv_dm.status == "warn"

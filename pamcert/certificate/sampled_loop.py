@@ -69,7 +69,12 @@ __all__ = [
     "parameter_box",
     "plant_zoh",
     "plant_zoh_series",
+    "remainder_bound",
     "robust_stability",
+    "SampledLevel",
+    "SampledLocalBound",
+    "sampled_local_bound",
+    "sampled_local_checks",
     "sampled_loop",
     "sampled_stability",
 ]
@@ -696,3 +701,283 @@ def sampled_stability(design: Design, model: Model, K0: Array
                        f"stability of the real sampled loop not proved over the box: largest "
                        f"rho found {res.rho_max:.6g} < 1 (dominant mode {mode.describe()} "
                        f"{where}), but {res.message}; {_moves(mode)}", key="gains")]
+
+
+# ------------------------------------------------------------------------------------------
+# the robust invariant outer bound of the real loop (local invariance and tracking bound)
+# ------------------------------------------------------------------------------------------
+
+_V = [5, 6]
+
+
+@dataclass(frozen=True)
+class SampledLevel:
+    """The real loop's invariant outer bound F at one reference level.
+
+    Attributes
+    ----------
+    name : str
+        ``"q_ss"`` (settled step: v2 = 0, fhan = 0) or ``"q_max"`` (any TD output).
+    w_max : ndarray (3,)
+        Bounds of [fhan, ρ̃1, ρ̃2].
+    v_max : (v̄1, v̄2)
+    theta_v1 : float
+        |θ − v1| ≤ this on F (the tracking bound on the arm).
+    sup : dict of str to float
+        sup |θ|, |θ'|, |u| on F.
+    row_room : ndarray
+        Room of every QP row (bound − sup on F), both sides.
+    row_names : tuple of str
+    consistent : bool
+        sup |θ| ≤ θ̄, sup |θ'| ≤ θ̄', sup |u| ≤ ū on F (the remainder bound ρ̄ assumed them).
+    invariant : bool
+        Every QP row strictly inactive on F and ``consistent``.
+    """
+
+    name: str
+    w_max: Array
+    v_max: tuple[float, float]
+    theta_v1: float
+    sup: dict[str, float]
+    row_room: Array
+    row_names: tuple[str, ...]
+    consistent: bool
+    invariant: bool
+
+    def tightest(self) -> tuple[str, float]:
+        k = int(np.argmin(self.row_room))
+        return self.row_names[k], float(self.row_room[k])
+
+    def to_dict(self) -> dict:
+        name, room = self.tightest()
+        return {"w_max": [float(x) for x in self.w_max], "v_max": list(self.v_max),
+                "theta_v1": float(self.theta_v1), "sup": dict(self.sup),
+                "tightest_row": name, "tightest_room": room, "consistent": self.consistent,
+                "invariant": self.invariant}
+
+
+@dataclass(frozen=True)
+class SampledLocalBound:
+    """Outcome of :func:`sampled_local_bound` (both levels)."""
+
+    levels: dict[str, SampledLevel]
+    rho_bar: float
+    rho_terms: dict[str, float]
+    theta_max: float
+    omega_max: float
+    spectral_radius: float
+
+    @property
+    def invariant(self) -> bool:
+        return all(lv.invariant for lv in self.levels.values())
+
+    def to_dict(self) -> dict:
+        return {"rho_bar": float(self.rho_bar), "rho_terms": dict(self.rho_terms),
+                "theta_max": float(self.theta_max), "omega_max": float(self.omega_max),
+                "spectral_radius": float(self.spectral_radius),
+                "invariant": self.invariant,
+                "levels": {k: v.to_dict() for k, v in self.levels.items()}}
+
+
+def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
+                    ) -> tuple[float, dict[str, float]]:
+    """ρ̄ ≥ |ρ| for the nominal linearisation θ'' = −(b1 + g/l̃) θ + b0 u + ρ about θ0 = 0.
+
+    ρ = (b0' − b0) u − (b1' − b1) θ + kw' θ² u − ((g/l̃') sin θ − (g/l̃) θ) over the parameter
+    box and |θ| ≤ θ̄, |u| ≤ ū (outward-rounded coefficient ranges): the parameter mismatch,
+    the kw term and the gravity curvature, (g/l̃') sin θ − (g/l̃) θ bounded by
+    |g/l̃' − g/l̃| θ̄ + max(g/l̃') (θ̄ − sin θ̄). Model (37)'s d and f are not included.
+    """
+    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
+
+    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
+    box = plant_coefficient_ranges(nom, dict(design.plant_range or {}) or None)
+    c = model.coefficients
+    gl = float(design.plant.g) / float(design.plant.l)
+    th = min(float(theta_max), math.pi / 2)
+    terms = {
+        "b0_mismatch": max(abs(box["b0"][0] - c.b0), abs(box["b0"][1] - c.b0)) * u_max,
+        "b1_mismatch": max(abs(box["b1"][0] - c.b1), abs(box["b1"][1] - c.b1)) * th,
+        "kw": box["kw"][1] * th * th * u_max,
+        "gravity": (max(abs(box["g_over_l"][0] - gl), abs(box["g_over_l"][1] - gl)) * th
+                    + box["g_over_l"][1] * (th - math.sin(th)) * (1 + 1e-12)),
+    }
+    return float(sum(terms.values()) * (1 + 1e-12)), terms
+
+
+def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> SampledLocalBound:
+    """The invariant outer bound of the real loop around the tracking manifold.
+
+    The TD enters the loop through v = (v1, v2); with S the solution of
+    M_loop S − S A_v + B_v = 0 (A_v = [[1, T], [0, 1]], B_v the v-columns of the loop rows),
+    Y = X_loop − S v obeys Y⁺ = M_loop Y − T S e2 fhan + diag(Γ) ρ̃: the reference level
+    disappears and only fhan and the remainder drive Y. F is the minimal RPI set of that system
+    (:func:`~pamcert.certificate.invariance.mrpi_support`); every quantity is g Y + (g S + ...) v
+    on F, so its bound is h_F(g) plus the v term at the reference envelope.
+
+    Parameters
+    ----------
+    design, model
+    K0 : ndarray (4, 15)
+    rows : ConstraintRows
+        The QP rows at the unconstrained solution (:func:`~pamcert.certificate.local_bound
+        .rows_from_qp`), L_x on [ζ̂(0); l̄] and l_s3 on ŝ3.
+    """
+    from scipy.linalg import solve_sylvester
+
+    from pamcert.certificate.invariance import Disturbance, mrpi_support
+
+    T = float(design.T)
+    c = design.constraints
+    coef = model.coefficients
+    gl = float(design.plant.g) / float(design.plant.l)
+    maps = controller_maps(design, model, K0)
+    loop = sampled_loop(maps, coef.b1 + gl, coef.b0, T)
+    L = list(LOOP_STATES)
+    Ml = loop.M[np.ix_(L, L)]
+    Bv = loop.M[np.ix_(L, _V)]
+    Av = np.array([[1.0, T], [0.0, 1.0]])
+    S = solve_sylvester(Ml, -Av, -Bv)
+    E = np.zeros((len(L), 3))
+    E[:, 0] = -T * S[:, 1]
+    E[0, 1] = loop.Gamma[0]
+    E[1, 2] = loop.Gamma[1]
+    # outputs: any linear function g X = g_L (Y + S v) + g_v v
+    def split(G: Array) -> tuple[Array, Array]:
+        G = np.atleast_2d(G)
+        GL = G[:, L]
+        return GL, GL @ S + G[:, _V]
+
+    e = np.eye(N_X)
+    outs = {"theta-v1": e[0] - e[5], "theta": e[0], "dtheta": e[1], "u": maps.K_u}
+    Lfull = np.hstack([rows.L_x, rows.l_s3[:, None]])          # on p = [ζ̂(0); l̄; ŝ3]
+    Grows = Lfull @ maps.P_map                                # rows as functions of X
+    u_max = float(c.u_max)
+    v1max = float(c.ref_max[0]) if c.ref_max is not None else float(c.s1_max)
+    v2max = float(c.ref_max[1]) if c.ref_max is not None else float(c.s2_max)
+    G_out = np.vstack(list(outs.values()))
+    GL, Gv = split(np.vstack([G_out, Grows]))
+    # the support is linear in the bounds: one sum per input, combined per level
+    unit = {}
+    for k, nm in ((0, "fhan"), (1, "rho1"), (2, "rho2")):
+        wk = np.zeros(3)
+        wk[k] = 1.0
+        unit[nm] = mrpi_support(Ml, (Disturbance.independent(E, wk, nm),), GL).upper
+    h_rho = unit["rho1"] + unit["rho2"]
+    no = len(outs)
+    idx = {k: j for j, k in enumerate(outs)}
+    levels = {}
+    rho_bar, terms = math.nan, {}
+    for name, fh, vmax in (("q_ss", 0.0, (v1max, 0.0)),
+                           ("q_max", float(design.td.r), (v1max, v2max))):
+        base = np.abs(Gv) @ np.asarray(vmax) + unit["fhan"] * fh
+
+        def sups(rb: float, base=base) -> Array:
+            return base + h_rho * rb
+
+        def needed(rb: float) -> tuple[float, dict[str, float], Array]:
+            sp = sups(rb)
+            th = sp[idx["theta"]] + T * sp[idx["dtheta"]]
+            r, t = remainder_bound(design, model, th, min(sp[idx["u"]], u_max))
+            return r, t, sp
+
+        # least fixed point of ρ̄ = R(sup on F(ρ̄)) by monotone iteration; the final ρ̄ is
+        # accepted only when R at its own supremum is below it (then F is self-consistent)
+        rb, t_rb, sp = needed(0.0)
+        ok = False
+        for _ in range(60):
+            r_next, t_next, sp_next = needed(rb)
+            if r_next <= rb:
+                ok = True
+                break
+            rb, t_rb = r_next * (1 + 1e-9), t_next
+            if not (sp_next[idx["theta"]] < math.pi / 2 and sp_next[idx["u"]] < 10 * u_max):
+                break
+        sp = sups(rb)
+        consistent = bool(ok and sp[idx["u"]] <= u_max and sp[idx["theta"]] < math.pi / 2)
+        if name == "q_max" or math.isnan(rho_bar):
+            rho_bar, terms = rb, t_rb
+        rs = sp[no:]
+        with np.errstate(invalid="ignore"):
+            room_hi = np.where(np.isfinite(rows.hi), rows.hi - rs, np.inf)
+            room_lo = np.where(np.isfinite(rows.lo), -rs - rows.lo, np.inf)
+        room = np.minimum(room_hi, room_lo)
+        levels[name] = SampledLevel(
+            name=name, w_max=np.array([fh, rb, rb]), v_max=(float(vmax[0]), float(vmax[1])),
+            theta_v1=float(sp[idx["theta-v1"]]),
+            sup={k: float(sp[idx[k]]) for k in ("theta", "dtheta", "u")},
+            row_room=room, row_names=tuple(rows.names), consistent=consistent,
+            invariant=bool(consistent and np.all(room > 0)))
+    theta_max = levels["q_max"].sup["theta"]
+    omega_max = levels["q_max"].sup["dtheta"]
+    rho = float(np.max(np.abs(np.linalg.eigvals(Ml))))
+    return SampledLocalBound(levels=levels, rho_bar=rho_bar, rho_terms=terms,
+                             theta_max=theta_max, omega_max=omega_max, spectral_radius=rho)
+
+
+def _deg(x: float) -> str:
+    return f"{x:.4g} rad ({math.degrees(x):.4g} deg)"
+
+
+def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str = ""
+                         ) -> list[Check]:
+    """``sampled.local_invariant`` and ``sampled.local_bound`` of :func:`sampled_local_bound`.
+
+    In the ``sampled-plant`` scope they decide the tracking claim (fail when not proved); in
+    the ``design-model`` scope they are reported beside the design-model bound (warn).
+    """
+    sampled_scope = design.certificate.scope == "sampled-plant"
+    bad = "fail" if sampled_scope else "warn"
+    beside = "" if sampled_scope else " (design-model scope: reported beside bound.local)"
+    if res is None:
+        msg = f"not computed: {why}"
+        return [Check("sampled.local_invariant", "skip", None, msg, key="gains"),
+                Check("sampled.local_bound", "skip", None, msg, key="gains")]
+    ss, mv = res.levels["q_ss"], res.levels["q_max"]
+    terms = ", ".join(f"{k} {v:.3g}" for k, v in res.rho_terms.items())
+    head = (f"real sampled loop (nominal linearisation at theta0 = 0, rho = "
+            f"{res.spectral_radius:.6g}); remainder |rho| <= {res.rho_bar:.4g} rad/s^2 "
+            f"({terms}; model (37)'s d, f not included)")
+    if ss.invariant:
+        rn, room = ss.tightest()
+        tail = ("; at the any-reference level too" if mv.invariant else
+                f"; at the any-reference level (fhan <= r_s, |v2| <= {mv.v_max[1]:.3g}) not "
+                f"invariant: " + ("row " + mv.tightest()[0] + " active" if mv.consistent else
+                                  f"sup|u| = {mv.sup['u']:.4g} or the remainder bound is "
+                                  f"not self-consistent"))
+        inv = Check("sampled.local_invariant", "pass", None,
+                    f"{head}: for a settled step reference every QP row is inactive on the "
+                    f"invariant outer bound F of the real loop (tightest {rn}, room "
+                    f"{room:.4g}), so the MPC equals its linear law there on the sampled "
+                    f"plant{tail}", key="gains")
+    else:
+        if not ss.consistent:
+            why_t = (f"the remainder bound is not self-consistent on F (sup|theta| = "
+                     f"{_deg(ss.sup['theta'])}, sup|u| = {ss.sup['u']:.4g})")
+        else:
+            rn, room = ss.tightest()
+            why_t = (f"row {rn} becomes active on F (its supremum exceeds the bound by "
+                     f"{-room:.4g})")
+        inv = Check("sampled.local_invariant", bad, None,
+                    f"{head}: not proved invariant for the constrained MPC on the sampled plant "
+                    f"at the settled-reference level: {why_t}; the remainder is treated as an "
+                    f"arbitrary bounded sequence, so the slowest real-loop mode amplifies it"
+                    f"{beside}", key="gains")
+    if not ss.invariant:
+        return [inv, Check("sampled.local_bound", "skip", None,
+                           "no tracking bound on the sampled plant: sampled.local_invariant "
+                           "is not proved", key="requirements.tracking_error_max")]
+    b = ss.theta_v1
+    req = design.requirements.tracking_error_max
+    both = (f"|theta - v1| <= {_deg(b)} on the sampled plant for a settled step reference "
+            f"(|v1| <= {_deg(ss.v_max[0])})" + (f", <= {_deg(mv.theta_v1)} for any reference"
+                                                 if mv.invariant else ""))
+    if req is None:
+        return [inv, Check("sampled.local_bound", "pass", None,
+                           f"{both}; no requirements.tracking_error_max given",
+                           key="requirements")]
+    margin = float((req - b) / req)
+    st = "pass" if margin >= 0 else bad
+    return [inv, Check("sampled.local_bound", st, margin,
+                       f"{both}; requirements.tracking_error_max = {_deg(req)}{beside}",
+                       key="requirements.tracking_error_max")]
