@@ -276,3 +276,25 @@ def test_sampled_scope_makes_the_local_checks_decide(shipped):
     assert inv.status == "fail" and bnd.status == "skip"
     inv_dm, _ = sl.sampled_local_checks(d, res)
     assert inv_dm.status == "warn"
+
+
+def test_effective_disturbance_is_the_lumped_one_on_the_design_plant(shipped):
+    """On the Euler model (3) the s2 row is exact with the instantaneous w_d, so the measured
+    effective disturbance equals it and η1 is zero; on the continuous plant they differ."""
+    from pamcert.simulation.metrics import effective_disturbance
+
+    d, r = shipped
+    setup = SimSetup(design=d, model=r.model, P=r.lmi.P, tightening=r.tightening,
+                     terminal=r.terminal, sigma=None, solver="daqp")
+    coef = r.model.coefficients
+    for plant, same in (("design", True), ("model1", False)):
+        sc = parse_scenarios([{"name": "e", "duration": "1 s", "plant": plant,
+                               "reference": {"kind": "step", "value": "4 deg"}}],
+                             path="t.toml", key_lines={})[0]
+        run = run_scenario(setup, sc, "rh-eso-mpc")
+        w, dd, eta = effective_disturbance(run.theta, run.omega, run.u_applied, d.T, coef.b0,
+                                           coef.b1)
+        diff = np.nanmax(np.abs(w - run.w_d))
+        # w_d ~ 1..10 rad/s^2: rounding of (θ'(i+1) − θ'(i))/T is ~1e-16 θ'/T
+        assert (diff < 1e-9) == same, (plant, diff)
+        assert (np.nanmax(np.abs(eta)) < 1e-12) == same

@@ -3,7 +3,8 @@
 A coarse grid through the sweep engine, then a compass search inside the certified region
 (:mod:`pamcert.sweep.tune`); the winner is written as the base file with the tuned values and
 a comment block, after it has been re-certified in this process exactly as ``pamcert check``
-certifies it (all scenarios). Nothing is written when no candidate certifies.
+certifies it (all scenarios). When no better candidate passes that full check, the base design
+is written unchanged if it passes (and the output says so); nothing is written otherwise.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ examples:
 objectives: room (largest smallest tightened room), bound (smallest local bound, else sigma),
 tracking (smallest simulated tracking error), smoothness (smallest total variation of u).
 tracking and smoothness simulate one scenario per point (--scenario; default the design's
-first). exit codes: 0 a certified design was written, 1 none certifies (nothing written),
-2 bad input
+first). exit codes: 0 a certified design was written (the base itself when nothing better
+passes the full check), 1 none certifies (nothing written), 2 bad input
 """
 
 
@@ -186,7 +187,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         tuned = pamcert.parse_design(new_text, name=str(args.out))
         print(f"re-certifying {args.out} as pamcert check does (all scenarios)...",
               file=sys.stderr)
-        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver="clarabel")
+        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver=args.qp_solver)
         if check.verdict == "certified":
             atomic_write_text(args.out, new_text, protected=(args.file,))
             print(f"{obj.name}: {obj.label}")
@@ -199,5 +200,20 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         bad = ", ".join(c.id for c in check.failing())
         print(f"candidate {values} does not pass the full check ({bad}); trying the next",
               file=sys.stderr)
-    print("no candidate passes the full check: nothing written")
+    # fall back to the base design when it passes the full check: a tune never makes a
+    # design worse, and says so instead of writing nothing
+    print("no better candidate passes the full check; re-certifying the base design...",
+          file=sys.stderr)
+    base_check = pamcert.certify(design, jobs=args.workers or 1, qp_solver=args.qp_solver)
+    if base_check.verdict == "certified":
+        comment = [f"pamcert tune --objective {obj.name} over {', '.join(over)}: no "
+                   f"candidate better than the base passes the full check",
+                   f"(certificate with sampled.* and every scenario); this is the base design "
+                   f"{Path(args.file).name}, unchanged."]
+        new_text = tuned_text(text, design.source.key_lines, dict(result.base_values), comment)
+        atomic_write_text(args.out, new_text, protected=(args.file,))
+        print(f"no candidate better than the base passes the full check: wrote {args.out} = "
+              f"the base design (CERTIFIED, {len(base_check.checks)} checks)")
+        return 0
+    print("no candidate passes the full check, nor does the base: nothing written")
     return 1

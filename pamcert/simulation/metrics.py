@@ -40,6 +40,7 @@ __all__ = [
     "ObserverMetrics",
     "QPMetrics",
     "RunMetrics",
+    "effective_disturbance",
     "SMOOTH_FRACTION",
     "SignalSmoothness",
     "SmoothnessMetrics",
@@ -396,6 +397,33 @@ class RunMetrics:
 
 def _finite(x: np.ndarray) -> np.ndarray:
     return x[np.isfinite(x)]
+
+
+def effective_disturbance(theta: np.ndarray, omega: np.ndarray, u_applied: np.ndarray,
+                          T: float, b0: float, b1: float) -> tuple[np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+    """The disturbances of the design model (3) as the sampled plant realises them.
+
+    w_eff(i) = (θ'(i+1) − θ'(i))/T + b1 θ(i) − b0 u(i) makes the s2 row of (3) exact on the
+    samples, Δd_eff(i) = (w_eff(i+1) − w_eff(i))/T, and η1(i) = (θ(i+1) − θ(i))/T − θ'(i) is
+    the residual of the s1 row (docs/derivation.md §14): the quantities the sampled-plant
+    certificate bounds, measured the same way (NaN where a next sample is missing).
+
+    Examples
+    --------
+    >>> th = np.array([0.0, 0.5, 2.0]); om = np.array([1.0, 2.0, 3.0])
+    >>> w, dd, eta = effective_disturbance(th, om, np.zeros(3), 0.5, 1.0, 0.0)
+    >>> w.tolist()[:2], eta.tolist()[:2]
+    ([2.0, 2.0], [0.0, 1.0])
+    """
+    n = len(theta)
+    w = np.full(n, np.nan)
+    w[:-1] = np.diff(omega) / T + b1 * theta[:-1] - b0 * u_applied[:-1]
+    dd = np.full(n, np.nan)
+    dd[:-1] = np.diff(w) / T
+    eta = np.full(n, np.nan)
+    eta[:-1] = np.diff(theta) / T - omega[:-1]
+    return w, dd, eta
 
 
 def tracking_metrics(*, t: np.ndarray, reference: np.ndarray, theta: np.ndarray,

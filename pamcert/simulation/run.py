@@ -49,6 +49,7 @@ from pamcert.simulation.local import local_bound_metrics, state_history
 from pamcert.simulation.metrics import (
     RunMetrics,
     constraint_metrics,
+    effective_disturbance,
     lyapunov_decrease,
     lyapunov_metrics,
     observer_metrics,
@@ -410,6 +411,10 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
 
     dd = np.full(n, np.nan)
     dd[:-1] = np.diff(A_wd) / T
+    if d.certificate.scope == "sampled-plant" and scenario.plant != "design":
+        # the sampled-plant certificate bounds the effective disturbance of the samples
+        # (the one that makes row 2 of (3) exact), so that is what the run measures
+        A_wd, dd, _eta1 = effective_disturbance(A_s[:, 0], A_s[:, 1], A_ua, T, b0, b1)
     # true ζ with the delayed ε1 copies (virtual past of the true ε(0) before i = 0)
     e1_all = np.concatenate([np.array(true_past[::-1]), A_eps[:, 0]])
     zeta = np.column_stack([A_r, A_eps, e1_all[2:n + 2], e1_all[1:n + 1], e1_all[0:n]])
