@@ -266,14 +266,15 @@ def certify(
         checks += local_checks
 
     sampled = None
-    if why:
-        checks += [Check(i, "skip", None, f"the real sampled loop is not analysed: {why}",
+    if P is None:
+        checks += [Check(i, "skip", None, "the real sampled loop is not analysed: there is no "
+                         "Lyapunov matrix P (LMI infeasible): no MPC law to linearise",
                          key="mpc")
                    for i in ("sampled.stability", "sampled.local_invariant",
                              "sampled.local_bound")]
     else:
         sampled, sampled_checks = timed("sampled", lambda: _sampled_stage(
-            design, model, tight, terminal, P, local))
+            design, model, tight, terminal, P, local, why))
         checks += sampled_checks
 
     simulation = None
@@ -324,10 +325,12 @@ def certify(
                    simulation, timings, sampled)
 
 
-def _sampled_stage(design, model, tight, terminal, P, local):
+def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
     """The real sampled loop (docs/derivation.md §17): the unconstrained MPC law of the local
-    bound stage (built here when that stage returned none) closed around the continuous plant
-    under a zero-order hold; check ``sampled.stability``."""
+    bound stage (built here when that stage returned none: the QP's rows do not change its
+    unconstrained minimiser, so the law exists whenever P does) closed around the continuous
+    plant under a zero-order hold; checks ``sampled.stability`` and, when the QP's rows are
+    final (the local bound's conditions), ``sampled.local_invariant``, ``sampled.local_bound``."""
     from pamcert.certificate.local_bound import local_bound_inputs
     from pamcert.certificate.sampled_loop import (
         sampled_local_bound,
@@ -340,9 +343,18 @@ def _sampled_stage(design, model, tight, terminal, P, local):
     else:
         _, law, rows, _ = local_bound_inputs(design, model, tight, terminal, P)
     stab, checks = sampled_stability(design, model, law.K0)
-    if stab.rho_max < 1.0:
-        lb = sampled_local_bound(design, model, law.K0, rows)
-        checks += sampled_local_checks(design, lb)
+    if why_no_local:
+        lb = None
+        checks += sampled_local_checks(design, None, why_no_local)
+    elif stab.rho_max < 1.0:
+        try:
+            lb = sampled_local_bound(design, model, law.K0, rows)
+        except ValueError as exc:  # e.g. no contracting power of M within the search
+            lb = None
+            checks += sampled_local_checks(design, None, f"the support sums do not converge "
+                                           f"({exc})", decided=True)
+        else:
+            checks += sampled_local_checks(design, lb)
     else:
         lb = None
         checks += sampled_local_checks(design, None, "the real sampled loop is unstable "

@@ -690,11 +690,10 @@ def sampled_stability(design: Design, model: Model, K0: Array
                            f"{res.rho_max:.6g}, dominant mode {mode.describe()} {where}; "
                            f"{res.message}", key="gains")]
     if res.rho_max >= 1.0:
-        chat = ": u will chatter" if mode.alternating else ""
-        alt = (" alternates every sample" + chat) if mode.alternating else ""
+        alt = ": u will chatter" if mode.alternating else ""
         return res, [Check("sampled.stability", "fail", margin,
                            f"the real sampled loop is unstable near the reference: dominant "
-                           f"mode {mode.describe()}{';' if alt else ''}{alt} {where}; the "
+                           f"mode {mode.describe()}{alt} {where}; the "
                            f"design model (3) cannot show this; {_moves(mode)}",
                            key="gains")]
     return res, [Check("sampled.stability", "fail", margin,
@@ -919,8 +918,8 @@ def _deg(x: float) -> str:
     return f"{x:.4g} rad ({math.degrees(x):.4g} deg)"
 
 
-def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str = ""
-                         ) -> list[Check]:
+def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str = "", *,
+                         decided: bool = False) -> list[Check]:
     """``sampled.local_invariant`` and ``sampled.local_bound`` of :func:`sampled_local_bound`.
 
     In the ``sampled-plant`` scope they decide the tracking claim (fail when not proved); in
@@ -931,7 +930,8 @@ def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str
     beside = "" if sampled_scope else " (design-model scope: reported beside bound.local)"
     if res is None:
         msg = f"not computed: {why}"
-        return [Check("sampled.local_invariant", "skip", None, msg, key="gains"),
+        st = bad if decided else "skip"
+        return [Check("sampled.local_invariant", st, None, msg + beside, key="gains"),
                 Check("sampled.local_bound", "skip", None, msg, key="gains")]
     ss, mv = res.levels["q_ss"], res.levels["q_max"]
     terms = ", ".join(f"{k} {v:.3g}" for k, v in res.rho_terms.items())

@@ -18,6 +18,9 @@ smaller: the smallest tightened room, a fraction of its bound); terminal_status,
 terminal_iterations, terminal_rows (the sound terminal set, §7); sigma (σ, §8),
 tracking_bound (its tracking-error bound [rad]), local_bound and local_bound_moving
 (|θ − v1| [rad] for a settled step and for any reference, §15, when the result has them);
+sampled_rho (the largest ρ of the real sampled loop over the parameter box, §17),
+sampled_proved (its stability proved), sampled_local_bound (|θ − v1| on the sampled plant
+for a settled step, when its invariance is proved);
 certify_s (wall-clock seconds of certify).
 
 With ``simulate = true``, over the rh-eso-mpc runs (the worst run): sim_max_tracking_error,
@@ -124,6 +127,13 @@ def certificate_row(result: Any) -> dict[str, Any]:
     row["tracking_bound"] = _finite(b.tracking_bound) if b is not None else None
     row["local_bound"] = _local_bound(result, "q_ss")
     row["local_bound_moving"] = _local_bound(result, "q_max")
+    smp = getattr(result, "sampled", None)
+    row["sampled_rho"] = _finite(smp.rho_max) if smp is not None else None
+    row["sampled_proved"] = bool(smp.proved) if smp is not None else None
+    sl = getattr(result, "sampled_local", None)
+    lv = None if sl is None else sl.levels.get("q_ss")
+    row["sampled_local_bound"] = (_finite(lv.theta_v1) if lv is not None and lv.invariant
+                                  else None)
     return row
 
 
