@@ -35,7 +35,8 @@ from pamcert.sweep.spec import load_sweep, parse_axis_option, parse_sweep_text
 # shipped example evolves), its gains written as bandwidths (ω_c = 10.5, ω_o = 40 rad/s)
 SWEEP_BASE = re.sub(
     r"\[gains\]\n(?:.*\n)*?(?=\n\[)", '[gains]\nomega_c = "10.5 rad/s"\nomega_o = "40 rad/s"\n',
-    (ROOT / "tests" / "data" / "reference_q_only.toml").read_text().split("[[scenario]]")[0])
+    (ROOT / "tests" / "data" / "reference_q_only.toml").read_text().split("[[scenario]]")[0]
+).replace("R = 0.5\n", "R = [0.5, 50, 50, 50]\n")  # weight 0.5 on l: the real loop chatters
 
 GRID4 = {"gains.omega_c": [1.5, 10.5, 150, 220], "gains.omega_o": [5, 40, 150, 250]}
 
@@ -204,7 +205,8 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
 
 def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
     # three designs that certify on the base (its local bound meets the requirement)
-    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [8, 10.5, 15],
+    # (ω_c = 15 does not: its real sampled loop has |z| = 1.012, sampled.stability fails)
+    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [8, 9, 10.5],
                                             "gains.omega_o": [40]})
     out = tmp_path / "out"
     # interrupted after its first chunk (one point per chunk, in process) ...
