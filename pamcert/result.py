@@ -149,6 +149,12 @@ class CertificationResult:
                 "inconclusive": "INCONCLUSIVE"}[self.verdict]
         if self.verdict == "certified" and self.neglecting:
             text += ", NEGLECTING " + ", ".join(self.neglecting)
+        if (self.verdict == "certified" and self.design.certificate.scope == "sampled-plant"
+                and self.sampled_local is not None
+                and self.sampled_local.levels["q_ss"].invariant):
+            # what the sampled-plant proof covers (docs/derivation.md §17): the real loop near
+            # the reference; how a trajectory gets there rests on the simulation
+            text += " on the sampled plant near the reference; transient by simulation"
         n = self.scenarios_not_run
         if n:
             text += f" (certificate only: {n} scenario{'s' if n != 1 else ''} not run)"

@@ -36,8 +36,12 @@ GAINS = {
 
 def make_design(gains: str | tuple = "table2", *, T: float = 0.01, horizon: int = 5,
                 formulation: str = "sound", neglect: tuple[str, ...] | None = None,
-                **constraint_overrides) -> Design:
+                l_weight: float = 0.5, **constraint_overrides) -> Design:
     """A design with the paper's plant and Table 1 bounds (read in degrees).
+
+    ``l_weight`` is the weight of the RH-ESO decisions l in R (the c weight stays 0.5): the
+    certified examples use 50, because with 0.5 the real sampled loop of the "fast" gains has
+    the mode z = −1.31 (``sampled.stability`` fails; u alternates every sample on the arm).
 
     Without ``dw_max`` Δd is neglected as in the paper, and (unless ``neglect`` says
     otherwise) the design accepts that neglect, as the paper examples do.
@@ -54,7 +58,7 @@ def make_design(gains: str | tuple = "table2", *, T: float = 0.01, horizon: int 
         constraints=Constraints(**c),
         gains=Gains(k=np.array(k), beta=np.array(beta)),
         td=TrackingDifferentiator(r=100 * DEG, h0=T),
-        mpc=MPCSettings(horizon=horizon, Q=np.eye(8), R=0.5 * np.eye(4),
+        mpc=MPCSettings(horizon=horizon, Q=np.eye(8), R=np.diag([0.5, *[l_weight] * 3]),
                         formulation=formulation),
         requirements=Requirements(),
         certificate=CertificateSettings(

@@ -45,12 +45,12 @@ def fake_simulation(scenario="s", **arrays):
 
 
 def test_neglected_dw_fails_unless_listed():
-    design = make_design("fast", neglect=())
+    design = make_design("fast", neglect=(), l_weight=50.0)
     result = certify(design, simulate=False)
     dw = next(c for c in result.checks if c.id == "assume.dw")
     assert dw.status == "fail" and 'neglect = ["dw"]' in dw.message
     assert result.verdict == "not_certified"
-    accepted = certify(make_design("fast"), simulate=False)  # lists "dw"
+    accepted = certify(make_design("fast", l_weight=50.0), simulate=False)  # lists "dw"
     dw = next(c for c in accepted.checks if c.id == "assume.dw")
     assert dw.status == "warn" and "accepted" in dw.message
     assert accepted.verdict == "certified"
@@ -214,7 +214,7 @@ def test_paper_examples_list_their_neglect_and_stay_not_certified():
 def test_html_report_has_the_ledger_and_lists_conditions_first():
     from pamcert.render.html.context import render_html
 
-    result = certify(make_design("fast"), simulate=False)
+    result = certify(make_design("fast", l_weight=50.0), simulate=False)
     html = render_html(result)
     assert 'id="assumption-ledger"' in html
     for name in ("assume.plant_box", "assume.w_bound", "assume.dw", "assume.sampled_data",

@@ -203,7 +203,7 @@ def model_only_result(**design_changes) -> CertificationResult:
 
 @pytest.fixture(scope="module")
 def certified():
-    return certify(make_design("fast"), simulate=False)
+    return certify(make_design("fast", l_weight=50.0), simulate=False)
 
 
 @pytest.fixture(scope="module")

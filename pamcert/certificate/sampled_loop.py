@@ -489,8 +489,7 @@ class RobustStability:
                 "worst_plant": {"a1": self.worst_plant[0], "b0": self.worst_plant[1]},
                 "nominal_mode": self.nominal.to_dict(), "epsilon": float(self.epsilon),
                 "q": float(self.q), "lambda_max_P": float(self.lambda_max),
-                "slack": float(self.slack), "message": self.message,
-                "seconds": float(self.seconds)}
+                "slack": float(self.slack), "message": self.message}
 
 
 def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
