@@ -244,7 +244,8 @@ def test_issue_scenario_worsen_then_improve(repo, capsys, monkeypatch):
     assert "gains.k  [70, 10] -> [70, 3]" in out
     assert "regressed  model.stability" in out
     # the design model loses stability, and the real sampled loop with it
-    assert "REGRESSION: 2 checks got worse" in out and "sampled.stability" in out
+    assert "REGRESSION: " in out and "model.stability: " in out
+    assert "sampled.stability: no longer passes: pass -> fail" in out
 
     f.write_text(TABLE2)
     git(repo, "commit", "-q", "-am", "better gains")
