@@ -33,8 +33,10 @@ WORKFLOW = ROOT / "examples" / "ci" / "github-actions.yml"
 CERTIFIED = re.sub(r"omega_c = .*\n", "k = [2895, 483]\n",
                    re.sub(r"omega_o = .*\n", "beta = [240, 19200, 512000]\n", CERTIFIED_CORE))
 assert "k = [2895, 483]" in CERTIFIED and "omega" not in CERTIFIED.split("[gains]")[1][:200]
-# a slower k2: model.stability regresses (margin 0.115 -> 0.043)
-WORSE = CERTIFIED.replace("k = [2895, 483]", "k = [2895, 200]")
+# an overdamped k2: model.stability regresses (margin 0.115 -> 0.048) and the real sampled loop
+# becomes unstable (sampled.stability fails, |z| = 1.068; the slower k2 = 200 would have a
+# *better* real-loop margin than the certified gains, so it is no longer "worse" everywhere)
+WORSE = CERTIFIED.replace("k = [2895, 483]", "k = [2895, 700]")
 XSD = xmlschema.XMLSchema(Path(__file__).parent / "data" / "junit.xsd")
 
 
@@ -153,15 +155,15 @@ def test_workflow_runs_locally(pull_request):
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
             f"gains.k%3A" not in diff.stdout)  # messages escape only %, CR, LF
     assert (f"::notice file=designs/gains.toml,line={k_line},title=changed parameter::"
-            f"gains.k: [2895, 483] -> [2895, 200]" in diff.stdout)
-    assert "gains.k  [2895, 483] -> [2895, 200]" in diff.stdout
+            f"gains.k: [2895, 483] -> [2895, 700]" in diff.stdout)
+    assert "gains.k  [2895, 483] -> [2895, 700]" in diff.stdout
     assert json.loads((reports / "diff.json").read_text())["regression"] is True
-    # the check step still runs; the slower gains no longer certify: their local tracking
-    # bound for a settled step (docs/derivation.md §15) exceeds the 0.5 deg
-    # requirement, which bound.local compares it with
+    # the check step still runs; the overdamped gains no longer certify: their real sampled
+    # loop (docs/derivation.md §17) has a mode outside the unit circle
     assert check.returncode == 1, check.stdout + check.stderr
     assert "1 of 2 designs certified" in check.stdout
-    assert "NOT CERTIFIED  certified  designs/gains.toml  (1 failed: bound.local)" in check.stdout
+    assert ("NOT CERTIFIED  certified  designs/gains.toml  (1 failed: sampled.stability)"
+            in check.stdout)
     for name in ("junit.xml", "diff-junit.xml"):
         XSD.validate(str(reports / name))
     suites = ET.parse(reports / "junit.xml").getroot().findall("testsuite")

@@ -529,7 +529,12 @@ def test_certified_example_chatters_on_the_sampled_plant_unless_l_is_weighted(R,
                                             for s in d.scenarios if s.name == "step-8deg"))
     res = certify(d)
     c = {c.id: c for c in res.checks}["sim.step-8deg.smoothness"]
-    assert res.verdict == "certified"
+    # the certificate sees the chattering loop before any simulation (docs/derivation.md §17)
+    stab = {c.id: c for c in res.checks}["sampled.stability"]
+    assert res.verdict == ("not_certified" if chatters else "certified")
+    assert stab.status == ("fail" if chatters else "pass")
+    if chatters:
+        assert "z = -1.23" in stab.message and "alternates every sample" in stab.message
     sm = res.simulation.run("step-8deg").metrics.smoothness.signals
     if chatters:
         assert c.status == "warn" and c.margin < 0 and "chatters" in c.message

@@ -670,9 +670,9 @@ def sampled_stability(design: Design, model: Model, K0: Array
     ------
     ``sampled.stability``
         Pass when ρ(M) < 1 is proved over the box (exact common quadratic Lyapunov function);
-        margin 1 − ρ_max (the largest ρ found on the box). Fail when ρ ≥ 1 somewhere (the
-        message names the mode: z, |z|, period, "alternates every sample: u will chatter",
-        and what moves it) or when stability is not proved.
+        margin 1 − ρ_max (the largest ρ found on the box). Fail when ρ ≥ 1 somewhere (margin
+        1 − ρ_max < 0; the message names the mode: z, |z|, period, "alternates every sample:
+        u will chatter", and what moves it) or when stability is not proved (margin 0).
     """
     maps = controller_maps(design, model, K0)
     box = parameter_box(design)
@@ -695,7 +695,8 @@ def sampled_stability(design: Design, model: Model, K0: Array
                            f"mode {mode.describe()}{alt} {where}; the "
                            f"design model (3) cannot show this; {_moves(mode)}",
                            key="gains")]
-    return res, [Check("sampled.stability", "fail", margin,
+    # not proved: no positive margin can be claimed (the largest ρ found is in the message)
+    return res, [Check("sampled.stability", "fail", 0.0,
                        f"stability of the real sampled loop not proved over the box: largest "
                        f"rho found {res.rho_max:.6g} < 1 (dominant mode {mode.describe()} "
                        f"{where}), but {res.message}; {_moves(mode)}", key="gains")]
