@@ -857,12 +857,10 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
     G_out = np.vstack(list(outs.values()))
     GL, Gv = split(np.vstack([G_out, Grows]))
     # the support is linear in the bounds: one sum per input, combined per level
-    unit = {}
-    for k, nm in ((0, "fhan"), (1, "rho1"), (2, "rho2")):
-        wk = np.zeros(3)
-        wk[k] = 1.0
-        unit[nm] = mrpi_support(Ml, (Disturbance.independent(E, wk, nm),), GL).upper
-    h_rho = unit["rho1"] + unit["rho2"]
+    unit = {nm: mrpi_support(Ml, (Disturbance.independent(E, wk, nm),), GL).upper
+            for nm, wk in (("fhan", np.array([1.0, 0.0, 0.0])),
+                           ("rho", np.array([0.0, 1.0, 1.0])))}
+    h_rho = unit["rho"]
     no = len(outs)
     idx = {k: j for j, k in enumerate(outs)}
     levels = {}
