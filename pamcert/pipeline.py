@@ -265,6 +265,18 @@ def certify(
             design, model, tight, terminal, P))
         checks += local_checks
 
+    sampled = None
+    if P is None:
+        checks += [Check(i, "skip", None, "the real sampled loop is not analysed: there is no "
+                         "Lyapunov matrix P (LMI infeasible): no MPC law to linearise",
+                         key="mpc")
+                   for i in ("sampled.stability", "sampled.local_invariant",
+                             "sampled.local_bound")]
+    else:
+        sampled, sampled_checks = timed("sampled", lambda: _sampled_stage(
+            design, model, tight, terminal, P, local, why))
+        checks += sampled_checks
+
     simulation = None
     wanted = simulation_steps(design, scenario) if simulate else 0
     if simulate and design.scenarios and max_sim_steps is not None and wanted > max_sim_steps:
@@ -295,7 +307,7 @@ def certify(
             if estimate is not None and estimate["seconds"] > max_sim_seconds:
                 checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
                 return _result(design, checks, model, lmi, tight, tight_other, terminal,
-                               bound, local, None, timings)
+                               bound, local, None, timings, sampled)
 
             def sim_progress(done: int, total: int, label: str) -> None:
                 if progress is not None:
@@ -310,11 +322,48 @@ def certify(
             checks += sim_checks
 
     return _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, timings)
+                   simulation, timings, sampled)
+
+
+def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
+    """The real sampled loop (docs/derivation.md §17): the unconstrained MPC law of the local
+    bound stage (built here when that stage returned none: the QP's rows do not change its
+    unconstrained minimiser, so the law exists whenever P does) closed around the continuous
+    plant under a zero-order hold; checks ``sampled.stability`` and, when the QP's rows are
+    final (the local bound's conditions), ``sampled.local_invariant``, ``sampled.local_bound``."""
+    from pamcert.certificate.local_bound import local_bound_inputs
+    from pamcert.certificate.sampled_loop import (
+        sampled_local_bound,
+        sampled_local_checks,
+        sampled_stability,
+    )
+
+    if local is not None:
+        law, rows = local.law, local.rows
+    else:
+        _, law, rows, _ = local_bound_inputs(design, model, tight, terminal, P)
+    stab, checks = sampled_stability(design, model, law.K0)
+    if why_no_local:
+        lb = None
+        checks += sampled_local_checks(design, None, why_no_local)
+    elif stab.rho_max < 1.0:
+        try:
+            lb = sampled_local_bound(design, model, law.K0, rows)
+        except ValueError as exc:  # e.g. no contracting power of M within the search
+            lb = None
+            checks += sampled_local_checks(design, None, f"the support sums do not converge "
+                                           f"({exc})", decided=True)
+        else:
+            checks += sampled_local_checks(design, lb)
+    else:
+        lb = None
+        checks += sampled_local_checks(design, None, "the real sampled loop is unstable "
+                                       "(sampled.stability)")
+    return (stab, lb), checks
 
 
 def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
-            timings) -> CertificationResult:
+            timings, sampled=None) -> CertificationResult:
     """The assumption ledger (with the simulation's evidence, when there is one), the
     paper-vs-derivation table, and the one result of every stage."""
     from pamcert.certificate.assumptions import (
@@ -347,6 +396,8 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
         terminal=terminal,
         bound=bound,
         local_bound=local,
+        sampled=None if sampled is None else sampled[0],
+        sampled_local=None if sampled is None else sampled[1],
         simulation=simulation,
         paper_vs_derivation=tuple(comparisons),
         assumptions=ledger,
