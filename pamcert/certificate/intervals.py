@@ -4,8 +4,8 @@
 sin of its operands; :data:`PI` encloses π. docs/derivation.md §12 uses it for w̄ over a box of
 plant parameters, §13 for Δ̄d and §14 for η̄1 (:mod:`pamcert.certificate.assumptions`).
 
-Why a home-made interval type rather than ``mpmath.iv``
----------------------------------------------------------
+Why a home-made interval type
+---------------------------
 *Correctness.* Every operation here is one IEEE-754 double operation in the default
 round-to-nearest mode, whose exact result lies within half an ulp of the computed one; stepping
 the computed endpoint outward with :func:`math.nextafter` therefore encloses the exact result.
@@ -20,15 +20,17 @@ guaranteed by C or Python): sin is an alternating Taylor series in 160-bit integ
 with an explicit error budget, rounded outward once, and π is bracketed by two adjacent doubles
 (checked in the tests against 50 decimal digits). Every expression of §1 uses each parameter
 once, so interval evaluation gives the exact range (up to the outward rounding); no vertex
-enumeration or monotonicity argument is needed. ``mpmath.iv`` (checked: with ``iv.prec = 53``
-it rounds outward, e.g. ``iv.mpf('0.1')`` is the two doubles around 0.1) would give the same
-enclosures, but
-*dependency*: mpmath is not installed in the project venv (only in the base interpreter), and
-the whole task needs four arithmetic operations, squares and one sine; and
-*speed*: measured, one interval multiply-add costs ~6 µs here and ~11 µs with ``mpmath.iv``;
-a rigorous sine ~55 µs; a whole coefficient box + w̄ + Δ̄d ~0.35 ms (irrelevant for one
+enumeration or monotonicity argument is needed. A general-purpose interval package would do
+the same job, but the whole task needs four arithmetic operations, squares and one sine, and
+one dependency less is one version drift less; one interval multiply-add costs ~6 µs here, a
+rigorous sine ~55 µs, a whole coefficient box + w̄ + Δ̄d ~0.35 ms (irrelevant for one
 certificate; the sweeps of §16 evaluate these bounds per grid point).
-The tests cross-check against ``mpmath.iv`` where mpmath is importable.
+
+*Tests.* ``tests/test_intervals.py`` compares every operation with exact
+:class:`fractions.Fraction` arithmetic: inside the safe exponent range each endpoint must be
+the directed rounding of the exact result (equal to the neighbouring double, not merely on the
+right side), outside it the enclosure must hold within one further ulp; the sine is compared
+with its Taylor series summed in rationals with a remainder bound.
 """
 
 from __future__ import annotations
