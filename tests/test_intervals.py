@@ -3,7 +3,7 @@
 Every oracle here is exact: the operands are doubles, so their sum, product and quotient are
 rationals that :class:`fractions.Fraction` computes without error, and the tightest double
 enclosure of a rational is found in this file by comparing neighbouring doubles with the
-rational (``_below``/``_above``, not the module's own ``round_down``/``round_up``). The claim
+rational (``tests/_exact.py``, not the module's own ``round_down``/``round_up``). The claim
 checked is the module's: inside the safe exponent range every endpoint *is* the directed
 rounding of the exact result (so a flipped rounding direction, a missing outward step or a
 step too many is an error of one ulp and is seen); outside it the enclosure holds and is at
@@ -18,6 +18,7 @@ import operator
 from fractions import Fraction
 
 import pytest
+from _exact import PI_LO, above, below, sin_bracket
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -35,34 +36,16 @@ _ANY = st.floats(allow_nan=False, allow_infinity=False, min_value=-(2.0**1000),
                  max_value=2.0**1000)
 
 
-def _below(q: Fraction) -> float:
-    """The largest double <= q (independent oracle: neighbour comparison)."""
-    f = float(q)
-    if Fraction(f) > q:
-        f = math.nextafter(f, -math.inf)
-    assert Fraction(f) <= q < Fraction(math.nextafter(f, math.inf))
-    return f
-
-
-def _above(q: Fraction) -> float:
-    """The smallest double >= q."""
-    f = float(q)
-    if Fraction(f) < q:
-        f = math.nextafter(f, math.inf)
-    assert Fraction(math.nextafter(f, -math.inf)) < q <= Fraction(f)
-    return f
-
-
 def _assert_tight(iv: Interval, lo: Fraction, hi: Fraction) -> None:
     """iv is exactly [largest double <= lo, smallest double >= hi]."""
-    assert iv.lo == _below(lo), (iv, float(lo))
-    assert iv.hi == _above(hi), (iv, float(hi))
+    assert iv.lo == below(lo), (iv, float(lo))
+    assert iv.hi == above(hi), (iv, float(hi))
 
 
 def _assert_encloses_within_one_extra_ulp(iv: Interval, lo: Fraction, hi: Fraction) -> None:
     assert Fraction(iv.lo) <= lo and hi <= Fraction(iv.hi)
-    assert iv.lo >= math.nextafter(_below(lo), -math.inf)
-    assert iv.hi <= math.nextafter(_above(hi), math.inf)
+    assert iv.lo >= math.nextafter(below(lo), -math.inf)
+    assert iv.hi <= math.nextafter(above(hi), math.inf)
 
 
 _OPS = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}
@@ -221,7 +204,7 @@ def test_from_rational_is_the_tightest_enclosure(num, den):
     iv = Interval.from_rational(q)
     _assert_tight(iv, q, q)
     assert (iv.lo == iv.hi) == (Fraction(iv.lo) == q)
-    assert round_down(q) == _below(q) and round_up(q) == _above(q)
+    assert round_down(q) == below(q) and round_up(q) == above(q)
 
 
 @pytest.mark.parametrize("text", ["0.1", "0.3", "-2.675", "1e-5", "9.8", "1000", "0.5",
@@ -238,8 +221,7 @@ def test_from_decimal_and_int_operands(text):
 
 
 def test_pi_is_bracketed_by_adjacent_doubles():
-    pi50 = Fraction("3.14159265358979323846264338327950288419716939937510")
-    assert Fraction(PI.lo) < pi50 < Fraction(PI.hi)
+    assert Fraction(PI.lo) < PI_LO and PI_LO + Fraction(1, 10**50) < Fraction(PI.hi)
     assert math.nextafter(PI.lo, 4.0) == PI.hi
 
 
@@ -254,7 +236,7 @@ def test_queries_neg_abs_mag_mig_width_contains():
     assert X.width == 5.0
     w = Interval(0.1, 0.7).width  # rounded up: never below the exact width
     assert Fraction(w) >= Fraction(0.7) - Fraction(0.1)
-    assert w == _above(Fraction(0.7) - Fraction(0.1))
+    assert w == above(Fraction(0.7) - Fraction(0.1))
     assert X.contains(Fraction(-3)) and X.contains(2.0) and not X.contains(Fraction(201, 100))
     assert X.contains(Interval(-1.0, 2.0)) and not X.contains(Interval(-1.0, 2.5))
     assert X.as_tuple() == (-3.0, 2.0)
@@ -280,19 +262,6 @@ def test_invalid_intervals_and_division_by_zero():
 # sine, against its Taylor series in exact rationals
 # ----------------------------------------------------------------------------------------------
 
-def _sin_rational(x: float) -> tuple[Fraction, Fraction]:
-    """Rationals bracketing sin x: a Taylor sum S and S + t, t the first omitted term (the
-    series alternates with decreasing terms for |x| ≤ π/2, so sin x lies between the two);
-    stopped once |t| < 2^-200 |x|."""
-    q = Fraction(x)
-    s, t, k = Fraction(0), q, 0
-    while t != 0 and abs(t) >= abs(q) / 2**200:
-        s += t
-        t = -t * q * q / ((2 * k + 2) * (2 * k + 3))
-        k += 1
-    return min(s, s + t), max(s, s + t)
-
-
 _SIN_POINTS = st.one_of(
     st.floats(min_value=-math.pi / 2, max_value=math.pi / 2),
     st.floats(min_value=-(2.0**-25), max_value=2.0**-25),
@@ -302,18 +271,18 @@ _SIN_POINTS = st.one_of(
 @settings(max_examples=100, deadline=None, derandomize=True)
 @given(x=_SIN_POINTS)
 def test_sine_is_the_directed_rounding_of_the_exact_sine(x):
-    lo_q, hi_q = _sin_rational(x)
+    lo_q, hi_q = sin_bracket(x)
     s = Interval.point(x).sin()
     assert Fraction(s.lo) <= lo_q and hi_q <= Fraction(s.hi)  # encloses
-    if _below(lo_q) == _below(hi_q):  # sin x is not within 1e-70 of a double: tight
-        assert s.lo == _below(lo_q) or (x == 0.0 and s.lo == 0.0)
-        assert s.hi == _above(hi_q) or (x == 0.0 and s.hi == 0.0)
+    if below(lo_q) == below(hi_q):  # sin x is not within 1e-70 of a double: tight
+        assert s.lo == below(lo_q) or (x == 0.0 and s.lo == 0.0)
+        assert s.hi == above(hi_q) or (x == 0.0 and s.hi == 0.0)
 
 
 @pytest.mark.parametrize("x", [0.0, 5e-324, 1e-300, 2.0**-31, 2.0**-30, 1e-8, 0.2617993877991494,
                                0.5, 1.0, 1.5, math.pi / 2, -0.7, -math.pi / 2])
 def test_sine_at_chosen_points(x):
-    lo_q, hi_q = _sin_rational(x)
+    lo_q, hi_q = sin_bracket(x)
     s = Interval.point(x).sin()
     assert Fraction(s.lo) <= lo_q and hi_q <= Fraction(s.hi)
     assert -1.0 <= s.lo <= s.hi <= 1.0
