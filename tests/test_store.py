@@ -103,7 +103,8 @@ def test_index_knows_error_rows_and_ignores_unreadable_files(tmp_path):
     assert len(rec) == 2
     assert set(idx.where) == {"ok1", "bad"}
     assert idx.is_error("bad") and not idx.is_error("ok1") and not idx.is_error("missing")
-    assert store.stored_hashes(tmp_path) == {"ok1", "bad"}
+    with pytest.warns(UserWarning, match="ignoring unreadable"):
+        assert store.stored_hashes(tmp_path) == {"ok1", "bad"}
 
 
 def test_an_error_superseded_by_an_ok_copy_is_not_an_error(tmp_path):
