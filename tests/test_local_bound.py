@@ -302,7 +302,12 @@ def test_worst_case_states_give_unconstrained_solution(inputs, result):
             s3 = side * np.sign(rows.l_s3[k]) * inputs.s3_max if rows.l_s3[k] else 0.0
             value = rows.L_x[k] @ x + rows.l_s3[k] * s3
             assert abs(value) <= result.rows.sup[k]
-            assert abs(value) >= result.rows.sup[k] * (1 - 1e-9)  # the sup is attained
+            # the sup is attained: the worst state realises the exact partial sum (to rounding,
+            # 1e-12 relative for 600 terms), and the claimed sup exceeds it only by the tail
+            # (< 1e-20 here) and the support's relative rounding margin (1e-9)
+            attained = result.support.partial[k] + abs(rows.l_s3[k]) * inputs.s3_max
+            assert abs(value) >= attained * (1 - 1e-12)
+            assert result.rows.sup[k] <= abs(value) * (1 + 1e-9) * (1 + 1e-12)
             sol = mpc.solve(x[:8], x[8:], s3)
             assert sol.status == "solved"
             Hs = law.K_H @ law.parameters(x, s3)
