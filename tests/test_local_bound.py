@@ -532,3 +532,87 @@ def test_support_is_the_brute_force_maximum_property(seed, n, m, k, rho):
     np.testing.assert_allclose(h, _brute_force(A, dist, G, k), rtol=1e-12, atol=1e-14)
     up = inv.mrpi_support(A, dist, G).upper
     assert np.all(up >= h * (1 - 1e-12))
+
+
+# ------------------------------------------------------------------------------------------
+# 4. row margins on constructed rows (upper-only, lower-only, two-sided, with ŝ3)
+# ------------------------------------------------------------------------------------------
+
+# rows lo ≤ L_x x + l_s3 ŝ3 ≤ hi: two-sided; upper-only with an ŝ3 term; lower-only with
+# lo > 0 (violated on a symmetric F, which contains 0); two-sided with an ŝ3 term; and one
+# two-sided row whose room is exactly 0 (active, not inactive)
+_ROWS = lb.ConstraintRows(
+    L_x=np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0], [3.0, -1.0], [0.5, 0.5]]),
+    l_s3=np.array([0.0, -2.0, 0.0, 0.5, 0.0]),
+    lo=np.array([-1.0, -np.inf, 0.5, -3.0, -0.25]),
+    hi=np.array([1.0, 4.0, np.inf, 2.0, 0.25]),
+    names=("two", "upper", "lower", "two+s3", "tight"),
+    kinds=("qp",) * 5,
+)
+_H_ROWS = np.array([0.3, 1.0, 0.2, 1.5, 0.25])  # h_F of each row (given)
+_S3 = 0.5
+
+
+def test_row_margins_by_hand():
+    m = lb.row_margins(_ROWS, _H_ROWS, _S3)
+    # sup = h_F + |l_s3| s̄3
+    np.testing.assert_array_equal(m.sup, [0.3, 2.0, 0.2, 1.75, 0.25])
+    # upper rooms hi − sup, lower rooms −sup − lo (+inf for a missing side)
+    np.testing.assert_array_equal(m.room_hi, [0.7, 2.0, np.inf, 0.25, 0.0])
+    np.testing.assert_allclose(m.room_lo, [0.7, np.inf, -0.7, 1.25, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(m.room, [0.7, 2.0, -0.7, 0.25, 0.0], rtol=1e-15)
+    # relative to the binding side's bound: |hi| = 1, 4, (lower-only) |lo| = 0.5, |hi| = 2
+    np.testing.assert_allclose(m.relative_room, [0.7, 0.5, -1.4, 0.125, 0.0], rtol=1e-15)
+    assert m.inactive.tolist() == [True, True, False, True, False]  # room 0 is active
+    assert not m.all_inactive
+    assert (m.tightest, m.tightest_absolute) == (2, 2)
+    # scale margin: (bound − |l_s3| s̄3)/h_F per row; the violated lower-only row gives −2.5
+    assert m.scale_row == 2 and m.scale_margin == pytest.approx(-2.5, rel=1e-15)
+
+
+def test_row_margins_all_inactive_scale_margin():
+    keep = [0, 1, 3]
+    rows = lb.ConstraintRows(_ROWS.L_x[keep], _ROWS.l_s3[keep], _ROWS.lo[keep], _ROWS.hi[keep],
+                             tuple(_ROWS.names[k] for k in keep), ("qp",) * 3)
+    m = lb.row_margins(rows, _H_ROWS[keep], _S3)
+    assert m.all_inactive
+    # (1 − 0)/0.3, (4 − 1)/1, (2 − 0.25)/1.5: the smallest is the ŝ3 row's 1.1667
+    assert m.scale_row == 2 and m.scale_margin == pytest.approx(1.75 / 1.5, rel=1e-15)
+    assert m.tightest == 2 and m.tightest_absolute == 2
+    # scaling every disturbance by the margin leaves exactly zero room on that row
+    m2 = lb.row_margins(rows, _H_ROWS[keep] * m.scale_margin, _S3)
+    assert m2.room[2] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_one_sided_rows_push_both_sides_inward_by_the_s3_term():
+    H, h, names = _ROWS.one_sided(_S3)
+    # upper sides of rows with a finite hi, then lower sides (−L_x x ≤ −lo) of finite lo
+    assert names == ("two (upper)", "upper (upper)", "two+s3 (upper)", "tight (upper)",
+                     "two (lower)", "lower (lower)", "two+s3 (lower)", "tight (lower)")
+    np.testing.assert_array_equal(H, np.vstack([_ROWS.L_x[[0, 1, 3, 4]],
+                                                -_ROWS.L_x[[0, 2, 3, 4]]]))
+    np.testing.assert_array_equal(h, [1.0, 4.0 - 1.0, 2.0 - 0.25, 0.25,
+                                      1.0, -0.5, 3.0 - 0.25, 0.25])
+
+
+def test_rows_from_qp_evaluates_rows_at_the_unconstrained_solution():
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(5)
+    n_x, nz, nr = 3, 4, 5
+    law = SimpleNamespace(n_x=n_x, K_z=rng.standard_normal((nz, n_x + 1)))
+    A, E = rng.standard_normal((nr, nz)), rng.standard_normal((nr, n_x + 1))
+    lo0, hi0 = -rng.uniform(1, 2, nr), rng.uniform(1, 2, nr)
+    M0 = rng.standard_normal((2, n_x + 1))
+    rows = lb.rows_from_qp(law, A, E, lo0, hi0, [f"r{k}" for k in range(nr)], M0=M0,
+                           lo_p=np.array([-1.0, -np.inf]), hi_p=np.array([1.0, 3.0]),
+                           names_p=("p0", "p1"))
+    p = rng.standard_normal(n_x + 1)  # [x; ŝ3]
+    z = law.K_z @ p
+    # a QP row lo0 + E p ≤ A z ≤ hi0 + E p is lo0 ≤ A z − E p ≤ hi0
+    want = np.concatenate([A @ z - E @ p, M0 @ p])
+    np.testing.assert_allclose(rows.L_x @ p[:n_x] + rows.l_s3 * p[n_x], want, rtol=1e-13)
+    assert rows.kinds == ("qp",) * nr + ("parameter",) * 2
+    assert rows.names[-2:] == ("p0", "p1")
+    np.testing.assert_array_equal(rows.lo, np.r_[lo0, -1.0, -np.inf])
+    np.testing.assert_array_equal(rows.hi, np.r_[hi0, 1.0, 3.0])
