@@ -448,3 +448,15 @@ def test_q_bound_follows_a_reference_envelope_above_s1():
     narrow = dataclasses.replace(base, constraints=dataclasses.replace(
         base.constraints, ref_max=np.array([5 * DEG, 30 * DEG])))
     assert q_bound(narrow, model) == q_bound(base, model)
+
+
+def test_given_dw_max_without_a_derivable_bound_stays_given():
+    """θ̄ > 90°: no a-priori Δ̄d exists, so a given dw_max cannot be 'proved' by it."""
+    led, _ = ledger_checks(make_design("fast", dw_max=5.0, s1_max=100 * DEG))
+    assert led["dw"].derived is None and led["dw"].status == "given"
+    assert led["w_bound"].status == "given" and led["w_bound"].derived is None
+    # the same dw_max above the derivable bound (θ̄ = 15°) is proved; below it, given
+    led, _ = ledger_checks(make_design("fast", dw_max=1e4))
+    assert led["dw"].status == "proved" and led["dw"].derived < 1e4
+    led, _ = ledger_checks(make_design("fast", dw_max=5.0))
+    assert led["dw"].status == "given" and led["dw"].derived > 5.0

@@ -150,3 +150,48 @@ def test_tracking_matrix_maps_zeta_to_the_tracking_error():
     zeta = np.concatenate([r, eps, rng.standard_normal(3)])
     np.testing.assert_allclose(M_TRACKING @ zeta, v - s, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(M_TRACKING, 2), np.sqrt(2), rtol=1e-12)
+
+
+def test_sigma_from_by_hand():
+    from pamcert.certificate.bound import sigma_from
+
+    # s = 1, 2 with λ̄(Q) = 1: (2·1·0.5 + 0.25) + (2·2·1 + 1); s = Ts = 3 with Ω = 0 adds 0
+    # even with Θ = inf (λ̄(P) = 10)
+    assert sigma_from(np.array([1.0, 2.0, np.inf]), np.array([0.5, 1.0, 0.0]), 10.0,
+                      1.0) == 6.25
+    # the terminal term carries λ̄(P): 10 (2·3·0.5 + 0.25)
+    assert sigma_from(np.array([1.0, 3.0]), np.array([0.0, 0.5]), 10.0, 1.0) == 32.5
+
+
+def test_disturbance_radius_by_hand():
+    from pamcert.certificate.bound import disturbance_radius
+
+    A = np.diag([0.5, 2.0])
+    E = np.array([[1.0, 1.0], [0.0, 1.0]])
+    w = np.array([1.0, 2.0])
+    # s = 2: A E diag(w) = [[0.5, 1], [0, 4]]; vertices ±: (1.5, 4) and (−0.5, −4)
+    assert disturbance_radius(A, E, w, 2) == pytest.approx(math.hypot(1.5, 4.0), rel=1e-15)
+    # s = 1: E diag(w) = [[1, 2], [0, 2]]: (3, 2)
+    assert disturbance_radius(A, E, w, 1) == pytest.approx(math.hypot(3.0, 2.0), rel=1e-15)
+
+
+def test_box_radius_counts_an_empty_row_as_zero():
+    from pamcert.certificate.bound import box_radius
+
+    s = stages(make_design("table2"))
+    t = s.sound
+    phi = t.phi.copy()
+    phi[1] = 0.0
+    phi[1, 0] = 2 * t.bounds[0]  # r1 row empty at s = 1: contributes 0, not −r̄1
+    b = box_radius(dataclasses.replace(t, phi=phi), 1)
+    assert b == pytest.approx(float(np.linalg.norm(np.r_[0.0, t.bounds[1:]])), rel=1e-15)
+
+
+def test_tracking_bound_uses_the_smallest_eigenvalue_of_Q():
+    Q = np.diag(np.linspace(0.5, 4.0, 8))
+    base = make_design("fast")
+    d = dataclasses.replace(base, mpc=dataclasses.replace(base.mpc, Q=Q))
+    _, _, b, _ = run(d)
+    assert (b.lambda_min_Q, b.lambda_max_Q) == (0.5, 4.0)
+    np.testing.assert_allclose(b.tracking_bound, math.sqrt(2) * math.sqrt(b.sigma / 0.5),
+                               rtol=1e-12)

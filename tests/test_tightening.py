@@ -177,3 +177,37 @@ def test_unknown_formulation_is_a_design_error():
     st = stages(make_design("table2"))
     with pytest.raises(DesignFileError, match="mpc.formulation"):
         tighten(st.design, st.model, formulation="literal")
+
+
+def test_q_max_uses_a_reference_envelope_above_s1():
+    # |ŝ1| ≤ v̄1 + r̄1 with v̄1 = max(s̄1, ref_max[0]): the envelope's 20° replaces s̄1 = 15°
+    d = make_design("table2", ref_max=(20 * DEG, 40 * DEG))
+    st = stages(d)
+    want = 0.01 * 100 * DEG + 0.01 * st.model.coefficients.b1 * (20 * DEG + 20 * DEG)
+    assert st.sound.q_max == pytest.approx(want, rel=1e-14)
+    below = stages(make_design("table2", ref_max=(10 * DEG, 40 * DEG)))
+    assert below.sound.q_max == pytest.approx(q_max_reference(), rel=1e-6)  # s̄1 kept
+
+
+def test_delta_d_columns_carry_t3_t2_t_bounds():
+    dw, T = 50.0, 0.01
+    t = stages(make_design("fast", dw_max=dw)).sound
+    np.testing.assert_allclose(t.disturbance_max, [t.q_max, T**3 * dw, T**2 * dw, T * dw],
+                               rtol=1e-15)
+
+
+def test_state_check_fails_at_exactly_zero_room():
+    """A row whose tightened bound is exactly 0 is empty as a strict inequality: fail."""
+    import dataclasses
+
+    from pamcert.certificate import tightening
+
+    t = stages(make_design("table2")).sound
+    phi = t.phi.copy()
+    phi[2, 1] = t.bounds[1]  # room exactly 0 on r2 at s = 2
+    c = tightening._state_check(dataclasses.replace(t, phi=phi))
+    assert c.status == "fail" and c.margin == 0.0
+    assert "from step s = 2" in c.message and "constraints.r_max[1]" in c.message
+    phi[2, 1] = math.nextafter(t.bounds[1], 0.0)  # one ulp of room: pass
+    c = tightening._state_check(dataclasses.replace(t, phi=phi))
+    assert c.status == "pass" and 0.0 < c.margin < 1e-15
