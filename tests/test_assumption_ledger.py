@@ -460,3 +460,29 @@ def test_given_dw_max_without_a_derivable_bound_stays_given():
     assert led["dw"].status == "proved" and led["dw"].derived < 1e4
     led, _ = ledger_checks(make_design("fast", dw_max=5.0))
     assert led["dw"].status == "given" and led["dw"].derived > 5.0
+
+
+def test_sampled_data_with_a_given_w_max_below_the_plant_terms_is_given():
+    """η̄1 = (T/2)(max b0' ū + max b1' θ̄ + w̄d) with the given w̄d in place of the plant's own
+    kw θ̄² ū + (g/l̃) sin θ̄ = 9.0229 (nominal plant, θ̄ = 15°): w̄d = 9 is below it, so the
+    η̄1 the sets use is not implied by the box and cannot be 'proved'."""
+    def sampled(w_max):
+        d = make_design("fast", w_max=w_max)
+        return dataclasses.replace(d, certificate=dataclasses.replace(d.certificate,
+                                                                      scope="sampled-plant"))
+
+    th, u, T = 15 * DEG, 1000.0, 0.01
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    plant_terms = c["kw"] * th**2 * u + c["g_over_l"] * math.sin(th)
+    assert 9.0 < plant_terms < 10.0
+    eta_box = T / 2 * (c["b0"] * u + c["b1"] * th + plant_terms)
+    led, checks = ledger_checks(sampled(9.0))
+    a = led["sampled_data"]
+    assert a.status == "given" and checks["assume.sampled_data"].status == "warn"
+    assert a.value == pytest.approx(T / 2 * (c["b0"] * u + c["b1"] * th + 9.0), rel=1e-12)
+    assert a.derived == pytest.approx(eta_box, rel=1e-12) and a.derived > a.value
+    assert "raise constraints.w_max" in checks["assume.sampled_data"].message
+    led, checks = ledger_checks(sampled(10.0))
+    assert led["sampled_data"].status == "proved"
+    assert checks["assume.sampled_data"].status == "pass"

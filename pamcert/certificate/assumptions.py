@@ -434,11 +434,24 @@ def assumption_ledger(design: Design, model: Model,
                 "sampled_data", "neglected", None, None, "rad/s",
                 "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra))
         else:
-            out.append(_assumption(
-                "sampled_data", "proved", etav, etav, "rad/s",
-                "sampled-plant scope: " + eta_text + " over the plant box enters the "
-                "tightening, the terminal set and σ through F_e J_η (§14)" + ratio_text,
-                **extra))
+            # with a given w̄d, θ̈̄ uses it in place of the plant's own terms (kw, gravity, d,
+            # f): η̄1 is implied by the box only if that is not below their derived bound
+            eta_box = (etav if c.w_max is None else
+                       sampled_residual_bound(a.box, a.theta_max, c.u_max, design.T).total)
+            if etav >= eta_box:
+                out.append(_assumption(
+                    "sampled_data", "proved", etav, etav, "rad/s",
+                    "sampled-plant scope: " + eta_text + " over the plant box enters the "
+                    "tightening, the terminal set and σ through F_e J_η (§14)" + ratio_text,
+                    **extra))
+            else:
+                out.append(_assumption(
+                    "sampled_data", "given", etav, eta_box, "rad/s",
+                    "sampled-plant scope: " + eta_text + " enters the tightening, the terminal "
+                    f"set and σ through F_e J_η (§14), but it uses the given w̄d = "
+                    f"{c.w_max:.6g}, below the plant's own kw, gravity terms over the plant box: "
+                    f"their bound gives η̄1 = {eta_box:.4g} rad/s; raise constraints.w_max"
+                    + ratio_text, **extra))
 
     # A5 -------------------------------------------------------------------------------------
     out.append(_assumption(
@@ -637,10 +650,12 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
             obs = _sampled_residual(simulation, design)
             if obs is not None:
                 evidence = f"; simulated |η1| ≤ {obs.value:.4g} rad/s ({obs.where()})"
-                if a.derived:
-                    margin = (a.derived - obs.value) / a.derived
-                    if obs.value > a.derived and a.status == "proved":
-                        exceeded.append(f"|η1| = {obs.value:.4g} > η̄1 = {a.derived:.4g}")
+                # the value the sets use: the derived one when proved, the given-based one
+                limit = a.value if a.status == "given" else a.derived
+                if limit:
+                    margin = (limit - obs.value) / limit
+                    if obs.value > limit and a.status in ("proved", "given"):
+                        exceeded.append(f"|η1| = {obs.value:.4g} > η̄1 = {limit:.4g}")
         elif a.name == "initial_state":
             bad = _step0_infeasible(simulation, design)
             if bad:
