@@ -299,3 +299,19 @@ def test_sine_of_an_interval_is_monotone_range_and_checks_its_domain():
     with pytest.raises(ValueError):
         Interval(-1.6, 0.0).sin()
 
+
+
+@pytest.mark.parametrize("bits", [56, 60, 64])
+def test_sine_error_budget_is_sound_at_low_fixed_point_precision(bits, monkeypatch):
+    """At the module's 160 bits the budget is far below an ulp, so no double test could see
+    it missing; at 56–64 bits it is ~1 ulp and must still enclose (x ∈ [0.5, 1.5], where the
+    fixed-point conversion of x stays exact at these precisions)."""
+    import pamcert.certificate.intervals as mod
+
+    monkeypatch.setattr(mod, "_SIN_BITS", bits)
+    for k in range(400):
+        x = 0.5 + k / 400
+        lo_q, hi_q = sin_bracket(x)
+        s = Interval.point(x).sin()
+        assert Fraction(s.lo) <= lo_q and hi_q <= Fraction(s.hi), x
+        assert s.hi - s.lo <= 2.0**-40  # still an enclosure of sin, not of [−1, 1]
