@@ -408,3 +408,14 @@ def test_worker_crash_isolated_to_one_error_row(tmp_path):
     [err] = store.read_rows(tmp_path, status="error")
     assert err["x"] == 13 and "worker process died" in err["error"]
     assert len(store.read_rows(tmp_path, status="ok")) == 15
+
+
+def test_canonical_json_names_where_a_value_is_not_json_like():
+    with pytest.raises(ValueError, match=r"non-finite number nan at a\.b\[1\]"):
+        engine.canonical_json({"a": {"b": [1.0, float("nan")]}})
+    with pytest.raises(ValueError, match="non-finite number inf at <root>"):
+        engine.canonical_json(float("inf"))
+    with pytest.raises(TypeError, match=r"key 1 at x is not a string"):
+        engine.canonical_json({"x": {1: 2}})
+    # sorted keys, no spaces, 1 and 1.0 distinct
+    assert engine.canonical_json({"b": 1, "a": [1.0, True, None]}) == '{"a":[1.0,true,null],"b":1}'
