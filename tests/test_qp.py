@@ -223,6 +223,9 @@ def test_qp_from_certificate_without_terminal_set_uses_the_tightened_box(stages,
     assert np.all(np.isneginf(data.lo0[term]))
     # state rows at the formulation's steps, with bound − φ(s), symmetric
     steps = range(1, 4) if formulation == "sound" else range(0, 4)
+    state_rows = {n for n in data.row_names + data.names_p if "@s=" in n and not
+                  n.startswith("u@")}
+    assert state_rows == {f"{name}@s={s}" for s in steps for name in t.row_names}
     for s in steps:
         for k, name in enumerate(t.row_names):
             key = f"{name}@s={s}"
