@@ -486,3 +486,14 @@ def test_sampled_data_with_a_given_w_max_below_the_plant_terms_is_given():
     led, checks = ledger_checks(sampled(10.0))
     assert led["sampled_data"].status == "proved"
     assert checks["assume.sampled_data"].status == "pass"
+
+
+def test_accepted_only_marks_a_neglected_assumption():
+    # dw listed under neglect, but dw_max is given: the assumption is not neglected, so the
+    # listing accepts nothing (and the JSON says so)
+    led, checks = ledger_checks(make_design("fast", dw_max=5.0, neglect=("dw",)))
+    assert led["dw"].status == "given" and led["dw"].accepted is False
+    assert led["dw"].to_dict()["accepted"] is False
+    led, checks = ledger_checks(make_design("fast", neglect=("dw",)))
+    assert led["dw"].status == "neglected" and led["dw"].accepted is True
+    assert checks["assume.dw"].status == "warn"
