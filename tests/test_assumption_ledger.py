@@ -497,3 +497,13 @@ def test_accepted_only_marks_a_neglected_assumption():
     led, checks = ledger_checks(make_design("fast", neglect=("dw",)))
     assert led["dw"].status == "neglected" and led["dw"].accepted is True
     assert checks["assume.dw"].status == "warn"
+
+
+def test_effective_dd_max_is_none_unless_a_bound_is_given_or_derivable():
+    from pamcert.certificate.assumptions import effective_dd_max
+
+    assert effective_dd_max(make_design("fast")) is None  # neglected, not 0
+    assert effective_dd_max(make_design("fast", dw_max=7.5)) == 7.5
+    assert effective_dd_max(make_design("fast", du_max=200.0)) == pytest.approx(31.260,
+                                                                               abs=5e-4)
+    assert effective_dd_max(make_design("fast", du_max=200.0, s1_max=100 * DEG)) is None
