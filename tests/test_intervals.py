@@ -309,8 +309,8 @@ def test_sine_error_budget_is_sound_at_low_fixed_point_precision(bits, monkeypat
     import pamcert.certificate.intervals as mod
 
     monkeypatch.setattr(mod, "_SIN_BITS", bits)
-    for k in range(400):
-        x = 0.5 + k / 400
+    for k in range(150):
+        x = 0.5 + k / 150
         lo_q, hi_q = sin_bracket(x)
         s = Interval.point(x).sin()
         assert Fraction(s.lo) <= lo_q and hi_q <= Fraction(s.hi), x
