@@ -301,16 +301,16 @@ def test_sine_of_an_interval_is_monotone_range_and_checks_its_domain():
 
 
 
-@pytest.mark.parametrize("bits", [56, 60, 64])
+@pytest.mark.parametrize("bits", [54, 56, 58])
 def test_sine_error_budget_is_sound_at_low_fixed_point_precision(bits, monkeypatch):
     """At the module's 160 bits the budget is far below an ulp, so no double test could see
-    it missing; at 56–64 bits it is ~1 ulp and must still enclose (x ∈ [0.5, 1.5], where the
+    it missing; at 54–58 bits it is a few ulps and must still enclose (x ∈ [0.5, 1.5], where the
     fixed-point conversion of x stays exact at these precisions)."""
     import pamcert.certificate.intervals as mod
 
     monkeypatch.setattr(mod, "_SIN_BITS", bits)
-    for k in range(150):
-        x = 0.5 + k / 150
+    for k in range(200):
+        x = 0.5 + k / 200
         lo_q, hi_q = sin_bracket(x)
         s = Interval.point(x).sin()
         assert Fraction(s.lo) <= lo_q and hi_q <= Fraction(s.hi), x
