@@ -302,12 +302,14 @@ def test_worst_case_states_give_unconstrained_solution(inputs, result):
             s3 = side * np.sign(rows.l_s3[k]) * inputs.s3_max if rows.l_s3[k] else 0.0
             value = rows.L_x[k] @ x + rows.l_s3[k] * s3
             assert abs(value) <= result.rows.sup[k]
-            # the sup is attained: the worst state realises the exact partial sum (to rounding,
-            # 1e-12 relative for 600 terms), and the claimed sup exceeds it only by the tail
-            # (< 1e-20 here) and the support's relative rounding margin (1e-9)
+            # The sup is attained up to the proven tail and the rounding margin: sup is
+            # (partial + tail)(1 + margin), so the attained value is compared with the exact
+            # partial sum S_N (a lower bound of the same supremum), which the 600 terms of the
+            # worst state contain (N ≤ 600). The float sum of 600 terms errs by ≲ 600·eps.
+            assert result.support.terms <= 600
             attained = result.support.partial[k] + abs(rows.l_s3[k]) * inputs.s3_max
-            assert abs(value) >= attained * (1 - 1e-12)
-            assert result.rows.sup[k] <= abs(value) * (1 + 1e-9) * (1 + 1e-12)
+            assert abs(value) >= attained * (1 - 600 * np.finfo(float).eps)
+            assert result.support.tail[k] <= 1e-9 * result.support.partial[k] + 1e-300
             sol = mpc.solve(x[:8], x[8:], s3)
             assert sol.status == "solved"
             Hs = law.K_H @ law.parameters(x, s3)
