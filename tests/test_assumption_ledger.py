@@ -482,7 +482,10 @@ def test_sampled_data_with_a_given_w_max_below_the_plant_terms_is_given():
     eta_box = T / 2 * (c["b0"] * u + c["b1"] * th + plant_terms)
     led, checks = ledger_checks(sampled(9.0))
     a = led["sampled_data"]
-    assert a.status == "given" and checks["assume.sampled_data"].status == "warn"
+    # given, and refuted by the design itself: one period of the true plant from a point of
+    # the plant box reaches |η1| above the η̄1 that rests on the low w̄d (a witness), so it fails
+    assert a.status == "given" and checks["assume.sampled_data"].status == "fail"
+    assert "refuted by the design itself" in checks["assume.sampled_data"].message
     assert a.value == pytest.approx(T / 2 * (c["b0"] * u + c["b1"] * th + 9.0), rel=1e-12)
     assert a.derived == pytest.approx(eta_box, rel=1e-12) and a.derived > a.value
     assert "raise constraints.w_max" in checks["assume.sampled_data"].message
