@@ -18,7 +18,15 @@ import numpy as np
 import pytest
 from conftest import make_design
 
-from pamcert.certificate.qp import NH, NL, NP, NZ, build_qp, qp_from_certificate
+from pamcert.certificate.qp import (
+    EMPTY_TERMINAL_ROW,
+    NH,
+    NL,
+    NP,
+    NZ,
+    build_qp,
+    qp_from_certificate,
+)
 from pamcert.certificate.tightening import tighten
 from pamcert.model import build_model
 
@@ -257,7 +265,7 @@ def test_qp_from_certificate_with_an_empty_terminal_set_is_infeasible(stages):
                                       u_max=1000.0)
     assert any("empty" in n for n in notes)
     # the row 0·ζ ≤ −1 cannot hold whatever H: a parameter-only row with bound −1
-    i = data.names_p.index("terminal set (maximal RPI subset) is empty")
+    i = data.names_p.index(EMPTY_TERMINAL_ROW)
     assert data.hi_p[i] == -1.0 and not np.any(data.M0[i])
 
 
