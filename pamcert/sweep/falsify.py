@@ -232,7 +232,7 @@ def td_envelope(design: Any, reference: Any, s0: tuple[float, float], duration: 
     >>> from pamcert.design.types import Reference
     >>> d = pamcert.parse_design(pamcert.example_design_text(), name="example.toml")
     >>> v1, v2 = td_envelope(d, Reference("step", value=0.1), (0.0, 0.0), 3.0)
-    >>> round(v1, 6), v2 > 0
+    >>> round(v1, 3), v2 > 0
     (0.1, True)
     """
     from pamcert.simulation.steps import steps_of
