@@ -2,8 +2,9 @@
 
 The reference numbers come from the simulation itself, never from the falsifier: an 8.9 deg
 step on model (1) of the certified example reaches |Δd| = 16.79 rad/s^3 (its TD output stays
-at |v2| ≤ 29.67 deg/s < 30 deg/s), so with dw_max = 16.4 instead of 20 a counterexample exists
-inside the envelope; the tests check that a real optimiser on a small budget finds one, and
+at |v2| ≤ 29.67 deg/s < 30 deg/s), so with dw_max = 16.4 instead of 20 and the envelope
+ref_max = [10 deg, 30 deg/s] (the example's envelope before falsification narrowed it to
+28 deg/s) a counterexample exists inside the envelope; the tests check that a real optimiser on a small budget finds one, and
 that ``pamcert check`` fails every file written.
 """
 
@@ -25,7 +26,10 @@ from pamcert.design.types import Reference
 from pamcert.sweep import falsify as F
 
 CERTIFIED = (EXAMPLES / "certified.toml").read_text(encoding="utf-8")
-VARIANT = CERTIFIED.replace("\ndw_max = 20 ", "\ndw_max = 16.4 ", 1)
+ENVELOPE = 'ref_max = ["10 deg", "28 deg/s"]\n'
+assert ENVELOPE in CERTIFIED
+VARIANT = CERTIFIED.replace("\ndw_max = 20 ", "\ndw_max = 16.4 ", 1).replace(
+    ENVELOPE, 'ref_max = ["10 deg", "30 deg/s"]\n')
 # a search space with every kind of coordinate: initial states, both plants, scaled d and f
 WIDE = CERTIFIED + '''
 [falsify]
@@ -221,7 +225,7 @@ def test_bad_falsify_tables_exit_2_naming_the_key(tmp_path, capsys, table, key):
 
 def test_no_reference_envelope_and_bad_targets_exit_2(tmp_path, capsys):
     f = tmp_path / "noenv.toml"
-    f.write_text(CERTIFIED.replace('ref_max = ["10 deg", "30 deg/s"]\n', ""),
+    f.write_text(CERTIFIED.replace(ENVELOPE, ""),
                  encoding="utf-8")
     assert cli.main(["falsify", str(f), "--serial", "--out", str(tmp_path / "o")]) == 2
     assert "constraints.ref_max" in capsys.readouterr().err
