@@ -16,6 +16,7 @@ import numpy as np
 
 from pamcert.checks import Check
 from pamcert.design.types import Design, Plant
+from pamcert.plant import coefficients
 
 __all__ = [
     "CONSISTENCY_TOL",
@@ -40,16 +41,20 @@ __all__ = [
 
 @dataclass(frozen=True)
 class PlantCoefficients:
-    """b0, b1, kw of eq. (2) and the disturbance bound w̄d (docs/derivation.md §1)."""
+    """b0, b1, kw, g/l̃ of eq. (2) and the disturbance bound w̄d (docs/derivation.md §1)."""
 
     b0: float
     b1: float
     kw: float
     w_max_model: float  # w̄d implied by |θ| ≤ s̄1 and |u| ≤ ū
+    g_over_l: float = math.nan
 
 
 def plant_coefficients(plant: Plant, s1_max: float, u_max: float) -> PlantCoefficients:
     """Coefficients of θ'' = b0 u − b1 θ + w_d, w_d = kw θ² u − (g/l̃) sin θ (eq. 2).
+
+    The formulas are :func:`pamcert.plant.coefficients`; w̄d is
+    :meth:`pamcert.plant.Coefficients.model_disturbance_bound`.
 
     Examples
     --------
@@ -59,12 +64,10 @@ def plant_coefficients(plant: Plant, s1_max: float, u_max: float) -> PlantCoeffi
     >>> round(c.b0, 7), round(c.b1, 6), round(c.w_max_model, 3)
     (0.0497359, 0.497359, 9.023)
     """
-    den = math.pi * plant.N**2 * plant.m * plant.l**2
-    b0 = plant.R * plant.k0 * (3 * plant.L0**2 - plant.b**2) / (2 * den)
-    b1 = 3 * plant.R**2 * plant.L0 * plant.p0 / den
-    kw = 3 * plant.R**3 * plant.k0 / (2 * den)
-    w_max = kw * s1_max**2 * u_max + plant.g / plant.l * math.sin(min(s1_max, math.pi / 2))
-    return PlantCoefficients(b0=b0, b1=b1, kw=kw, w_max_model=w_max)
+    c = coefficients(plant)
+    return PlantCoefficients(b0=c.b0, b1=c.b1, kw=c.kw,
+                             w_max_model=c.model_disturbance_bound(s1_max, u_max),
+                             g_over_l=c.g_over_l)
 
 
 def lifted_coefficients(T: float, b1: float, beta: np.ndarray) -> dict[str, float]:

@@ -1,7 +1,9 @@
 """The folder layout is the architecture: each layer imports only the layers before it.
 
-design → model → certificate → simulation → result → render → cli, on top of a small
-foundation (errors, checks, number formatting, JSON conversion, progress, budgets). The
+plant → design → model → certificate → simulation → result → render → cli, on top of a small
+foundation (errors, checks, number formatting, JSON conversion, interval arithmetic, progress,
+budgets). The plant (its coefficient formulas, lumped disturbance and right-hand side) sits
+below the design layer because the loader's bandwidth map needs b0. The
 package itself (``import pamcert``) is the public API, a lazy facade over the layers that the
 command line uses; ``pamcert.sweep`` (design-space sweeps and tuning on Dask) is built on that
 public API and used by the command line. The test reads every
@@ -18,10 +20,11 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "pamcert"
 
-LAYERS = ("foundation", "design", "model", "certificate", "simulation", "result", "render", "api",
-          "sweep", "cli")
+LAYERS = ("foundation", "plant", "design", "model", "certificate", "simulation", "result",
+          "render", "api", "sweep", "cli")
 FOUNDATION = {"pamcert._version", "pamcert.errors", "pamcert.checks", "pamcert.jsonutil",
-              "pamcert.formatting", "pamcert.progress", "pamcert.budget", "pamcert.workers"}
+              "pamcert.formatting", "pamcert.intervals", "pamcert.progress", "pamcert.budget",
+              "pamcert.workers"}
 RESULT = {"pamcert.result", "pamcert.pipeline", "pamcert.comparison"}
 
 
@@ -35,6 +38,8 @@ def layer_of(module: str) -> str:
         return "result"
     if module == "pamcert.model":
         return "model"
+    if module == "pamcert.plant":
+        return "plant"
     if module == "pamcert.__main__":
         return "cli"
     part = module.split(".")[1]

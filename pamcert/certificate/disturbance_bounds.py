@@ -21,7 +21,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pamcert.certificate.intervals import PI, Interval
+from pamcert.intervals import Interval
+from pamcert.plant import (
+    COEFFICIENTS,
+    PARAMETERS,
+    acceleration_terms,
+    acceleration_theta_slope,
+    coefficient_intervals,
+    coefficients,
+    disturbance_terms,
+)
 
 __all__ = [
     "COEFFICIENTS",
@@ -41,18 +50,11 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------------------------
-# Plant coefficients of docs/derivation.md §1 over a parameter box
+# Plant coefficients of docs/derivation.md §1 over a parameter box (formulas: pamcert.plant)
 # ----------------------------------------------------------------------------------------------
 
-PARAMETERS: tuple[str, ...] = ("R", "l", "L0", "b", "p0", "m", "g", "k0", "N")
-"""Plant parameters of eq. (1), SI (docs/derivation.md §1): R̃, l̃, L0, b, p0 [Pa], m, g, k0, N."""
-
-COEFFICIENTS: tuple[str, ...] = ("b0", "b1", "kw", "g_over_l", "den")
-"""Keys returned by :func:`plant_coefficient_ranges`."""
-
-
 def nominal_coefficients(nominal: Mapping[str, float]) -> dict[str, float]:
-    """The controller's float coefficients, computed exactly as ``pamcert.model`` does.
+    """The controller's float coefficients (:func:`pamcert.plant.coefficients` as a dict).
 
     These are the b0, b1 the ESO and the control law use (§12: the controller keeps the
     nominal values); as doubles they are exact points for the interval arithmetic.
@@ -74,29 +76,7 @@ def nominal_coefficients(nominal: Mapping[str, float]) -> dict[str, float]:
     >>> round(c["b0"], 7), round(c["b1"], 6), round(c["kw"], 8)
     (0.0497359, 0.497359, 0.00828932)
     """
-    p = {k: nominal[k] for k in PARAMETERS}
-    den = math.pi * p["N"] ** 2 * p["m"] * p["l"] ** 2
-    return {
-        "b0": p["R"] * p["k0"] * (3 * p["L0"] ** 2 - p["b"] ** 2) / (2 * den),
-        "b1": 3 * p["R"] ** 2 * p["L0"] * p["p0"] / den,
-        "kw": 3 * p["R"] ** 3 * p["k0"] / (2 * den),
-        "g_over_l": p["g"] / p["l"],
-        "den": den,
-    }
-
-
-def _param_interval(name: str, nominal: Mapping[str, float],
-                    ranges: Mapping[str, tuple[float, float]] | None) -> Interval:
-    if ranges is not None and name in ranges:
-        lo, hi = ranges[name]
-        iv = Interval(float(lo), float(hi))
-    else:
-        if name not in nominal:
-            raise KeyError(f"plant parameter {name!r} missing from nominal")
-        iv = Interval.point(float(nominal[name]))
-    if iv.lo <= 0.0:
-        raise ValueError(f"plant parameter {name} must be positive over its range, got {iv}")
-    return iv
+    return coefficients(nominal).as_dict()
 
 
 def plant_coefficient_intervals(nominal: Mapping[str, float],
@@ -104,47 +84,9 @@ def plant_coefficient_intervals(nominal: Mapping[str, float],
                                 ) -> dict[str, Interval]:
     """Rigorous enclosures of b0, b1, kw, g/l̃, den over a box of plant parameters.
 
-    den = π N² m l̃², b0 = R̃ k0 (3 L0² − b²)/(2 den), b1 = 3 R̃² L0 p0/den,
-    kw = 3 R̃³ k0/(2 den) (docs/derivation.md §1). Each parameter occurs once per expression, so the
-    interval value is the exact range, widened only by the outward rounding.
-
-    Parameters
-    ----------
-    nominal : mapping
-        Values of :data:`PARAMETERS` (floats, taken as exact). A parameter without a range is
-        the point of its nominal value.
-    ranges : mapping of str to (lo, hi), optional
-        Parameter ranges [SI]; keys from :data:`PARAMETERS`.
-
-    Returns
-    -------
-    dict of str to Interval
-        Keys :data:`COEFFICIENTS`.
-
-    Raises
-    ------
-    ValueError
-        A parameter range is not positive, or 3 L0² − b² is not positive on the box.
-    KeyError
-        Unknown range key, or missing nominal parameter.
+    The same as :func:`pamcert.plant.coefficient_intervals` (which holds the formulas).
     """
-    if ranges is not None:
-        unknown = set(ranges) - set(PARAMETERS)
-        if unknown:
-            raise KeyError(f"unknown plant parameter(s) {sorted(unknown)}; "
-                           f"expected some of {PARAMETERS}")
-    P = {k: _param_interval(k, nominal, ranges) for k in PARAMETERS}
-    den = PI * P["N"].sqr() * P["m"] * P["l"].sqr()
-    geom = 3.0 * P["L0"].sqr() - P["b"].sqr()
-    if geom.lo <= 0.0:
-        raise ValueError(f"3 L0^2 - b^2 must be positive over the box, got {geom}")
-    return {
-        "b0": P["R"] * P["k0"] * geom / (2.0 * den),
-        "b1": 3.0 * P["R"].sqr() * P["L0"] * P["p0"] / den,
-        "kw": 3.0 * P["R"] ** 3 * P["k0"] / (2.0 * den),
-        "g_over_l": P["g"] / P["l"],
-        "den": den,
-    }
+    return coefficient_intervals(nominal, ranges)
 
 
 def plant_coefficient_ranges(nominal: Mapping[str, float],
@@ -181,11 +123,15 @@ def _nonneg(x: float, name: str) -> Interval:
     return Interval.point(x)
 
 
-def _sum_upper(terms: Mapping[str, Interval]) -> float:
+def _sum(terms: Mapping[str, Interval]) -> Interval:
     total = Interval.point(0.0)
     for v in terms.values():
         total = total + v
-    return total.hi
+    return total
+
+
+def _sum_upper(terms: Mapping[str, Interval]) -> float:
+    return _sum(terms).hi
 
 
 @dataclass(frozen=True)
@@ -251,13 +197,8 @@ def lumped_disturbance_bound(box: Mapping[str, Interval | tuple[float, float]],
     u = _nonneg(u_max, "u_max")
     if th.hi > math.pi / 2:
         raise ValueError(f"theta_max must be <= pi/2 (sin is then increasing), got {th.hi}")
-    b0c = Interval.point(float(controller["b0"]))
-    b1c = Interval.point(float(controller["b1"]))
     terms = {
-        "b0_mismatch": Interval.point((B["b0"] - b0c).mag()) * u,
-        "b1_mismatch": Interval.point((B["b1"] - b1c).mag()) * th,
-        "kw": Interval.point(B["kw"].mag()) * th.sqr() * u,
-        "gravity": Interval.point(B["g_over_l"].mag()) * th.sin(),
+        **disturbance_terms(B, controller, th, u),
         "d": _nonneg(d_max, "d_max"),
         "f": _nonneg(f_max, "f_max"),
     }
@@ -380,21 +321,14 @@ class IntersampleBox:
 def _theta_ddot_upper(B: dict[str, Interval], theta: float, u: Interval,
                       extra: Interval) -> float:
     """max |b0'u − b1'θ + kw'θ²u − (g/l̃')sin θ| + extra over |θ| ≤ theta, |u| ≤ ū, the box."""
-    th = Interval.point(theta)
-    sin_hi = th.sin().hi if theta <= math.pi / 2 else 1.0
-    s = (Interval.point(B["b0"].mag()) * u + Interval.point(B["b1"].mag()) * th
-         + Interval.point(B["kw"].mag()) * th.sqr() * u
-         + Interval.point(B["g_over_l"].mag()) * sin_hi + extra)
-    return s.hi
+    return (_sum(acceleration_terms(B, Interval.point(theta), u)) + extra).hi
 
 
 def _jerk_upper(B: dict[str, Interval], theta: float, omega: float, u: Interval,
                 d_rate: Interval, f_lip: Interval) -> float:
     """max |θ'''| = |(−b1' + 2 kw' θ u − (g/l̃') cos θ + f'(θ)) θ' + ḋ| with u constant."""
     th, om = Interval.point(theta), Interval.point(omega)
-    c = (Interval.point(B["b1"].mag()) + 2.0 * Interval.point(B["kw"].mag()) * th * u
-         + Interval.point(B["g_over_l"].mag()) + f_lip)
-    return (c * om + d_rate).hi
+    return ((acceleration_theta_slope(B, th, u) + f_lip) * om + d_rate).hi
 
 
 def intersample_box(theta_max: float, omega_max: float,
@@ -609,10 +543,7 @@ def sampled_residual_bound(box: Mapping[str, Interval | tuple[float, float]], th
         raise ValueError(f"theta_max must be <= pi/2, got {th.hi}")
     u = _nonneg(u_max, "u_max")
     terms = {
-        "b0": Interval.point(B["b0"].mag()) * u,
-        "b1": Interval.point(B["b1"].mag()) * th,
-        "kw": Interval.point(B["kw"].mag()) * th.sqr() * u,
-        "gravity": Interval.point(B["g_over_l"].mag()) * th.sin(),
+        **acceleration_terms(B, th, u),
         "d": _nonneg(d_max, "d_max"),
         "f": _nonneg(f_max, "f_max"),
     }

@@ -56,6 +56,7 @@ from pamcert.design.types import (
 )
 from pamcert.design.units import describe_value
 from pamcert.errors import DesignFileError
+from pamcert.plant import coefficients
 
 __all__ = [
     "MAX_FILE_BYTES",
@@ -207,7 +208,7 @@ def nominal_b0(R: float, l: float, L0: float, b: float, m: float, k0: float,  # 
     >>> round(nominal_b0(0.1, 0.3, 0.3, 0.3, 1.0, 100.0, 8), 7)
     0.0497359
     """
-    return R * k0 * (3 * L0**2 - b**2) / (2 * math.pi * N**2 * m * l**2)
+    return coefficients(dict(R=R, l=l, L0=L0, b=b, p0=1.0, m=m, g=1.0, k0=k0, N=N)).b0
 
 
 def _gains(m: DesignFileModel) -> Gains:

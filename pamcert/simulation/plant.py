@@ -4,9 +4,11 @@
     model37:  θ'' = b0 u − b1 θ + w_d,   w_d = kw θ² u − (g/l̃) sin θ + d(t) + f(θ, θ')  (37)
     design :  s1(i+1) = s1 + T s2,  s2(i+1) = −T b1 s1 + s2 + T b0 u + T w_d(i)         (3)
 
-The continuous models are integrated with classical RK4 over each sampling period with a fixed
-number of substeps, the input held constant over the period (zero-order hold). The input is
-saturated at ±ū *in the plant*; the caller records every saturation as a constraint violation.
+The formulas (coefficients, w_d, the right-hand side) are :mod:`pamcert.plant`'s; this module
+integrates them. The continuous models are integrated with classical RK4 over each sampling
+period with a fixed number of substeps, the input held constant over the period (zero-order
+hold). The input is saturated at ±ū *in the plant*; the caller records every saturation as a
+constraint violation.
 The ``design`` plant accepts d and f too (then it is the Euler model of (37)); ``model1``
 does not.
 """
@@ -20,6 +22,7 @@ from typing import Literal
 
 from pamcert.design.expr import Expression
 from pamcert.errors import DesignFileError
+from pamcert.plant import Coefficients, acceleration_fn, lumped_disturbance_fn
 
 __all__ = ["PLANT_KINDS", "PlantDiverged", "PlantKind", "SimPlant", "make_plant"]
 
@@ -91,21 +94,26 @@ class SimPlant:
         f1, f2 = fns
         return lambda t, th, om: scale * (f1(t, th, om) + f2(t, th, om))
 
+    def coefficients(self) -> Coefficients:
+        """The true plant's coefficients (den is not needed here: NaN)."""
+        return Coefficients(b0=self.b0, b1=self.b1, kw=self.kw, g_over_l=self.g_over_l,
+                            den=math.nan)
+
+    def controller_coefficients(self) -> Coefficients | None:
+        """The controller's b0, b1 when they differ from the true plant's, else None."""
+        if self.b0_nominal is None and self.b1_nominal is None:
+            return None
+        b0n = self.b0 if self.b0_nominal is None else self.b0_nominal
+        b1n = self.b1 if self.b1_nominal is None else self.b1_nominal
+        return Coefficients(b0=b0n, b1=b1n, kw=self.kw, g_over_l=self.g_over_l, den=math.nan)
+
     def disturbance_fn(self) -> Callable[[float, float, float, float], float]:
         """The lumped disturbance w_d of eq. (2) / (37) as a fast ``(t, θ, θ', u) -> float``
-        [rad/s²]: kw θ² u − (g/l̃) sin θ (+ d + f, scaled), plus (b0 − b0_nominal) u −
-        (b1 − b1_nominal) θ for a true plant that differs from the controller's model."""
-        kw, gl, extra, sin = self.kw, self.g_over_l, self.extra(), math.sin
-        db0 = 0.0 if self.b0_nominal is None else self.b0 - self.b0_nominal
-        db1 = 0.0 if self.b1_nominal is None else self.b1 - self.b1_nominal
-        if db0 == 0.0 and db1 == 0.0:
-            def w_d(t: float, th: float, om: float, u: float) -> float:
-                return kw * th * th * u - gl * sin(th) + extra(t, th, om)
-        else:
-            def w_d(t: float, th: float, om: float, u: float) -> float:
-                return db0 * u - db1 * th + kw * th * th * u - gl * sin(th) + extra(t, th, om)
-
-        return w_d
+        [rad/s²] (:func:`pamcert.plant.lumped_disturbance_fn`): kw θ² u − (g/l̃) sin θ
+        (+ d + f, scaled), plus (b0 − b0_nominal) u − (b1 − b1_nominal) θ for a true plant that
+        differs from the controller's model."""
+        return lumped_disturbance_fn(self.coefficients(), self.controller_coefficients(),
+                                     self.extra())
 
     def disturbance(self, t: float, theta: float, omega: float, u: float) -> float:
         """The lumped disturbance w_d of eq. (2) / (37) [rad/s²] at one instant and input."""
@@ -121,9 +129,7 @@ class SimPlant:
         DesignFileError
             d or f evaluated to a non-finite number at a finite state.
         """
-        b0, b1, kw, gl, T = self.b0, self.b1, self.kw, self.g_over_l, self.T
-        extra = self.extra()
-        sin = math.sin
+        T = self.T
         isfinite = math.isfinite
         w_d = self.disturbance_fn()
 
@@ -141,8 +147,8 @@ class SimPlant:
                                 f"(theta = {th:.6g} rad, omega = {om:.6g} rad/s)")
 
         if self.kind == "design":
-            b0n = b0 if self.b0_nominal is None else self.b0_nominal
-            b1n = b1 if self.b1_nominal is None else self.b1_nominal
+            nominal = self.controller_coefficients() or self.coefficients()
+            b0n, b1n = nominal.b0, nominal.b1
 
             def step_euler(t: float, th: float, om: float, u: float) -> tuple[float, float]:
                 th1 = th + T * om
@@ -158,8 +164,8 @@ class SimPlant:
         h2 = 0.5 * h
         h6 = h / 6.0
 
-        def acc(t: float, th: float, om: float, u: float) -> float:  # w_d inlined (hot)
-            return b0 * u - b1 * th + kw * th * th * u - gl * sin(th) + extra(t, th, om)
+        fns = [e for e in (self.d, self.f) if e is not None and not e.is_zero]
+        acc = acceleration_fn(self.coefficients(), self.extra() if fns else None)
 
         def step_rk4(t: float, th: float, om: float, u: float) -> tuple[float, float]:
             th0, om0, t0 = th, om, t

@@ -44,6 +44,7 @@ import numpy as np
 from pamcert.certificate.bound import M_TRACKING
 from pamcert.design.scenario import Scenario
 from pamcert.jsonutil import jsonable
+from pamcert.plant import PlantModel
 from pamcert.simulation.controllers import Observation, eso_step, make_controller, virtual_history
 from pamcert.simulation.local import local_bound_metrics, state_history
 from pamcert.simulation.metrics import (
@@ -297,14 +298,10 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     n = steps_of(scenario.duration, T)
     s0 = scenario.s0 if s0 is None else s0
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
-    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, d.plant.g / d.plant.l
+    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, coef.g_over_l
     if plant_parameters:
-        from pamcert.certificate.disturbance_bounds import PARAMETERS, nominal_coefficients
-
-        params = {k: float(getattr(d.plant, k)) for k in PARAMETERS}
-        params.update({k: float(v) for k, v in plant_parameters.items()})
-        tc = nominal_coefficients(params)
-        true_b0, true_b1, true_kw, true_gl = tc["b0"], tc["b1"], tc["kw"], tc["g_over_l"]
+        tc = PlantModel.of(d.plant).drawn(plant_parameters)
+        true_b0, true_b1, true_kw, true_gl = tc.b0, tc.b1, tc.kw, tc.g_over_l
     plant = make_plant(scenario.plant, T=T, b0=true_b0, b1=true_b1, kw=true_kw,
                        g_over_l=true_gl, u_max=d.constraints.u_max,
                        d=scenario.d, f=scenario.f, substeps=scenario.substeps,
