@@ -1,28 +1,37 @@
-"""Closed-loop MPC steps per second: direct Clarabel loop vs a cvxpy Parameter loop (and DAQP).
+"""Closed-loop MPC steps per second, beside the bare DAQP solve of the same QPs.
 
-The closed loop must be fast enough for long scenarios and Monte Carlo tables in CI. The §4.1
-scenario (step to 10 deg on the plant of eq. 1, T = 10 ms) is run with
-the design of ``examples/certified.toml`` (the paper's Table 1 gains have an unstable ESO, so
-no terminal weight P exists for them and their MPC cannot be built). Every loop is the full
-closed loop (plant RK4, TD, RH-ESO, Prob 1 every step); only the QP back end differs:
+The §4.1 scenario (step to 10 deg on the plant of eq. 1, T = 10 ms) is run with the design of
+``examples/certified.toml`` (the paper's Table 1 gains have an unstable ESO, so no terminal
+weight P exists for them and their MPC cannot be built). Every loop is the full closed loop
+(plant RK4, TD, RH-ESO, Prob 1 every step, the metrics afterwards). Printed, all measured in
+this run:
 
-- ``clarabel``: pamcert.simulation.mpc — matrices built once, ``solver.update(q, b)`` per step;
-- ``daqp``: the same condensed QP in DAQP's workspace, warm-started active set;
-- ``cvxpy``: the same condensed QP as a cvxpy problem with Parameters, ``problem.solve`` per step
-  (cvxpy caches the compiled problem; it is solved by Clarabel too; ``benchmarks/cvxpy_mpc.py``).
+- ``bare DAQP``: DAQP's ``update`` + ``solve`` alone on the QPs of the run (their data
+  precomputed, the warm start as in the loop) — the floor a step cannot go below;
+- ``loop``: :func:`pamcert.simulation.run.run_scenario` with DAQP (the default), and the same
+  loop with the MPC's general path (``MPCProblem(fast=False)``);
+- ``baseline``: the loop of an earlier revision of the package (``--baseline-rev``, extracted
+  with ``git archive`` into a temporary folder and run in a subprocess), when git has it.
 
-Targets on this machine: >= 3000 closed-loop steps/s on one core, >= 5x the cvxpy loop, and the
-5000-step (50 s) scenario in under 2 s.
+Target (issue: a closed loop near the QP's own speed): a step <= 3x the bare DAQP solve.
+Times are CPU seconds of this process (``time.process_time``; on a loaded machine wall time
+mostly measures the other processes) and, for reference, wall seconds; best of ``--repeat``.
 
-Run:  python benchmarks/bench_closed_loop.py [--steps 5000] [--cvxpy-steps 500]
+``--solvers`` adds the older comparison: the same loop with Clarabel (state-space form) and
+with a cvxpy Parameter problem (``benchmarks/cvxpy_mpc.py``).
+
+Run:  python benchmarks/bench_closed_loop.py [--steps 5000] [--baseline-rev REV] [--solvers]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,118 +41,158 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from cvxpy_mpc import CvxpyMPC  # noqa: E402
+from closed_loop_run import build, scenario, time_loop  # noqa: E402
 
-from pamcert.certificate.lmi import certify_lmi  # noqa: E402
-from pamcert.certificate.terminal import terminal_sets  # noqa: E402
-from pamcert.certificate.tightening import tighten  # noqa: E402
-from pamcert.design.loader import load_design  # noqa: E402
-from pamcert.design.scenario import parse_scenarios  # noqa: E402
-from pamcert.model import build_model  # noqa: E402
-from pamcert.simulation.mpc import QPSolution  # noqa: E402
+from pamcert.simulation.mpc import MPCProblem, QPSolution  # noqa: E402
 from pamcert.simulation.run import SimSetup, run_scenario  # noqa: E402
 
+BASELINE_REV = "12bd08a"
+"""The revision before the closed-loop speed-up (plain per-step arrays, RK4 calling the
+right-hand side, the general QP path)."""
 
-class CvxpyLoopMPC:
-    """Adapter: the cvxpy Parameter problem behind the MPCProblem interface of the loop."""
 
-    def __init__(self, mpc) -> None:
-        self._mpc = mpc
-        self._cvx = CvxpyMPC(mpc)
-        self.horizon, self.notes, self.solver = mpc.horizon, mpc.notes, "cvxpy+clarabel"
-        self.formulation = mpc.formulation
+def baseline(rev: str, design: str, steps: int, repeat: int) -> dict | None:
+    """CPU and wall seconds of the loop at revision ``rev`` (None if git cannot give it)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "pamcert"],
+                                     check=True, capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            print(f"baseline {rev}: not measured ({exc})")
+            return None
+        env = {**os.environ, "PYTHONPATH": tmp}
+        script = ROOT / "benchmarks" / "closed_loop_run.py"
+        out = subprocess.run([sys.executable, str(script), design, str(steps), str(repeat)],
+                             env=env, capture_output=True, text=True, cwd=tmp)
+        if out.returncode != 0:
+            print(f"baseline {rev}: failed\n{out.stderr[-2000:]}")
+            return None
+        return json.loads(out.stdout.strip().splitlines()[-1])
 
-    def solve(self, x0, lbar, s3_hat) -> QPSolution:
-        t0 = time.perf_counter()
-        status, H = self._cvx.solve(x0, lbar, s3_hat)
-        dt = time.perf_counter() - t0
-        if status != "optimal" or H is None:
-            return QPSolution("infeasible" if "infeasible" in status else "failed", None,
-                              math.nan, status, math.nan, dt, 0)
-        p = self._mpc.parameters(x0, lbar, s3_hat)
-        return QPSolution("solved", H, self._mpc.cost(H, p), status,
-                          self._mpc.residual(H[self._mpc.data.free], p), dt, 0)
+
+def bare_daqp(mpc: MPCProblem, setup: SimSetup, steps: int, repeat: int, T: float) -> float:
+    """CPU seconds per step of DAQP's update + solve alone on the QPs of the loop."""
+    fast = mpc._fast
+    captured: list[np.ndarray] = []
+    solve = mpc.solve_augmented
+
+    def record(pa: np.ndarray) -> QPSolution:
+        captured.append(pa.copy())
+        return solve(pa)
+
+    mpc.solve_augmented = record  # type: ignore[method-assign]
+    try:
+        run_scenario(setup, scenario(steps, T), "rh-eso-mpc", mpc=mpc, keep_trajectories=False)
+    finally:
+        del mpc.solve_augmented
+    k = fast.cuts
+    data = [(y[:k[1]], y[k[1]:k[2]], y[k[2]:k[3]])
+            for y in (fast.S.dot(pa[:-1]) + fast.c for pa in captured)]
+    model = fast.model
+    best = math.inf
+    for _ in range(repeat):
+        c0 = time.process_time()
+        for f, bu, bl in data:
+            model.update(f=f, bupper=bu, blower=bl)
+            model.solve()
+        best = min(best, time.process_time() - c0)
+    return best / len(data)
+
+
+def solvers_comparison(d, model, lmi, ts, term, steps: int, cvxpy_steps: int,
+                       repeat: int) -> None:
+    """The older table: Clarabel (state-space form) and a cvxpy Parameter loop."""
+    from cvxpy_mpc import CvxpyMPC
+
+    T = d.T
+
+    class CvxpyLoopMPC:
+        """Adapter: the cvxpy Parameter problem behind the MPCProblem interface."""
+
+        def __init__(self, mpc) -> None:
+            self._mpc, self._cvx = mpc, CvxpyMPC(mpc)
+            self.horizon, self.notes, self.solver = mpc.horizon, mpc.notes, "cvxpy+clarabel"
+            self.formulation = mpc.formulation
+
+        def solve(self, x0, lbar, s3_hat) -> QPSolution:
+            t0 = time.perf_counter()
+            status, H = self._cvx.solve(x0, lbar, s3_hat)
+            dt = time.perf_counter() - t0
+            if status != "optimal" or H is None:
+                return QPSolution("infeasible" if "infeasible" in status else "failed", None,
+                                  math.nan, status, math.nan, dt, 0)
+            p = self._mpc.parameters(x0, lbar, s3_hat)
+            return QPSolution("solved", H, self._mpc.cost(H, p), status,
+                              self._mpc.residual(H[self._mpc.data.free], p), dt, 0)
+
+    setup = SimSetup(design=d, model=model, P=lmi.P, tightening=ts, terminal=term,
+                     sigma=None, solver="clarabel")
+    cpu, wall = time_loop(setup, setup.build_mpc(), steps, repeat, T)
+    cvx = CvxpyLoopMPC(setup.build_mpc())
+    run_scenario(setup, scenario(5, T), "rh-eso-mpc", mpc=cvx)  # compile + warm-up
+    t0 = time.perf_counter()
+    run_scenario(setup, scenario(cvxpy_steps, T), "rh-eso-mpc", mpc=cvx,
+                 keep_trajectories=False)
+    cvx_rate = cvxpy_steps / (time.perf_counter() - t0)
+    print(f"direct clarabel: {steps / wall:9.0f} steps/s wall ({steps / cpu:.0f} CPU; target "
+          f">= 3000); cvxpy Parameter loop {cvx_rate:.0f} steps/s; ratio "
+          f"{steps / wall / cvx_rate:.1f}x (target >= 5x)")
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--design", default=str(ROOT / "examples" / "certified.toml"))
-    ap.add_argument("--steps", type=int, default=5000, help="steps of the direct loops")
-    ap.add_argument("--cvxpy-steps", type=int, default=500, help="steps of the cvxpy loop")
-    ap.add_argument("--repeat", type=int, default=3, help="best of N for the direct loops")
+    ap.add_argument("--steps", type=int, default=5000, help="steps of each loop")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N")
+    ap.add_argument("--baseline-rev", default=BASELINE_REV,
+                    help="git revision of the baseline loop ('' to skip)")
+    ap.add_argument("--solvers", action="store_true",
+                    help="also the Clarabel and cvxpy loops (the older comparison)")
+    ap.add_argument("--cvxpy-steps", type=int, default=500)
     args = ap.parse_args()
 
-    design = load_design(args.design)
-    model = build_model(design)
-    lmi, _ = certify_lmi(model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius)
+    d, model, lmi, ts, term = build(args.design)
     if lmi is None:
         print(f"{args.design}: no P (LMI infeasible); choose a certifiable design")
         return 2
-    t_sound, _ = tighten(design, model, formulation="sound")
-    t_paper, _ = tighten(design, model, formulation="paper")
-    term, _ = terminal_sets(design, model, t_sound, t_paper)
-    T = design.T
-
-    def scenario(steps: int):
-        return parse_scenarios([{
-            "name": "sec4-1-step", "duration": steps * T, "plant": "model1",
-            "reference": {"kind": "step", "value": "10 deg"}, "controllers": ["rh-eso-mpc"]}],
-            path="bench", key_lines={})[0]
-
-    d = dataclasses.replace(design, mpc=dataclasses.replace(design.mpc, formulation="sound"))
+    T = d.T
+    setup = SimSetup(design=d, model=model, P=lmi.P, tightening=ts, terminal=term, sigma=None,
+                     solver="daqp")
+    mpc = setup.build_mpc()
+    general = MPCProblem(mpc.data, mpc.horizon, solver="daqp", formulation=mpc.formulation,
+                         notes=mpc.notes, fast=False)
     rows = []
-    results = {}
-    setups = {solver: SimSetup(design=d, model=model, P=lmi.P, tightening=t_sound,
-                               terminal=term, sigma=None, solver=solver)
-              for solver in ("clarabel", "daqp")}
-    mpcs = {}
-    for solver, setup in setups.items():
-        mpc = mpcs[solver] = setup.build_mpc()
-        run_scenario(setup, scenario(50), "rh-eso-mpc", mpc=mpc)  # warm-up
-        best, run = math.inf, None
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            run = run_scenario(setup, scenario(args.steps), "rh-eso-mpc", mpc=mpc,
-                               keep_trajectories=False)
-            best = min(best, time.perf_counter() - t0)
-        results[solver] = (args.steps / best, best, run)
-        q = run.metrics.qp
-        rows.append((f"direct {solver}", args.steps, best, args.steps / best,
-                     q.solve_time_mean_s, q.not_solved_steps))
-    setup, mpc = setups["clarabel"], mpcs["clarabel"]
-    cvx = CvxpyLoopMPC(setup.build_mpc())
-    run_scenario(setup, scenario(5), "rh-eso-mpc", mpc=cvx)  # compile + warm-up
-    t0 = time.perf_counter()
-    run = run_scenario(setup, scenario(args.cvxpy_steps), "rh-eso-mpc", mpc=cvx,
-                       keep_trajectories=False)
-    wall = time.perf_counter() - t0
-    q = run.metrics.qp
-    cvx_rate = args.cvxpy_steps / wall
-    rows.append(("cvxpy Parameter (Clarabel)", args.cvxpy_steps, wall, cvx_rate,
-                 q.solve_time_mean_s, q.not_solved_steps))
-
-    # the same problem: the first steps of the three loops agree
-    short = scenario(200)
-    ref = run_scenario(setup, short, "rh-eso-mpc", mpc=mpc)
-    other = run_scenario(setup, short, "rh-eso-mpc", mpc=cvx)
-    agree = float(np.nanmax(np.abs(ref.u - other.u)))
+    base = baseline(args.baseline_rev, args.design, args.steps, args.repeat) \
+        if args.baseline_rev else None
+    cpu, wall = time_loop(setup, mpc, args.steps, args.repeat, T)
+    rows.append(("loop (DAQP, fused QP step)", cpu, wall))
+    gcpu, gwall = time_loop(setup, general, args.steps, args.repeat, T)
+    rows.append(("loop, general QP path", gcpu, gwall))
+    if base is not None:
+        rows.append((f"baseline loop at {args.baseline_rev}", base["cpu"], base["wall"]))
+    bare = bare_daqp(mpc, setup, args.steps, args.repeat, T)
 
     print(f"closed loop, scenario sec4-1-step (step 10 deg, model1, T = {T * 1e3:g} ms), design "
-          f"{design.name}, QP: {results['clarabel'][2].info['qp_solver']} formulation sound, "
-          f"{mpc.n} variables, {mpc.data.A.shape[0]} rows")
-    print(f"{'loop':30s} {'steps':>6s} {'wall [s]':>9s} {'steps/s':>9s} {'QP mean [us]':>13s} "
-          f"{'unsolved':>8s}")
-    for name, steps, w, rate, qm, bad in rows:
-        print(f"{name:30s} {steps:6d} {w:9.3f} {rate:9.0f} {1e6 * (qm or 0):13.1f} {bad:8d}")
-    clar = results["clarabel"][0]
-    daqp = results["daqp"][0]
-    print(f"ratio direct clarabel / cvxpy: {clar / cvx_rate:.1f}x   (target >= 5x)")
-    print(f"ratio direct daqp / cvxpy:     {daqp / cvx_rate:.1f}x")
-    print(f"direct clarabel: {clar:.0f} steps/s (target >= 3000); {args.steps} steps in "
-          f"{results['clarabel'][1]:.2f} s (target < 2 s)")
-    print(f"direct daqp:     {daqp:.0f} steps/s; {args.steps} steps in "
-          f"{results['daqp'][1]:.2f} s")
-    print(f"max |u_clarabel - u_cvxpy| over 200 steps: {agree:.2e}")
+          f"{d.name}, QP: DAQP, formulation sound, {mpc.n} variables, "
+          f"{mpc.data.A.shape[0]} two-sided rows; {args.steps} steps, best of {args.repeat}")
+    print(f"{'':34s} {'CPU us/step':>12s} {'steps/s CPU':>12s} {'steps/s wall':>13s} "
+          f"{'x bare DAQP':>12s}")
+    print(f"{'bare DAQP update + solve':34s} {1e6 * bare:12.1f} {1 / bare:12.0f} {'':>13s} "
+          f"{1.0:12.2f}")
+    n = args.steps
+    for name, c, w in rows:
+        print(f"{name:34s} {1e6 * c / n:12.1f} {n / c:12.0f} {n / w:13.0f} "
+              f"{c / n / bare:12.2f}")
+    ratio = cpu / n / bare
+    print(f"a step costs {ratio:.2f}x the bare DAQP solve (target <= 3x: "
+          f"{'met' if ratio <= 3 else 'not met'}); {n / cpu:.0f} steps/s CPU")
+    if base is not None:
+        print(f"speed-up over the baseline loop: {base['cpu'] / cpu:.2f}x CPU, "
+              f"{base['wall'] / wall:.2f}x wall")
+    if args.solvers:
+        solvers_comparison(d, model, lmi, ts, term, args.steps, args.cvxpy_steps,
+                           args.repeat)
     return 0
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "disturbance_terms",
     "lumped_disturbance",
     "lumped_disturbance_fn",
+    "period_stepper",
 ]
 
 PARAMETERS: tuple[str, ...] = ("R", "l", "L0", "b", "p0", "m", "g", "k0", "N")
@@ -353,3 +354,70 @@ def acceleration_theta_slope(box: Mapping[str, Interval], theta: Interval, u: In
 
 def _get(c: Coefficients | Mapping[str, float], name: str) -> float:
     return c[name] if isinstance(c, Mapping) else getattr(c, name)
+
+
+def period_stepper(true: Coefficients, T: float, substeps: int, extra: Extra | None = None,
+                   on_nonfinite: Callable[[float, float, float], None] | None = None
+                   ) -> Callable[[float, float, float, float], tuple[float, float]]:
+    """Classical RK4 of :func:`acceleration_fn` over one period, the input held (zero-order hold).
+
+    Returns ``step(t, θ, θ', u) -> (θ⁺, θ'⁺)`` after ``substeps`` RK4 steps of h = T/substeps.
+    The right-hand side is written into the stepper (it is the closed loop's hot path; a call
+    per evaluation would cost 16 calls a period): the arithmetic is :func:`acceleration_fn`'s,
+    operation for operation, so the result is the same to the last bit as RK4 on that
+    function. ``on_nonfinite(t, θ, θ')`` is called with the state at the start of a period that
+    ends in a non-finite state (it should raise).
+    """
+    b0, b1, kw, gl, sin = true.b0, true.b1, true.kw, true.g_over_l, math.sin
+    isfinite = math.isfinite
+    n = int(substeps)
+    h = T / n
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    ex = extra
+
+    def bad(t: float, th: float, om: float) -> None:
+        if on_nonfinite is not None:
+            on_nonfinite(t, th, om)
+
+    if ex is None:
+        def step(t: float, th: float, om: float, u: float) -> tuple[float, float]:
+            th0, om0 = th, om
+            b0u = b0 * u
+            for _ in range(n):
+                a1 = b0u - b1 * th + kw * th * th * u - gl * sin(th)
+                th2, om2 = th + h2 * om, om + h2 * a1
+                a2 = b0u - b1 * th2 + kw * th2 * th2 * u - gl * sin(th2)
+                th3, om3 = th + h2 * om2, om + h2 * a2
+                a3 = b0u - b1 * th3 + kw * th3 * th3 * u - gl * sin(th3)
+                th4, om4 = th + h * om3, om + h * a3
+                a4 = b0u - b1 * th4 + kw * th4 * th4 * u - gl * sin(th4)
+                th = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)
+                om = om + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            if not (isfinite(th) and isfinite(om)):
+                bad(t, th0, om0)
+            return th, om
+
+        return step
+
+    def step_extra(t: float, th: float, om: float, u: float) -> tuple[float, float]:
+        th0, om0, t0 = th, om, t
+        b0u = b0 * u
+        for k in range(n):
+            tk = t0 + k * h
+            tm = tk + h2
+            a1 = b0u - b1 * th + kw * th * th * u - gl * sin(th) + ex(tk, th, om)
+            th2, om2 = th + h2 * om, om + h2 * a1
+            a2 = b0u - b1 * th2 + kw * th2 * th2 * u - gl * sin(th2) + ex(tm, th2, om2)
+            th3, om3 = th + h2 * om2, om + h2 * a2
+            a3 = b0u - b1 * th3 + kw * th3 * th3 * u - gl * sin(th3) + ex(tm, th3, om3)
+            th4, om4 = th + h * om3, om + h * a3
+            a4 = (b0u - b1 * th4 + kw * th4 * th4 * u - gl * sin(th4)
+                  + ex(tk + h, th4, om4))
+            th = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)
+            om = om + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if not (isfinite(th) and isfinite(om)):
+            bad(t0, th0, om0)
+        return th, om
+
+    return step_extra

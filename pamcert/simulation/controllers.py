@@ -28,6 +28,9 @@ only measured history.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
@@ -50,6 +53,7 @@ __all__ = [
     "eso_step",
     "make_controller",
     "reconstruct_eps",
+    "stack_rows",
     "virtual_history",
 ]
 
@@ -188,6 +192,8 @@ class QPRecords:
     h: np.ndarray
     notes: tuple[str, ...] = ()
 
+    n_recorded: int = 0
+
     @classmethod
     def empty(cls, n: int, notes: tuple[str, ...] = ()) -> QPRecords:
         """Records for a run of ``n`` steps, nothing recorded yet."""
@@ -195,6 +201,37 @@ class QPRecords:
                    solver_status=np.empty(n, dtype=object), solve_time=np.full(n, np.nan),
                    iterations=np.zeros(n, dtype=int), zeta_hat=np.full((n, 8), np.nan),
                    h=np.zeros((n, 4)), notes=tuple(notes))
+
+    @classmethod
+    def from_steps(cls, n: int, steps: list[tuple], zeta_flat: list[float],
+                   h_flat: list[float], notes: tuple[str, ...] = ()) -> QPRecords:
+        """Records of the first ``len(steps)`` steps, each ``(J*, status, solver_status,
+        solve_time, iterations)``, with ζ̂(0) and ĥ(0) of every step in the flat lists
+        ``zeta_flat`` (8 a step) and ``h_flat`` (4 a step); the later steps stay "not
+        recorded"."""
+        rec = cls.empty(n, notes)
+        k = len(steps)
+        if k:
+            J, st, text, dt, it = zip(*steps, strict=True)
+            rec.J_star[:k] = stack_rows(J)
+            rec.status[:k] = st
+            rec.solver_status[:k] = text
+            rec.solve_time[:k] = stack_rows(dt)
+            rec.iterations[:k] = it
+            rec.zeta_hat[:k] = stack_rows(zeta_flat, 8)
+            rec.h[:k] = stack_rows(h_flat, 4)
+        return dataclasses.replace(rec, n_recorded=k)
+
+
+def stack_rows(flat: Sequence[float], width: int | None = None) -> np.ndarray:
+    """A flat list of floats as a float array, of shape (len/width, width) with ``width``.
+
+    The loops record rows by extending one flat list (``values += (a, b)``): ``np.array`` on
+    a list of short tuples converts each row as a sequence (about a microsecond a row),
+    :func:`numpy.fromiter` on the flat list does not.
+    """
+    arr = np.fromiter(flat, dtype=float, count=len(flat))
+    return arr if width is None else arr.reshape(len(flat) // width, width)
 
 
 class Controller(Protocol):
@@ -344,7 +381,25 @@ class RhEsoMpc:
         self.needs_oracle = initial_state == "oracle"
         self.m = lifted_coefficients(self.T, self.b1, np.asarray(self.beta))
         self.N = mpc.horizon
-        self.qp: QPRecords | None = None
+        self._solve_p = getattr(mpc, "solve_augmented", None)
+        self._steps: list[tuple] | None = None
+        self._records: QPRecords | None = None
+
+    @property
+    def qp(self) -> QPRecords | None:
+        """The per-step records of the current run (None before :meth:`start`).
+
+        The loop appends one tuple a step (cheaper than writing seven arrays); the arrays are
+        built here, once per run, when first read after a step.
+        """
+        steps = self._steps
+        if steps is None:
+            return None
+        rec = self._records
+        if rec is None or rec.n_recorded != len(steps):
+            rec = self._records = QPRecords.from_steps(self._n, steps, self._zeta, self._h,
+                                                       tuple(self.mpc.notes))
+        return rec
 
     def start(self, n: int, eps0_true: Vec3) -> None:
         """Reset the history for a run of ``n`` steps (virtual past, see the module doc)."""
@@ -356,13 +411,18 @@ class RhEsoMpc:
         self._l2: Vec3 = _NO_L  # l(i−2)
         self._plan: np.ndarray | None = None
         self._plan_age = 0
-        self.qp = QPRecords.empty(n, tuple(self.mpc.notes))
+        self._n = n
+        self._steps = []
+        self._zeta: list[float] = []
+        self._h: list[float] = []
+        self._records = None
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """Solve Prob 1 for step i and return (u, c, l).
 
         ζ̂(0, i) = [r1, r2, ε1(i), ε2, ε3, ε1(i−1..i−3)] with (ε2, ε3) reconstructed from the
-        history, or ``obs.eps_oracle`` for the oracle initial state.
+        history, or ``obs.eps_oracle`` for the oracle initial state. Steps are decided in
+        order, i = 0, 1, … after :meth:`start`.
         """
         sh = obs.s_hat
         r1 = obs.v1 - sh[0]
@@ -374,28 +434,28 @@ class RhEsoMpc:
             eps2, eps3 = obs.eps_oracle
         else:
             eps2, eps3 = reconstruct_eps((e[0], e[1], e[2]), self._l1, self._l2, self.m)
-        x0 = np.array([r1, r2, e[0], eps2, eps3, e[1], e[2], e[3]])
-        lbar = np.array([*self._l1, *self._l2])
-        sol = self.mpc.solve(x0, lbar, s3_hat)
-        rec = self.qp
-        rec.zeta_hat[i] = x0
-        rec.status[i] = sol.status
-        rec.solver_status[i] = sol.solver_status
-        rec.solve_time[i] = sol.solve_time
-        rec.iterations[i] = sol.iterations
+        l1p, l2p = self._l1, self._l2
+        x0 = [r1, r2, e[0], eps2, eps3, e[1], e[2], e[3]]
+        if self._solve_p is not None:  # p̃ = [ζ̂(0); l̄; ŝ3; 1] in one array
+            sol = self._solve_p(np.array([*x0, *l1p, *l2p, s3_hat, 1.0]))
+        else:
+            sol = self.mpc.solve(np.array(x0), np.array([*l1p, *l2p]), s3_hat)
         if sol.status == "solved":
-            rec.J_star[i] = sol.J
+            J = sol.J
             self._plan = sol.H
             self._plan_age = 0
-            h = sol.H[0:4]
+            h = sol.H[0:4].tolist()
         else:
+            J = math.nan
             self._plan_age += 1
             if self._plan is not None and self._plan_age < self.N:
-                h = self._plan[4 * self._plan_age: 4 * self._plan_age + 4]
+                h = self._plan[4 * self._plan_age: 4 * self._plan_age + 4].tolist()
             else:
-                h = np.zeros(4)
-        rec.h[i] = h
-        c, l1, l2, l3 = h.tolist()
+                h = [0.0, 0.0, 0.0, 0.0]
+        self._steps.append((J, sol.status, sol.solver_status, sol.solve_time, sol.iterations))
+        self._zeta += x0
+        self._h += h
+        c, l1, l2, l3 = h
         lv = (l1, l2, l3)
         u = self.k[0] * r1 + self.k[1] * r2 + c - s3_hat / self.b0
         # shift the histories for step i+1

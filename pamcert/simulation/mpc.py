@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -96,9 +97,8 @@ FEAS_TOL = 1e-6
 """Accepted constraint residual of a returned solution, relative to 1 + |bound| per row."""
 
 
-@dataclass(frozen=True)
-class QPSolution:
-    """One solve of Prob 1.
+class QPSolution(NamedTuple):
+    """One solve of Prob 1 (a named tuple: built once per closed-loop step).
 
     Attributes
     ----------
@@ -364,6 +364,9 @@ class MPCProblem:
         Accepted relative row residual of a returned solution.
     solver_settings : dict, optional
         Passed to the solver (Clarabel ``DefaultSettings`` attributes, DAQP settings).
+    fast : bool
+        With DAQP, solve a step on the fused path of :class:`_FastDaqpStep` (the same
+        decisions, fewer array operations); False: the general path every solver uses.
 
     Examples
     --------
@@ -372,7 +375,8 @@ class MPCProblem:
 
     def __init__(self, data: QPData, horizon: int, *, solver: str = "clarabel",
                  feas_tol: float = FEAS_TOL, solver_settings: dict | None = None,
-                 formulation: str = "sound", notes: tuple[str, ...] = ()) -> None:
+                 formulation: str = "sound", notes: tuple[str, ...] = (),
+                 fast: bool = True) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown QP solver {solver!r} (one of {', '.join(SOLVERS)})")
         self.data = data
@@ -402,6 +406,8 @@ class MPCProblem:
         blocks = (data.F, rows.E, data.M0, Mp)
         self._S = np.vstack(blocks)
         self._cut = tuple(int(c) for c in np.cumsum([len(b) for b in blocks[:-1]]))
+        self._fast = (_FastDaqpStep(self, self._backend, Mp)
+                      if solver == "daqp" and fast else None)
 
     @property
     def n(self) -> int:
@@ -474,7 +480,21 @@ class MPCProblem:
 
     def solve(self, x0: np.ndarray, lbar: np.ndarray, s3_hat: float) -> QPSolution:
         """Solve Prob 1 for ζ̂(0) = x0, l̄(i) = lbar and ŝ3(i) = s3_hat."""
-        p = self.parameters(x0, lbar, s3_hat)
+        return self.solve_parameters(self.parameters(x0, lbar, s3_hat))
+
+    def solve_parameters(self, p: np.ndarray) -> QPSolution:
+        """Solve Prob 1 for the parameter vector p = [ζ̂(0); l̄(i); ŝ3(i)] (:meth:`parameters`)."""
+        if self._fast is not None:
+            return self._fast.solve(np.append(p, 1.0))
+        return self._solve_general(p)
+
+    def solve_augmented(self, pa: np.ndarray) -> QPSolution:
+        """:meth:`solve_parameters` for p̃ = [p; 1] (length NP + 1; the loop's form)."""
+        if self._fast is not None:
+            return self._fast.solve(pa)
+        return self._solve_general(pa[:NP])
+
+    def _solve_general(self, p: np.ndarray) -> QPSolution:
         q, b, v, mp = self._split(p)
         viol, row = self._parameter_rows_violation(v)
         if viol > self.feas_tol:
@@ -505,6 +525,116 @@ class MPCProblem:
             status = "inaccurate"
             text = f"{text}; row residual {res:.2e} > {self.feas_tol:.0e}"
         return status, text, z, iters, res
+
+
+class _FastDaqpStep:
+    """One step of :meth:`MPCProblem.solve` with DAQP in as few array operations as possible.
+
+    One product ``S p + c`` gives every parameter-dependent vector of a step: the linear cost
+    F p, DAQP's two-sided bounds (the constant parts c hold ±1e30 for a missing side; the sums
+    are the general path's, so DAQP sees the same data) and the parameter-only rows with
+    their normalisation folded into the rows. After the solve, with p̃ = [p; 1], one product
+    ``V [z; p̃]`` gives the normalised row residuals (A z − b0 − E p)/(1 + |b0|) and the
+    factored cost vector [Mz; Rc] z + [Mp; 0] p. The folded forms differ from the general
+    path's by a few rounding errors of terms no larger than the normalised row values;
+    whenever a residual comes within half of the tolerance of the threshold (or is not finite)
+    the step's verdict is taken with the general path's own formulas, so every status is the one
+    :meth:`MPCProblem._solve_general` gives.
+    """
+
+    BIG = _DaqpBackend.BIG
+
+    def __init__(self, mpc: MPCProblem, backend: _DaqpBackend, Mp: np.ndarray) -> None:
+        d, rows = mpc.data, mpc._rows
+        self.mpc, self.backend = mpc, backend
+        self.model = backend._model
+        self.tol = mpc.feas_tol
+        self.half_tol = 0.5 * mpc.feas_tol
+        hi_fin, lo_fin = np.isfinite(d.hi0), np.isfinite(d.lo0)
+        ih, il = mpc._inv_hi_p[:, None], mpc._inv_lo_p[:, None]
+
+        def aug(M: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return M, np.asarray(c, dtype=float)
+
+        blocks = [
+            aug(d.F, np.zeros(len(d.F))),
+            aug(np.where(hi_fin[:, None], d.E, 0.0), np.where(hi_fin, d.hi0, self.BIG)),
+            aug(np.where(lo_fin[:, None], d.E, 0.0), np.where(lo_fin, d.lo0, -self.BIG)),
+            aug(ih * d.M0, -(d.hi_p * mpc._inv_hi_p)),
+            aug(-(il * d.M0), d.lo_p * mpc._inv_lo_p),
+        ]
+        self.S = np.ascontiguousarray(np.vstack([b[0] for b in blocks]))
+        self.c = np.concatenate([b[1] for b in blocks])
+        self.cuts = tuple(int(x) for x in np.cumsum([0] + [len(b[1]) for b in blocks]))
+        self.has_param_rows = len(d.names_p) > 0
+        self.n_rows = nr = len(rows.b0)
+        n = mpc.n
+        sc = rows.scale[:, None]
+        res_rows = np.hstack([sc * rows.A, -(sc * rows.E), -(rows.scale * rows.b0)[:, None]])
+        self.has_cost = mpc._Mzr is not None
+        cost_rows = (np.hstack([mpc._Mzr, Mp, np.zeros((len(Mp), 1))]) if self.has_cost
+                     else np.zeros((0, n + NP + 1)))
+        self.V = np.ascontiguousarray(np.vstack([res_rows, cost_rows]))
+        self.n_full, self.free = d.n_full, d.free
+        self.nr = nr
+        self.names = backend._names
+        self.optimal = backend._names[1]
+
+    def solve(self, pa: np.ndarray) -> QPSolution:
+        """:meth:`MPCProblem.solve_augmented` on the fused path."""
+        # ndarray.dot, argmax and a fancy assignment instead of @, max and z @ X: the same
+        # numbers, a fraction of the call overhead on vectors this small
+        y = self.S.dot(pa[:NP])
+        y += self.c  # added after the product: DAQP's data are the general path's, bit for bit
+        k = self.cuts
+        pr = y[k[3]:k[5]]
+        if self.has_param_rows and not pr[pr.argmax()] <= self.half_tol:
+            return self.mpc._solve_general(pa[:NP])  # near or over the threshold, or NaN
+        t0 = time.perf_counter()
+        try:
+            self.model.update(f=y[:k[1]], bupper=y[k[1]:k[2]], blower=y[k[2]:k[3]])
+            z, _fval, flag, info = self.model.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
+            return QPSolution("failed", None, math.nan, f"{type(exc).__name__}: {exc}",
+                              math.nan, time.perf_counter() - t0, 0)
+        if flag != 1:
+            return self._finish_general(pa[:NP], flag, z, info, t0)
+        w = self.V.dot(np.concatenate((z, pa)))
+        nr = self.nr
+        rr = w[:nr]
+        res = float(rr[rr.argmax()]) if nr else -math.inf
+        if not res <= self.half_tol:  # near or over the threshold, or not finite
+            return self._finish_general(pa[:NP], flag, z, info, t0)
+        if self.has_cost:
+            v = w[nr:]
+            J = float(v.dot(v))
+        else:
+            J = self.mpc.cost(self.mpc.data.expand(z), pa[:NP])
+        dt = time.perf_counter() - t0
+        H = np.zeros(self.n_full)
+        H[self.free] = z
+        return QPSolution("solved", H, J, self.optimal, res, dt,
+                          int(info["iterations"]))
+
+    def _finish_general(self, p: np.ndarray, flag: int, x: np.ndarray, info: dict,
+                        t0: float) -> QPSolution:
+        """The general path's verdict on this DAQP result (no second solve)."""
+        mpc = self.mpc
+        _q, b, _v, mp = mpc._split(p)
+        text = self.names.get(int(flag), f"exitflag {int(flag)}")
+        status = "solved" if flag == 1 else "infeasible" if flag == -1 else "failed"
+        iters = int(info.get("iterations", 0))
+        z = np.array(x, dtype=float) if status == "solved" else None
+        if z is None or not np.isfinite(z).all():
+            return QPSolution(status if status != "solved" else "failed", None, math.nan, text,
+                              math.nan, time.perf_counter() - t0, iters)
+        res = mpc._residual(z, b)
+        if res > self.tol:
+            status = "inaccurate"
+            text = f"{text}; row residual {res:.2e} > {self.tol:.0e}"
+        J = mpc._cost_free(z, p, mp)
+        return QPSolution(status, mpc.data.expand(z), J, text, res, time.perf_counter() - t0,
+                          iters)
 
 
 def problem_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.ndarray,

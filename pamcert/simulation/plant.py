@@ -22,7 +22,12 @@ from typing import Literal
 
 from pamcert.design.expr import Expression
 from pamcert.errors import DesignFileError
-from pamcert.plant import Coefficients, acceleration_fn, lumped_disturbance_fn
+from pamcert.plant import (
+    Coefficients,
+    acceleration_fn,
+    lumped_disturbance_fn,
+    period_stepper,
+)
 
 __all__ = ["PLANT_KINDS", "PlantDiverged", "PlantKind", "SimPlant", "make_plant"]
 
@@ -119,7 +124,8 @@ class SimPlant:
         """The lumped disturbance w_d of eq. (2) / (37) [rad/s²] at one instant and input."""
         return self.disturbance_fn()(t, theta, omega, u)
 
-    def stepper(self) -> Callable[[float, float, float, float], tuple[float, float]]:
+    def stepper(self, *, reference: bool = False
+                ) -> Callable[[float, float, float, float], tuple[float, float]]:
         """A fast ``step(t, θ, θ', u_applied) -> (θ⁺, θ'⁺)`` over one period.
 
         Raises
@@ -159,32 +165,45 @@ class SimPlant:
 
             return step_euler
 
-        n = int(self.substeps)
-        h = T / n
-        h2 = 0.5 * h
-        h6 = h / 6.0
-
         fns = [e for e in (self.d, self.f) if e is not None and not e.is_zero]
-        acc = acceleration_fn(self.coefficients(), self.extra() if fns else None)
+        if reference:
+            return _reference_rk4(self, diagnose)
+        return period_stepper(self.coefficients(), T, self.substeps,
+                              self.extra() if fns else None, diagnose)
 
-        def step_rk4(t: float, th: float, om: float, u: float) -> tuple[float, float]:
-            th0, om0, t0 = th, om, t
-            for k in range(n):
-                tk = t0 + k * h
-                a1 = acc(tk, th, om, u)
-                th2, om2 = th + h2 * om, om + h2 * a1
-                a2 = acc(tk + h2, th2, om2, u)
-                th3, om3 = th + h2 * om2, om + h2 * a2
-                a3 = acc(tk + h2, th3, om3, u)
-                th4, om4 = th + h * om3, om + h * a3
-                a4 = acc(tk + h, th4, om4, u)
-                th = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)
-                om = om + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            if not (isfinite(th) and isfinite(om)):
-                diagnose(t0, th0, om0)
-            return th, om
+    def reference_stepper(self) -> Callable[[float, float, float, float], tuple[float, float]]:
+        """:meth:`stepper` written plainly: RK4 calling :func:`pamcert.plant.acceleration_fn`
+        once per evaluation (slower; the same numbers, for the tests and the benchmark)."""
+        return self.stepper(reference=True)
 
-        return step_rk4
+
+def _reference_rk4(plant: SimPlant, diagnose: Callable[[float, float, float], None]
+                   ) -> Callable[[float, float, float, float], tuple[float, float]]:
+    T, n, isfinite = plant.T, int(plant.substeps), math.isfinite
+    h = T / n
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    fns = [e for e in (plant.d, plant.f) if e is not None and not e.is_zero]
+    acc = acceleration_fn(plant.coefficients(), plant.extra() if fns else None)
+
+    def step_rk4(t: float, th: float, om: float, u: float) -> tuple[float, float]:
+        th0, om0, t0 = th, om, t
+        for k in range(n):
+            tk = t0 + k * h
+            a1 = acc(tk, th, om, u)
+            th2, om2 = th + h2 * om, om + h2 * a1
+            a2 = acc(tk + h2, th2, om2, u)
+            th3, om3 = th + h2 * om2, om + h2 * a2
+            a3 = acc(tk + h2, th3, om3, u)
+            th4, om4 = th + h * om3, om + h * a3
+            a4 = acc(tk + h, th4, om4, u)
+            th = th + h6 * (om + 2.0 * om2 + 2.0 * om3 + om4)
+            om = om + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if not (isfinite(th) and isfinite(om)):
+            diagnose(t0, th0, om0)
+        return th, om
+
+    return step_rk4
 
 
 def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l: float,

@@ -45,7 +45,13 @@ from pamcert.certificate.bound import M_TRACKING
 from pamcert.design.scenario import Scenario
 from pamcert.jsonutil import jsonable
 from pamcert.plant import PlantModel
-from pamcert.simulation.controllers import Observation, eso_step, make_controller, virtual_history
+from pamcert.simulation.controllers import (
+    Observation,
+    eso_step,
+    make_controller,
+    stack_rows,
+    virtual_history,
+)
 from pamcert.simulation.local import local_bound_metrics, state_history
 from pamcert.simulation.metrics import (
     RunMetrics,
@@ -328,18 +334,20 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     true_past = virtual_history(eps0, T, b1, beta, 3) if uses_eso else [math.nan] * 3
 
     tt = np.arange(n) * T
-    A_ref = np.empty(n)
-    A_v = np.empty((n, 2))
-    A_s = np.empty((n, 2))
-    A_sh = np.full((n, 3), np.nan)
-    A_eps = np.full((n, 3), np.nan)
-    A_r = np.full((n, 2), np.nan)
-    A_u = np.full(n, np.nan)
-    A_ua = np.full(n, np.nan)
-    A_c = np.zeros(n)
-    A_l = np.zeros((n, 3))
-    A_wd = np.full(n, np.nan)
-    A_q = np.full(n, np.nan)
+    # per-step values go to flat lists (an append costs a fraction of a numpy row assignment)
+    # and become the (n, ·) arrays after the loop; a step not reached is NaN
+    L_ref: list[float] = []
+    L_v: list[float] = []
+    L_s: list[float] = []
+    L_u: list[float] = []
+    L_ua: list[float] = []
+    L_wd: list[float] = []
+    L_sh: list[float] = []
+    L_eps: list[float] = []
+    L_r: list[float] = []
+    L_c: list[float] = []
+    L_l: list[float] = []
+    L_q: list[float] = []
     decide = ctrl.decide
     saturate = plant.saturate
     oracle = ctrl.needs_oracle
@@ -359,26 +367,25 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         t = i * T
         v0 = ref(t)
         v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
-        A_ref[i] = v0
-        A_v[i] = (v1, v2)
-        A_s[i] = (theta, omega)
+        L_ref.append(v0)
+        L_v += (v1, v2)
+        L_s += (theta, omega)
         if oracle:  # ε3 at u(i−1): u(i) depends on the MPC's solution
             eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
         u, c, lv = decide(i, Observation(v0, v1, v2, theta, sh, eps_or))
+        ua, _ = saturate(u)
+        L_u.append(u)
+        L_ua.append(ua)
+        wd = wd_of(t, theta, omega, ua)
+        L_wd.append(wd)
         if uses_eso:
             e1 = theta - sh[0]
-            A_q[i] = T * fh + T_b1 * sh[0]  # q = T fhan + T b1 ŝ1
-            A_sh[i] = sh
-            A_r[i] = (v1 - sh[0], v2 - sh[1])
-            A_c[i] = c
-            A_l[i] = lv
-        ua, _ = saturate(u)
-        A_u[i] = u
-        A_ua[i] = ua
-        wd = wd_of(t, theta, omega, ua)
-        A_wd[i] = wd
-        if uses_eso:
-            A_eps[i] = (theta - sh[0], omega - sh[1], wd - sh[2])
+            L_q.append(T * fh + T_b1 * sh[0])  # q = T fhan + T b1 ŝ1
+            L_sh += sh
+            L_r += (v1 - sh[0], v2 - sh[1])
+            L_c.append(c)
+            L_l += lv
+            L_eps += (e1, omega - sh[1], wd - sh[2])
         try:
             theta, omega = step(t, theta, omega, ua)
         except PlantDiverged as exc:
@@ -401,9 +408,19 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     if on_steps is not None:
         on_steps(n, n)
 
-    if last < n:  # diverged: the rest of the run is undefined
-        for arr in (A_ref, A_v, A_s, A_sh, A_eps, A_r, A_u, A_ua, A_c, A_l, A_wd, A_q):
-            arr[last:] = np.nan
+    def filled(flat: list[float], *tail: int, default: float = np.nan) -> np.ndarray:
+        arr = np.full((n, *tail), np.nan)
+        if flat:
+            width = tail[0] if tail else 1
+            arr[:len(flat) // width] = stack_rows(flat, *tail)
+        elif default == 0.0:  # not recorded (no observer): zero over the steps reached
+            arr[:last] = 0.0
+        return arr
+
+    A_ref, A_v, A_s = filled(L_ref), filled(L_v, 2), filled(L_s, 2)
+    A_u, A_ua, A_wd = filled(L_u), filled(L_ua), filled(L_wd)
+    A_sh, A_eps, A_r, A_q = filled(L_sh, 3), filled(L_eps, 3), filled(L_r, 2), filled(L_q)
+    A_c, A_l = filled(L_c, default=0.0), filled(L_l, 3, default=0.0)
 
     dd = np.full(n, np.nan)
     dd[:-1] = np.diff(A_wd) / T
