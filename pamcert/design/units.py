@@ -11,6 +11,10 @@ dimensionality, as do ``"30 deg/s"`` and ``"30 Hz"``. The dimension check here t
 compares the SI *base units* (metre, kilogram, second and radian) including the power of the
 radian: an angular rate must come out as rad/s exactly.
 
+The unit texts found in nearly every design file ("deg", "deg/s", "kPa", "ms", ...) are read
+from a small table holding pint's own answers, so a command imports pint only for a design
+that writes some other unit.
+
 Examples
 --------
 >>> round(to_si("15 deg", "angle"), 9)
@@ -221,11 +225,59 @@ def _check_unit_syntax(unit: str) -> str | None:
     return None
 
 
+# The unit texts of nearly every design file, with pint's own answer for each (SI factor and
+# base-unit powers, as _pint_unit_base returns them; tests/test_units_table.py checks every
+# entry against pint, to the bit). A text found here does not need pint at all, which saves
+# its import and registry (~0.5-1 s of a command's start); any other text goes to pint.
+_KNOWN_UNITS: dict[str, tuple[float, dict[str, float]]] = {
+    "m": (1.0, {"meter": 1.0}),
+    "mm": (0.001, {"meter": 1.0}),
+    "cm": (0.01, {"meter": 1.0}),
+    "km": (1000.0, {"meter": 1.0}),
+    "kg": (1.0, {"kilogram": 1.0}),
+    "g": (0.001, {"kilogram": 1.0}),
+    "s": (1.0, {"second": 1.0}),
+    "ms": (0.001, {"second": 1.0}),
+    "us": (1e-06, {"second": 1.0}),
+    "min": (60.0, {"second": 1.0}),
+    "h": (3600.0, {"second": 1.0}),
+    "rad": (1.0, {"radian": 1.0}),
+    "deg": (0.017453292519943295, {"radian": 1.0}),
+    "mrad": (0.001, {"radian": 1.0}),
+    "deg/s": (0.017453292519943295, {"radian": 1.0, "second": -1.0}),
+    "rad/s": (1.0, {"radian": 1.0, "second": -1.0}),
+    "deg/s^2": (0.017453292519943295, {"radian": 1.0, "second": -2.0}),
+    "rad/s^2": (1.0, {"radian": 1.0, "second": -2.0}),
+    "deg/s^3": (0.017453292519943295, {"radian": 1.0, "second": -3.0}),
+    "rad/s^3": (1.0, {"radian": 1.0, "second": -3.0}),
+    "rpm": (0.10471975511965977, {"radian": 1.0, "second": -1.0}),
+    "Pa": (1.0, {"kilogram": 1.0, "meter": -1.0, "second": -2.0}),
+    "kPa": (1000.0, {"kilogram": 1.0, "meter": -1.0, "second": -2.0}),
+    "MPa": (1000000.0, {"kilogram": 1.0, "meter": -1.0, "second": -2.0}),
+    "bar": (100000.0, {"kilogram": 1.0, "meter": -1.0, "second": -2.0}),
+    "m/s^2": (1.0, {"meter": 1.0, "second": -2.0}),
+    "Hz": (1.0, {"second": -1.0}),
+    "kHz": (1000.0, {"second": -1.0}),
+    "1/s": (1.0, {"second": -1.0}),
+    "1/s^2": (1.0, {"second": -2.0}),
+    "1/s^3": (1.0, {"second": -3.0}),
+    "N": (1.0, {"kilogram": 1.0, "meter": 1.0, "second": -2.0}),
+}
+
+
 def _unit_base(unit: str, kind: str, value: Any) -> tuple[float, dict[str, float]]:
-    """SI factor and base-unit powers of a unit expression (via pint's parser)."""
+    """SI factor and base-unit powers of a unit expression (the table, else pint's parser)."""
     reason = _check_unit_syntax(unit)
     if reason:
         raise _fail(kind, value, reason)
+    known = _KNOWN_UNITS.get(unit)
+    if known is not None:
+        return known[0], dict(known[1])
+    return _pint_unit_base(unit, kind, value)
+
+
+def _pint_unit_base(unit: str, kind: str, value: Any) -> tuple[float, dict[str, float]]:
+    """SI factor and base-unit powers of a unit expression by pint's parser."""
     ureg = unit_registry()
     try:
         container = ureg.parse_units_as_container(unit)
