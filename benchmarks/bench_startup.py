@@ -6,8 +6,8 @@ Each figure is measured in this run, the same command in fresh processes, best o
 - ``now``: this checkout;
 - ``baseline``: an earlier revision (``--baseline-rev``, extracted with ``git archive`` into a
   temporary folder), when git has it — the eager imports of pint's registry and cvxpy;
-- ``OpenBLAS threads``: this checkout with ``OPENBLAS_NUM_THREADS`` unset (the library picks
-  one thread per core) against 1.
+- ``OpenBLAS threads``: this checkout with ``OPENBLAS_NUM_THREADS`` = the number of cores
+  (what OpenBLAS picks by itself; the command line now defaults it to 1) against 1.
 
 Printed per row: wall seconds, CPU seconds of the child (user + system: on a loaded machine
 wall time mostly measures the other processes) and the ratio to the baseline. Then the
@@ -90,9 +90,10 @@ def main() -> int:
             except (OSError, subprocess.CalledProcessError) as exc:
                 print(f"baseline {args.baseline_rev}: not measured ({exc})")
         # interleave the rows so that a change of the machine's load hits all of them
-        threads = {k: v for k, v in here.items() if k != "OPENBLAS_NUM_THREADS"}
+        cores = str(os.cpu_count() or 1)
+        threads = {**here, "OPENBLAS_NUM_THREADS": cores}
         plan = [("now (OPENBLAS_NUM_THREADS=1)", here, ROOT),
-                ("now, OpenBLAS threads unset", threads, ROOT)]
+                (f"now, OPENBLAS_NUM_THREADS={cores}", threads, ROOT)]
         if baseline_env is not None:
             plan.append((f"baseline {args.baseline_rev} (OPENBLAS_NUM_THREADS=1)",
                          baseline_env, Path(tmp)))

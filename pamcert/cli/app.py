@@ -7,8 +7,9 @@ each command lives in its own module and imports what it needs when it runs.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Container, MutableMapping, Sequence
 
 from pamcert._version import __version__
 from pamcert.budget import DEFAULT_MAX_SIM_SECONDS, DEFAULT_MAX_SIM_STEPS
@@ -209,8 +210,31 @@ def _command(name: str):
     return getattr(importlib.import_module(f"pamcert.cli.{module}"), function)
 
 
+#: BLAS / OpenMP thread-count variables the command line defaults to 1 (see
+#: :func:`pin_blas_threads`).
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def pin_blas_threads(environ: MutableMapping[str, str] = os.environ,
+                     modules: Container[str] = sys.modules) -> bool:
+    """Default the BLAS thread pools to one thread, before numpy is imported.
+
+    pamcert's matrices are 8×8 to a few hundred rows: threads cost more than they save (the
+    whole ``pamcert check --no-sim`` measured 1.55 s with OpenBLAS choosing its threads
+    against 1.31 s with one, ``benchmarks/bench_startup.py``), and Monte Carlo and sweep
+    workers are separate processes. A variable the user set is kept. Returns False (and
+    changes nothing) once numpy is imported, when the pools exist already.
+    """
+    if "numpy" in modules:
+        return False
+    for name in BLAS_THREAD_VARIABLES:
+        environ.setdefault(name, "1")
+    return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
+    pin_blas_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
