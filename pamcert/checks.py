@@ -10,8 +10,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 __all__ = [
+    "ROOT_CAUSE_STAGES",
     "STATUSES",
     "Check",
+    "cause_rank",
     "verdict_of",
 ]
 
@@ -19,6 +21,11 @@ Status = Literal["pass", "fail", "warn", "inconclusive", "skip"]
 STATUSES: tuple[Status, ...] = ("pass", "fail", "warn", "inconclusive", "skip")
 
 Verdict = Literal["certified", "not_certified", "inconclusive"]
+
+#: stages whose failures explain the others (a premise of the certificate that does not hold,
+#: a sampled-data condition): listed first; the certificate's own stages (model, lmi, sets,
+#: terminal, bound) follow in pipeline order, the simulation's cross-checks last
+ROOT_CAUSE_STAGES: tuple[str, ...] = ("assume", "sampled")
 
 
 @dataclass(frozen=True)
@@ -89,3 +96,20 @@ def verdict_of(checks: list[Check] | tuple[Check, ...]) -> Verdict:
     if not deciding or any(c.status != "pass" for c in deciding):
         return "inconclusive"
     return "certified"
+
+
+def cause_rank(check: Check) -> int:
+    """Where a failing check goes in a list of failures (a stable sort keeps pipeline order
+    within a rank): 0 for a root cause (:data:`ROOT_CAUSE_STAGES`), 1 for the certificate's
+    stages (``model``, ``lmi``, ``sets``, ``terminal``, ``bound``, ...), 2 for a simulation
+    cross-check (``sim.*``), which the others explain.
+
+    Examples
+    --------
+    >>> [cause_rank(Check(i, "fail", None, "")) for i in ("assume.w_bound", "sets.input_nonempty",
+    ...                                                    "sim.a.assumptions")]
+    [0, 1, 2]
+    """
+    if check.stage in ROOT_CAUSE_STAGES:
+        return 0
+    return 2 if check.stage == "sim" else 1

@@ -35,7 +35,8 @@ from pamcert.sweep.spec import load_sweep, parse_axis_option, parse_sweep_text
 # shipped example evolves), its gains written as bandwidths (ω_c = 10.5, ω_o = 40 rad/s)
 SWEEP_BASE = re.sub(
     r"\[gains\]\n(?:.*\n)*?(?=\n\[)", '[gains]\nomega_c = "10.5 rad/s"\nomega_o = "40 rad/s"\n',
-    (ROOT / "tests" / "data" / "reference_q_only.toml").read_text().split("[[scenario]]")[0])
+    (ROOT / "tests" / "data" / "reference_q_only.toml").read_text().split("[[scenario]]")[0]
+).replace("R = 0.5\n", "R = [0.5, 50, 50, 50]\n")  # weight 0.5 on l: the real loop chatters
 
 GRID4 = {"gains.omega_c": [1.5, 10.5, 150, 220], "gains.omega_o": [5, 40, 150, 250]}
 
@@ -185,7 +186,7 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
     assert len(rows) == 16 and len({r["point_hash"] for r in rows}) == 16
     data = tomllib.loads(SWEEP_BASE)
     base = {"design": data, "name": "certified", "simulate": False, "scenario": None,
-            "qp_solver": "clarabel"}
+            "qp_solver": "daqp"}
     by = {(r["gains.omega_c"], r["gains.omega_o"]): r for r in rows}
     verdicts = {}
     for wc in GRID4["gains.omega_c"]:
@@ -204,7 +205,8 @@ def test_scheduler_sweep_equals_an_in_process_loop(dask_cluster, tmp_path, base_
 
 def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
     # three designs that certify on the base (its local bound meets the requirement)
-    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [8, 10.5, 15],
+    # (ω_c = 15 does not: its real sampled loop has |z| = 1.012, sampled.stability fails)
+    spec = write_spec(tmp_path, base_file, {"gains.omega_c": [8, 9, 10.5],
                                             "gains.omega_o": [40]})
     out = tmp_path / "out"
     # interrupted after its first chunk (one point per chunk, in process) ...
@@ -331,6 +333,23 @@ def test_tune_with_an_empty_region_says_so_and_writes_nothing(tmp_path, base_fil
     assert "closest point: gains.omega_c = 1.5" in text and "fails terminal.sound" in text
 
 
+def test_tune_keeps_its_dataset_beside_the_output_not_in_the_current_directory(
+        tmp_path, base_file, capsys, monkeypatch):
+    work, out_dir = tmp_path / "cwd", tmp_path / "designs"
+    work.mkdir()
+    out_dir.mkdir()
+    monkeypatch.chdir(work)
+    code = main(["tune", str(base_file), "--objective", "room", "--over", "omega_c",
+                 "--grid", "2", "--range", "omega_c=1:1.5", "--serial", "--out",
+                 str(out_dir / "tuned.toml")])
+    capsys.readouterr()
+    assert code == 1  # the empty region: what matters here is where the dataset went
+    assert list(work.iterdir()) == []
+    datasets = list((out_dir / ".pamcert-tune").iterdir())
+    assert len(datasets) == 1 and datasets[0].name.endswith("-room")
+    assert store.read_rows(datasets[0])
+
+
 # ------------------------------------------------------------------------------ report
 
 
@@ -387,7 +406,7 @@ def test_sweep_report_in_headless_chromium(tmp_path, base_file):
             browser.close()
     assert not seen["errors"] and not seen["blocked"]
     assert title == f"pamcert sweep {spec.name}"
-    assert len(boxes) >= 4 and all(b["w"] > 50 and b["h"] > 50 for b in boxes)
+    assert len(boxes) >= 4 and all(b["w"] >= 480 and b["h"] > 50 for b in boxes)
     assert all(b["cells"] == 6 for b in boxes)  # 3 x 2 points, one cell each
     assert all(b["marks"] == 3 for b in boxes)  # the base, Table 2, Table 3
     assert legends >= len(boxes) and pareto >= 1

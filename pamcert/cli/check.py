@@ -53,13 +53,19 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             outcome[slots[j]] = error
             print_error(error)
             continue
+        if getattr(args, "falsify", None):
+            from pamcert.cli.falsify import falsify_result
+
+            result = falsify_result(result, args.falsify, jobs=args.jobs, out=Path(
+                args.falsify_out or Path("falsify") / result.design.name))
         outcome[slots[j]] = result
         if html_paths:
             reports.append((result, html_paths[j]))
         if fmt == "text" and not args.quiet:
             from pamcert.render import render_text
 
-            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout)))
+            sys.stdout.write(render_text(result, color=color, width=text_width(sys.stdout),
+                                         verbose=getattr(args, "verbose", False)))
             sys.stdout.flush()
 
     results = [o for o in outcome if not isinstance(o, InputError)]

@@ -3,7 +3,8 @@
 A coarse grid through the sweep engine, then a compass search inside the certified region
 (:mod:`pamcert.sweep.tune`); the winner is written as the base file with the tuned values and
 a comment block, after it has been re-certified in this process exactly as ``pamcert check``
-certifies it (all scenarios). Nothing is written when no candidate certifies.
+certifies it (all scenarios). When no better candidate passes that full check, the base design
+is written unchanged if it passes (and the output says so); nothing is written otherwise.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 
 from pamcert.errors import UsageError
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "default_data_dir", "run"]
 
 EXAMPLES = """\
 examples:
@@ -29,8 +30,8 @@ examples:
 objectives: room (largest smallest tightened room), bound (smallest local bound, else sigma),
 tracking (smallest simulated tracking error), smoothness (smallest total variation of u).
 tracking and smoothness simulate one scenario per point (--scenario; default the design's
-first). exit codes: 0 a certified design was written, 1 none certifies (nothing written),
-2 bad input
+first). exit codes: 0 a certified design was written (the base itself when nothing better
+passes the full check), 1 none certifies (nothing written), 2 bad input
 """
 
 
@@ -58,10 +59,24 @@ def add_parser(sub: Any, command: Any) -> None:
     p.add_argument("--scenario", metavar="NAME",
                    help="the scenario simulated per point for tracking/smoothness")
     p.add_argument("--data", metavar="DIR",
-                   help="the sweep dataset (default sweeps/tune-<design>-<objective>)")
+                   help="the sweep dataset (default .pamcert-tune/<design>-<objective> in "
+                        "the folder of --out, never the current directory)")
     p.add_argument("--rounds", type=int, default=12, metavar="N",
                    help="most compass-search rounds (default 12)")
     add_engine_options(p, out=False)
+
+
+def default_data_dir(out: str, design: str, objective: str) -> Path:
+    """Where ``tune`` keeps its sweep dataset without ``--data``: a hidden folder beside the
+    tuned file (``designs/.pamcert-tune/<design>-<objective>`` for ``--out
+    designs/tuned.toml``), so a run never writes into the current directory.
+
+    Examples
+    --------
+    >>> default_data_dir("designs/tuned.toml", "arm", "room").as_posix()
+    'designs/.pamcert-tune/arm-room'
+    """
+    return Path(out).parent / ".pamcert-tune" / f"{design}-{objective}"
 
 
 def _ranges(items: Sequence[str]) -> dict[str, tuple[float, float]]:
@@ -135,7 +150,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         scenario = args.scenario or design.scenarios[0].name
     base, _, key = base_of(args.file, simulate=obj.needs_simulation, scenario=scenario,
                            qp_solver=args.qp_solver)
-    data = Path(args.data or Path("sweeps") / f"tune-{design.name}-{obj.name}")
+    data = Path(args.data or default_data_dir(args.out, design.name, obj.name))
     print(f"tune {design.name}: objective {obj.name} ({obj.label}) over {', '.join(over)}"
           + (f", simulating scenario {scenario}" if scenario else "")
           + f"; dataset {data}", file=sys.stderr)
@@ -186,7 +201,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         tuned = pamcert.parse_design(new_text, name=str(args.out))
         print(f"re-certifying {args.out} as pamcert check does (all scenarios)...",
               file=sys.stderr)
-        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver="clarabel")
+        check = pamcert.certify(tuned, jobs=args.workers or 1, qp_solver=args.qp_solver)
         if check.verdict == "certified":
             atomic_write_text(args.out, new_text, protected=(args.file,))
             print(f"{obj.name}: {obj.label}")
@@ -199,5 +214,20 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         bad = ", ".join(c.id for c in check.failing())
         print(f"candidate {values} does not pass the full check ({bad}); trying the next",
               file=sys.stderr)
-    print("no candidate passes the full check: nothing written")
+    # fall back to the base design when it passes the full check: a tune never makes a
+    # design worse, and says so instead of writing nothing
+    print("no better candidate passes the full check; re-certifying the base design...",
+          file=sys.stderr)
+    base_check = pamcert.certify(design, jobs=args.workers or 1, qp_solver=args.qp_solver)
+    if base_check.verdict == "certified":
+        comment = [f"pamcert tune --objective {obj.name} over {', '.join(over)}: no "
+                   f"candidate better than the base passes the full check",
+                   f"(certificate with sampled.* and every scenario); this is the base design "
+                   f"{Path(args.file).name}, unchanged."]
+        new_text = tuned_text(text, design.source.key_lines, dict(result.base_values), comment)
+        atomic_write_text(args.out, new_text, protected=(args.file,))
+        print(f"no candidate better than the base passes the full check: wrote {args.out} = "
+              f"the base design (CERTIFIED, {len(base_check.checks)} checks)")
+        return 0
+    print("no candidate passes the full check, nor does the base: nothing written")
     return 1

@@ -35,6 +35,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from pamcert.design.example import example_design_text
+from pamcert.design.falsify_table import parse_falsify
 from pamcert.design.fields import is_number
 from pamcert.design.keylines import KeyLineScanner, flatten_values
 from pamcert.design.keylines import scan as scan_text
@@ -121,6 +122,8 @@ def _warnings(d: Design, written: Mapping[str, TomlValue]) -> tuple[str, ...]:
         angles[f"{sc.key}.reference.value"] = ref.value if ref.kind == "step" else None
         angles[f"{sc.key}.reference.amplitude"] = ref.amplitude if ref.kind == "sine" else None
         angles[f"{sc.key}.reference.offset"] = ref.offset
+        for j, v in enumerate(ref.values if ref.kind == "steps" else ()):
+            angles[f"{sc.key}.reference.values.{j}"] = v
         angles[f"{sc.key}.initial.s.0"] = sc.s0[0]
     for key, x in angles.items():
         if x is None or abs(x) <= 2 * math.pi:
@@ -266,12 +269,23 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
 
     c = model.constraints
     raw_scenarios = [dict(s) for s in (model.scenario or [])]
-    scenarios = parse_scenarios(raw_scenarios, path=path, key_lines=key_lines)
+    plant_range = {} if model.plant.range is None else {
+        k: (float(v[0]), float(v[1])) for k, v in model.plant.range.model_dump().items()
+        if v is not None}
+    scenarios = parse_scenarios(raw_scenarios, path=path, key_lines=key_lines,
+                                plant_range=plant_range)
     monte_carlo: MonteCarlo | None = None
     if model.monte_carlo is not None:
         monte_carlo = parse_monte_carlo(dict(model.monte_carlo), scenarios, path=path,
                                         key_lines=key_lines)
 
+    falsify = parse_falsify(None if model.falsify is None else dict(model.falsify), scenarios,
+                            Constraints(s1_max=c.s1_max, s2_max=c.s2_max, u_max=c.u_max,
+                                        w_max=c.w_max, r_max=np.array(c.r_max),
+                                        eps_max=np.array(c.eps_max), dw_max=c.dw_max,
+                                        ref_max=None if c.ref_max is None
+                                        else np.array(c.ref_max)),
+                            path=path, key_lines=key_lines)
     written = flatten_values(data)
     source = Source(
         path=path,
@@ -325,14 +339,13 @@ def _build_data(data: dict, key_lines: Mapping[str, int], raw_bytes: bytes, path
         scenarios=scenarios,
         monte_carlo=monte_carlo,
         source=source,
-        plant_range={} if model.plant.range is None else {
-            k: (float(v[0]), float(v[1])) for k, v in model.plant.range.model_dump().items()
-            if v is not None},
+        plant_range=plant_range,
         certificate=CertificateSettings(
             scope=model.certificate.scope,  # type: ignore[arg-type]  # a choice_type
             neglect=tuple(model.certificate.neglect),
             given=tuple(model.certificate.given),
         ),
+        falsify=falsify,
     )
     return dataclasses.replace(design, warnings=_warnings(design, written))
 

@@ -20,6 +20,8 @@ A scenario (all values SI after validation, angles in radians)::
     reference = { kind = "step", value = "10 deg" }
     # reference = { kind = "sine", amplitude = "10 deg", frequency = "0.06 Hz",
     #               phase = "90 deg", offset = "0 deg" }
+    # reference = { kind = "steps", times = ["0 s", "4 s"], values = ["5 deg", "-3 deg"] }
+    #   (values[k] from times[k] on, 0 before times[0]; times increasing, before the end)
     initial = { s = ["0 deg", "0 deg/s"], s_hat = ["0 deg", "0 deg/s", "0 rad/s^2"] }
     controllers = ["rh-eso-mpc", "adrc", "pd"]
     adrc = { k = [70, 10], beta = [150, 550, 100] }   # optional, default: [gains]
@@ -28,6 +30,9 @@ A scenario (all values SI after validation, angles in radians)::
     f = "sin(theta/2)"
     formulation = "paper"           # optional: override [mpc].formulation for this scenario
     initial_state = "oracle"        # optional: override [mpc].initial_state
+    true_plant = { m = "1.05 kg" }  # optional: the simulated plant's parameters that differ
+                                    # from [plant], inside [plant.range] (the controller
+                                    # keeps [plant])
 
 ``initial.v`` (optional, [angle, angular rate]) starts the TD; default ``initial.s``.
 ``initial.s_hat = "plant"`` starts the observer on the plant: ŝ(0) = (θ(0), θ'(0), w_d(0))
@@ -84,7 +89,8 @@ MAX_SCENARIOS = 1000
 
 
 def parse_scenarios(
-    raw: list[dict[str, Any]], *, path: str, key_lines: Mapping[str, int]
+    raw: list[dict[str, Any]], *, path: str, key_lines: Mapping[str, int],
+    plant_range: Mapping[str, tuple[float, float]] | None = None,
 ) -> tuple[Scenario, ...]:
     """Validate the ``[[scenario]]`` tables; return :class:`Scenario` objects.
 
@@ -96,6 +102,8 @@ def parse_scenarios(
         The design file, for messages.
     key_lines : mapping
         Key → line of the file (:func:`pamcert.design.keylines.scan_key_lines`).
+    plant_range : mapping, optional
+        ``[plant.range]`` (SI): a scenario's ``true_plant`` must lie inside it.
 
     Returns
     -------
@@ -164,13 +172,36 @@ def parse_scenarios(
                 exprs[name] = parse_expression(text, path=path, key=f"{key}.{name}")
             except DesignFileError as exc:
                 local.append((f"{key}.{name}", f"{label}: {exc.message}"))
+        true_plant: list[tuple[str, float]] = []
+        if m.true_plant is not None:
+            for pname, value in m.true_plant.model_dump().items():
+                if value is None:
+                    continue
+                rng = (plant_range or {}).get(pname)
+                if rng is None:
+                    local.append((f"{key}.true_plant.{pname}",
+                                  f"{label}: the true plant may differ from [plant] only "
+                                  f"inside a declared range: add [plant.range] {pname}"))
+                elif not rng[0] <= value <= rng[1]:
+                    local.append((f"{key}.true_plant.{pname}",
+                                  f"{label}: {pname} = {value:.6g} (SI) is outside "
+                                  f"[plant.range] {pname} = [{rng[0]:.6g}, {rng[1]:.6g}]"))
+                else:
+                    true_plant.append((pname, float(value)))
         problems += local
         if local:
             continue
         ref = m.reference
         reference = Reference(kind=ref.kind, value=ref.value or 0.0,
                               amplitude=ref.amplitude or 0.0, frequency=ref.frequency or 0.0,
-                              phase=ref.phase, offset=ref.offset)
+                              phase=ref.phase, offset=ref.offset,
+                              times=tuple(ref.times or ()), values=tuple(ref.values or ()))
+        if ref.kind == "steps" and ref.times[-1] >= m.duration:
+            local.append((f"{key}.reference.times", f"{label}: the last step time "
+                          f"{ref.times[-1]:g} s is not before the end of the run "
+                          f"(duration = {m.duration:g} s)"))
+            problems += local
+            continue
         adrc = None
         if m.adrc is not None and (m.adrc.k is not None or m.adrc.beta is not None):
             adrc = AdrcGains(k=m.adrc.k, beta=m.adrc.beta)  # None entries: design's gains
@@ -184,7 +215,7 @@ def parse_scenarios(
             controllers=ctrls, adrc=adrc,
             pd=None if m.pd is None else PdGains(kp=m.pd.kp, kd=m.pd.kd),
             d=exprs.get("d"), f=exprs.get("f"), formulation=m.formulation,
-            initial_state=m.initial_state,
+            initial_state=m.initial_state, true_plant=tuple(true_plant),
         ))
     if problems:
         raise problems_to_error(problems, path=path, key_lines=key_lines)

@@ -32,6 +32,7 @@ from pamcert.design.fields import (
     nonnegative_number_type,
     number_list_type,
     positive_int_type,
+    quantity_array_type,
     quantity_list,
     quantity_list_type,
     quantity_type,
@@ -60,6 +61,7 @@ __all__ = [
     "ConstraintsSection",
     "DesignFileModel",
     "DesignSection",
+    "FalsifyModel",
     "GainsSection",
     "InitialModel",
     "MPCSection",
@@ -72,6 +74,7 @@ __all__ = [
     "SamplingSection",
     "ScenarioModel",
     "TDSection",
+    "TruePlantModel",
     "design_json_schema",
 ]
 
@@ -399,6 +402,11 @@ class DesignFileModel(StrictModel):
         default=None,
         description="[monte_carlo] table (optional): validated by the simulation stage.",
     )
+    falsify: dict[str, Any] | None = Field(
+        default=None,
+        description="[falsify] table (optional): the search space of `pamcert falsify` "
+        "beyond the certified envelope (pamcert.design.falsify_table).",
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -417,6 +425,8 @@ ControllerChoice = choice_type(CONTROLLERS)
 ReferenceKindChoice = choice_type(get_args(ReferenceKind))
 Substeps = positive_int_type(4, maximum=1000)
 Runs = positive_int_type(20, maximum=MAX_RUNS)
+StepTimes = quantity_array_type("time", ["0 s", "4 s"], positive=False, max_items=1000)
+StepValues = quantity_array_type("angle", ["5 deg", "-3 deg"], positive=False, max_items=1000)
 InitialS = quantity_list_type(("angle", "angular_rate"), ["0 deg", "0 deg/s"], positive=False)
 
 _OBSERVER_KINDS = ("angle", "angular_rate", "angular_acceleration")
@@ -437,33 +447,57 @@ ObserverStart = Annotated[Any, PlainValidator(_observer_start),
 
 
 class ReferenceModel(StrictModel):
-    """reference = { kind = "step", value } or { kind = "sine", amplitude, frequency, … }."""
+    """reference = { kind = "step", value }, { kind = "sine", amplitude, frequency, … } or
+    { kind = "steps", times = [...], values = [...] }."""
 
-    kind: ReferenceKindChoice = Field(description='"step" or "sine"')
+    kind: ReferenceKindChoice = Field(description='"step", "sine" or "steps"')
     value: AngleAny = Field(default=None, description="step value: an angle")
     amplitude: AngleAny = Field(default=None, description="sine amplitude: an angle")
     frequency: Frequency = Field(default=None, description="sine frequency [Hz]")
     phase: AngleAny = Field(default=0.0, description="sine phase: an angle")
     offset: AngleAny = Field(default=0.0, description="sine offset: an angle")
+    times: StepTimes = Field(
+        default=None, description="steps: the times at which the reference switches to the "
+        "matching entry of values (increasing, >= 0; before the first time it is 0)")
+    values: StepValues = Field(
+        default=None, description="steps: the angle held from each time on (as many as times)")
 
     @model_validator(mode="after")
     def _kind_keys(self) -> ReferenceModel:
+        owners = {"value": "step", "amplitude": "sine", "frequency": "sine", "times": "steps",
+                  "values": "steps"}
+        extra = [k for k, kind in owners.items()
+                 if kind != self.kind and getattr(self, k) is not None]
+        if extra:
+            verb = "belongs" if len(extra) == 1 else "belong"
+            owner = " / ".join(dict.fromkeys(owners[k] for k in extra))
+            raise invalid_value(f"{' and '.join(extra)} {verb} to a {owner} reference, not "
+                                f"to kind = \"{self.kind}\"")
         if self.kind == "step":
             if self.value is None:
                 raise invalid_value("a step reference needs value (an angle such as "
                                     "\"10 deg\")")
-            extra = [k for k in ("amplitude", "frequency") if getattr(self, k) is not None]
-            if extra:
-                verb = "belongs" if len(extra) == 1 else "belong"
-                raise invalid_value(f"{' and '.join(extra)} {verb} to a sine reference, not "
-                                    f"to kind = \"step\"")
-        else:
+        elif self.kind == "sine":
             missing = [k for k in ("amplitude", "frequency") if getattr(self, k) is None]
             if missing:
                 raise invalid_value(f"a sine reference needs {' and '.join(missing)}")
-            if self.value is not None:
-                raise invalid_value("value belongs to a step reference; a sine reference "
-                                    "has amplitude, frequency, phase, offset")
+        else:
+            missing = [k for k in ("times", "values") if getattr(self, k) is None]
+            if missing:
+                raise invalid_value(f"a steps reference needs {' and '.join(missing)} "
+                                    '(e.g. times = ["0 s", "4 s"], values = ["5 deg", '
+                                    '"-3 deg"])')
+            if len(self.times) != len(self.values):
+                raise invalid_value(f"a steps reference needs as many values as times, got "
+                                    f"{len(self.times)} times and {len(self.values)} values",
+                                    ("values",))
+            for i, (a, b) in enumerate(zip(self.times, self.times[1:], strict=False)):
+                if not b > a:
+                    raise invalid_value(f"times must increase: times[{i + 1}] = {b:g} s is "
+                                        f"not after times[{i}] = {a:g} s", ("times", i + 1))
+            if self.times[0] < 0:
+                raise invalid_value(f"times must be >= 0 s, got {self.times[0]:g} s",
+                                    ("times", 0))
         return self
 
 
@@ -489,6 +523,21 @@ class PdModel(StrictModel):
     kd: Gain
 
 
+class TruePlantModel(StrictModel):
+    """true_plant = { m = "1.05 kg", k0 = 95 }: the simulated plant's parameters that differ
+    from [plant] (the controller keeps [plant]); each inside its [plant.range]."""
+
+    R: Length = Field(default=None, description="moment arm R̃: a length")
+    l: Length = Field(default=None, description="driving-link length l̃: a length")  # noqa: E741
+    L0: Length = Field(default=None, description="PAM rest length L0: a length")
+    b: Length = Field(default=None, description="rayon length b: a length")
+    p0: Pressure = Field(default=None, description="preload pressure p0: a pressure")
+    m: Mass = Field(default=None, description="mass m: a mass")
+    g: Acceleration = Field(default=None, description="g: an acceleration")
+    k0: PositiveNumber = Field(default=None, description="valve gain k0: a number")
+    N: PositiveNumber = Field(default=None, description="fibre turns N: a number")
+
+
 class ScenarioModel(StrictModel):
     """One [[scenario]] table."""
 
@@ -509,6 +558,7 @@ class ScenarioModel(StrictModel):
     f: ExpressionText = None
     formulation: FormulationChoice = None
     initial_state: InitialStateChoice = None
+    true_plant: TruePlantModel | None = None
 
 
 class MonteCarloModel(StrictModel):
@@ -523,6 +573,47 @@ class MonteCarloModel(StrictModel):
         "ranges [[lo, hi], [lo, hi], [lo, hi]] for ŝ1, ŝ2, ŝ3")] = None
     disturbance_scale: Annotated[list[Any] | None, Expect(
         "a range [lo, hi] such as [0.5, 1.5]")] = None
+
+
+FalsifyFamilyChoice = choice_type(("step", "steps", "sine"))
+Budget = positive_int_type(400, maximum=MAX_RUNS)
+StepCount = positive_int_type(3, maximum=20)
+
+
+class FalsifyModel(StrictModel):
+    """The [falsify] table: what ``pamcert falsify`` searches besides the reference envelope."""
+
+    budget: Budget = described("Simulations of one search (default 400).", 400, default=400)
+    seed: Seed = described("Seed of the search (default 0).", 0, default=0)
+    duration: Duration = described("Length of every searched scenario (default 10 s).",
+                                   "10 s", default=10.0)
+    plants: Annotated[list[PlantChoice] | None, Expect(
+        'an array of plants such as ["model1", "model37"]')] = described(
+        'Plants searched (default: "model1", and "model37" when d or f are known).',
+        ["model1", "model37"], default=None)
+    references: Annotated[list[FalsifyFamilyChoice] | None, Expect(
+        'an array of reference kinds such as ["step", "steps", "sine"]')] = described(
+        "Reference shapes searched (default all three).", ["step", "steps", "sine"],
+        default=None)
+    steps: StepCount = described("Levels of a searched steps reference (default 3).", 3,
+                                 default=3)
+    frequency: Annotated[list[Any] | None, Expect(
+        'a range [lo, hi] such as ["0.01 Hz", "0.5 Hz"]')] = described(
+        "Range of a searched sine's frequency (default 0.01 Hz to 0.5 Hz).",
+        ["0.01 Hz", "0.5 Hz"], default=None)
+    initial_s: Annotated[list[list[Any]] | None, Expect(
+        'ranges [[θ_lo, θ_hi], [ω_lo, ω_hi]] such as [["-2 deg", "2 deg"], [0, 0]]')] = \
+        described("Ranges of the initial plant state (θ(0), θ'(0)) searched (default 0); the "
+                  "observer and the TD start on it, so the MPC's initial state is 0.",
+                  [["-2 deg", "2 deg"], ["-2 deg/s", "2 deg/s"]], default=None)
+    disturbance_scale: Annotated[list[Any] | None, Expect(
+        "a range [lo, hi] such as [0.5, 1.5]")] = described(
+        "Range of the factor on model 37's d and f (default [1, 1]).", [0.5, 1.5],
+        default=None)
+    d: ExpressionText = described(
+        "Model 37's d (default: the first model37 scenario's).", "2*sin(t/20)", default=None)
+    f: ExpressionText = described(
+        "Model 37's f (default: the first model37 scenario's).", "sin(theta/2)", default=None)
 
 
 # --------------------------------------------------------------------------------------------
@@ -575,4 +666,8 @@ def design_json_schema() -> dict[str, Any]:
     schema["properties"]["monte_carlo"] = {
         **monte_carlo,
         "description": schema["properties"]["monte_carlo"].get("description", "")}
+    falsify = FalsifyModel.model_json_schema(by_alias=True, ref_template="#/$defs/{model}")
+    schema["$defs"].update(falsify.pop("$defs", {}))
+    schema["properties"]["falsify"] = {
+        **falsify, "description": schema["properties"]["falsify"].get("description", "")}
     return schema

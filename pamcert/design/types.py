@@ -7,6 +7,7 @@ stage consumes; its ``scenarios`` are :class:`Scenario` objects and its ``monte_
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, TypeAlias, TypedDict, get_args
@@ -30,6 +31,7 @@ __all__ = [
     "Constraints",
     "Controller",
     "Design",
+    "FalsifySettings",
     "Formulation",
     "Gains",
     "InitialState",
@@ -57,7 +59,7 @@ Controller: TypeAlias = Literal["rh-eso-mpc", "adrc", "pd"]
 #: The plant a scenario simulates: eq. (1), eq. (37), or the design model eq. (3).
 PlantModel: TypeAlias = Literal["model1", "model37", "design"]
 #: The shape of a scenario's reference.
-ReferenceKind: TypeAlias = Literal["step", "sine"]
+ReferenceKind: TypeAlias = Literal["step", "sine", "steps"]
 #: What a certificate covers (docs/derivation.md §11).
 Scope: TypeAlias = Literal["design-model", "sampled-plant"]
 #: Every scope, default first.
@@ -191,16 +193,22 @@ class Source:
     as_written: dict[str, TomlValue] = field(default_factory=dict)
 
     def line_of(self, key: str | None) -> int | None:
-        """Line of ``key`` in the file, or of its nearest parent table; None if unknown.
+        """Line of ``key`` in the file, or of its nearest parent table; None if unknown. An
+        array element (``constraints.eps_max[2]``) is on the line of its array.
 
         Examples
         --------
         >>> Source("d.toml", "", key_lines={"plant": 3}).line_of("plant.R")
         3
+        >>> Source("d.toml", "", key_lines={"c": 1, "c.eps_max": 9}).line_of("c.eps_max[2]")
+        9
         """
         while key:
             if key in self.key_lines:
                 return self.key_lines[key]
+            if key.endswith("]") and "[" in key:
+                key = key[:key.rindex("[")]
+                continue
             key = key.rpartition(".")[0]
         return None
 
@@ -212,13 +220,17 @@ class Source:
 
 @dataclass(frozen=True)
 class Reference:
-    """The reference v0(t) [rad]: a step ``value`` or ``offset + amplitude sin(2π f t + φ)``.
+    """The reference v0(t) [rad]: a step ``value``, ``offset + amplitude sin(2π f t + φ)``, or
+    a staircase (``steps``): ``values[k]`` from ``times[k]`` on, 0 before ``times[0]``.
 
     Examples
     --------
     >>> r = Reference("sine", amplitude=1.0, frequency=0.25, phase=0.0)
     >>> round(r(1.0), 12)
     1.0
+    >>> s = Reference("steps", times=(0.0, 2.0), values=(0.1, -0.1))
+    >>> s(1.99), s(2.0), Reference("steps", times=(1.0,), values=(0.2,))(0.5)
+    (0.1, -0.1, 0.0)
     """
 
     kind: ReferenceKind
@@ -227,17 +239,34 @@ class Reference:
     frequency: float = 0.0  # Hz
     phase: float = 0.0  # rad
     offset: float = 0.0  # rad
+    times: tuple[float, ...] = ()  # [s], increasing (steps)
+    values: tuple[float, ...] = ()  # [rad] (steps)
 
     def __call__(self, t: float) -> float:
         if self.kind == "step":
             return self.value
+        if self.kind == "steps":
+            k = bisect.bisect_right(self.times, t)
+            return self.values[k - 1] if k else 0.0
         return self.offset + self.amplitude * math.sin(
             2 * math.pi * self.frequency * t + self.phase)
 
-    def to_dict(self) -> dict[str, str | float]:
+    @property
+    def peak(self) -> float:
+        """The largest |v0(t)| over all t [rad]."""
+        if self.kind == "step":
+            return abs(self.value)
+        if self.kind == "steps":
+            return max((abs(v) for v in self.values), default=0.0)
+        return abs(self.offset) + abs(self.amplitude)
+
+    def to_dict(self) -> dict[str, object]:
         """The reference as JSON-ready data, SI units in the key names."""
         if self.kind == "step":
             return {"kind": "step", "value_rad": self.value}
+        if self.kind == "steps":
+            return {"kind": "steps", "times_s": list(self.times),
+                    "values_rad": list(self.values)}
         return {"kind": "sine", "amplitude_rad": self.amplitude, "frequency_hz": self.frequency,
                 "phase_rad": self.phase, "offset_rad": self.offset}
 
@@ -284,6 +313,9 @@ class Scenario:
         None: the design's [gains].
     pd : PdGains or None
     d, f : Expression or None
+    true_plant : tuple of (str, float)
+        Parameters of the simulated plant that differ from ``[plant]`` (inside
+        ``[plant.range]``); the controller keeps the nominal ones.
     formulation, initial_state : str or None
         Overrides of ``[mpc].formulation`` / ``[mpc].initial_state`` for this scenario (None:
         the design's). A scenario with another formulation than the design's is simulated with
@@ -307,6 +339,8 @@ class Scenario:
     description: str = ""
     formulation: Formulation | None = None
     initial_state: InitialState | None = None
+    #: (name, SI value) of the simulated plant's parameters that differ from [plant]
+    true_plant: tuple[tuple[str, float], ...] = ()
 
     @property
     def key(self) -> str:
@@ -337,6 +371,7 @@ class Scenario:
             "f": None if self.f is None else self.f.source,
             "formulation": self.formulation,
             "initial_state": self.initial_state,
+            **({"true_plant": dict(self.true_plant)} if self.true_plant else {}),
         }
 
 
@@ -393,6 +428,38 @@ class MonteCarlo:
 
 
 @dataclass(frozen=True)
+class FalsifySettings:
+    """A validated ``[falsify]`` table (SI): the search space of ``pamcert falsify`` besides
+    the reference envelope ``constraints.ref_max`` and ``[plant.range]``.
+
+    ``initial_s``: ((θ_lo, θ_hi), (ω_lo, ω_hi)); ``frequency`` and ``disturbance_scale``:
+    (lo, hi); ``d``, ``f``: model 37's terms (None: none).
+    """
+
+    budget: int = 400
+    seed: int = 0
+    duration: float = 10.0
+    plants: tuple[PlantModel, ...] = ("model1",)
+    references: tuple[str, ...] = ("step", "steps", "sine")
+    steps: int = 3
+    frequency: tuple[float, float] = (0.01, 0.5)
+    initial_s: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    disturbance_scale: tuple[float, float] = (1.0, 1.0)
+    d: Expression | None = None
+    f: Expression | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        """The table as JSON-ready data."""
+        return {"budget": self.budget, "seed": self.seed, "duration_s": self.duration,
+                "plants": list(self.plants), "references": list(self.references),
+                "steps": self.steps, "frequency_hz": list(self.frequency),
+                "initial_s": [list(r) for r in self.initial_s],
+                "disturbance_scale": list(self.disturbance_scale),
+                "d": None if self.d is None else self.d.source,
+                "f": None if self.f is None else self.f.source}
+
+
+@dataclass(frozen=True)
 class Design:
     """A validated design file (schema 1)."""
 
@@ -413,3 +480,5 @@ class Design:
     #: not listed is exactly its nominal value.
     plant_range: dict[str, tuple[float, float]] = field(default_factory=dict)
     certificate: CertificateSettings = field(default_factory=CertificateSettings)
+    #: The validated ``[falsify]`` table (defaults when the file has none).
+    falsify: FalsifySettings = field(default_factory=FalsifySettings)

@@ -56,6 +56,7 @@ from pamcert.simulation.local import local_bound_metrics, state_history
 from pamcert.simulation.metrics import (
     RunMetrics,
     constraint_metrics,
+    effective_disturbance,
     lyapunov_decrease,
     lyapunov_metrics,
     observer_metrics,
@@ -282,6 +283,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     plant_parameters : dict, optional
         Parameters of the true plant that differ from ``[plant]`` (a Monte Carlo draw from
         ``[plant.range]``); the controller keeps the nominal b0, b1 (docs/derivation.md §12).
+        Default: the scenario's ``true_plant``.
     deadline : float, optional
         A :func:`time.monotonic` time; checked every :data:`PROGRESS_EVERY` steps.
     on_steps : callable, optional
@@ -305,6 +307,8 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     s0 = scenario.s0 if s0 is None else s0
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
     true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, coef.g_over_l
+    if plant_parameters is None and scenario.true_plant:
+        plant_parameters = dict(scenario.true_plant)
     if plant_parameters:
         tc = PlantModel.of(d.plant).drawn(plant_parameters)
         true_b0, true_b1, true_kw, true_gl = tc.b0, tc.b1, tc.kw, tc.g_over_l
@@ -424,6 +428,10 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
 
     dd = np.full(n, np.nan)
     dd[:-1] = np.diff(A_wd) / T
+    if d.certificate.scope == "sampled-plant" and scenario.plant != "design":
+        # the sampled-plant certificate bounds the effective disturbance of the samples
+        # (the one that makes row 2 of (3) exact), so that is what the run measures
+        A_wd, dd, _eta1 = effective_disturbance(A_s[:, 0], A_s[:, 1], A_ua, T, b0, b1)
     # true ζ with the delayed ε1 copies (virtual past of the true ε(0) before i = 0)
     e1_all = np.concatenate([np.array(true_past[::-1]), A_eps[:, 0]])
     zeta = np.column_stack([A_r, A_eps, e1_all[2:n + 2], e1_all[1:n + 1], e1_all[0:n]])
