@@ -185,12 +185,12 @@ def test_exact_and_independent_agree_on_borderline_lyapunov_solutions():
 
 
 def test_solver_error_falls_back_to_lyapunov(monkeypatch):
-    from pamcert.certificate import lmi
+    import cvxpy as cp
 
-    def broken(sdp, delta):
-        raise RuntimeError("simulated failure")
+    def broken(self, *args, **kwargs):
+        raise cp.error.SolverError("simulated failure")
 
-    monkeypatch.setattr(lmi, "_solve_sdp", broken)
+    monkeypatch.setattr(cp.Problem, "solve", broken)
     A = a_zeta(*FAST)
     res, checks = certify_lmi(A, np.eye(8))
     assert res.method == "lyapunov"
@@ -201,15 +201,16 @@ def test_solver_error_falls_back_to_lyapunov(monkeypatch):
 
 
 def test_optimal_inaccurate_never_passes(monkeypatch):
-    from pamcert.certificate import lmi
+    import cvxpy as cp
 
-    original = lmi._solve_sdp
+    original = cp.Problem.solve
 
-    def inaccurate(sdp, delta):
-        _status, X = original(sdp, delta)
-        return "optimal_inaccurate", X
+    def inaccurate(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        self._status = cp.OPTIMAL_INACCURATE
+        return out
 
-    monkeypatch.setattr(lmi, "_solve_sdp", inaccurate)
+    monkeypatch.setattr(cp.Problem, "solve", inaccurate)
     res, _checks = certify_lmi(a_zeta(*FAST), np.eye(8))
     assert res.method == "lyapunov"
     assert res.solver_status == "optimal_inaccurate"
@@ -217,15 +218,17 @@ def test_optimal_inaccurate_never_passes(monkeypatch):
 
 
 def test_optimal_status_with_wrong_p_is_not_used(monkeypatch):
-    from pamcert.certificate import lmi
+    import cvxpy as cp
 
-    original = lmi._solve_sdp
+    original = cp.Problem.solve
 
-    def wrong(sdp, delta):
-        status, X = original(sdp, delta)
-        return status, 0.5 * np.eye(X.shape[0])  # P = P0/2: S = -Q/2, infeasible
+    def wrong(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        for v in self.variables():
+            v.value = 0.5 * np.eye(v.shape[0])  # P = P0/2: S = -Q/2, infeasible
+        return out
 
-    monkeypatch.setattr(lmi, "_solve_sdp", wrong)
+    monkeypatch.setattr(cp.Problem, "solve", wrong)
     A = a_zeta(*FAST)
     res, checks = certify_lmi(A, np.eye(8))
     assert res.solver_status == "optimal"
@@ -233,32 +236,6 @@ def test_optimal_status_with_wrong_p_is_not_used(monkeypatch):
     assert res.method == "lyapunov"
     assert by_id(checks)["lmi.exact"].status == "pass"
     assert independent_exact_lmi(A, res.P, np.eye(8))
-
-
-def test_direct_sdp_agrees_with_a_cvxpy_formulation():
-    """The SDP posed in Clarabel's cone form is the cvxpy problem it replaced: the same X to
-    the solver's accuracy (Clarabel's tolerances are 1e-8 relative; X ≈ I, so 1e-6 absolute
-    leaves room for the conditioning of the scaled problem)."""
-    import cvxpy as cp
-
-    from pamcert.certificate.lmi import _ScaledSdp, lyapunov_solution
-
-    A = a_zeta(*FAST)
-    Q = np.eye(8)
-    L = np.linalg.cholesky(lyapunov_solution(A, Q))
-    L_inv = np.linalg.inv(L)
-    A_s, Q_s = L.T @ A @ L_inv.T, L_inv @ Q @ L_inv.T
-    Q_s = (Q_s + Q_s.T) / 2
-    status, X = _ScaledSdp(A_s, Q_s).solve(1e-6)
-    Xc = cp.Variable((8, 8), symmetric=True)
-    M = Xc - A_s.T @ Xc @ A_s - Q_s
-    prob = cp.Problem(cp.Minimize(cp.trace(Xc)), [(M + M.T) / 2 >> 1e-6 * np.eye(8)])
-    prob.solve(solver=cp.CLARABEL)
-    assert status == prob.status == "optimal"
-    np.testing.assert_allclose(X, Xc.value, atol=1e-6)
-    # and the constraint holds at the returned X (smallest eigenvalue ≥ δ up to 1e-8)
-    S = X - A_s.T @ X @ A_s - Q_s
-    assert np.linalg.eigvalsh((S + S.T) / 2)[0] >= 1e-6 - 1e-8
 
 
 # --- result object --------------------------------------------------------------------------

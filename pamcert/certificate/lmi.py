@@ -7,10 +7,9 @@ Table 2 gains with Q = I), so the certificate is built and checked with care:
 
 1. If ρ(A_ζ) ≥ 1 the LMI is infeasible and no solver is run: for an eigenpair A_ζ v = λ v with
    |λ| ≥ 1 and any P ≻ 0, v*(A_ζᵀPA_ζ − P + Q)v = (|λ|² − 1) v*Pv + v*Qv > 0.
-2. SDP (Clarabel, called directly: ``_ScaledSdp``), made well-scaled by a congruence with the
-   Cholesky factor L of the Lyapunov solution P₀ (A_ζᵀP₀A_ζ − P₀ + Q = 0, P₀ = LLᵀ): with
-   P = L X Lᵀ and Ã = Lᵀ A_ζ L⁻ᵀ, Q̃ = L⁻¹ Q L⁻ᵀ the LMI reads X − ÃᵀXÃ − Q̃ ≻ 0, whose
-   solution is X ≈ I.
+2. SDP (cvxpy + Clarabel), made well-scaled by a congruence with the Cholesky factor L of the
+   Lyapunov solution P₀ (A_ζᵀP₀A_ζ − P₀ + Q = 0, P₀ = LLᵀ): with P = L X Lᵀ and
+   Ã = Lᵀ A_ζ L⁻ᵀ, Q̃ = L⁻¹ Q L⁻ᵀ the LMI reads X − ÃᵀXÃ − Q̃ ≻ 0, whose solution is X ≈ I.
    The SDP is: minimise trace X subject to X − ÃᵀXÃ − Q̃ ⪰ δ I (i.e. S ⪰ δ P₀), searching δ
    upward. The margin is relative to P₀ on purpose: a margin δQ becomes δQ̃ in the scaled
    problem, whose smallest eigenvalue is δ/λmax(P₀) ≈ 1e-11·δ, far below interior-point
@@ -30,13 +29,12 @@ Verification (:mod:`pamcert.certificate.exact`) reads A_ζ, P, Q exactly and pro
 S ≻ 0 by exact LDLᵀ; it is one-sided, a failure means "not verified", never "infeasible".
 
 Timing (8×8 A_ζ, after imports): ~20–30 ms with the SDP, ~5–10 ms without. The first call
-in a process also pays the imports: scipy.linalg ~0.2 s and Clarabel (small); the SDP is
-posed in Clarabel's own cone form, so no modelling layer (cvxpy, ~1 s to import) is loaded.
+in a process also pays the imports: scipy.linalg ~0.2 s, cvxpy ~0.8–1 s (imported lazily, only
+when the SDP is attempted).
 """
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -245,71 +243,6 @@ def _lyapunov_search(A: np.ndarray, Q: np.ndarray,
     return cands, info
 
 
-class _ScaledSdp:
-    """minimise trace X subject to X − ÃᵀXÃ − Q̃ ⪰ δ I, solved by Clarabel directly.
-
-    X is symmetric: the variables are svec(X), its upper triangle by columns with the
-    off-diagonal entries times √2 (Clarabel's ``PSDTriangleConeT`` convention, so that
-    ⟨svec(U), svec(V)⟩ = trace(U V)). The constraint is the cone membership of
-    s = svec(X − ÃᵀXÃ) − svec(Q̃ + δ I) = b − A x with A = −𝓛, b = −svec(Q̃ + δ I) and 𝓛
-    the matrix of X ↦ svec(X − ÃᵀXÃ) on the svec basis. Without a modelling layer the SDP
-    needs no cvxpy import (≈ 1 s of a command's start); Clarabel is the solver cvxpy used.
-    """
-
-    STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate",
-              "PrimalInfeasible": "infeasible", "AlmostPrimalInfeasible": "infeasible_inaccurate",
-              "DualInfeasible": "unbounded", "AlmostDualInfeasible": "unbounded_inaccurate"}
-
-    def __init__(self, A_s: np.ndarray, Q_s: np.ndarray) -> None:
-        n = A_s.shape[0]
-        self.n = n
-        self.index = [(i, j) for j in range(n) for i in range(j + 1)]
-        self.weight = np.array([1.0 if i == j else math.sqrt(2.0) for i, j in self.index])
-        m = len(self.index)
-        L = np.empty((m, m))
-        for k, (i, j) in enumerate(self.index):
-            E = np.zeros((n, n))
-            E[i, j] = E[j, i] = 1.0 / self.weight[k]  # smat of the k-th unit vector
-            L[:, k] = self.svec(E - A_s.T @ E @ A_s)
-        self.A = -L
-        self.Q_s = Q_s
-        self.c = np.array([1.0 if i == j else 0.0 for i, j in self.index])  # trace X
-
-    def svec(self, M: np.ndarray) -> np.ndarray:
-        """The upper triangle of (M + Mᵀ)/2 by columns, off-diagonals times √2."""
-        S = (M + M.T) / 2
-        return np.array([S[i, j] for i, j in self.index]) * self.weight
-
-    def smat(self, x: np.ndarray) -> np.ndarray:
-        """The symmetric matrix of svec entries x."""
-        X = np.zeros((self.n, self.n))
-        for k, (i, j) in enumerate(self.index):
-            X[i, j] = X[j, i] = x[k] / self.weight[k]
-        return X
-
-    def solve(self, delta: float) -> tuple[str, np.ndarray | None]:
-        """(status in cvxpy's words — "optimal", "optimal_inaccurate", ... —, X or None)."""
-        return _solve_sdp(self, delta)
-
-
-def _solve_sdp(sdp: _ScaledSdp, delta: float) -> tuple[str, np.ndarray | None]:
-    """One Clarabel solve of :class:`_ScaledSdp` at margin δ (a seam for the tests)."""
-    import clarabel
-    import scipy.sparse as sp
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    m = len(sdp.c)
-    b = -sdp.svec(sdp.Q_s + delta * np.eye(sdp.n))
-    solver = clarabel.DefaultSolver(sp.csc_matrix((m, m)), sdp.c, sp.csc_matrix(sdp.A), b,
-                                    [clarabel.PSDTriangleConeT(sdp.n)], settings)
-    sol = solver.solve()
-    status = _ScaledSdp.STATUS.get(str(sol.status), f"solver_error ({sol.status})")
-    x = np.asarray(sol.x, dtype=float)
-    X = sdp.smat(x) if status.startswith("optimal") and np.all(np.isfinite(x)) else None
-    return status, X
-
-
 def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
                 deltas: tuple[float, ...]) -> tuple[_Candidate | None, dict]:
     """The scaled SDP; returns the verified candidate (or None) and the attempt record."""
@@ -317,12 +250,13 @@ def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
                   "delta": None, "tries": []}
     t_imp = time.perf_counter()
     try:
-        import clarabel  # noqa: F401 - the solver; imported here to time its import
-    except ImportError as exc:  # pragma: no cover - clarabel is a dependency
-        info["status"] = f"error: clarabel not importable ({exc})"
+        import cvxpy as cp
+    except ImportError as exc:  # pragma: no cover - cvxpy is a dependency
+        info["status"] = f"error: cvxpy not importable ({exc})"
         return None, info
     info["import_time_s"] = time.perf_counter() - t_imp
     t0 = time.perf_counter()
+    n = A.shape[0]
     try:
         L = np.linalg.cholesky(P0)
     except np.linalg.LinAlgError:
@@ -336,18 +270,23 @@ def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
     Q_s = (Q_s + Q_s.T) / 2
     found: _Candidate | None = None
     try:
-        sdp = _ScaledSdp(A_s, Q_s)
+        X = cp.Variable((n, n), symmetric=True)
+        d = cp.Parameter(nonneg=True)
+        M = X - A_s.T @ X @ A_s - Q_s
+        prob = cp.Problem(cp.Minimize(cp.trace(X)), [(M + M.T) / 2 >> d * np.eye(n)])
         for delta in deltas:
+            d.value = delta
             try:
-                status, Xv = sdp.solve(delta)
-            except Exception as exc:  # noqa: BLE001 - a solver failure is this try's status
-                status, Xv = f"error: {exc}", None
+                prob.solve(solver=cp.CLARABEL)
+                status = str(prob.status)
+            except cp.error.SolverError as exc:
+                status = f"error: {exc}"
             info["status"] = status
             rec: dict = {"delta": delta, "status": status, "verified": False}
             info["tries"].append(rec)
-            if status != "optimal" or Xv is None:
+            if status != cp.OPTIMAL or X.value is None:
                 continue  # "optimal_inaccurate" and friends never pass
-            Xv = (Xv + Xv.T) / 2
+            Xv = (X.value + X.value.T) / 2
             cand = _evaluate("sdp", delta, L @ Xv @ L.T, A, Q)
             rec["verified"] = bool(cand.float_ok and cand.exact_ok)
             rec["lambda_max_P"] = cand.lam_max_P
@@ -356,7 +295,7 @@ def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
                 info["verified"] = True
                 info["delta"] = delta
                 break
-    except Exception as exc:  # noqa: BLE001 - any failure: record it, fall back
+    except Exception as exc:  # noqa: BLE001 - any cvxpy failure: record it, fall back
         info["status"] = f"error: {type(exc).__name__}: {exc}"
     info["time_s"] = time.perf_counter() - t0
     return found, info
@@ -369,7 +308,7 @@ def _fmt_sdp(info: dict) -> str:
     verdict = "verified" if info.get("verified") else "not verified"
     # no solve time here: a check's message is a function of the design (times are in the
     # JSON's "lmi" section and "timings")
-    return f"SDP (Clarabel, scaled) status {status}, {verdict}"
+    return f"SDP (cvxpy+Clarabel, scaled) status {status}, {verdict}"
 
 
 def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None = None,
@@ -390,7 +329,7 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         whether the solvers are skipped (ρ ≥ 1): a pass always rests on the exact check, so a
         wrong value can never produce a wrong pass.
     try_sdp : bool
-        Attempt the SDP (default: a design review asks for the LMI solved by an SDP solver,
+        Attempt the SDP (default: a design review asks for the LMI solved by cvxpy and
         Clarabel). The Lyapunov search always runs.
     lyapunov_deltas, sdp_deltas : tuple of float
         Margins searched, in order (see the module docstring).

@@ -171,13 +171,13 @@ def certify_worker(design, options: dict):
 
 def pool_context():
     """forkserver (workers fork from a clean, single-threaded server that has pamcert and
-    its solvers imported) where available, else spawn."""
+    cvxpy imported) where available, else spawn."""
     import multiprocessing
 
     methods = multiprocessing.get_all_start_methods()
     if "forkserver" in methods:
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["pamcert.pipeline", "pamcert.certificate.lmi", "clarabel"])
+        ctx.set_forkserver_preload(["pamcert.pipeline", "pamcert.certificate.lmi", "cvxpy"])
         return ctx
     return multiprocessing.get_context("spawn")
 
