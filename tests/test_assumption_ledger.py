@@ -451,3 +451,65 @@ def test_q_bound_follows_a_reference_envelope_above_s1():
     narrow = dataclasses.replace(base, constraints=dataclasses.replace(
         base.constraints, ref_max=np.array([5 * DEG, 30 * DEG])))
     assert q_bound(narrow, model) == q_bound(base, model)
+
+
+def test_given_dw_max_without_a_derivable_bound_stays_given():
+    """θ̄ > 90°: no a-priori Δ̄d exists, so a given dw_max cannot be 'proved' by it."""
+    led, _ = ledger_checks(make_design("fast", dw_max=5.0, s1_max=100 * DEG))
+    assert led["dw"].derived is None and led["dw"].status == "given"
+    assert led["w_bound"].status == "given" and led["w_bound"].derived is None
+    # the same dw_max above the derivable bound (θ̄ = 15°) is proved; below it, given
+    led, _ = ledger_checks(make_design("fast", dw_max=1e4))
+    assert led["dw"].status == "proved" and led["dw"].derived < 1e4
+    led, _ = ledger_checks(make_design("fast", dw_max=5.0))
+    assert led["dw"].status == "given" and led["dw"].derived > 5.0
+
+
+def test_sampled_data_with_a_given_w_max_below_the_plant_terms_is_given():
+    """η̄1 = (T/2)(max b0' ū + max b1' θ̄ + w̄d) with the given w̄d in place of the plant's own
+    kw θ̄² ū + (g/l̃) sin θ̄ = 9.0229 (nominal plant, θ̄ = 15°): w̄d = 9 is below it, so the
+    η̄1 the sets use is not implied by the box and cannot be 'proved'."""
+    def sampled(w_max):
+        d = make_design("fast", w_max=w_max)
+        return dataclasses.replace(d, certificate=dataclasses.replace(d.certificate,
+                                                                      scope="sampled-plant"))
+
+    th, u, T = 15 * DEG, 1000.0, 0.01
+    c = nominal_coefficients(dict(R=0.1, l=0.3, L0=0.3, b=0.3, p0=1000.0, m=1.0, g=9.8,
+                                  k0=100.0, N=8))
+    plant_terms = c["kw"] * th**2 * u + c["g_over_l"] * math.sin(th)
+    assert 9.0 < plant_terms < 10.0
+    eta_box = T / 2 * (c["b0"] * u + c["b1"] * th + plant_terms)
+    led, checks = ledger_checks(sampled(9.0))
+    a = led["sampled_data"]
+    # given, and refuted by the design itself: one period of the true plant from a point of
+    # the plant box reaches |η1| above the η̄1 that rests on the low w̄d (a witness), so it fails
+    assert a.status == "given" and checks["assume.sampled_data"].status == "fail"
+    assert "refuted by the design itself" in checks["assume.sampled_data"].message
+    assert a.value == pytest.approx(T / 2 * (c["b0"] * u + c["b1"] * th + 9.0), rel=1e-12)
+    assert a.derived == pytest.approx(eta_box, rel=1e-12) and a.derived > a.value
+    assert "raise constraints.w_max" in checks["assume.sampled_data"].message
+    led, checks = ledger_checks(sampled(10.0))
+    assert led["sampled_data"].status == "proved"
+    assert checks["assume.sampled_data"].status == "pass"
+
+
+def test_accepted_only_marks_a_neglected_assumption():
+    # dw listed under neglect, but dw_max is given: the assumption is not neglected, so the
+    # listing accepts nothing (and the JSON says so)
+    led, checks = ledger_checks(make_design("fast", dw_max=5.0, neglect=("dw",)))
+    assert led["dw"].status == "given" and led["dw"].accepted is False
+    assert led["dw"].to_dict()["accepted"] is False
+    led, checks = ledger_checks(make_design("fast", neglect=("dw",)))
+    assert led["dw"].status == "neglected" and led["dw"].accepted is True
+    assert checks["assume.dw"].status == "warn"
+
+
+def test_effective_dd_max_is_none_unless_a_bound_is_given_or_derivable():
+    from pamcert.certificate.assumptions import effective_dd_max
+
+    assert effective_dd_max(make_design("fast")) is None  # neglected, not 0
+    assert effective_dd_max(make_design("fast", dw_max=7.5)) == 7.5
+    assert effective_dd_max(make_design("fast", du_max=200.0)) == pytest.approx(31.260,
+                                                                               abs=5e-4)
+    assert effective_dd_max(make_design("fast", du_max=200.0, s1_max=100 * DEG)) is None
