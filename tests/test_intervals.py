@@ -1,4 +1,4 @@
-"""Outward-rounded interval arithmetic (pamcert.certificate.intervals) against exact rationals.
+"""Outward-rounded interval arithmetic (pamcert.intervals) against exact rationals.
 
 Every oracle here is exact: the operands are doubles, so their sum, product and quotient are
 rationals that :class:`fractions.Fraction` computes without error, and the tightest double
@@ -22,7 +22,7 @@ from _exact import PI_LO, above, below, sin_bracket
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pamcert.certificate.intervals import PI, Interval, round_down, round_up
+from pamcert.intervals import PI, Interval, round_down, round_up
 
 SETTINGS = settings(max_examples=200, deadline=None, derandomize=True)
 
@@ -306,7 +306,7 @@ def test_sine_error_budget_is_sound_at_low_fixed_point_precision(bits, monkeypat
     """At the module's 160 bits the budget is far below an ulp, so no double test could see
     it missing; at 54–58 bits it is a few ulps and must still enclose (x ∈ [0.5, 1.5], where the
     fixed-point conversion of x stays exact at these precisions)."""
-    import pamcert.certificate.intervals as mod
+    import pamcert.intervals as mod
 
     monkeypatch.setattr(mod, "_SIN_BITS", bits)
     for k in range(200):

@@ -3,7 +3,7 @@ lumped disturbance w̄, the plant box θ̄, θ̄', the disturbance rate Δ̄d an
 residual η̄1 (docs/derivation.md §11–§14).
 
 * :func:`plant_coefficient_ranges`: rigorous ranges of b0, b1, kw, g/l̃ over a box of plant
-  parameters (outward-rounded :class:`~pamcert.certificate.intervals.Interval` arithmetic);
+  parameters (outward-rounded :class:`~pamcert.intervals.Interval` arithmetic);
 * :func:`lumped_disturbance_bound`: w̄ of §12 (A2);
 * :func:`envelope_box`, :func:`intersample_box`: θ̄, θ̄' of A1 (§11);
 * :func:`disturbance_rate_bound`: Δ̄d of §13 (A3);

@@ -1,14 +1,13 @@
-"""Outward-rounded interval arithmetic: the module :mod:`pamcert.intervals`, under its old name.
+"""Outward-rounded interval arithmetic (re-exported from :mod:`pamcert.intervals`).
 
-The implementation moved to the foundation layer so that the plant model (:mod:`pamcert.plant`)
-can give interval extensions of its formulas. This name is the same module object (not a copy
-of its names), so imports, attributes and monkeypatching in tests act on the implementation.
+The implementation lives in the foundation layer so that the plant model
+(:mod:`pamcert.plant`) can give interval extensions of its formulas; this module keeps the
+certificate's imports working. Tests of the implementation's internals import
+:mod:`pamcert.intervals` itself.
 """
 
 from __future__ import annotations
 
-import sys
+from pamcert.intervals import PI, Interval, round_down, round_up
 
-from pamcert import intervals as _intervals
-
-sys.modules[__name__] = _intervals
+__all__ = ["PI", "Interval", "round_down", "round_up"]
