@@ -235,12 +235,6 @@ class Interval:
         """The tightest double interval containing the decimal number written in ``s``."""
         return cls.from_rational(Fraction(s))
 
-    @classmethod
-    def hull(cls, *xs: Interval | float) -> Interval:
-        """Smallest interval containing all arguments."""
-        iv = [_as_interval(x) for x in xs]
-        return cls(min(x.lo for x in iv), max(x.hi for x in iv))
-
     # -- queries -------------------------------------------------------------------------------
     def contains(self, x: float | Fraction | Interval) -> bool:
         """Whether x (a number, compared exactly, or an interval) lies in the interval."""

@@ -12,14 +12,10 @@ from __future__ import annotations
 
 from typing import Protocol
 
-__all__ = ["Progress", "no_progress"]
+__all__ = ["Progress"]
 
 
 class Progress(Protocol):
     """``progress(stage, done, total, label)``."""
 
     def __call__(self, stage: str, done: int, total: int | None, label: str) -> None: ...
-
-
-def no_progress(stage: str, done: int, total: int | None, label: str) -> None:
-    """A progress callback that ignores every call."""

@@ -18,10 +18,8 @@ from typing import Any
 import pamcert
 from pamcert.errors import DesignFileError
 from pamcert.sweep.evaluate import make_base
-from pamcert.sweep.points import grid_points
-from pamcert.sweep.spec import SweepSpec
 
-__all__ = ["EVALUATE", "base_of", "run_points", "run_spec"]
+__all__ = ["EVALUATE", "base_of", "run_points"]
 
 #: The worker function, by name (the workers import it; pamcert must be installed there).
 EVALUATE = "pamcert.sweep.evaluate:evaluate_point"
@@ -71,13 +69,3 @@ def run_points(base: dict[str, Any], base_key: str, points: Sequence[dict[str, A
     return run_sweep(EVALUATE, base, points, out_dir, base_key=base_key, resume=resume,
                      scheduler_address=scheduler, n_workers=workers, serial=serial,
                      client=client, progress=progress, **engine_kw)
-
-
-def run_spec(spec: SweepSpec, out_dir: str | os.PathLike[str], **kw: Any
-             ) -> tuple[Any, Any, list[dict[str, Any]]]:
-    """Run a sweep file: (SweepResult, base Design, the points asked for)."""
-    qp = kw.pop("qp_solver", "daqp")
-    base, design, key = base_of(spec.base, simulate=spec.simulate, scenario=spec.scenario,
-                                qp_solver=qp)
-    points = list(grid_points(spec))
-    return run_points(base, key, points, out_dir, **kw), design, points

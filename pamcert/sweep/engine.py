@@ -55,7 +55,6 @@ import logging
 import math
 import os
 import statistics
-import sys
 import time
 import traceback
 import uuid
@@ -92,7 +91,6 @@ __all__ = [
     "content_hash",
     "open_client",
     "point_hash",
-    "print_progress",
     "run_sweep",
 ]
 
@@ -542,14 +540,6 @@ class Progress:
         if self.errors:
             s += f"  {self.errors} errors"
         return s
-
-
-def print_progress(p: Progress, stream: Any = None) -> None:
-    """Ready-made progress callback: one self-overwriting line on stderr."""
-    stream = stream or sys.stderr
-    end = "\n" if p.done >= p.total else ""
-    stream.write(f"\r{p}\033[K{end}")
-    stream.flush()
 
 
 @dataclasses.dataclass
