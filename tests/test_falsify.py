@@ -4,8 +4,8 @@ The reference numbers come from the simulation itself, never from the falsifier:
 step on model (1) of the certified example reaches |Δd| = 16.79 rad/s^3 (its TD output stays
 at |v2| ≤ 29.67 deg/s < 30 deg/s), so with dw_max = 16.4 instead of 20 and the envelope
 ref_max = [10 deg, 30 deg/s] (the example's envelope before falsification narrowed it to
-28 deg/s) a counterexample exists inside the envelope; the tests check that a real optimiser on a small budget finds one, and
-that ``pamcert check`` fails every file written.
+28 deg/s) a counterexample exists inside the envelope; the tests check that a real optimiser
+on a small budget finds one, and that ``pamcert check`` fails every file written.
 """
 
 from __future__ import annotations
