@@ -88,6 +88,73 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 MAX_SCENARIOS = 1000
 
 
+def _check_name_and_controllers(m: Any, i: int, key: str, label: str, seen: dict[str, int],
+                                local: list[Problem]) -> None:
+    """Check the scenario's name (format, uniqueness via ``seen``) and controller list."""
+    if not NAME_RE.match(m.name):
+        local.append((f"{key}.name", f"{label}: a scenario name is 1-64 letters, digits, "
+                                     f"'-', '_' or '.', starting with a letter or digit "
+                                     f"(it is used in check ids and file names)"))
+    elif m.name in seen:
+        local.append((f"{key}.name", f"{label}: duplicate scenario name (also "
+                                     f"scenario.{seen[m.name]})"))
+    else:
+        seen[m.name] = i
+    ctrls = tuple(m.controllers)
+    if not ctrls:
+        local.append((f"{key}.controllers", f"{label}: controllers is empty (choose from "
+                                            f"{', '.join(CONTROLLERS)})"))
+    if len(set(ctrls)) != len(ctrls):
+        local.append((f"{key}.controllers", f"{label}: a controller is listed twice"))
+    if "pd" in ctrls and m.pd is None:
+        local.append((f"{key}.pd", f"{label}: controllers include \"pd\": give "
+                                   f"pd = {{ kp = ..., kd = ... }}"))
+
+
+def _disturbance_expressions(m: Any, key: str, label: str, path: str,
+                             local: list[Problem]) -> dict[str, Expression | None]:
+    """Parse a scenario's ``d`` and ``f`` expressions; append problems to ``local``."""
+    exprs: dict[str, Expression | None] = {}
+    for name in ("d", "f"):
+        text = getattr(m, name)
+        if text is None:
+            exprs[name] = None
+            continue
+        if m.plant == "model1":
+            local.append((f"{key}.{name}", f"{label}: {name} is a disturbance term of eq. "
+                                           f"(37); set plant = \"model37\" (or \"design\")"))
+            continue
+        try:
+            exprs[name] = parse_expression(text, path=path, key=f"{key}.{name}")
+        except DesignFileError as exc:
+            local.append((f"{key}.{name}", f"{label}: {exc.message}"))
+    return exprs
+
+
+def _true_plant_values(m: Any, key: str, label: str,
+                       plant_range: Mapping[str, tuple[float, float]] | None,
+                       local: list[Problem]) -> list[tuple[str, float]]:
+    """The scenario's ``true_plant`` entries inside ``[plant.range]``; problems to ``local``."""
+    true_plant: list[tuple[str, float]] = []
+    if m.true_plant is None:
+        return true_plant
+    for pname, value in m.true_plant.model_dump().items():
+        if value is None:
+            continue
+        rng = (plant_range or {}).get(pname)
+        if rng is None:
+            local.append((f"{key}.true_plant.{pname}",
+                          f"{label}: the true plant may differ from [plant] only "
+                          f"inside a declared range: add [plant.range] {pname}"))
+        elif not rng[0] <= value <= rng[1]:
+            local.append((f"{key}.true_plant.{pname}",
+                          f"{label}: {pname} = {value:.6g} (SI) is outside "
+                          f"[plant.range] {pname} = [{rng[0]:.6g}, {rng[1]:.6g}]"))
+        else:
+            true_plant.append((pname, float(value)))
+    return true_plant
+
+
 def parse_scenarios(
     raw: list[dict[str, Any]], *, path: str, key_lines: Mapping[str, int],
     plant_range: Mapping[str, tuple[float, float]] | None = None,
@@ -140,54 +207,10 @@ def parse_scenarios(
                 problems.append((k, f"{label}: {msg}"))
             continue
         local: list[Problem] = []
-        if not NAME_RE.match(m.name):
-            local.append((f"{key}.name", f"{label}: a scenario name is 1-64 letters, digits, "
-                                         f"'-', '_' or '.', starting with a letter or digit "
-                                         f"(it is used in check ids and file names)"))
-        elif m.name in seen:
-            local.append((f"{key}.name", f"{label}: duplicate scenario name (also "
-                                         f"scenario.{seen[m.name]})"))
-        else:
-            seen[m.name] = i
+        _check_name_and_controllers(m, i, key, label, seen, local)
         ctrls = tuple(m.controllers)
-        if not ctrls:
-            local.append((f"{key}.controllers", f"{label}: controllers is empty (choose from "
-                                                f"{', '.join(CONTROLLERS)})"))
-        if len(set(ctrls)) != len(ctrls):
-            local.append((f"{key}.controllers", f"{label}: a controller is listed twice"))
-        if "pd" in ctrls and m.pd is None:
-            local.append((f"{key}.pd", f"{label}: controllers include \"pd\": give "
-                                       f"pd = {{ kp = ..., kd = ... }}"))
-        exprs: dict[str, Expression | None] = {}
-        for name in ("d", "f"):
-            text = getattr(m, name)
-            if text is None:
-                exprs[name] = None
-                continue
-            if m.plant == "model1":
-                local.append((f"{key}.{name}", f"{label}: {name} is a disturbance term of eq. "
-                                               f"(37); set plant = \"model37\" (or \"design\")"))
-                continue
-            try:
-                exprs[name] = parse_expression(text, path=path, key=f"{key}.{name}")
-            except DesignFileError as exc:
-                local.append((f"{key}.{name}", f"{label}: {exc.message}"))
-        true_plant: list[tuple[str, float]] = []
-        if m.true_plant is not None:
-            for pname, value in m.true_plant.model_dump().items():
-                if value is None:
-                    continue
-                rng = (plant_range or {}).get(pname)
-                if rng is None:
-                    local.append((f"{key}.true_plant.{pname}",
-                                  f"{label}: the true plant may differ from [plant] only "
-                                  f"inside a declared range: add [plant.range] {pname}"))
-                elif not rng[0] <= value <= rng[1]:
-                    local.append((f"{key}.true_plant.{pname}",
-                                  f"{label}: {pname} = {value:.6g} (SI) is outside "
-                                  f"[plant.range] {pname} = [{rng[0]:.6g}, {rng[1]:.6g}]"))
-                else:
-                    true_plant.append((pname, float(value)))
+        exprs = _disturbance_expressions(m, key, label, path, local)
+        true_plant = _true_plant_values(m, key, label, plant_range, local)
         problems += local
         if local:
             continue
