@@ -562,6 +562,45 @@ def _mates(H: Array, h: Array, tol: float = 1e-12) -> Array:
     return np.where(ok, kk, -1)
 
 
+def _distinct_rows_smallest_bound(H_y: Array, h: Array) -> list[int]:
+    """Indices (ascending) keeping one row of each group of equal normalised rows.
+
+    Of equal rows (within 1e-12 in every entry) the one with the smallest bound is kept.
+    """
+    uniq: list[int] = []
+    for k in np.argsort(h, kind="stable"):
+        if not uniq or np.min(np.abs(H_y[uniq] - H_y[k]).max(axis=1)) > 1e-12:
+            uniq.append(int(k))
+    uniq.sort()
+    return uniq
+
+
+def _make_pairs_exactly_symmetric(H_y: Array, h: Array, mate: Array) -> None:
+    """In place: each pair's second row is the negated first, both with the smaller bound."""
+    for k in range(len(h)):
+        if mate[k] > k:
+            H_y[mate[k]] = -H_y[k]
+            h[k] = h[mate[k]] = min(h[k], h[mate[k]])
+
+
+def _rows_with_both_pair_members(base_H: Array, c: Array, base_names: list[str],
+                                 added: Sequence, reps: Array, mate: Array
+                                 ) -> tuple[list, list, list[str]]:
+    """The base rows plus each row the iteration added and its mirror (the pair's mate)."""
+    rows, rhs, rnames = list(base_H), list(c), list(base_names)
+    for j, p, v, b in added:
+        k = int(reps[p])
+        km = int(mate[k])
+        rows.append(v)
+        rhs.append(b)
+        rnames.append(f"{base_names[k]} A^{j}")
+        if km != k:
+            rows.append(-v)
+            rhs.append(b)
+            rnames.append(f"{base_names[km]} A^{j}")
+    return rows, rhs, rnames
+
+
 def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Array, *,
                 names: Sequence[str] | None = None, max_iterations: int = 300,
                 rank_rtol: float = 1e-9, lp_solver: LPSolver | None = None,
@@ -649,11 +688,7 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
     H_y, h = H_y / nrm[:, None], h / nrm
     # duplicates (the same normalised row twice, e.g. a delayed ε1 copy that is also a
     # parameter row): keep the smallest bound
-    uniq: list[int] = []
-    for k in np.argsort(h, kind="stable"):
-        if not uniq or np.min(np.abs(H_y[uniq] - H_y[k]).max(axis=1)) > 1e-12:
-            uniq.append(int(k))
-    uniq.sort()
+    uniq = _distinct_rows_smallest_bound(H_y, h)
     H_y, h = H_y[uniq], h[uniq]
     names = [names[k] for k in uniq]
     mate = _mates(H_y, h)
@@ -662,10 +697,7 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
                                   "with its negative); interval disturbances keep it so")
     # make the symmetry exact: the row of a pair's second member is the negated first row,
     # both with the smaller bound (a subset of X by at most rounding: safe)
-    for k in range(len(h)):
-        if mate[k] > k:
-            H_y[mate[k]] = -H_y[k]
-            h[k] = h[mate[k]] = min(h[k], h[mate[k]])
+    _make_pairs_exactly_symmetric(H_y, h, mate)
     if np.linalg.matrix_rank(H_y) < d:
         # X unbounded along an observable direction: no box for the verified LP bounds
         return RPIPolytope("unbounded", 0, H_y @ Bm, h, Bm, H_y, tuple(names), 0, None, True,
@@ -705,17 +737,8 @@ def maximal_rpi(A: Array, disturbances: Sequence[Disturbance], H: Array, h: Arra
                              skip_redundant=True)
     lp_count += kg.lp_count
     status, iterations = kg.status, kg.iterations
-    rows, rhs, rnames = list(base_H), list(c), list(base_names)
-    for j, p, v, b in kg.added:
-        k = int(reps[p])
-        km = int(mate[k])
-        rows.append(v)
-        rhs.append(b)
-        rnames.append(f"{base_names[k]} A^{j}")
-        if km != k:
-            rows.append(-v)
-            rhs.append(b)
-            rnames.append(f"{base_names[km]} A^{j}")
+    rows, rhs, rnames = _rows_with_both_pair_members(base_H, c, base_names, kg.added, reps,
+                                                     mate)
     if status == "empty":
         return RPIPolytope("empty", iterations, np.zeros((0, n + na)), np.zeros(0), Bm,
                            np.zeros((0, d)), (), lp_count, box, True, na, A_y, n_pruned)
