@@ -541,6 +541,23 @@ def _candidate_P(Ms: Sequence[Array]) -> list[Array]:
     return [P for P in out if np.all(np.isfinite(P))]
 
 
+def _worst_mode_on_grid(maps: ControllerMaps, box: ParameterBox, T: float,
+                        first_corner: tuple[float, float], first_M: Array
+                        ) -> tuple[float, tuple[float, float], Array]:
+    """(ρ, (a1, b0'), M) of the largest spectral radius on a 5 × 5 grid of the box.
+
+    Starts from the first corner (returned only when no grid point has ρ > −1).
+    """
+    worst_rho, worst_pl, worst_M = -1.0, first_corner, first_M
+    for a in np.linspace(box.a_lo, box.a_hi, 5):
+        for b in np.linspace(box.beta_lo, box.beta_hi, 5):
+            M = sampled_loop(maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop
+            r = float(np.max(np.abs(np.linalg.eigvals(M))))
+            if r > worst_rho:
+                worst_rho, worst_pl, worst_M = r, (float(a), float(b)), M
+    return worst_rho, worst_pl, worst_M
+
+
 def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
                      exact: bool = True) -> RobustStability:
     """Prove ρ(M(a1, b0')) < 1 on the whole box, or say why not (module docstring).
@@ -564,13 +581,7 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
         Ms.append(sampled_loop(maps, a, b, T, zoh=(Phi, Gam)).M_loop)
     rho_c = [float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms]
     # evidence: a grid of the box (and the corners); the worst mode found
-    worst_rho, worst_pl, worst_M = -1.0, corners[0], Ms[0]
-    for a in np.linspace(box.a_lo, box.a_hi, 5):
-        for b in np.linspace(box.beta_lo, box.beta_hi, 5):
-            M = sampled_loop(maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop
-            r = float(np.max(np.abs(np.linalg.eigvals(M))))
-            if r > worst_rho:
-                worst_rho, worst_pl, worst_M = r, (float(a), float(b)), M
+    worst_rho, worst_pl, worst_M = _worst_mode_on_grid(maps, box, T, corners[0], Ms[0])
     worst = dominant_mode(worst_M, T)
     a_nom = 0.5 * (box.a_lo + box.a_hi)
     nominal = dominant_mode(Ms[0] if len(Ms) == 1 else sampled_loop(
