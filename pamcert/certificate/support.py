@@ -374,12 +374,18 @@ def _matmul(M: list, N: list) -> list:
     return [[sum(a * b for a, b in zip(row, c, strict=True) if a) for c in cols] for row in M]
 
 
-def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol: float,
-                    atol: float, max_terms: int, max_doublings: int) -> InfiniteSupport:
-    n, L = E.shape
-    Ai, eA = _dyadic(A)
-    Gi, eG = _dyadic(G)
-    # block p with exact ||A^p||_inf <= 1/2 (start from the float guess, verify exactly)
+def _exact_contracting_block(A: np.ndarray, Ai: list, eA: int, max_doublings: int
+                             ) -> tuple[Fraction, int]:
+    """(α, p): a power of two p with exact α = ||A^p||_inf ≤ 1/2.
+
+    Starts from the floating-point guess of :func:`_find_block` and verifies exactly on the
+    dyadic ``A = Ai · 2^eA``, doubling p at most ``max_doublings`` times.
+
+    Raises
+    ------
+    ValueError
+        When no such block is found (A is not Schur).
+    """
     p_guess, _ = _find_block(A, max_doublings)
     P, eP, p = Ai, eA, 1
     while p < p_guess:
@@ -391,6 +397,15 @@ def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol:
         P, eP, p = _matmul(P, P), 2 * eP, 2 * p
     else:
         raise ValueError("A is not Schur (exact check)")
+    return alpha, p
+
+
+def _infinite_exact(A: np.ndarray, G: np.ndarray, E: np.ndarray, w: float, rtol: float,
+                    atol: float, max_terms: int, max_doublings: int) -> InfiniteSupport:
+    n, L = E.shape
+    Ai, eA = _dyadic(A)
+    Gi, eG = _dyadic(G)
+    alpha, p = _exact_contracting_block(A, Ai, eA, max_doublings)
     q = alpha / (1 - alpha)
     g1 = [Fraction(sum(abs(x) for x in row)) * Fraction(2) ** eG for row in Gi]
     # columns A^k E_t, exact
