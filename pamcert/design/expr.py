@@ -193,6 +193,16 @@ def parse_expression(
         return Expression(repr(value), (), lambda t, th, om: value)
     if not isinstance(text, str):
         raise fail(f"expected an expression (string or number), found {type(text).__name__}")
+    stripped, tree = _vetted_tree(text, fail)
+    builder = _Builder(stripped, allowed_vars, fail)
+    fn = builder.build(tree.body)
+    variables = tuple(v for v in allowed_vars if v in builder.used)
+    return Expression(stripped, variables, fn)
+
+
+def _vetted_tree(text: str, fail: Callable[[str], DesignFileError]
+                 ) -> tuple[str, ast.Expression]:
+    """The stripped text and its syntax tree, after the length, ASCII and size checks."""
     if len(text) > MAX_LENGTH:
         raise fail(f"expression is {len(text)} characters long (at most {MAX_LENGTH})")
     stripped = text.strip()
@@ -216,100 +226,131 @@ def parse_expression(
         count += 1
         if count > MAX_NODES:
             raise fail(f"expression has more than {MAX_NODES} syntax nodes")
+    return stripped, tree
 
-    used: set[str] = set()
-    allowed_desc = (", ".join(allowed_vars) or "no variables") + ", pi"
-    funcs_desc = ", ".join(FUNCTIONS)
 
-    def build(node: ast.AST, depth: int = 0) -> _Fn:
+#: Names of the syntax an expression may not use, for the error message.
+_REFUSED_SYNTAX = {
+    ast.Attribute: "attribute access",
+    ast.Subscript: "subscripts",
+    ast.Lambda: "lambdas",
+    ast.ListComp: "comprehensions",
+    ast.SetComp: "comprehensions",
+    ast.DictComp: "comprehensions",
+    ast.GeneratorExp: "comprehensions",
+    ast.Compare: "comparisons",
+    ast.BoolOp: "boolean operators",
+    ast.IfExp: "conditional expressions",
+    ast.NamedExpr: "assignments",
+}
+
+
+class _Builder:
+    """Turns a vetted syntax tree into a closure ``f(t, theta, omega)``, whitelist only.
+
+    ``used`` collects the variable names the expression reads.
+    """
+
+    def __init__(self, stripped: str, allowed_vars: tuple[str, ...],
+                 fail: Callable[[str], DesignFileError]) -> None:
+        self.stripped = stripped
+        self.allowed_vars = allowed_vars
+        self.fail = fail
+        self.used: set[str] = set()
+        self.allowed_desc = (", ".join(allowed_vars) or "no variables") + ", pi"
+        self.funcs_desc = ", ".join(FUNCTIONS)
+
+    def build(self, node: ast.AST, depth: int = 0) -> _Fn:
+        fail, stripped = self.fail, self.stripped
         if depth > 60:
             raise fail("expression is nested too deeply")
         if isinstance(node, ast.Constant):
-            v = node.value
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise fail(f"constant {_token(node, stripped)} is not allowed "
-                           f"(only real numbers)")
-            try:
-                value = float(v)
-            except OverflowError:
-                raise fail(f"number {_token(node, stripped)} is too large") from None
-            if not math.isfinite(value):
-                raise fail(f"number {_token(node, stripped)} is not finite")
-            return lambda t, th, om: value
+            return self._constant(node)
         if isinstance(node, ast.Name):
-            name = node.id
-            if name in allowed_vars:
-                used.add(name)
-                if name == "t":
-                    return lambda t, th, om: t
-                if name == "theta":
-                    return lambda t, th, om: th
-                return lambda t, th, om: om
-            if name in CONSTANTS:
-                value = CONSTANTS[name]
-                return lambda t, th, om: value
-            if name in FUNCTIONS:
-                raise fail(f"function {name!r} must be called, e.g. {name}(t)")
-            raise fail(f"unknown name {name!r} (allowed: {allowed_desc}; functions: "
-                       f"{funcs_desc})")
+            return self._name(node)
         if isinstance(node, ast.UnaryOp):
-            inner = build(node.operand, depth + 1)
-            if isinstance(node.op, ast.USub):
-                return lambda t, th, om: -inner(t, th, om)
-            if isinstance(node.op, ast.UAdd):
-                return inner
-            raise fail(f"operator in {_token(node, stripped)!r} is not allowed "
-                       f"(only + - * / **)")
+            return self._unary(node, depth)
         if isinstance(node, ast.BinOp):
-            a = build(node.left, depth + 1)
-            b = build(node.right, depth + 1)
-            op = node.op
-            if isinstance(op, ast.Add):
-                return lambda t, th, om: a(t, th, om) + b(t, th, om)
-            if isinstance(op, ast.Sub):
-                return lambda t, th, om: a(t, th, om) - b(t, th, om)
-            if isinstance(op, ast.Mult):
-                return lambda t, th, om: a(t, th, om) * b(t, th, om)
-            if isinstance(op, ast.Div):
-                return lambda t, th, om: _div(a(t, th, om), b(t, th, om))
-            if isinstance(op, ast.Pow):
-                return lambda t, th, om: _pow(a(t, th, om), b(t, th, om))
-            raise fail(f"operator in {_token(node, stripped)!r} is not allowed "
-                       f"(only + - * / **)")
+            return self._binary(node, depth)
         if isinstance(node, ast.Call):
-            func = node.func
-            if not isinstance(func, ast.Name):
-                raise fail(f"call of {_token(func, stripped)!r} is not allowed "
-                           f"(functions: {funcs_desc})")
-            if func.id not in FUNCTIONS:
-                raise fail(f"function {func.id!r} is not allowed (functions: {funcs_desc})")
-            if node.keywords:
-                raise fail(f"keyword arguments are not allowed in "
-                           f"{_token(node, stripped)!r}")
-            if len(node.args) != 1 or isinstance(node.args[0], ast.Starred):
-                raise fail(f"{func.id}() takes exactly one argument in "
-                           f"{_token(node, stripped)!r}")
-            arg = build(node.args[0], depth + 1)
-            f = FUNCTIONS[func.id]
-            return lambda t, th, om: f(arg(t, th, om))
-        kinds = {
-            ast.Attribute: "attribute access",
-            ast.Subscript: "subscripts",
-            ast.Lambda: "lambdas",
-            ast.ListComp: "comprehensions",
-            ast.SetComp: "comprehensions",
-            ast.DictComp: "comprehensions",
-            ast.GeneratorExp: "comprehensions",
-            ast.Compare: "comparisons",
-            ast.BoolOp: "boolean operators",
-            ast.IfExp: "conditional expressions",
-            ast.NamedExpr: "assignments",
-        }
-        what = next((v for k, v in kinds.items() if isinstance(node, k)),
+            return self._call(node, depth)
+        what = next((v for k, v in _REFUSED_SYNTAX.items() if isinstance(node, k)),
                     f"{type(node).__name__} syntax")
         raise fail(f"{what} not allowed: {_token(node, stripped)!r} (only numbers, "
-                   f"+ - * / **, parentheses, {allowed_desc} and {funcs_desc})")
+                   f"+ - * / **, parentheses, {self.allowed_desc} and {self.funcs_desc})")
 
-    fn = build(tree.body)
-    variables = tuple(v for v in allowed_vars if v in used)
-    return Expression(stripped, variables, fn)
+    def _constant(self, node: ast.Constant) -> _Fn:
+        fail, stripped = self.fail, self.stripped
+        v = node.value
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise fail(f"constant {_token(node, stripped)} is not allowed "
+                       f"(only real numbers)")
+        try:
+            value = float(v)
+        except OverflowError:
+            raise fail(f"number {_token(node, stripped)} is too large") from None
+        if not math.isfinite(value):
+            raise fail(f"number {_token(node, stripped)} is not finite")
+        return lambda t, th, om: value
+
+    def _name(self, node: ast.Name) -> _Fn:
+        fail = self.fail
+        name = node.id
+        if name in self.allowed_vars:
+            self.used.add(name)
+            if name == "t":
+                return lambda t, th, om: t
+            if name == "theta":
+                return lambda t, th, om: th
+            return lambda t, th, om: om
+        if name in CONSTANTS:
+            value = CONSTANTS[name]
+            return lambda t, th, om: value
+        if name in FUNCTIONS:
+            raise fail(f"function {name!r} must be called, e.g. {name}(t)")
+        raise fail(f"unknown name {name!r} (allowed: {self.allowed_desc}; functions: "
+                   f"{self.funcs_desc})")
+
+    def _unary(self, node: ast.UnaryOp, depth: int) -> _Fn:
+        inner = self.build(node.operand, depth + 1)
+        if isinstance(node.op, ast.USub):
+            return lambda t, th, om: -inner(t, th, om)
+        if isinstance(node.op, ast.UAdd):
+            return inner
+        raise self.fail(f"operator in {_token(node, self.stripped)!r} is not allowed "
+                        f"(only + - * / **)")
+
+    def _binary(self, node: ast.BinOp, depth: int) -> _Fn:
+        a = self.build(node.left, depth + 1)
+        b = self.build(node.right, depth + 1)
+        op = node.op
+        if isinstance(op, ast.Add):
+            return lambda t, th, om: a(t, th, om) + b(t, th, om)
+        if isinstance(op, ast.Sub):
+            return lambda t, th, om: a(t, th, om) - b(t, th, om)
+        if isinstance(op, ast.Mult):
+            return lambda t, th, om: a(t, th, om) * b(t, th, om)
+        if isinstance(op, ast.Div):
+            return lambda t, th, om: _div(a(t, th, om), b(t, th, om))
+        if isinstance(op, ast.Pow):
+            return lambda t, th, om: _pow(a(t, th, om), b(t, th, om))
+        raise self.fail(f"operator in {_token(node, self.stripped)!r} is not allowed "
+                        f"(only + - * / **)")
+
+    def _call(self, node: ast.Call, depth: int) -> _Fn:
+        fail, stripped, funcs_desc = self.fail, self.stripped, self.funcs_desc
+        func = node.func
+        if not isinstance(func, ast.Name):
+            raise fail(f"call of {_token(func, stripped)!r} is not allowed "
+                       f"(functions: {funcs_desc})")
+        if func.id not in FUNCTIONS:
+            raise fail(f"function {func.id!r} is not allowed (functions: {funcs_desc})")
+        if node.keywords:
+            raise fail(f"keyword arguments are not allowed in "
+                       f"{_token(node, stripped)!r}")
+        if len(node.args) != 1 or isinstance(node.args[0], ast.Starred):
+            raise fail(f"{func.id}() takes exactly one argument in "
+                       f"{_token(node, stripped)!r}")
+        arg = self.build(node.args[0], depth + 1)
+        f = FUNCTIONS[func.id]
+        return lambda t, th, om: f(arg(t, th, om))
