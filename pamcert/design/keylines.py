@@ -209,54 +209,62 @@ class KeyLineScanner:
             self.string()
         elif c == "[":
             self.i += 1
-            idx = 0
-            while True:
-                self.skip_ws_nl_comments()
-                if self.peek() == "]":
-                    self.i += 1
-                    return
-                if not self.peek():
-                    raise _ScanError("unterminated array")
-                if idx == MAX_ARRAY_ITEMS:
-                    raise TooLarge(
-                        f"an array of more than {MAX_ARRAY_ITEMS} items; no design-file key "
-                        "takes more than a few", key, self.line,
-                    )
-                sub = f"{key}.{idx}"
-                self.record(sub, self.line)
-                self.value(sub)
-                idx += 1
-                self.skip_ws_nl_comments()
-                if self.peek() == ",":
-                    self.i += 1
-                elif self.peek() != "]":
-                    raise _ScanError("bad array")
+            self._array_items(key)
         elif c == "{":
             self.i += 1
-            while True:
-                self.skip_ws()
-                if self.peek() == "}":
-                    self.i += 1
-                    return
-                parts = self.key(key)
-                sub = self.check_depth(".".join([key, *parts]))
-                for j in range(1, len(parts)):
-                    self.lines.setdefault(".".join([key, *parts[:j]]), self.line)
-                self.record(sub, self.line)
-                if self.peek() != "=":
-                    raise _ScanError("expected =")
-                self.i += 1
-                self.value(sub)
-                self.skip_ws()
-                if self.peek() == ",":
-                    self.i += 1
-                elif self.peek() != "}":
-                    raise _ScanError("bad inline table")
+            self._inline_table_items(key)
         else:
             end = _PLAIN_VALUE_RE.match(self.s, self.i).end()  # type: ignore[union-attr]
             if end == self.i:
                 raise _ScanError("missing value")
             self.i = end
+
+    def _array_items(self, key: str) -> None:
+        """Skip the items of an array after its ``[``, recording ``key.0``, ``key.1``, …"""
+        idx = 0
+        while True:
+            self.skip_ws_nl_comments()
+            if self.peek() == "]":
+                self.i += 1
+                return
+            if not self.peek():
+                raise _ScanError("unterminated array")
+            if idx == MAX_ARRAY_ITEMS:
+                raise TooLarge(
+                    f"an array of more than {MAX_ARRAY_ITEMS} items; no design-file key "
+                    "takes more than a few", key, self.line,
+                )
+            sub = f"{key}.{idx}"
+            self.record(sub, self.line)
+            self.value(sub)
+            idx += 1
+            self.skip_ws_nl_comments()
+            if self.peek() == ",":
+                self.i += 1
+            elif self.peek() != "]":
+                raise _ScanError("bad array")
+
+    def _inline_table_items(self, key: str) -> None:
+        """Skip the entries of an inline table after its ``{``, recording their keys."""
+        while True:
+            self.skip_ws()
+            if self.peek() == "}":
+                self.i += 1
+                return
+            parts = self.key(key)
+            sub = self.check_depth(".".join([key, *parts]))
+            for j in range(1, len(parts)):
+                self.lines.setdefault(".".join([key, *parts[:j]]), self.line)
+            self.record(sub, self.line)
+            if self.peek() != "=":
+                raise _ScanError("expected =")
+            self.i += 1
+            self.value(sub)
+            self.skip_ws()
+            if self.peek() == ",":
+                self.i += 1
+            elif self.peek() != "}":
+                raise _ScanError("bad inline table")
 
     def resolve(self, parts: list[str]) -> str:
         """Dotted path of a header, with the current index of each array of tables on it."""
