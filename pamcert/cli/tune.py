@@ -122,6 +122,22 @@ def _side_by_side(before: dict | None, after: dict, obj: Any, keys: Sequence[str
     return "\n".join(lines) + "\n"
 
 
+def _print_empty_region(result, keys: list[str], closest_failing) -> None:
+    """Say that no searched point certifies, and name the checks the closest point fails."""
+    near = result.closest or closest_failing(result.search_rows)
+    print(f"the certified region is empty on {', '.join(keys)} "
+          f"({len(result.grid_rows)} grid points): nothing written")
+    if result.base_row is not None and result.base_row.get("verdict") == "certified":
+        print("(the base design certifies, but lies outside the searched ranges)")
+    if near is not None:
+        fails = [(k[len("check."):], near.get("margin." + k[len("check."):]))
+                 for k, v in near.items() if k.startswith("check.") and v == "fail"]
+        print("closest point: " + ", ".join(f"{k} = {near.get(k)}" for k in keys))
+        for cid, m in fails:
+            print(f"  fails {cid} (margin {m:.4g})" if isinstance(m, float)
+                  else f"  fails {cid}")
+
+
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import contextlib
 
@@ -173,18 +189,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                       log=lambda s: print(s, file=sys.stderr))
     keys = [a.key for a in result.axes]
     if result.best is None:
-        near = result.closest or closest_failing(result.search_rows)
-        print(f"the certified region is empty on {', '.join(keys)} "
-              f"({len(result.grid_rows)} grid points): nothing written")
-        if result.base_row is not None and result.base_row.get("verdict") == "certified":
-            print("(the base design certifies, but lies outside the searched ranges)")
-        if near is not None:
-            fails = [(k[len("check."):], near.get("margin." + k[len("check."):]))
-                     for k, v in near.items() if k.startswith("check.") and v == "fail"]
-            print("closest point: " + ", ".join(f"{k} = {near.get(k)}" for k in keys))
-            for cid, m in fails:
-                print(f"  fails {cid} (margin {m:.4g})" if isinstance(m, float)
-                      else f"  fails {cid}")
+        _print_empty_region(result, keys, closest_failing)
         return 1
     text = Path(args.file).read_text(encoding="utf-8")
     ranked = sorted((r for r in result.grid_rows + result.search_rows + [result.base_row]
