@@ -39,6 +39,65 @@ from pamcert.errors import DesignFileError
 __all__ = ["parse_falsify"]
 
 
+def _falsify_terms(m: FalsifyModel, scenarios: Sequence[Scenario], path: str,
+                   problems: list[Problem]) -> dict[str, Any]:
+    """Model 37's d and f: parsed from the table, else the first model37 scenario's."""
+    exprs: dict[str, Any] = {}
+    for name in ("d", "f"):
+        text = getattr(m, name)
+        if text is None:
+            donor = next((s for s in scenarios if s.plant == "model37"
+                          and (s.d is not None or s.f is not None)), None)
+            exprs[name] = None if donor is None else getattr(donor, name)
+            continue
+        try:
+            exprs[name] = parse_expression(text, path=path, key=f"falsify.{name}")
+        except DesignFileError as exc:
+            problems.append((f"falsify.{name}", exc.message))
+    return exprs
+
+
+def _frequency_range(m: FalsifyModel, problems: list[Problem]) -> tuple[float, float]:
+    """The sine-frequency range (lo, hi) as parsed; the default (0.01, 0.5) when not given."""
+    freq = (0.01, 0.5)
+    if m.frequency is not None:
+        if not isinstance(m.frequency, list) or len(m.frequency) != 2:
+            problems.append(("falsify.frequency", f"expected a range [lo, hi] such as "
+                                                  f'["0.01 Hz", "0.5 Hz"], got '
+                                                  f"{describe_value(m.frequency)}"))
+        else:
+            try:
+                lo, hi = (parse_frequency(x) for x in m.frequency)
+            except QuantityError as exc:
+                problems.append(("falsify.frequency", exc.message))
+            else:
+                if not 0 < lo <= hi:
+                    problems.append(("falsify.frequency", f"needs 0 < lo <= hi, got "
+                                                          f"{describe_value(m.frequency)}"))
+                freq = (lo, hi)
+    return freq
+
+
+def _disturbance_scale(m: FalsifyModel, has_terms: bool, problems: list[Problem]
+                       ) -> tuple[float, float]:
+    """The range of the factor on d and f; (1, 1) when not given."""
+    scale = (1.0, 1.0)
+    if m.disturbance_scale is not None:
+        got = _range(m.disturbance_scale, "dimensionless", "falsify.disturbance_scale",
+                     problems)
+        if got is not None:
+            if got[0] < 0:
+                problems.append(("falsify.disturbance_scale",
+                                 f"scales must be >= 0, got "
+                                 f"{describe_value(m.disturbance_scale)}"))
+            if not has_terms:
+                problems.append(("falsify.disturbance_scale",
+                                 "there is no d or f to scale: give falsify.d / falsify.f or "
+                                 "a model37 scenario with them"))
+            scale = got
+    return scale
+
+
 def parse_falsify(raw: dict[str, Any] | None, scenarios: Sequence[Scenario],
                   constraints: Constraints, *, path: str, key_lines: Mapping[str, int]
                   ) -> FalsifySettings:
@@ -72,18 +131,7 @@ def parse_falsify(raw: dict[str, Any] | None, scenarios: Sequence[Scenario],
         raise problems_to_error(error_problems(exc, key_prefix="falsify", model=FalsifyModel),
                                 path=path, key_lines=key_lines) from None
     problems: list[Problem] = []
-    exprs: dict[str, Any] = {}
-    for name in ("d", "f"):
-        text = getattr(m, name)
-        if text is None:
-            donor = next((s for s in scenarios if s.plant == "model37"
-                          and (s.d is not None or s.f is not None)), None)
-            exprs[name] = None if donor is None else getattr(donor, name)
-            continue
-        try:
-            exprs[name] = parse_expression(text, path=path, key=f"falsify.{name}")
-        except DesignFileError as exc:
-            problems.append((f"falsify.{name}", exc.message))
+    exprs = _falsify_terms(m, scenarios, path, problems)
     has_terms = any(e is not None for e in exprs.values())
     plants = tuple(m.plants) if m.plants is not None else \
         (("model1", "model37") if has_terms else ("model1",))
@@ -98,22 +146,7 @@ def parse_falsify(raw: dict[str, Any] | None, scenarios: Sequence[Scenario],
                                                "steps, sine)"))
     elif len(set(refs)) != len(refs):
         problems.append(("falsify.references", "a reference kind is listed twice"))
-    freq = (0.01, 0.5)
-    if m.frequency is not None:
-        if not isinstance(m.frequency, list) or len(m.frequency) != 2:
-            problems.append(("falsify.frequency", f"expected a range [lo, hi] such as "
-                                                  f'["0.01 Hz", "0.5 Hz"], got '
-                                                  f"{describe_value(m.frequency)}"))
-        else:
-            try:
-                lo, hi = (parse_frequency(x) for x in m.frequency)
-            except QuantityError as exc:
-                problems.append(("falsify.frequency", exc.message))
-            else:
-                if not 0 < lo <= hi:
-                    problems.append(("falsify.frequency", f"needs 0 < lo <= hi, got "
-                                                          f"{describe_value(m.frequency)}"))
-                freq = (lo, hi)
+    freq = _frequency_range(m, problems)
     s_rng = _ranges(m.initial_s, ("angle", "angular_rate"), "falsify.initial_s", problems)
     if s_rng is not None and constraints.ref_max is not None:
         for j, ((lo, hi), bound, what) in enumerate(zip(
@@ -123,20 +156,7 @@ def parse_falsify(raw: dict[str, Any] | None, scenarios: Sequence[Scenario],
                                  f"the initial {what} range {describe_value(m.initial_s[j])} "
                                  f"leaves the reference envelope constraints.ref_max "
                                  f"(±{float(bound):.4g} SI): the TD starts on the plant"))
-    scale = (1.0, 1.0)
-    if m.disturbance_scale is not None:
-        got = _range(m.disturbance_scale, "dimensionless", "falsify.disturbance_scale",
-                     problems)
-        if got is not None:
-            if got[0] < 0:
-                problems.append(("falsify.disturbance_scale",
-                                 f"scales must be >= 0, got "
-                                 f"{describe_value(m.disturbance_scale)}"))
-            if not has_terms:
-                problems.append(("falsify.disturbance_scale",
-                                 "there is no d or f to scale: give falsify.d / falsify.f or "
-                                 "a model37 scenario with them"))
-            scale = got
+    scale = _disturbance_scale(m, has_terms, problems)
     if has_terms and not any(p in ("model37", "design") for p in plants):
         problems.append(("falsify.plants", "d and f act on model37 (or design) only; "
                                            "add one of them to plants"))
