@@ -592,6 +592,29 @@ def population_size(dim: int, budget: int) -> int:
     return max(8, min(3 * dim, budget // 5))
 
 
+def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
+                       dim: int, pop: int, rng: np.random.Generator) -> None:
+    """CMA-ES from the best Latin-hypercube point, restarted at a random point when it stops.
+
+    Runs until ``evaluate`` raises (budget, time or a counterexample found).
+    """
+    import cma
+    from scipy.stats import qmc
+
+    init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
+    f0 = evaluate(init)
+    x0 = init[int(np.argmin(f0))]
+    while True:
+        es = cma.CMAEvolutionStrategy(
+            list(x0), 0.2, {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)),
+                            "verbose": -9, "tolfun": 0.0, "tolx": 1e-6,
+                            "CMA_stds": None})
+        while not es.stop():
+            xs = [np.clip(np.asarray(x, dtype=float), 0.0, 1.0) for x in es.ask()]
+            es.tell(xs, evaluate(xs))
+        x0 = rng.random(dim)
+
+
 def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: str = "de",
            budget: int = 400, seed: int = 0, max_seconds: float | None = None,
            stop_at_first: bool = True,
@@ -655,20 +678,7 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
             while True:
                 evaluate(rng.random((pop, dim)))
         elif method == "cma":
-            import cma
-
-            init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
-            f0 = evaluate(init)
-            x0 = init[int(np.argmin(f0))]
-            while True:  # CMA-ES from the best Latin-hypercube point; restart when it stops
-                es = cma.CMAEvolutionStrategy(
-                    list(x0), 0.2, {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)),
-                                    "verbose": -9, "tolfun": 0.0, "tolx": 1e-6,
-                                    "CMA_stds": None})
-                while not es.stop():
-                    xs = [np.clip(np.asarray(x, dtype=float), 0.0, 1.0) for x in es.ask()]
-                    es.tell(xs, evaluate(xs))
-                x0 = rng.random(dim)
+            _cma_with_restarts(evaluate, dim, pop, rng)
         elif method == "de":
             init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
 
