@@ -193,32 +193,60 @@ def certify(
         time budget (``pamcert check`` uses :data:`pamcert.budget.DEFAULT_MAX_SIM_SECONDS`).
     """
     design = _as_design(design)
-    from pamcert.certificate.bound import ultimate_bound
+    run = _StageLog()
+    model, lmi = _model_stages(design, run)
+    P = None if lmi is None else lmi.P
+    tight, tight_other, terminal = _set_stages(design, model, run, progress)
+    bound = _bound_stage(design, model, tight, P, run)
+    local, why_no_local = _local_bound_stage(design, model, tight, terminal, P, run)
+    sampled = _sampled_loop_stage(design, model, tight, terminal, P, local, why_no_local, run)
+    simulation = _simulation_stage(
+        design, model, tight, terminal, P, bound, local, run, simulate=simulate,
+        scenario=scenario, jobs=jobs, progress=progress, qp_solver=qp_solver,
+        max_sim_steps=max_sim_steps, max_sim_seconds=max_sim_seconds)
+    return _result(design, run.checks, model, lmi, tight, tight_other, terminal, bound, local,
+                   simulation, run.timings, sampled)
+
+
+class _StageLog:
+    """The checks and the per-stage wall-clock times collected by :func:`certify`."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self.checks: list[Check] = []
+
+    def timed(self, name: str, fn: Callable[[], Any]) -> Any:
+        """``fn()``, its time recorded under ``name``."""
+        t0 = time.perf_counter()
+        out = fn()
+        self.timings[name] = time.perf_counter() - t0
+        return out
+
+
+def _model_stages(design: Design, run: _StageLog) -> tuple[Any, Any]:
+    """The lifted model, its consistency and stability checks, and the LMI certificate."""
     from pamcert.certificate.lmi import certify_lmi
+
+    model = run.timed("model", lambda: build_model(design))
+    run.checks += [
+        run.timed("model.consistency", lambda: check_consistency(model, design.gains.beta)),
+        check_stability(model, design.gains.beta, design.gains.k),
+    ]
+    lmi, lmi_checks = run.timed("lmi", lambda: certify_lmi(
+        model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius))
+    run.checks += lmi_checks
+    return model, lmi
+
+
+def _set_stages(design: Design, model: Any, run: _StageLog, progress: Progress | None
+                ) -> tuple[Any, Any, Any]:
+    """Tightened sets of both formulations (the design's checked) and the terminal sets."""
     from pamcert.certificate.terminal import terminal_sets
     from pamcert.certificate.tightening import tighten
 
-    timings: dict[str, float] = {}
-    checks: list[Check] = []
-
-    def timed(name: str, fn: Callable[[], Any]) -> Any:
-        t0 = time.perf_counter()
-        out = fn()
-        timings[name] = time.perf_counter() - t0
-        return out
-
-    model = timed("model", lambda: build_model(design))
-    checks += [
-        timed("model.consistency", lambda: check_consistency(model, design.gains.beta)),
-        check_stability(model, design.gains.beta, design.gains.k),
-    ]
-    lmi, lmi_checks = timed("lmi", lambda: certify_lmi(
-        model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius))
-    checks += lmi_checks
-
     formulation = design.mpc.formulation
-    tight, tight_checks = timed("sets", lambda: tighten(design, model))
-    checks += tight_checks
+    tight, tight_checks = run.timed("sets", lambda: tighten(design, model))
+    run.checks += tight_checks
     other = "paper" if formulation == "sound" else "sound"
     tight_other, _ = tighten(design, model, formulation=other)
     tight_sound = tight if formulation == "sound" else tight_other
@@ -228,101 +256,123 @@ def certify(
         if progress is not None:
             progress("terminal", iteration, None, f"{rows} rows")
 
-    terminal, terminal_checks = timed("terminal", lambda: terminal_sets(
+    terminal, terminal_checks = run.timed("terminal", lambda: terminal_sets(
         design, model, tight_sound, tight_paper, progress=terminal_progress))
-    checks += terminal_checks
+    run.checks += terminal_checks
+    return tight, tight_other, terminal
 
-    bound = None
-    P = None if lmi is None else lmi.P
-    if P is not None:
-        bound, bound_checks = timed("bound", lambda: ultimate_bound(design, model, tight, P))
-        checks += bound_checks
-    else:
-        checks.append(Check("bound.finite", "skip", None,
-                            "no ultimate bound: there is no Lyapunov matrix P (LMI infeasible)",
-                            key="gains"))
 
-    local = None
+def _bound_stage(design: Design, model: Any, tight: Any, P: Any, run: _StageLog) -> Any:
+    """The ultimate bound (None, with a skipped check, when there is no P)."""
+    from pamcert.certificate.bound import ultimate_bound
+
+    if P is None:
+        run.checks.append(Check("bound.finite", "skip", None,
+                                "no ultimate bound: there is no Lyapunov matrix P (LMI "
+                                "infeasible)", key="gains"))
+        return None
+    bound, bound_checks = run.timed("bound", lambda: ultimate_bound(design, model, tight, P))
+    run.checks += bound_checks
+    return bound
+
+
+def _why_no_local_bound(design: Design, terminal: Any, P: Any) -> str:
+    """Why the local bound cannot be derived ("" when it can)."""
     term_sound = None if terminal is None else terminal.sound
     if P is None:
-        why = "there is no Lyapunov matrix P (LMI infeasible): no MPC law to linearise"
-    elif formulation != "sound":
-        why = ("the local bound is derived for the sound formulation's QP (the paper's rows "
-               "leave eps1(i-1..i-3) unbounded and its terminal box is not a certified RPI set)")
-    elif term_sound is None or term_sound.status != "converged":
-        why = (f"the sound terminal set did not converge (status "
-               f"{getattr(term_sound, 'status', None)!r}): the QP's terminal rows are not final")
-    else:
-        why = ""
+        return "there is no Lyapunov matrix P (LMI infeasible): no MPC law to linearise"
+    if design.mpc.formulation != "sound":
+        return ("the local bound is derived for the sound formulation's QP (the paper's rows "
+                "leave eps1(i-1..i-3) unbounded and its terminal box is not a certified RPI "
+                "set)")
+    if term_sound is None or term_sound.status != "converged":
+        return (f"the sound terminal set did not converge (status "
+                f"{getattr(term_sound, 'status', None)!r}): the QP's terminal rows are not "
+                f"final")
+    return ""
+
+
+def _local_bound_stage(design: Design, model: Any, tight: Any, terminal: Any, P: Any,
+                       run: _StageLog) -> tuple[Any, str]:
+    """The local bound, or None and the reason (both its checks skipped)."""
+    why = _why_no_local_bound(design, terminal, P)
     if why:
-        checks += [Check("bound.local_invariant", "skip", None, f"no local bound: {why}",
-                         key="mpc"),
-                   Check("bound.local", "skip", None, f"no local bound: {why}", key="mpc")]
-    else:
-        from pamcert.certificate.local_bound import local_bound
+        run.checks += [Check("bound.local_invariant", "skip", None, f"no local bound: {why}",
+                             key="mpc"),
+                       Check("bound.local", "skip", None, f"no local bound: {why}", key="mpc")]
+        return None, why
+    from pamcert.certificate.local_bound import local_bound
 
-        local, local_checks = timed("local_bound", lambda: local_bound(
-            design, model, tight, terminal, P))
-        checks += local_checks
+    local, local_checks = run.timed("local_bound", lambda: local_bound(
+        design, model, tight, terminal, P))
+    run.checks += local_checks
+    return local, why
 
-    sampled = None
+
+def _sampled_loop_stage(design: Design, model: Any, tight: Any, terminal: Any, P: Any,
+                        local: Any, why_no_local: str, run: _StageLog) -> Any:
+    """The real sampled loop (:func:`_sampled_stage`); skipped checks when there is no P."""
     if P is None:
-        checks += [Check(i, "skip", None, "the real sampled loop is not analysed: there is no "
-                         "Lyapunov matrix P (LMI infeasible): no MPC law to linearise",
-                         key="mpc")
-                   for i in ("sampled.stability", "sampled.local_invariant",
-                             "sampled.local_bound")]
-    else:
-        sampled, sampled_checks = timed("sampled", lambda: _sampled_stage(
-            design, model, tight, terminal, P, local, why))
-        checks += sampled_checks
+        run.checks += [Check(i, "skip", None, "the real sampled loop is not analysed: there "
+                             "is no Lyapunov matrix P (LMI infeasible): no MPC law to "
+                             "linearise", key="mpc")
+                       for i in ("sampled.stability", "sampled.local_invariant",
+                                 "sampled.local_bound")]
+        return None
+    sampled, sampled_checks = run.timed("sampled", lambda: _sampled_stage(
+        design, model, tight, terminal, P, local, why_no_local))
+    run.checks += sampled_checks
+    return sampled
 
-    simulation = None
+
+def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: Any,
+                      bound: Any, local: Any, run: _StageLog, *, simulate: bool,
+                      scenario: str | None, jobs: int, progress: Progress | None,
+                      qp_solver: str, max_sim_steps: int | None,
+                      max_sim_seconds: float | None) -> Any:
+    """The closed-loop scenarios within the step and time budgets (None when not run)."""
     wanted = simulation_steps(design, scenario) if simulate else 0
-    if simulate and design.scenarios and max_sim_steps is not None and wanted > max_sim_steps:
-        checks.append(Check(
+    if not (simulate and design.scenarios):
+        return None
+    if max_sim_steps is not None and wanted > max_sim_steps:
+        run.checks.append(Check(
             "sim.budget", "inconclusive", float(max_sim_steps - wanted),
             f"scenarios not simulated: they ask for {wanted:,} closed-loop steps (every "
             f"controller and Monte Carlo run), more than the budget of {max_sim_steps:,}; "
             f"shorten the scenarios or fewer Monte Carlo runs, or raise --max-sim-steps",
             key="scenario"))
-    elif simulate and design.scenarios:
-        if P is None:
-            checks.append(Check("sim.all", "skip", None,
+        return None
+    if P is None:
+        run.checks.append(Check("sim.all", "skip", None,
                                 "scenarios not simulated: the MPC needs the terminal weight P, "
                                 "and the LMI is infeasible", key="scenario"))
-        else:
-            from pamcert.simulation import SimSetup, simulate_design
+        return None
+    from pamcert.simulation import SimSetup, simulate_design
 
-            certificate_verdict = verdict_of(checks)
-            estimate = None
-            if max_sim_seconds is not None:
-                setup = SimSetup(design=design, model=model, P=P, tightening=tight,
-                                 terminal=terminal, sigma=None if bound is None
-                                 else bound.sigma, solver=qp_solver)
-                if progress is not None:
-                    progress("simulation", 0, None, "estimating the simulation time")
-                estimate = timed("simulation.estimate", lambda: simulation_estimate(
-                    design, setup, scenario=scenario, jobs=jobs))
-            if estimate is not None and estimate["seconds"] > max_sim_seconds:
-                checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
-                return _result(design, checks, model, lmi, tight, tight_other, terminal,
-                               bound, local, None, timings, sampled)
+    certificate_verdict = verdict_of(run.checks)
+    sigma = None if bound is None else bound.sigma
+    if max_sim_seconds is not None:
+        setup = SimSetup(design=design, model=model, P=P, tightening=tight,
+                         terminal=terminal, sigma=sigma, solver=qp_solver)
+        if progress is not None:
+            progress("simulation", 0, None, "estimating the simulation time")
+        estimate = run.timed("simulation.estimate", lambda: simulation_estimate(
+            design, setup, scenario=scenario, jobs=jobs))
+        if estimate is not None and estimate["seconds"] > max_sim_seconds:
+            run.checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
+            return None
 
-            def sim_progress(done: int, total: int, label: str) -> None:
-                if progress is not None:
-                    progress("simulation", done, total, label)
+    def sim_progress(done: int, total: int, label: str) -> None:
+        if progress is not None:
+            progress("simulation", done, total, label)
 
-            simulation, sim_checks = timed("simulation", lambda: simulate_design(
-                design, model, P=P, tightening=tight, terminal=terminal,
-                sigma=None if bound is None else bound.sigma, local=local, jobs=jobs,
-                progress=sim_progress, scenario=scenario,
-                certified=certificate_verdict == "certified", qp_solver=qp_solver,
-                max_seconds=max_sim_seconds))
-            checks += sim_checks
-
-    return _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, timings, sampled)
+    simulation, sim_checks = run.timed("simulation", lambda: simulate_design(
+        design, model, P=P, tightening=tight, terminal=terminal, sigma=sigma, local=local,
+        jobs=jobs, progress=sim_progress, scenario=scenario,
+        certified=certificate_verdict == "certified", qp_solver=qp_solver,
+        max_seconds=max_sim_seconds))
+    run.checks += sim_checks
+    return simulation
 
 
 def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
