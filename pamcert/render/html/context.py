@@ -263,86 +263,99 @@ def draw_figures(result: CertificationResult) -> ReportFigures:
 def _draw_figures(result: CertificationResult) -> ReportFigures:
     from pamcert.render.html import figures as F
 
-    model = result.model
-    design = result.design
-    out: list[ReportFigure] = []
+    out = [_poles_figure(result, F), _tightening_figure(result, F),
+           _terminal_figure(result, F), _bound_figure(result, F)]
+    scen, costs = _scenario_and_cost_figures(result, F)
+    return ReportFigures(tuple(out), tuple(scen), costs)
 
-    # poles of A_zeta
+
+def _poles_figure(result: CertificationResult, F: Any) -> ReportFigure:
+    """The poles of A_ζ in the z-plane."""
+    model = result.model
     rho = float(model.spectral_radius)
-    out.append(ReportFigure(
+    return ReportFigure(
         "poles", "Poles of the closed loop A_ζ",
         f"Eigenvalues of A_ζ in the z-plane: tracking poles eig(A_r) (circles), ESO poles "
         f"eig(A_e) (crosses) and the three structural zeros; ρ(A_ζ) = {rho:.6f} "
         f"({'inside' if rho < 1 else 'NOT inside'} the unit circle). Right: zoom on the "
         f"slowest poles.",
         svg=F.poles_figure(model.tracking_poles, model.eso_poles, 3,
-                           label=f"Poles of A_zeta, spectral radius {rho:.6f}")))
+                           label=f"Poles of A_zeta, spectral radius {rho:.6f}"))
 
-    # tightening
+
+def _tightening_figure(result: CertificationResult, F: Any) -> ReportFigure:
+    """φ(s), χ(s) and the input room of both formulations."""
     t = result.tightening
     if t is None:
-        out.append(ReportFigure("tightening", "Tightening φ(s), χ(s)", "",
-                                missing="not run: the tightening stage did not run"))
-    else:
-        other = result.tightening_other
-        other_room = None if other is None else _room_of(other)
-        other_label = "" if other is None else f"input room ({other.formulation} form)"
-        out.append(ReportFigure(
-            "tightening", f"Tightening φ(s) and χ(s), {t.formulation} formulation",
-            f"Left: φ_k(s), the part of each state bound that the unknown q (|q| ≤ q̄ = "
-            f"{t.q_max:.4g}"
-            + ("" if t.dd_max is None else f", and Δd, |Δd| ≤ {t.dd_max:.4g}")
-            + ") may take, as a share of the bound, s = 0..Ts; a row is empty where its line "
-            "reaches 100 % (numbers in the table below). Right: χ(s) and the input room at "
-            "s ≥ 1 of this formulation and of the other one (deviation D4), against 0 and ū.",
-            svg=F.tightening_figure(
-                [_row_label(n) for n in t.row_names], t.bounds, t.phi, chi=t.chi,
-                input_room=_room_of(t), input_room_other=other_room, other_label=other_label,
-                u_max=float(t.u_max), label="Tightening phi(s) per row against its bound")))
+        return ReportFigure("tightening", "Tightening φ(s), χ(s)", "",
+                            missing="not run: the tightening stage did not run")
+    other = result.tightening_other
+    other_room = None if other is None else _room_of(other)
+    other_label = "" if other is None else f"input room ({other.formulation} form)"
+    return ReportFigure(
+        "tightening", f"Tightening φ(s) and χ(s), {t.formulation} formulation",
+        f"Left: φ_k(s), the part of each state bound that the unknown q (|q| ≤ q̄ = "
+        f"{t.q_max:.4g}"
+        + ("" if t.dd_max is None else f", and Δd, |Δd| ≤ {t.dd_max:.4g}")
+        + ") may take, as a share of the bound, s = 0..Ts; a row is empty where its line "
+        "reaches 100 % (numbers in the table below). Right: χ(s) and the input room at "
+        "s ≥ 1 of this formulation and of the other one (deviation D4), against 0 and ū.",
+        svg=F.tightening_figure(
+            [_row_label(n) for n in t.row_names], t.bounds, t.phi, chi=t.chi,
+            input_room=_room_of(t), input_room_other=other_room, other_label=other_label,
+            u_max=float(t.u_max), label="Tightening phi(s) per row against its bound"))
 
-    # terminal sets
+
+def _terminal_figure(result: CertificationResult, F: Any) -> ReportFigure:
+    """2-D projections of the paper's and the sound terminal sets."""
     term = result.terminal
     if term is None:
-        out.append(ReportFigure("terminal", "Terminal sets", "",
-                                missing="not run: the terminal-set stage did not run"))
-    else:
-        planes = _terminal_planes(result)
-        sound_status = str(_get(term.sound, "status", "?"))
-        out.append(ReportFigure(
-            "terminal", "Terminal sets, 2-D projections",
-            "Projections of the paper's terminal set X_T (tightened box at Ts with its input "
-            "rows, orange) and of the sound terminal set (maximal robust positively invariant "
-            f"subset, status “{sound_status}”, blue) onto r1–r2 and ε1–ε2, computed by "
-            "LPs (exact projection polygons); dotted: the untightened constraint box.",
-            svg=F.terminal_figure(planes, label="Projections of the paper's and the sound "
-                                                "terminal sets")))
+        return ReportFigure("terminal", "Terminal sets", "",
+                            missing="not run: the terminal-set stage did not run")
+    planes = _terminal_planes(result)
+    sound_status = str(_get(term.sound, "status", "?"))
+    return ReportFigure(
+        "terminal", "Terminal sets, 2-D projections",
+        "Projections of the paper's terminal set X_T (tightened box at Ts with its input "
+        "rows, orange) and of the sound terminal set (maximal robust positively invariant "
+        f"subset, status “{sound_status}”, blue) onto r1–r2 and ε1–ε2, computed by "
+        "LPs (exact projection polygons); dotted: the untightened constraint box.",
+        svg=F.terminal_figure(planes, label="Projections of the paper's and the sound "
+                                            "terminal sets"))
 
-    # bound vs box
+
+def _bound_figure(result: CertificationResult, F: Any) -> ReportFigure:
+    """The certified tracking bound against the constraint box."""
+    design = result.design
     b = result.bound
     if b is None:
-        out.append(ReportFigure("bound", "Certified tracking bound", "",
-                                missing="not run: no ultimate bound (no Lyapunov matrix P)"))
-    else:
-        items, sim_names = _bound_items(result)
-        vac = bool(b.vacuous)
-        out.append(ReportFigure(
-            "bound", "Certified tracking bound against the constraint box",
-            f"‖e_s‖ ≤ {fmt(finite_or_none(b.tracking_bound), 4)} rad from "
-            f"σ = {fmt(finite_or_none(b.sigma), 4)}"
-            f" (log scale) against s̄1 = {design.constraints.s1_max:.4g} rad"
-            + (", the local bounds of |θ − v1| (docs/derivation.md §15: invariant set of the "
-               "unconstrained MPC loop; the table gives every quantity)"
-               if result.local_bound is not None and result.local_bound.invariant else "")
-            + (", the requirement," if design.requirements.tracking_error_max is not None
-               else "")
-            + (" and the largest error seen in simulation (" + "; ".join(sim_names) + ")"
-               if sim_names else "")
-            + (". The bound is VACUOUS: larger than the constraint box." if vac else "."),
-            svg=F.bound_figure(items, vacuous=vac,
-                               label="Certified tracking bound against the constraint box")))
+        return ReportFigure("bound", "Certified tracking bound", "",
+                            missing="not run: no ultimate bound (no Lyapunov matrix P)")
+    items, sim_names = _bound_items(result)
+    vac = bool(b.vacuous)
+    return ReportFigure(
+        "bound", "Certified tracking bound against the constraint box",
+        f"‖e_s‖ ≤ {fmt(finite_or_none(b.tracking_bound), 4)} rad from "
+        f"σ = {fmt(finite_or_none(b.sigma), 4)}"
+        f" (log scale) against s̄1 = {design.constraints.s1_max:.4g} rad"
+        + (", the local bounds of |θ − v1| (docs/derivation.md §15: invariant set of the "
+           "unconstrained MPC loop; the table gives every quantity)"
+           if result.local_bound is not None and result.local_bound.invariant else "")
+        + (", the requirement," if design.requirements.tracking_error_max is not None
+           else "")
+        + (" and the largest error seen in simulation (" + "; ".join(sim_names) + ")"
+           if sim_names else "")
+        + (". The bound is VACUOUS: larger than the constraint box." if vac else "."),
+        svg=F.bound_figure(items, vacuous=vac,
+                           label="Certified tracking bound against the constraint box"))
 
-    # scenarios
+
+def _scenario_and_cost_figures(result: CertificationResult, F: Any
+                               ) -> tuple[list[tuple[str, ReportFigure]], ReportFigure | None]:
+    """(scenario name, figure) per scenario, and the cost figure (None: no costs)."""
+    design = result.design
     scen: list[tuple[str, ReportFigure]] = []
+    b = result.bound
     tb = None if b is None else finite_or_none(b.tracking_bound)
     c = design.constraints
     cost_groups = []
@@ -384,7 +397,7 @@ def _draw_figures(result: CertificationResult) -> ReportFigures:
             f"J = ∫ |θ − v0|² dt + 0.01 ∫ u² dt (rad²·s and s; u is dimensionless) of every "
             f"run, as the paper's Fig. 3d ({names}).",
             svg=F.cost_figure(cost_groups, label="Cost J per controller and scenario"))
-    return ReportFigures(tuple(out), tuple(scen), costs)
+    return scen, costs
 
 
 def _row_label(name: str) -> str:

@@ -673,17 +673,10 @@ def _place_tags(ax: Any, tags: Sequence[tuple[float, str, str, str]]) -> None:
                 bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.5})
 
 
-def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
-    from matplotlib.lines import Line2D
-
-    runs, key, label = p.runs, p.key, p.label
-    u_max, tracking_bound, s1_max = p.u_max, p.tracking_bound, p.s1_max
-    requirement, settle_time = p.requirement, p.settle_time
-    eps_max = np.asarray(p.eps_max, dtype=float)
-    styles = ("-", "--", ":")
-    ang = math.degrees(1.0) if p.angle_unit == "deg" else 1.0
-    (a_th, a_err), (a_u, a_eps), (a_l, a_J) = axs
-    mpc_runs = [r for r in runs if r.l_decisions is not None or r.J_star is not None]
+def _plot_run_traces(axs: np.ndarray, runs: Sequence[RunSeries], ang: float,
+                     eps_max: np.ndarray, styles: tuple[str, ...]) -> None:
+    """θ (and the first reference), the tracking errors, u and ε/hε of every run."""
+    (a_th, a_err), (a_u, a_eps), _ = axs
     ref_drawn = False
     for i, run in enumerate(runs):
         colour, name = controller_style(run.controller, i)
@@ -712,15 +705,12 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
                 cols = decimate(t[: len(eps)], *scaled.T)
                 for m in range(3):
                     a_eps.plot(cols[0], cols[m + 1], color=colour, ls=styles[m])
-    for ax, val in ((a_u, u_max), (a_eps, 1.0)):
-        ax.axhline(val, color=BOUND_COLOUR, ls="--", lw=1.0)
-        ax.axhline(-val, color=BOUND_COLOUR, ls="--", lw=1.0)
-    for sign in (1.0, -1.0):
-        a_th.axhline(sign * s1_max * ang, color="0.45", ls=":", lw=1.0)
-    a_th.set_title(f"θ and reference (dashed) [{p.angle_unit}], ±s̄1 dotted")
-    a_u.set_title("control input u [-], ±ū dashed")
-    a_eps.set_title("ESO errors ε/hε: ε1 solid, ε2 dashed, ε3 dotted")
-    # tracking error; reference lines labelled in place (a legend would hide them)
+
+
+def _plot_tracking_error(a_err: Any, p: ScenarioPlot) -> None:
+    """The tracking-error panel's scale, reference lines (labelled in place) and title."""
+    tracking_bound, s1_max = p.tracking_bound, p.s1_max
+    requirement, settle_time = p.requirement, p.settle_time
     a_err.set_yscale("log")
 
     tags: list[tuple[float, str, str, str]] = []
@@ -753,7 +743,11 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
              headroom=0.8)
     _place_tags(a_err, tags)
     a_err.set_title("tracking error [rad] (log)")
-    # RH-ESO decisions
+
+
+def _plot_eso_decisions(a_l: Any, mpc_runs: Sequence[RunSeries],
+                        styles: tuple[str, ...]) -> None:
+    """The RH-ESO decisions l1..l3 of the MPC runs (symlog)."""
     for run in mpc_runs:
         if run.l_decisions is None:
             continue
@@ -767,7 +761,10 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     a_l.set_title("RH-ESO l: l1 solid, l2 dashed, l3 dotted (symlog)")
     a_l.set_yscale("symlog", linthresh=1e-3)
     _symlog_ticks(a_l, 1e-3)
-    # J* and the Lyapunov margin on one log axis
+
+
+def _plot_cost_and_margin(a_J: Any, mpc_runs: Sequence[RunSeries]) -> None:
+    """J*(i) and the Lyapunov margin on one log axis, marking steps where it fails."""
     violated = False
     for run in mpc_runs:
         t = np.asarray(run.t, dtype=float)
@@ -790,6 +787,46 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     if violated:
         a_J.text(0.01, 0.03, "▲ steps where the inequality fails (margin ≤ 0)",
                  transform=a_J.transAxes, fontsize=6.3, color=BOUND_COLOUR)
+
+
+def _controller_legend(fig: Any, runs: Sequence[RunSeries]) -> None:
+    """One legend of the controllers' colours (and the reference, ‖e_s‖) for the figure."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=controller_style(r.controller, i)[0])
+               for i, r in enumerate(runs)] + [Line2D([], [], color="k", ls="--", lw=0.9)]
+    labels = [controller_style(r.controller, i)[1] for i, r in enumerate(runs)]
+    labels += ["reference"]
+    if any(r.error_es is not None for r in runs):
+        handles.append(Line2D([], [], color="0.3", ls=":", lw=0.9))
+        labels.append("‖e_s‖ = ‖(v1 − θ, v2 − θ')‖ (MPC)")
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=7,
+               frameon=False, bbox_to_anchor=(0.5, 1.0))
+
+
+def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
+    runs, key, label = p.runs, p.key, p.label
+    u_max, s1_max = p.u_max, p.s1_max
+    eps_max = np.asarray(p.eps_max, dtype=float)
+    styles = ("-", "--", ":")
+    ang = math.degrees(1.0) if p.angle_unit == "deg" else 1.0
+    (a_th, a_err), (a_u, a_eps), (a_l, a_J) = axs
+    mpc_runs = [r for r in runs if r.l_decisions is not None or r.J_star is not None]
+    _plot_run_traces(axs, runs, ang, eps_max, styles)
+    for ax, val in ((a_u, u_max), (a_eps, 1.0)):
+        ax.axhline(val, color=BOUND_COLOUR, ls="--", lw=1.0)
+        ax.axhline(-val, color=BOUND_COLOUR, ls="--", lw=1.0)
+    for sign in (1.0, -1.0):
+        a_th.axhline(sign * s1_max * ang, color="0.45", ls=":", lw=1.0)
+    a_th.set_title(f"θ and reference (dashed) [{p.angle_unit}], ±s̄1 dotted")
+    a_u.set_title("control input u [-], ±ū dashed")
+    a_eps.set_title("ESO errors ε/hε: ε1 solid, ε2 dashed, ε3 dotted")
+    # tracking error; reference lines labelled in place (a legend would hide them)
+    _plot_tracking_error(a_err, p)
+    # RH-ESO decisions
+    _plot_eso_decisions(a_l, mpc_runs, styles)
+    # J* and the Lyapunov margin on one log axis
+    _plot_cost_and_margin(a_J, mpc_runs)
     for ax in (a_J, a_l):
         if not ax.lines:
             ax.text(0.5, 0.5, "no MPC run in this scenario", ha="center", va="center",
@@ -804,15 +841,7 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
             if not _has_data(ax):
                 ax.set_xlim(0.0, t_end)
     # the controllers' colours once, for the whole figure
-    handles = [Line2D([], [], color=controller_style(r.controller, i)[0])
-               for i, r in enumerate(runs)] + [Line2D([], [], color="k", ls="--", lw=0.9)]
-    labels = [controller_style(r.controller, i)[1] for i, r in enumerate(runs)]
-    labels += ["reference"]
-    if any(r.error_es is not None for r in runs):
-        handles.append(Line2D([], [], color="0.3", ls=":", lw=0.9))
-        labels.append("‖e_s‖ = ‖(v1 − θ, v2 − θ')‖ (MPC)")
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=7,
-               frameon=False, bbox_to_anchor=(0.5, 1.0))
+    _controller_legend(fig, runs)
     for ax in axs.ravel():
         _lean(ax.xaxis, 5)
         if ax.get_yscale() == "linear":
@@ -822,6 +851,7 @@ def _draw_scenario(fig: Any, axs: np.ndarray, p: ScenarioPlot) -> str:
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.065, top=0.93, wspace=0.24,
                         hspace=0.42)
     return svg_string(fig, key=key, label=label)
+
 
 
 def cost_figure(groups: Sequence[tuple[str, Sequence[tuple[str, float]]]], *,
