@@ -305,29 +305,19 @@ def _assumption(name: str, status: AssumptionStatus, value: float | None,
                       unit=unit, note=note, extra=extra)
 
 
-def assumption_ledger(design: Design, model: Model,
-                      analysis: AssumptionAnalysis | None = None) -> tuple[Assumption, ...]:
-    """The ledger A1–A6 before simulation: status, value used, derived value, reason.
-
-    Rules (docs/derivation.md §11): *proved* when implied by the design and the certified
-    rows; *given* when the number is the design file's and the certificate cannot derive it
-    (or it is smaller than the derived one); *neglected* when treated as zero.
-    """
-    a = analyse_assumptions(design, model) if analysis is None else analysis
+def _plant_box_assumption(design: Design, a: AssumptionAnalysis) -> Assumption:
+    """A1: the plant stays in the box the bounds use (proved from the envelope, or given)."""
     c = design.constraints
     crt = design.certificate
-    out: list[Assumption] = []
-
-    # A1 -------------------------------------------------------------------------------------
     env = a.envelope
     if "plant_box" in crt.given or env is None:
         why = ('marked given ([certificate] given = ["plant_box"])' if env is not None
                else "no reference envelope constraints.ref_max")
-        out.append(_assumption(
+        return _assumption(
             "plant_box", "given", c.s1_max, None if env is None else env.theta_max, "rad",
             f"{why}: the bounds use s̄1 = {_deg(c.s1_max)}°, s̄2 = {_deg(c.s2_max)}°/s as the "
             f"plant box; the simulation checks |θ|, |θ'| against them",
-            theta_max=c.s1_max, omega_max=c.s2_max))
+            theta_max=c.s1_max, omega_max=c.s2_max)
     else:
         if env.proved:
             note = (f"θ̄ = v̄1 + r̄1 + hε1 = {_deg(env.theta_max)}° ≤ s̄1 = {_deg(c.s1_max)}° and "
@@ -343,53 +333,59 @@ def assumption_ledger(design: Design, model: Model,
                     f"{_deg(env.theta_max)}°, θ̄' = {_deg(env.omega_max)}°/s; "
                     f"{' and '.join(halves)}, so every bound that needs the plant box "
                     f"(w̄d, Δ̄d, η̄1) uses θ̄, θ̄' instead of s̄1, s̄2")
-        out.append(_assumption("plant_box", "proved", env.theta_max, env.theta_max, "rad", note,
-                               theta_max=env.theta_max, omega_max=env.omega_max,
-                               angle_within_s1=env.angle_proved,
-                               rate_within_s2=env.rate_proved))
+        return _assumption("plant_box", "proved", env.theta_max, env.theta_max, "rad", note,
+                           theta_max=env.theta_max, omega_max=env.omega_max,
+                           angle_within_s1=env.angle_proved,
+                           rate_within_s2=env.rate_proved)
 
-    # A2 -------------------------------------------------------------------------------------
+
+def _w_bound_assumption(design: Design, model: Model, a: AssumptionAnalysis) -> Assumption:
+    """A2: the bound w̄d on the lumped disturbance (with a witness when given)."""
+    c = design.constraints
     w = a.w_derived
     wd = None if w is None else w.total
     box_text = ("the nominal plant" if not design.plant_range
                 else "the plant box " + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]"
                                                  for k, (lo, hi) in design.plant_range.items()))
     if wd is None:
-        out.append(_assumption(
+        entry = _assumption(
             "w_bound", "given", model.w_max, None, "rad/s^2",
             f"θ̄ = {_deg(a.theta_max)}° > 90°: no bound derived; w̄d = {model.w_max:.6g} is "
-            f"taken as given"))
+            f"taken as given")
     elif c.w_max is None:
         if model.w_max >= wd:
-            out.append(_assumption(
+            entry = _assumption(
                 "w_bound", "proved", model.w_max, wd, "rad/s^2",
                 f"w̄d = {model.w_max:.6g} from the model; the bound over {box_text} with "
                 f"θ̄ = {_deg(a.theta_max)}° is {wd:.6g} (rigorous interval arithmetic)",
-                terms=w.terms))
+                terms=w.terms)
         else:
-            out.append(_assumption(
+            entry = _assumption(
                 "w_bound", "given", model.w_max, wd, "rad/s^2",
                 f"the certificate uses w̄d = {model.w_max:.6g} (the nominal model at s̄1), "
                 f"below the bound {wd:.6g} over {box_text} with θ̄ = {_deg(a.theta_max)}°; "
-                f"write constraints.w_max = {wd:.6g} to cover it", terms=w.terms))
+                f"write constraints.w_max = {wd:.6g} to cover it", terms=w.terms)
     elif c.w_max >= wd:
-        out.append(_assumption(
+        entry = _assumption(
             "w_bound", "proved", float(c.w_max), wd, "rad/s^2",
             f"given w̄d = {c.w_max:.6g} ≥ the derived bound {wd:.6g} over {box_text} with "
-            f"θ̄ = {_deg(a.theta_max)}°", terms=w.terms))
+            f"θ̄ = {_deg(a.theta_max)}°", terms=w.terms)
     else:
-        out.append(_assumption(
+        entry = _assumption(
             "w_bound", "given", float(c.w_max), wd, "rad/s^2",
             f"given w̄d = {c.w_max:.6g} is below the derived bound {wd:.6g} over {box_text} "
-            f"with θ̄ = {_deg(a.theta_max)}°", terms=w.terms))
-    if out[-1].status == "given" and wd is not None:
+            f"with θ̄ = {_deg(a.theta_max)}°", terms=w.terms)
+    if entry.status == "given" and wd is not None:
         # the derived bound is an upper bound: only a point of the box decides (a witness)
         wit = lumped_disturbance_witness(_nominal_parameters(design), design.plant_range or None,
                                          a.theta_max, c.u_max)
-        out[-1] = dataclasses.replace(out[-1], extra={**out[-1].extra,
-                                                      "witness": wit.to_dict()})
+        entry = dataclasses.replace(entry, extra={**entry.extra, "witness": wit.to_dict()})
+    return entry
 
-    # A3 -------------------------------------------------------------------------------------
+
+def _dw_assumption(design: Design, a: AssumptionAnalysis) -> Assumption:
+    """A3: the bound Δ̄d on the disturbance's rate (docs/derivation.md §13)."""
+    c = design.constraints
     dd = a.dd_derived
     ddv = None if dd is None else dd.total
     du_text = (f"Δū = {c.du_max:g}" if c.du_max is not None
@@ -406,27 +402,31 @@ def assumption_ledger(design: Design, model: Model,
                                               a.omega_max, c.u_max, design.T, c.du_max)
             if wit_dd is not None:
                 extra_dw["witness"] = wit_dd.to_dict()
-        out.append(_assumption(
+        return _assumption(
             "dw", "proved" if ddv is not None and c.dw_max >= ddv else "given",
             float(c.dw_max), ddv, "rad/s^3",
             f"dw_max = {c.dw_max:.6g} rad/s^3 enters the tightening, the terminal set and σ "
             f"through F_e J, one step at a time (§13)"
-            + derived_text, terms=None if dd is None else dd.terms, **extra_dw))
+            + derived_text, terms=None if dd is None else dd.terms, **extra_dw)
     elif c.du_max is not None and a.dd_used is not None:
-        out.append(_assumption(
+        return _assumption(
             "dw", "given", a.dd_used, ddv, "rad/s^3",
             f"Δ̄d = {a.dd_used:.6g} rad/s^3 derived from the input-rate bound du_max = "
             f"{c.du_max:g}, which the MPC does not enforce: the input rate is a given "
             f"assumption and the simulation checks |Δu| and |Δd|" + derived_text,
-            terms=dd.terms if dd is not None else None, du_max=c.du_max))
+            terms=dd.terms if dd is not None else None, du_max=c.du_max)
     else:
-        out.append(_assumption(
+        return _assumption(
             "dw", "neglected", None, ddv, "rad/s^3",
             "Δd = 0 as in the paper (deviation D2): neither constraints.dw_max nor "
             "constraints.du_max is given" + derived_text,
-            terms=None if dd is None else dd.terms))
+            terms=None if dd is None else dd.terms)
 
-    # A4 -------------------------------------------------------------------------------------
+
+def _sampled_data_assumption(design: Design, a: AssumptionAnalysis) -> Assumption:
+    """A4: the sampled-data residual η1 of the s1 row (docs/derivation.md §14)."""
+    c = design.constraints
+    crt = design.certificate
     eta = a.eta1
     etav = None if eta is None else eta.total
     ratio_text = ""
@@ -444,16 +444,16 @@ def assumption_ledger(design: Design, model: Model,
     extra = {} if a.eta1_ratio is None else {
         "ratio": dict(zip(a.row_names, a.eta1_ratio.tolist(), strict=True))}
     if crt.scope == "design-model":
-        out.append(_assumption(
+        return _assumption(
             "sampled_data", "out_of_scope", 0.0, etav, "rad/s",
             "design-model scope: the statement is about the Euler model (3), whose s1 row has "
             "no residual (η1 = 0)" + ("" if not eta_text else "; " + eta_text) + ratio_text,
-            **extra))
+            **extra)
     else:
         if etav is None:
-            out.append(_assumption(
+            return _assumption(
                 "sampled_data", "neglected", None, None, "rad/s",
-                "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra))
+                "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra)
         else:
             if c.w_max is not None:  # θ̈̄ used the given w̄d: a witness checks it
                 wit_eta = sampled_residual_witness(_nominal_parameters(design),
@@ -466,27 +466,31 @@ def assumption_ledger(design: Design, model: Model,
             eta_box = (etav if c.w_max is None else
                        sampled_residual_bound(a.box, a.theta_max, c.u_max, design.T).total)
             if etav >= eta_box:
-                out.append(_assumption(
+                return _assumption(
                     "sampled_data", "proved", etav, etav, "rad/s",
                     "sampled-plant scope: " + eta_text + " over the plant box enters the "
                     "tightening, the terminal set and σ through F_e J_η (§14)" + ratio_text,
-                    **extra))
+                    **extra)
             else:
-                out.append(_assumption(
+                return _assumption(
                     "sampled_data", "given", etav, eta_box, "rad/s",
                     "sampled-plant scope: " + eta_text + " enters the tightening, the terminal "
                     f"set and σ through F_e J_η (§14), but it uses the given w̄d = "
                     f"{c.w_max:.6g}, below the plant's own kw, gravity terms over the plant box: "
                     f"their bound gives η̄1 = {eta_box:.4g} rad/s; raise constraints.w_max"
-                    + ratio_text, **extra))
+                    + ratio_text, **extra)
 
-    # A5 -------------------------------------------------------------------------------------
-    out.append(_assumption(
+
+def _initial_state_assumption() -> Assumption:
+    """A5: every use of the design starts where Prob 1 is feasible."""
+    return _assumption(
         "initial_state", "given", None, None, "",
         "Lemma 1 is a statement for initial states at which Prob 1 is feasible; each use of "
-        "the design must start there (the simulation checks step 0 of every scenario)"))
+        "the design must start there (the simulation checks step 0 of every scenario)")
 
-    # A6 -------------------------------------------------------------------------------------
+
+def _parameter_ranges_assumption(design: Design, a: AssumptionAnalysis) -> Assumption:
+    """A6: the true plant's parameters lie in [plant.range] (nominal without one)."""
     if design.plant_range:
         rng = ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in design.plant_range.items())
         note = (f"the true plant has {rng} (SI; the designer's claim), the other parameters "
@@ -495,9 +499,24 @@ def assumption_ledger(design: Design, model: Model,
     else:
         note = ("no [plant.range]: the true plant is assumed to have exactly the nominal "
                 "parameters")
-    out.append(_assumption("parameter_ranges", "given", None, None, "", note,
-                           ranges={k: list(v) for k, v in design.plant_range.items()},
-                           coefficient_box={k: list(v) for k, v in a.box.items()}))
+    return _assumption("parameter_ranges", "given", None, None, "", note,
+                       ranges={k: list(v) for k, v in design.plant_range.items()},
+                       coefficient_box={k: list(v) for k, v in a.box.items()})
+
+
+def assumption_ledger(design: Design, model: Model,
+                      analysis: AssumptionAnalysis | None = None) -> tuple[Assumption, ...]:
+    """The ledger A1–A6 before simulation: status, value used, derived value, reason.
+
+    Rules (docs/derivation.md §11): *proved* when implied by the design and the certified
+    rows; *given* when the number is the design file's and the certificate cannot derive it
+    (or it is smaller than the derived one); *neglected* when treated as zero.
+    """
+    a = analyse_assumptions(design, model) if analysis is None else analysis
+    crt = design.certificate
+    out = [_plant_box_assumption(design, a), _w_bound_assumption(design, model, a),
+           _dw_assumption(design, a), _sampled_data_assumption(design, a),
+           _initial_state_assumption(), _parameter_ranges_assumption(design, a)]
     neglect = set(crt.neglect)
     return tuple(dataclasses.replace(x, accepted=x.status == "neglected" and x.name in neglect)
                  for x in out)
@@ -604,6 +623,168 @@ def _step0_infeasible(simulation: Any, design: Design) -> list[str]:
     return bad
 
 
+@dataclass
+class _Evidence:
+    """What the simulation says about one assumption (see :func:`assumption_checks`)."""
+
+    obs: Observation | None = None
+    margin: float | None = None
+    text: str = ""
+    exceeded: list[str] = field(default_factory=list)
+    keys: list[str] = field(default_factory=list)  # the design-file key of each exceeded one
+
+    def hit(self, text: str, key: str) -> None:
+        """Record that the simulation exceeded the assumption (``key``: what to change)."""
+        self.exceeded.append(text)
+        self.keys.append(key)
+
+
+def _plant_box_evidence(a: Assumption, design: Design, simulation: Any, ev: _Evidence) -> None:
+    """A1: simulated |θ|, |θ'| against θ̄, θ̄' and the TD outputs against ref_max."""
+    c = design.constraints
+    th = float(a.extra.get("theta_max", c.s1_max))
+    om = float(a.extra.get("omega_max", c.s2_max))
+    o_th = _largest(simulation, design, "theta", "max_abs_theta")
+    o_om = _largest(simulation, design, "omega", "max_abs_omega")
+    ev.obs = o_th
+    parts = []
+    if o_th is not None:
+        parts.append(f"|θ| ≤ {_deg(o_th.value)}° ({o_th.where()})")
+        ev.margin = (th - o_th.value) / th
+        if o_th.value > th:
+            ev.hit(f"|θ| = {_deg(o_th.value)}° > θ̄ = {_deg(th)}°",
+                   "constraints.ref_max" if a.status == "proved" else "constraints.s1_max")
+    if o_om is not None:
+        parts.append(f"|θ'| ≤ {_deg(o_om.value)}°/s ({o_om.where()})")
+        m2 = (om - o_om.value) / om
+        ev.margin = m2 if ev.margin is None else min(ev.margin, m2)
+        if o_om.value > om:
+            ev.hit(f"|θ'| = {_deg(o_om.value)}°/s > θ̄' = {_deg(om)}°/s",
+                   "constraints.ref_max" if a.status == "proved" else "constraints.s2_max")
+    if c.ref_max is not None:
+        o_v1 = _largest(simulation, design, "v1", "")
+        o_v2 = _largest(simulation, design, "v2", "")
+        for o, lim, what, u in ((o_v1, c.ref_max[0], "|v1|", "°"),
+                                (o_v2, c.ref_max[1], "|v2|", "°/s")):
+            if o is not None:
+                parts.append(f"{what} ≤ {_deg(o.value)}{u} ({o.where()})")
+                if o.value > lim * (1 + 1e-9):
+                    ev.hit(f"the TD output {what} = {_deg(o.value)}{u} exceeds "
+                           f"constraints.ref_max = {_deg(lim)}{u} ({o.where()})",
+                           "constraints.ref_max")
+    ev.text = "; simulated " + ", ".join(parts) if parts else ""
+
+
+def _w_bound_evidence(a: Assumption, design: Design, simulation: Any, ev: _Evidence) -> None:
+    """A2: the simulated lumped disturbance |w_d| against w̄d."""
+    ev.obs = obs = _largest(simulation, design, "w_d", "max_abs_w_d")
+    if obs is not None and a.value:
+        ev.text = f"; simulated |w_d| ≤ {obs.value:.4g} ({obs.where()})"
+        ev.margin = (a.value - obs.value) / a.value
+        if obs.value > a.value:
+            ev.hit(f"|w_d| = {obs.value:.4g} > w̄d = {a.value:.4g}", "constraints.w_max")
+
+
+def _dw_evidence(a: Assumption, design: Design, simulation: Any, ev: _Evidence) -> None:
+    """A3: the simulated |Δd| against Δ̄d, and |Δu| against du_max when Δ̄d comes from it."""
+    c = design.constraints
+    ev.obs = obs = _largest(simulation, design, "dd", "max_abs_dd")
+    if obs is not None:
+        ev.text = f"; simulated |Δd| ≤ {obs.value:.4g} rad/s^3 ({obs.where()})"
+        if a.value:
+            ev.margin = (a.value - obs.value) / a.value
+            if obs.value > a.value:
+                ev.hit(f"|Δd| = {obs.value:.4g} > Δ̄d = {a.value:.4g} rad/s^3",
+                       "constraints.dw_max" if c.dw_max is not None
+                       else "constraints.du_max")
+    if c.du_max is not None and c.dw_max is None:
+        o_du = _input_rate(simulation, design)
+        if o_du is not None:
+            ev.text += f"; |Δu| ≤ {o_du.value:.4g} ({o_du.where()})"
+            if o_du.value > c.du_max:
+                ev.hit(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}",
+                       "constraints.du_max")
+
+
+def _sampled_data_evidence(a: Assumption, design: Design, simulation: Any,
+                           ev: _Evidence) -> None:
+    """A4: the simulated sampled-data residual |η1| against the η̄1 the sets use."""
+    ev.obs = obs = _sampled_residual(simulation, design)
+    if obs is not None:
+        ev.text = f"; simulated |η1| ≤ {obs.value:.4g} rad/s ({obs.where()})"
+        # the value the sets use: the derived one when proved, the given-based one
+        limit = a.value if a.status == "given" else a.derived
+        if limit:
+            ev.margin = (limit - obs.value) / limit
+            if obs.value > limit and a.status in ("proved", "given"):
+                ev.hit(f"|η1| = {obs.value:.4g} > η̄1 = {limit:.4g}", "certificate.scope")
+
+
+def _initial_state_evidence(a: Assumption, design: Design, simulation: Any,
+                            ev: _Evidence) -> None:
+    """A5: Prob 1 feasible at step 0 of every simulated scenario."""
+    bad = _step0_infeasible(simulation, design)
+    if bad:
+        ev.hit("Prob 1 is not feasible at step 0 of " + ", ".join(bad), "scenario")
+    elif simulation is not None:
+        ev.text = "; Prob 1 was feasible at step 0 of every scenario simulated"
+
+
+def _parameter_ranges_evidence(a: Assumption, design: Design, simulation: Any,
+                               ev: _Evidence) -> None:
+    """A6: the worst Monte Carlo plant, when there is a simulation."""
+    if simulation is None:
+        return
+    mc = getattr(simulation, "monte_carlo", None) or {}
+    worst = mc.get("worst_plant")
+    if worst:
+        ev.text = (f"; worst Monte Carlo plant {worst.get('parameters')} "
+                   f"(run {worst.get('run')}, {worst.get('metric')} = "
+                   f"{worst.get('value'):.4g})")
+
+
+_EVIDENCE = {"plant_box": _plant_box_evidence, "w_bound": _w_bound_evidence,
+             "dw": _dw_evidence, "sampled_data": _sampled_data_evidence,
+             "initial_state": _initial_state_evidence,
+             "parameter_ranges": _parameter_ranges_evidence}
+
+
+def _status_and_message(a: Assumption, msg: str, ev: _Evidence, simulated: bool
+                        ) -> tuple[str, str]:
+    """The check's status by the ledger rules of :func:`assumption_checks`, and its message."""
+    exceeded = ev.exceeded
+    if a.status == "proved":
+        if exceeded:
+            status, msg = "fail", (msg + "; but a simulation contradicts it: "
+                                   + "; ".join(exceeded) + " (a modelling error: the "
+                                   "certificate's premises do not hold in that scenario)")
+        else:
+            status = "pass"
+    elif a.status == "given":
+        if exceeded:
+            status = "fail"
+            msg += "; exceeded in simulation: " + "; ".join(exceeded) + ". " + (
+                "Start each scenario where Prob 1 is feasible (its initial state, "
+                "mpc.initial_state), or make Prob 1 feasible there (the terminal.* and "
+                "sets.* checks say what is empty)" if a.name == "initial_state" else
+                f"Raise or derive the value ({ev.keys[0]}) or change the scenario")
+        else:
+            status = "warn"
+            if not simulated:
+                msg += " (not simulated: no evidence)"
+    elif a.status == "out_of_scope":
+        status = "warn"
+    else:  # neglected
+        if a.accepted:
+            status = "warn"
+            msg += f' (accepted: [certificate] neglect lists "{a.name}")'
+        else:
+            status = "fail"
+            msg += (f'. Give a bound ({_KEYS[a.name]}) or accept the neglect explicitly '
+                    f'with [certificate] neglect = ["{a.name}"]')
+    return status, msg
+
+
 def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
                       simulation: Any = None) -> tuple[tuple[Assumption, ...], list[Check]]:
     """The ``assume.*`` checks, with the simulation evidence when there is a simulation.
@@ -613,103 +794,18 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
     lists it (then it warns); *out_of_scope* warns. Margins: (value used − simulated max) /
     value used where both exist, else None.
     """
-    c = design.constraints
     out_ledger: list[Assumption] = []
     checks: list[Check] = []
     simulated = simulation is not None
     for a in ledger:
-        obs: Observation | None = None
-        exceeded: list[str] = []
-        keys: list[str] = []  # the design-file key of each exceeded quantity
-
-        def hit(text: str, key: str, exceeded: list[str] = exceeded,
-                keys: list[str] = keys) -> None:
-            exceeded.append(text)
-            keys.append(key)
-        margin: float | None = None
-        evidence = ""
-        if a.name == "plant_box":
-            th = float(a.extra.get("theta_max", c.s1_max))
-            om = float(a.extra.get("omega_max", c.s2_max))
-            o_th = _largest(simulation, design, "theta", "max_abs_theta")
-            o_om = _largest(simulation, design, "omega", "max_abs_omega")
-            obs = o_th
-            parts = []
-            if o_th is not None:
-                parts.append(f"|θ| ≤ {_deg(o_th.value)}° ({o_th.where()})")
-                margin = (th - o_th.value) / th
-                if o_th.value > th:
-                    hit(f"|θ| = {_deg(o_th.value)}° > θ̄ = {_deg(th)}°",
-                        "constraints.ref_max" if a.status == "proved" else "constraints.s1_max")
-            if o_om is not None:
-                parts.append(f"|θ'| ≤ {_deg(o_om.value)}°/s ({o_om.where()})")
-                m2 = (om - o_om.value) / om
-                margin = m2 if margin is None else min(margin, m2)
-                if o_om.value > om:
-                    hit(f"|θ'| = {_deg(o_om.value)}°/s > θ̄' = {_deg(om)}°/s",
-                        "constraints.ref_max" if a.status == "proved" else "constraints.s2_max")
-            if c.ref_max is not None:
-                o_v1 = _largest(simulation, design, "v1", "")
-                o_v2 = _largest(simulation, design, "v2", "")
-                for o, lim, what, u in ((o_v1, c.ref_max[0], "|v1|", "°"),
-                                        (o_v2, c.ref_max[1], "|v2|", "°/s")):
-                    if o is not None:
-                        parts.append(f"{what} ≤ {_deg(o.value)}{u} ({o.where()})")
-                        if o.value > lim * (1 + 1e-9):
-                            hit(f"the TD output {what} = {_deg(o.value)}{u} exceeds "
-                                f"constraints.ref_max = {_deg(lim)}{u} ({o.where()})",
-                                "constraints.ref_max")
-            evidence = "; simulated " + ", ".join(parts) if parts else ""
-        elif a.name == "w_bound":
-            obs = _largest(simulation, design, "w_d", "max_abs_w_d")
-            if obs is not None and a.value:
-                evidence = f"; simulated |w_d| ≤ {obs.value:.4g} ({obs.where()})"
-                margin = (a.value - obs.value) / a.value
-                if obs.value > a.value:
-                    hit(f"|w_d| = {obs.value:.4g} > w̄d = {a.value:.4g}", "constraints.w_max")
-        elif a.name == "dw":
-            obs = _largest(simulation, design, "dd", "max_abs_dd")
-            if obs is not None:
-                evidence = f"; simulated |Δd| ≤ {obs.value:.4g} rad/s^3 ({obs.where()})"
-                if a.value:
-                    margin = (a.value - obs.value) / a.value
-                    if obs.value > a.value:
-                        hit(f"|Δd| = {obs.value:.4g} > Δ̄d = {a.value:.4g} rad/s^3",
-                            "constraints.dw_max" if c.dw_max is not None
-                            else "constraints.du_max")
-            if c.du_max is not None and c.dw_max is None:
-                o_du = _input_rate(simulation, design)
-                if o_du is not None:
-                    evidence += f"; |Δu| ≤ {o_du.value:.4g} ({o_du.where()})"
-                    if o_du.value > c.du_max:
-                        hit(f"|Δu| = {o_du.value:.4g} > du_max = {c.du_max:g}",
-                            "constraints.du_max")
-        elif a.name == "sampled_data":
-            obs = _sampled_residual(simulation, design)
-            if obs is not None:
-                evidence = f"; simulated |η1| ≤ {obs.value:.4g} rad/s ({obs.where()})"
-                # the value the sets use: the derived one when proved, the given-based one
-                limit = a.value if a.status == "given" else a.derived
-                if limit:
-                    margin = (limit - obs.value) / limit
-                    if obs.value > limit and a.status in ("proved", "given"):
-                        hit(f"|η1| = {obs.value:.4g} > η̄1 = {limit:.4g}", "certificate.scope")
-        elif a.name == "initial_state":
-            bad = _step0_infeasible(simulation, design)
-            if bad:
-                hit("Prob 1 is not feasible at step 0 of " + ", ".join(bad), "scenario")
-            elif simulated:
-                evidence = "; Prob 1 was feasible at step 0 of every scenario simulated"
-        elif a.name == "parameter_ranges" and simulated:
-            mc = getattr(simulation, "monte_carlo", None) or {}
-            worst = mc.get("worst_plant")
-            if worst:
-                evidence = (f"; worst Monte Carlo plant {worst.get('parameters')} "
-                            f"(run {worst.get('run')}, {worst.get('metric')} = "
-                            f"{worst.get('value'):.4g})")
-        a = dataclasses.replace(a, observed=obs)
+        ev = _Evidence()
+        gather = _EVIDENCE.get(a.name)
+        if gather is not None:
+            gather(a, design, simulation, ev)
+        margin = ev.margin
+        a = dataclasses.replace(a, observed=ev.obs)
         out_ledger.append(a)
-        msg = f"{a.label} {a.title}: {a.status.replace('_', ' ')} — {a.note}{evidence}"
+        msg = f"{a.label} {a.title}: {a.status.replace('_', ' ')} — {a.note}{ev.text}"
         refuted = _refuting_witness(a, design)
         if refuted is not None:
             text, key = refuted
@@ -718,36 +814,8 @@ def assumption_checks(design: Design, ledger: tuple[Assumption, ...],
             msg += "; refuted by the design itself: " + text
             checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=key))
             continue
-        if a.status == "proved":
-            if exceeded:
-                status, msg = "fail", (msg + "; but a simulation contradicts it: "
-                                       + "; ".join(exceeded) + " (a modelling error: the "
-                                       "certificate's premises do not hold in that scenario)")
-            else:
-                status = "pass"
-        elif a.status == "given":
-            if exceeded:
-                status = "fail"
-                msg += "; exceeded in simulation: " + "; ".join(exceeded) + ". " + (
-                    "Start each scenario where Prob 1 is feasible (its initial state, "
-                    "mpc.initial_state), or make Prob 1 feasible there (the terminal.* and "
-                    "sets.* checks say what is empty)" if a.name == "initial_state" else
-                    f"Raise or derive the value ({keys[0]}) or change the scenario")
-            else:
-                status = "warn"
-                if not simulated:
-                    msg += " (not simulated: no evidence)"
-        elif a.status == "out_of_scope":
-            status = "warn"
-        else:  # neglected
-            if a.accepted:
-                status = "warn"
-                msg += f' (accepted: [certificate] neglect lists "{a.name}")'
-            else:
-                status = "fail"
-                msg += (f'. Give a bound ({_KEYS[a.name]}) or accept the neglect explicitly '
-                        f'with [certificate] neglect = ["{a.name}"]')
-        key = keys[0] if status == "fail" and keys else _KEYS[a.name]
+        status, msg = _status_and_message(a, msg, ev, simulated)
+        key = ev.keys[0] if status == "fail" and ev.keys else _KEYS[a.name]
         checks.append(Check(a.check_id, status, finite_or_none(margin), msg, key=key))
     return tuple(out_ledger), checks
 
