@@ -7,6 +7,7 @@ repository.
 
 from __future__ import annotations
 
+import ast
 import re
 
 from conftest import ROOT
@@ -46,3 +47,51 @@ def test_every_cited_section_exists():
         for p in (ROOT / d).rglob("*.py"):
             cited |= set(re.findall(r"derivation(?:\.md)? §(\d+)", p.read_text(encoding="utf-8")))
     assert cited and cited <= sections, f"cited sections missing from docs: {cited - sections}"
+
+
+MAX_FUNCTION_CODE_LINES = 100
+# Functions still over the limit, in modules another line of work is changing; each is
+# (path relative to the repository, function name). Remove an entry once it is split.
+LONG_FUNCTIONS_ALLOWED = {
+    ("pamcert/simulation/run.py", "run_scenario"),
+    ("pamcert/certificate/lmi.py", "certify_lmi"),
+    ("pamcert/cli/app.py", "build_parser"),
+}
+
+
+def function_code_lines(source: str) -> list[tuple[str, int]]:
+    """(name, lines of code) for every function in ``source``.
+
+    Lines of code exclude the docstring, blank lines and lines holding only a comment.
+    """
+    lines = source.splitlines()
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        body = node.body
+        if ast.get_docstring(node, clean=False) is not None:
+            first = body[1].lineno if len(body) > 1 else node.end_lineno + 1
+        else:
+            first = body[0].lineno
+        code = [ln for ln in lines[first - 1:node.end_lineno]
+                if ln.strip() and not ln.strip().startswith("#")]
+        out.append((node.name, len(code)))
+    return out
+
+
+def test_functions_have_at_most_100_lines_of_code():
+    too_long = []
+    for p in sorted((ROOT / "pamcert").rglob("*.py")):
+        rel = p.relative_to(ROOT).as_posix()
+        for name, n in function_code_lines(p.read_text(encoding="utf-8")):
+            if n > MAX_FUNCTION_CODE_LINES and (rel, name) not in LONG_FUNCTIONS_ALLOWED:
+                too_long.append(f"{rel}: {name} has {n} lines of code")
+    assert not too_long, "split into named helpers:\n" + "\n".join(too_long)
+
+
+def test_the_function_length_count_can_fail():
+    body = "".join(f"    x{i} = {i}\n" for i in range(101))
+    source = 'def f():\n    """Doc.\n\n    More doc.\n    """\n\n    # note\n' + body
+    assert function_code_lines(source) == [("f", 101)]
+    assert function_code_lines("def g():\n    return 1\n") == [("g", 1)]
