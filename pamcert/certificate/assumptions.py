@@ -55,7 +55,6 @@ __all__ = [
     "assumption_checks",
     "assumption_ledger",
     "effective_dd_max",
-    "neglected_names",
     "sampled_residual_max",
 ]
 
@@ -863,8 +862,3 @@ def _witness_margin(a: Assumption) -> float | None:
     if not wit or not a.value:
         return None
     return (a.value - float(wit["value"])) / a.value
-
-
-def neglected_names(ledger: tuple[Assumption, ...]) -> list[str]:
-    """Names of the neglected assumptions the design accepts (for the verdict line)."""
-    return [a.name for a in ledger if a.status == "neglected" and a.accepted]
