@@ -254,8 +254,16 @@ def test_check_falsify_fails_the_given_assumption_with_the_file(tmp_path, capsys
 
 
 def test_cma_method_respects_the_budget(variant):
-    pytest.importorskip("cma")
+    """CMA-ES is optional (the benchmark compares it): without the package the method says how
+    to get it; with it, the search stops at the budget."""
     ctx, base = variant
+    try:
+        import cma  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="pip install cma"):
+            F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
+                     stop_at_first=False)
+        return
     res = F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
                    stop_at_first=False)
     assert len(res.rows) == 14 and res.stopped == "budget"

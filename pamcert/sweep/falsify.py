@@ -598,7 +598,11 @@ def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[floa
 
     Runs until ``evaluate`` raises (budget, time or a counterexample found).
     """
-    import cma
+    try:
+        import cma
+    except ImportError as exc:  # an optional package: measured for the benchmark, not a dependency
+        raise ImportError("method 'cma' needs the optional package cma (pip install cma); "
+                          "the default method 'de' needs nothing beyond scipy") from exc
     from scipy.stats import qmc
 
     init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
