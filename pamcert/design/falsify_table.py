@@ -30,7 +30,7 @@ from pydantic import ValidationError
 
 from pamcert.design.expr import parse_expression
 from pamcert.design.problems import Problem, error_problems, problems_to_error
-from pamcert.design.scenario import _range, _ranges
+from pamcert.design.scenario import _ranges, disturbance_scale_range
 from pamcert.design.schema import FalsifyModel
 from pamcert.design.types import Constraints, FalsifySettings, Scenario
 from pamcert.design.units import QuantityError, describe_value, parse_frequency
@@ -81,21 +81,13 @@ def _frequency_range(m: FalsifyModel, problems: list[Problem]) -> tuple[float, f
 def _disturbance_scale(m: FalsifyModel, has_terms: bool, problems: list[Problem]
                        ) -> tuple[float, float]:
     """The range of the factor on d and f; (1, 1) when not given."""
-    scale = (1.0, 1.0)
-    if m.disturbance_scale is not None:
-        got = _range(m.disturbance_scale, "dimensionless", "falsify.disturbance_scale",
-                     problems)
-        if got is not None:
-            if got[0] < 0:
-                problems.append(("falsify.disturbance_scale",
-                                 f"scales must be >= 0, got "
-                                 f"{describe_value(m.disturbance_scale)}"))
-            if not has_terms:
-                problems.append(("falsify.disturbance_scale",
-                                 "there is no d or f to scale: give falsify.d / falsify.f or "
-                                 "a model37 scenario with them"))
-            scale = got
-    return scale
+    if m.disturbance_scale is None:
+        return (1.0, 1.0)
+    got = disturbance_scale_range(
+        m.disturbance_scale, "falsify.disturbance_scale", has_terms,
+        "there is no d or f to scale: give falsify.d / falsify.f or a model37 scenario with "
+        "them", problems)
+    return (1.0, 1.0) if got is None else got
 
 
 def parse_falsify(raw: dict[str, Any] | None, scenarios: Sequence[Scenario],

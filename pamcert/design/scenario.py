@@ -262,6 +262,19 @@ def _range(pair: Any, kind: str, key: str, problems: list[Problem]
     return lo, hi
 
 
+def disturbance_scale_range(value: Any, key: str, has_terms: bool, no_terms: str,
+                            problems: list[Problem]) -> tuple[float, float] | None:
+    """A ``[lo, hi]`` range of the factor on d and f (``None`` when unreadable): both ends
+    ``>= 0``, and something to scale (else ``no_terms`` is the problem at ``key``)."""
+    scale = _range(value, "dimensionless", key, problems)
+    if scale is not None:
+        if scale[0] < 0:
+            problems.append((key, f"scales must be >= 0, got {describe_value(value)}"))
+        if not has_terms:
+            problems.append((key, no_terms))
+    return scale
+
+
 def _ranges(value: Any, kinds: tuple[str, ...], key: str, problems: list[Problem]
             ) -> tuple[tuple[float, float], ...] | None:
     """One range per state (``kinds``), or None if absent or wrong (problems recorded)."""
@@ -340,16 +353,10 @@ def parse_monte_carlo(
                      "monte_carlo.initial_s_hat", problems)
     scale = None
     if m.disturbance_scale is not None:
-        scale = _range(m.disturbance_scale, "dimensionless", "monte_carlo.disturbance_scale",
-                       problems)
-        if scale is not None:
-            if scale[0] < 0:
-                problems.append(("monte_carlo.disturbance_scale",
-                                 f"scales must be >= 0, got "
-                                 f"{describe_value(m.disturbance_scale)}"))
-            if isinstance(scen, Scenario) and scen.d is None and scen.f is None:
-                problems.append(("monte_carlo.disturbance_scale",
-                                 f"scenario {target!r} has no d or f to scale"))
+        no_terms = isinstance(scen, Scenario) and scen.d is None and scen.f is None
+        scale = disturbance_scale_range(m.disturbance_scale, "monte_carlo.disturbance_scale",
+                                        not no_terms, f"scenario {target!r} has no d or f to "
+                                        f"scale", problems)
     if problems:
         raise problems_to_error(problems, path=path, key_lines=key_lines)
     return MonteCarlo(runs=m.runs, seed=m.seed, scenario=target, initial_s=s_rng,
