@@ -323,6 +323,32 @@ def test_interrupt_then_resume_computes_only_missing(dask_cluster, tmp_path):
     assert client.submit(sum, [1, 2], pure=False).result(timeout=10) == 3
 
 
+
+class _SignalsOnCollection:
+    """An object whose finaliser receives Ctrl-C, as pyarrow's ParquetWriter does when the
+    signal lands while it closes its file: Python prints "Exception ignored" and drops it."""
+
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)
+
+
+def test_ctrl_c_swallowed_by_a_finaliser_still_stops_the_sweep(tmp_path, monkeypatch):
+    swallowed = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
+
+    def interrupt_in_a_finaliser(p):
+        if p.chunks_done == 2:
+            _SignalsOnCollection()  # collected at once: the KeyboardInterrupt is swallowed
+
+    with pytest.raises(engine.SweepInterrupted) as ei:
+        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, serial=True, chunk_size=2,
+                         progress=interrupt_in_a_finaliser)
+    assert swallowed == [KeyboardInterrupt]  # the finaliser really swallowed it
+    part = ei.value.result
+    assert part.interrupted and part.computed == 4 and len(store.read_rows(tmp_path)) == 4
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+
+
 def test_resume_false_replaces_rows_without_duplicates(dask_cluster, tmp_path):
     addr, _ = dask_cluster
     engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,

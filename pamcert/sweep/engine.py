@@ -54,7 +54,9 @@ import json
 import logging
 import math
 import os
+import signal
 import statistics
+import threading
 import time
 import traceback
 import uuid
@@ -569,6 +571,46 @@ class SweepResult:
 # --------------------------------------------------------------------- the sweep
 
 
+
+class _InterruptLatch:
+    """Remembers a Ctrl-C that library code swallowed, so the sweep still stops.
+
+    Python raises KeyboardInterrupt in whatever frame runs when SIGINT arrives.
+    If that frame is a ``__del__`` (pyarrow's ParquetWriter closes its file in
+    one, right inside every chunk write) the exception is printed as
+    "Exception ignored" and lost, and the sweep would run to the end.  Inside
+    the latch the SIGINT handler also records the signal; :meth:`check` raises
+    it again at the next chunk boundary.  A handler other than Python's default
+    (or SIGINT ignored) is left alone.
+    """
+
+    def __init__(self) -> None:
+        self.hit = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _InterruptLatch:
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if previous is signal.default_int_handler:
+                self._previous = previous
+                signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.hit = True
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+    def check(self) -> None:
+        """Raise the KeyboardInterrupt a library swallowed, once."""
+        if self.hit:
+            self.hit = False
+            raise KeyboardInterrupt
+
 class _Runner:
     def __init__(self, *, out_dir: Path, base_key: str, spec: Any, result: SweepResult,
                  index: DatasetIndex, supersede: set[str], chunk_size: int | None,
@@ -584,6 +626,7 @@ class _Runner:
         self.points_dir = out_dir / POINTS_DIR
         self.t_start = time.perf_counter()
         self.t_end: float | None = None
+        self.interrupts = _InterruptLatch()
 
     def t_point(self) -> float | None:
         return statistics.median(self.times) if self.times else None
@@ -628,6 +671,7 @@ class _Runner:
             eta = (r.to_compute - r.computed) / rate if rate > 0 else None
             self.progress(Progress(r.computed, r.to_compute, r.skipped, r.errors, r.chunks,
                                    el, rate, eta))
+        self.interrupts.check()
 
     # -- serial -------------------------------------------------------------------
     def run_serial(self, base: Any, todo: deque) -> None:
@@ -839,22 +883,10 @@ def run_sweep(
                      target_s=target_chunk_seconds, max_chunk=max_chunk_points,
                      progress=progress, fsync=fsync, inflight_per_thread=inflight_per_thread)
     try:
-        if not todo:
-            pass  # nothing to do: do not start a cluster
-        elif serial:
-            res.workers = 1
-            runner.t_start = time.perf_counter()
-            runner.run_serial(base, todo)
-        else:
-            with contextlib.ExitStack() as stack:
-                if quiet:
-                    stack.enter_context(_quiet_logs())
-                if client is None:
-                    client = stack.enter_context(open_client(
-                        scheduler_address, n_workers, worker_env=worker_env, quiet=quiet))
-                res.startup_s = time.perf_counter() - t0
-                runner.t_start = time.perf_counter()
-                runner.run_dask(client, base, todo)
+        with runner.interrupts:
+            _compute(runner, base, todo, serial=serial, quiet=quiet, client=client,
+                     scheduler_address=scheduler_address, n_workers=n_workers,
+                     worker_env=worker_env, t0=t0)
     except KeyboardInterrupt as exc:
         res.interrupted = True
         _finish(out, spec, base_key, res, runner, t0)
@@ -864,6 +896,29 @@ def run_sweep(
         raise
     _finish(out, spec, base_key, res, runner, t0)
     return res
+
+
+def _compute(runner: _Runner, base: Any, todo: deque, *, serial: bool, quiet: bool, client: Any,
+             scheduler_address: str | None, n_workers: int | None,
+             worker_env: Mapping[str, str] | None, t0: float) -> None:
+    """Evaluate *todo* in this process or on a Dask cluster (started here unless given)."""
+    res = runner.res
+    if not todo:
+        return  # nothing to do: do not start a cluster
+    if serial:
+        res.workers = 1
+        runner.t_start = time.perf_counter()
+        runner.run_serial(base, todo)
+        return
+    with contextlib.ExitStack() as stack:
+        if quiet:
+            stack.enter_context(_quiet_logs())
+        if client is None:
+            client = stack.enter_context(open_client(
+                scheduler_address, n_workers, worker_env=worker_env, quiet=quiet))
+        res.startup_s = time.perf_counter() - t0
+        runner.t_start = time.perf_counter()
+        runner.run_dask(client, base, todo)
 
 
 def _finish(out: Path, spec: Any, base_key: str, res: SweepResult, runner: _Runner,
