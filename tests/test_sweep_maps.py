@@ -74,3 +74,16 @@ def test_mark_labels_stay_inside_the_map(page):
                 assert float(x) + extent <= width, text
             else:
                 assert float(x) - extent >= 0, text
+
+
+def test_pareto_axes_are_named_in_words_and_units(page):
+    spec, html = page
+    svg = re.search(r'<svg[^>]*class="pareto"[^>]*>.*?</svg>', html, re.S).group(0)
+    assert "smallest room [%] (larger is better)" in svg
+    assert "ultimate bound σ (§8) [‖ζ‖²_P] (log; smaller is better)" in svg
+    assert ">room_min" not in svg and ">sigma" not in svg
+    # the x ticks are in percent: the certified rows' room spans 100 × (their min .. max)
+    rooms = [0.5 - abs(math.log(wc / 15)) / 4 for wc in spec.axes[0].values if 5 < wc < 60]
+    ticks = [float(t) for t in re.findall(r'text-anchor="middle">(-?[\d.]+)</text>', svg)]
+    assert min(ticks) == pytest.approx(100 * min(rooms), rel=5e-3)
+    assert max(ticks) == pytest.approx(100 * max(rooms), rel=5e-3)

@@ -30,7 +30,7 @@ from pamcert.sweep.objectives import OBJECTIVES, best_row, objective_value
 from pamcert.sweep.spec import Axis, SweepSpec
 
 __all__ = ["AXIS_SYMBOLS", "MARGIN_MAPS", "MARK_SHAPES", "MIN_MAP_WIDTH", "PAPER_DESIGNS",
-           "axis_label", "pareto_front", "render_sweep_html"]
+           "axis_label", "column_label", "pareto_front", "render_sweep_html"]
 
 #: The paper's gain tables (Xu et al. 2025): name -> (k, β).
 PAPER_DESIGNS = {"Table 2": ((70.0, 10.0), (150.0, 550.0, 100.0)),
@@ -57,6 +57,24 @@ AXIS_SYMBOLS = {"gains.omega_c": "ω_c", "gains.omega_o": "ω_o", "sampling.T": 
 #: Marker shape per marked design (the base, the paper's Table 2 and Table 3): distinct
 #: shapes, so the two paper designs, which sit close together, are told apart without labels.
 MARK_SHAPES = {"Table 2": "square", "Table 3": "triangle"}
+
+
+def column_label(column: str) -> tuple[str, float]:
+    """(label with unit, factor from the stored value to the unit shown) of a result column.
+
+    Examples
+    --------
+    >>> column_label("room_min")
+    ('smallest room [%]', 100.0)
+    >>> column_label("sim_tv_u")
+    ('total variation of u after the settle time [1/s]', 1.0)
+    >>> column_label("my_metric")
+    ('my_metric', 1.0)
+    """
+    for col, title, unit, _kind, factor in MARGIN_MAPS:
+        if col == column:
+            return (f"{title} [{unit}]" if unit != "—" else title), factor
+    return column, 1.0
 
 
 def axis_label(axis: Axis) -> str:
@@ -397,15 +415,16 @@ def pareto_front(points: Sequence[tuple[float, float]], *, maximise_x: bool = Tr
     return out
 
 
-def _pareto_svg(rows: Sequence[Mapping[str, Any]], xcol: str, ycol: str, xlabel: str,
-                ylabel: str) -> str:
+def _pareto_svg(rows: Sequence[Mapping[str, Any]], xcol: str, ycol: str) -> str:
+    xlabel, xfactor = column_label(xcol)
+    ylabel, yfactor = column_label(ycol)
     pts, keep = [], []
     for r in rows:
         x, y = r.get(xcol), r.get(ycol)
         if (r.get("verdict") == "certified" and isinstance(x, int | float)
                 and isinstance(y, int | float) and math.isfinite(x) and math.isfinite(y)
                 and y > 0):
-            pts.append((float(x), float(y)))
+            pts.append((xfactor * float(x), yfactor * float(y)))
             keep.append(r)
     if len(pts) < 1:
         return (f'<p class="note">No certified point has both {_esc(xcol)} and '
@@ -435,8 +454,8 @@ def _pareto_svg(rows: Sequence[Mapping[str, Any]], xcol: str, ycol: str, xlabel:
         on = i in front
         parts.append(f'<circle cx="{X(x):.1f}" cy="{Y(ly):.1f}" r="{4 if on else 2.5}" '
                      f'fill="{"#d62728" if on else "#1f77b4"}" fill-opacity="0.8">'
-                     f'<title>{_esc(r.get("overrides"))}: {_esc(xcol)} = {_fmt(x)}, '
-                     f'{_esc(ycol)} = {_fmt(10 ** ly)}</title></circle>')
+                     f'<title>{_esc(r.get("overrides"))}: {_esc(xlabel)} = {_fmt(x)}, '
+                     f'{_esc(ylabel)} = {_fmt(10 ** ly)}</title></circle>')
     for k in range(5):
         xv = x0 + (x1 - x0) * k / 4
         yv = y0 + (y1 - y0) * k / 4
@@ -451,9 +470,9 @@ def _pareto_svg(rows: Sequence[Mapping[str, Any]], xcol: str, ycol: str, xlabel:
                  f'</text></svg>')
     legend = (_swatch("#d62728", f"Pareto-optimal ({len(front)})")
               + _swatch("#1f77b4", f"other certified points ({len(pts) - len(front)})"))
-    return (f'<figure><figcaption><b>Pareto plot: {_esc(xcol)} against {_esc(ycol)}</b> over '
-            f'the certified points</figcaption>{"".join(parts)}<div class="legend">{legend}'
-            f'</div></figure>')
+    return (f'<figure><figcaption><b>Pareto plot: {_esc(xlabel)} against {_esc(ylabel)}</b> '
+            f'over the certified points (columns {_esc(xcol)}, {_esc(ycol)})</figcaption>'
+            f'{"".join(parts)}<div class="legend">{legend}</div></figure>')
 
 
 def _best_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> str:
@@ -547,8 +566,7 @@ def render_sweep_html(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], base: 
     sections.append("<h2>Best certified designs per objective</h2>" + _best_table(spec, rows))
     if pareto is None:
         pareto = ("room_min", "sim_tv_u" if spec.simulate else "sigma")
-    sections.append("<h2>Pareto plot</h2>" + _pareto_svg(rows, pareto[0], pareto[1],
-                                                         pareto[0], pareto[1]))
+    sections.append("<h2>Pareto plot</h2>" + _pareto_svg(rows, pareto[0], pareto[1]))
     errors = [r for r in rows if r.get("status") == "error"]
     if errors:
         items = "".join(f"<li><code>{_esc(r.get('overrides'))}</code>: {_esc(r.get('error'))}"
