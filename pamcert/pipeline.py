@@ -225,15 +225,14 @@ class _StageLog:
 
 def _model_stages(design: Design, run: _StageLog) -> tuple[Any, Any]:
     """The lifted model, its consistency and stability checks, and the LMI certificate."""
-    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.lmi import lmi_stage
 
     model = run.timed("model", lambda: build_model(design))
     run.checks += [
         run.timed("model.consistency", lambda: check_consistency(model, design.gains.beta)),
         check_stability(model, design.gains.beta, design.gains.k),
     ]
-    lmi, lmi_checks = run.timed("lmi", lambda: certify_lmi(
-        model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius))
+    lmi, lmi_checks = run.timed("lmi", lambda: lmi_stage(design, model))
     run.checks += lmi_checks
     return model, lmi
 

@@ -54,8 +54,6 @@ MAX_FUNCTION_CODE_LINES = 100
 # (path relative to the repository, function name). Remove an entry once it is split.
 LONG_FUNCTIONS_ALLOWED = {
     ("pamcert/simulation/run.py", "run_scenario"),
-    ("pamcert/certificate/lmi.py", "certify_lmi"),
-    ("pamcert/cli/app.py", "build_parser"),
 }
 
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,11 +46,16 @@ from pamcert.certificate.exact import ExactPDResult, lmi_verify_exact
 from pamcert.checks import Check
 from pamcert.jsonutil import finite_or_none, jsonable
 
+if TYPE_CHECKING:
+    from pamcert.design.types import Design
+    from pamcert.model import Model
+
 __all__ = [
     "LYAPUNOV_DELTAS",
     "SDP_DELTAS",
     "LmiResult",
     "certify_lmi",
+    "lmi_stage",
     "lyapunov_solution",
 ]
 
@@ -368,20 +374,79 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         raise ValueError("A and Q must be finite")
     rho = (float(np.max(np.abs(np.linalg.eigvals(A)))) if spectral_radius is None
            else float(spectral_radius))
-
     if not rho < 1.0:
-        return None, [
-            Check("lmi.feasible", "fail", 1.0 - rho,
-                  f"infeasible: A_zeta is not Schur (rho = {rho:.6f}): no P can satisfy "
-                  f"A'PA - P + Q < 0 (for any P > 0 the Lyapunov difference is >= 0 along "
-                  f"the unstable eigenvector); no solver was run. Make A_zeta Schur first "
-                  f"(see model.stability)", key="gains"),
-            Check("lmi.exact", "fail", None,
-                  "no certificate: A_zeta is not Schur, so there is no P to verify "
-                  "(see lmi.feasible)", key="gains"),
-        ]
+        return None, _not_schur_checks(rho)
 
-    lyap_cands, lyap_info = _lyapunov_search(A, Q, tuple(lyapunov_deltas))
+    search = _search(A, Q, try_sdp, tuple(lyapunov_deltas), tuple(sdp_deltas))
+    chosen = search.chosen
+    if chosen is None:
+        why = search.lyapunov_info.get("error") or "no candidate"
+        return None, [
+            Check("lmi.feasible", "inconclusive", None,
+                  f"A_zeta is Schur (rho = {rho:.6f}) so the LMI is feasible in exact "
+                  f"arithmetic, but no P could be computed ({why}; {search.sdp_text})",
+                  key="gains"),
+            Check("lmi.exact", "fail", None, "not verified: no candidate P", key="gains"),
+        ]
+    cond = chosen.lam_max_P / chosen.lam_min_P if chosen.lam_min_P > 0 else np.inf
+    checks = [_feasible_check(chosen, rho, cond, search.sdp_text),
+              _exact_check(chosen, rho, cond, search)]
+    result = LmiResult(
+        method=chosen.method,
+        solver_status=str(search.sdp_info["status"]),
+        delta=float(chosen.delta),
+        P=chosen.P,
+        lambda_max_P=chosen.lam_max_P,
+        lambda_min_P=chosen.lam_min_P,
+        cond_P=float(cond),
+        max_eig_residual=-chosen.lam_min_S,
+        min_eig_S=chosen.lam_min_S,
+        exact_verified=chosen.exact_ok,
+        exact_message=f"{chosen.exact_P.message}; {chosen.exact_S.message}",
+        sdp_attempt=search.sdp_info,
+        lyapunov_attempt=search.lyapunov_info,
+        time_s=time.perf_counter() - t0,
+    )
+    return result, checks
+
+
+def lmi_stage(design: Design, model: Model) -> tuple[LmiResult | None, list[Check]]:
+    """The Theorem 1 stage in the common shape ``stage(design, model) -> (result, [Check])``:
+    :func:`certify_lmi` for the closed-loop matrix A_ζ of ``model`` and the MPC weight Q of
+    ``design``, with the model's spectral radius."""
+    return certify_lmi(model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius)
+
+
+def _not_schur_checks(rho: float) -> list[Check]:
+    """Both LMI checks failed: ρ(A_ζ) ≥ 1, so no P exists and no solver is run."""
+    return [
+        Check("lmi.feasible", "fail", 1.0 - rho,
+              f"infeasible: A_zeta is not Schur (rho = {rho:.6f}): no P can satisfy "
+              f"A'PA - P + Q < 0 (for any P > 0 the Lyapunov difference is >= 0 along "
+              f"the unstable eigenvector); no solver was run. Make A_zeta Schur first "
+              f"(see model.stability)", key="gains"),
+        Check("lmi.exact", "fail", None,
+              "no certificate: A_zeta is not Schur, so there is no P to verify "
+              "(see lmi.feasible)", key="gains"),
+    ]
+
+
+@dataclass(frozen=True)
+class _Search:
+    """The outcome of both searches: the carrying candidate and the attempt records."""
+
+    chosen: _Candidate | None
+    lyapunov_info: dict
+    sdp_info: dict
+    sdp_text: str
+
+
+def _search(A: np.ndarray, Q: np.ndarray, try_sdp: bool, lyapunov_deltas: tuple[float, ...],
+            sdp_deltas: tuple[float, ...]) -> _Search:
+    """Run the Lyapunov search and (if asked) the scaled SDP, and choose the carrying P: the
+    verified SDP P, else the first verified Lyapunov P, else the first exactly verified one,
+    else the candidate of largest floating-point margin."""
+    lyap_cands, lyap_info = _lyapunov_search(A, Q, lyapunov_deltas)
     sdp_info: dict = {"status": "not run", "time_s": 0.0, "import_time_s": 0.0,
                       "verified": False, "delta": None, "tries": []}
     sdp_cand: _Candidate | None = None
@@ -393,7 +458,7 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
         lyap_info["lambda_max_P0"] = None
         sdp_info["status"] = f"error: no Lyapunov solution to scale the SDP ({exc})"
     if try_sdp and P0 is not None and np.all(np.isfinite(P0)):
-        sdp_cand, sdp_info = _sdp_search(A, Q, P0, tuple(sdp_deltas))
+        sdp_cand, sdp_info = _sdp_search(A, Q, P0, sdp_deltas)
 
     lyap_verified = next((c for c in lyap_cands if c.exact_ok and c.float_ok), None)
     lyap_exact = next((c for c in lyap_cands if c.exact_ok), None)
@@ -414,71 +479,56 @@ def certify_lmi(A: np.ndarray, Q: np.ndarray, *, spectral_radius: float | None =
                      f"lambda_max(P) = {lyap_verified.lam_max_P:.4g}")
     else:
         sdp_text += "; Lyapunov cross-check not verified"
-    if chosen is None:
-        why = lyap_info.get("error") or "no candidate"
-        return None, [
-            Check("lmi.feasible", "inconclusive", None,
-                  f"A_zeta is Schur (rho = {rho:.6f}) so the LMI is feasible in exact "
-                  f"arithmetic, but no P could be computed ({why}; {sdp_text})", key="gains"),
-            Check("lmi.exact", "fail", None, "not verified: no candidate P", key="gains"),
-        ]
+    return _Search(chosen, lyap_info, sdp_info, sdp_text)
 
-    cond = chosen.lam_max_P / chosen.lam_min_P if chosen.lam_min_P > 0 else np.inf
+
+def _numbers(chosen: _Candidate, cond: float) -> tuple[str, str]:
+    """The candidate's eigenvalue summary and where it came from, for the check messages."""
     numbers = (f"lambda_max(P) = {chosen.lam_max_P:.4g}, lambda_min(P) = "
                f"{chosen.lam_min_P:.4g}, cond(P) = {cond:.3g}, lambda_min(S) = "
                f"{chosen.lam_min_S:.3g}")
     where = f"method {chosen.method}, delta = {chosen.delta:g}"
-    if chosen.float_ok:
-        feasible = Check("lmi.feasible", "pass", chosen.float_margin,
-                         f"P = P' > 0 with A'PA - P + Q < 0 in floating point ({where}): "
-                         f"{numbers}; margin lambda_min(S)/lambda_max(P) = "
-                         f"{chosen.float_margin:.3g}; {sdp_text}", key="gains")
-    elif chosen.exact_ok:
-        margin = (chosen.exact_S.pivot_value or 0.0) / chosen.lam_max_P
-        feasible = Check("lmi.feasible", "pass", margin,
-                         f"P = P' > 0 with A'PA - P + Q < 0 proved exactly ({where}) although "
-                         f"the floating-point eigenvalues are ambiguous: {numbers}; margin "
-                         f"(smallest exact pivot of S)/lambda_max(P) = {margin:.3g}; "
-                         f"{sdp_text}", key="gains")
-    else:
-        feasible = Check("lmi.feasible", "inconclusive", finite_or_none(chosen.float_margin),
-                         f"A_zeta is Schur (rho = {rho:.6f}) so the LMI is feasible, but no "
-                         f"computed P satisfies it in floating point (best: {where}, "
-                         f"{numbers}); A_zeta is too close to instability for double "
-                         f"precision: move its poles away from the unit circle; {sdp_text}",
-                         key="gains")
+    return numbers, where
 
+
+def _feasible_check(chosen: _Candidate, rho: float, cond: float, sdp_text: str) -> Check:
+    """``lmi.feasible`` for the carrying candidate (see :func:`certify_lmi`)."""
+    numbers, where = _numbers(chosen, cond)
+    if chosen.float_ok:
+        return Check("lmi.feasible", "pass", chosen.float_margin,
+                     f"P = P' > 0 with A'PA - P + Q < 0 in floating point ({where}): "
+                     f"{numbers}; margin lambda_min(S)/lambda_max(P) = "
+                     f"{chosen.float_margin:.3g}; {sdp_text}", key="gains")
+    if chosen.exact_ok:
+        margin = (chosen.exact_S.pivot_value or 0.0) / chosen.lam_max_P
+        return Check("lmi.feasible", "pass", margin,
+                     f"P = P' > 0 with A'PA - P + Q < 0 proved exactly ({where}) although "
+                     f"the floating-point eigenvalues are ambiguous: {numbers}; margin "
+                     f"(smallest exact pivot of S)/lambda_max(P) = {margin:.3g}; "
+                     f"{sdp_text}", key="gains")
+    return Check("lmi.feasible", "inconclusive", finite_or_none(chosen.float_margin),
+                 f"A_zeta is Schur (rho = {rho:.6f}) so the LMI is feasible, but no "
+                 f"computed P satisfies it in floating point (best: {where}, "
+                 f"{numbers}); A_zeta is too close to instability for double "
+                 f"precision: move its poles away from the unit circle; {sdp_text}",
+                 key="gains")
+
+
+def _exact_check(chosen: _Candidate, rho: float, cond: float, search: _Search) -> Check:
+    """``lmi.exact`` for the carrying candidate (see :func:`certify_lmi`)."""
+    numbers, where = _numbers(chosen, cond)
     if chosen.exact_ok:
         smallest = chosen.exact_S.pivot_value or 0.0
-        exact = Check("lmi.exact", "pass", smallest / chosen.lam_max_P,
-                      f"proved by exact rational LDL' ({where}): {chosen.exact_P.message}; "
-                      f"{chosen.exact_S.message}; {numbers}", key="gains")
-    else:
-        failed = chosen.exact_S if chosen.exact_P.positive_definite else chosen.exact_P
-        margin = (failed.pivot_value / chosen.lam_max_P
-                  if failed.pivot_value is not None and chosen.lam_max_P > 0 else None)
-        deltas = ", ".join(f"{d:g}" for d in lyap_info["deltas_tried"])
-        exact = Check("lmi.exact", "fail", finite_or_none(margin),
-                      f"not verified (this does not show infeasibility): {failed.message} "
-                      f"for the best candidate ({where}; Lyapunov deltas tried: {deltas}; "
-                      f"{sdp_text}); {numbers}. A_zeta (rho = {rho:.6f}) is too "
-                      f"ill-conditioned for a double-precision certificate: move its poles "
-                      f"away from the unit circle or rescale Q", key="gains")
-
-    result = LmiResult(
-        method=chosen.method,
-        solver_status=str(sdp_info["status"]),
-        delta=float(chosen.delta),
-        P=chosen.P,
-        lambda_max_P=chosen.lam_max_P,
-        lambda_min_P=chosen.lam_min_P,
-        cond_P=float(cond),
-        max_eig_residual=-chosen.lam_min_S,
-        min_eig_S=chosen.lam_min_S,
-        exact_verified=chosen.exact_ok,
-        exact_message=f"{chosen.exact_P.message}; {chosen.exact_S.message}",
-        sdp_attempt=sdp_info,
-        lyapunov_attempt=lyap_info,
-        time_s=time.perf_counter() - t0,
-    )
-    return result, [feasible, exact]
+        return Check("lmi.exact", "pass", smallest / chosen.lam_max_P,
+                     f"proved by exact rational LDL' ({where}): {chosen.exact_P.message}; "
+                     f"{chosen.exact_S.message}; {numbers}", key="gains")
+    failed = chosen.exact_S if chosen.exact_P.positive_definite else chosen.exact_P
+    margin = (failed.pivot_value / chosen.lam_max_P
+              if failed.pivot_value is not None and chosen.lam_max_P > 0 else None)
+    deltas = ", ".join(f"{d:g}" for d in search.lyapunov_info["deltas_tried"])
+    return Check("lmi.exact", "fail", finite_or_none(margin),
+                 f"not verified (this does not show infeasibility): {failed.message} "
+                 f"for the best candidate ({where}; Lyapunov deltas tried: {deltas}; "
+                 f"{search.sdp_text}); {numbers}. A_zeta (rho = {rho:.6f}) is too "
+                 f"ill-conditioned for a double-precision certificate: move its poles "
+                 f"away from the unit circle or rescale Q", key="gains")

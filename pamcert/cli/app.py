@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Container, MutableMapping, Sequence
+from collections.abc import Callable, Container, MutableMapping, Sequence
 
 from pamcert._version import __version__
 from pamcert.budget import DEFAULT_MAX_SIM_SECONDS, DEFAULT_MAX_SIM_STEPS
@@ -106,6 +106,27 @@ def build_parser() -> argparse.ArgumentParser:
     def command(name: str, **kw) -> argparse.ArgumentParser:
         return sub.add_parser(name, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
+    _add_check_parser(command)
+    _add_diff_parser(command)
+    _add_report_parser(command)
+    _add_simulate_parser(command)
+    _add_init_parser(command)
+    command("schema", help="print the JSON Schema of the design file")
+    from pamcert.cli import falsify as falsify_cli
+    from pamcert.cli import sweep as sweep_cli
+    from pamcert.cli import tune as tune_cli
+
+    sweep_cli.add_parser(sub, command)
+    tune_cli.add_parser(sub, command)
+    falsify_cli.add_parser(sub, command)
+    for p in sub.choices.values():  # after the command, too; SUPPRESS keeps the global one
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks on errors")
+    return parser
+
+
+def _add_check_parser(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """``pamcert check``."""
     check = command(
         "check", help="certify design files (exit 0 only when every design certifies)",
         description="Certify one or more design files: model, LMI, tightened sets, terminal "
@@ -143,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--falsify-out", metavar="DIR",
                        help="where --falsify writes (default falsify/<design name>)")
 
+
+def _add_diff_parser(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """``pamcert diff``."""
     diff = command(
         "diff", help="compare two designs: changed parameters, checks before -> after "
                      "(exit 1 on a regression)",
@@ -169,6 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output_options(diff)
     _add_run_options(diff)
 
+
+def _add_report_parser(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """``pamcert report``."""
     report = command(
         "report", help="certify designs and write their HTML design reviews",
         description="Certify designs and write a self-contained HTML report for each "
@@ -185,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "<design-name>.html (default: reports)")
     _add_run_options(report)
 
+
+def _add_simulate_parser(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """``pamcert simulate``."""
     sim = command(
         "simulate", help="simulate the scenarios of a design and write CSV trajectories",
         epilog="example:\n  pamcert simulate examples/certified.toml --out runs/\n")
@@ -194,23 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
                      jobs_help="Monte Carlo worker processes (default: all cores)")
     sim.set_defaults(no_sim=False)
 
+
+def _add_init_parser(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """``pamcert init``."""
     init = command("init", help="write a commented example design file",
                    epilog="example:\n  pamcert init gains.toml\n")
     init.add_argument("path", metavar="PATH")
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
 
-    command("schema", help="print the JSON Schema of the design file")
-    from pamcert.cli import falsify as falsify_cli
-    from pamcert.cli import sweep as sweep_cli
-    from pamcert.cli import tune as tune_cli
-
-    sweep_cli.add_parser(sub, command)
-    tune_cli.add_parser(sub, command)
-    falsify_cli.add_parser(sub, command)
-    for p in sub.choices.values():  # after the command, too; SUPPRESS keeps the global one
-        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks on errors")
-    return parser
 
 #: command -> (module, function); a command's module is imported only when it runs.
 COMMANDS = {"check": ("check", "run"), "diff": ("diff", "run"), "report": ("report", "run"),
