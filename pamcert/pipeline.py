@@ -25,7 +25,7 @@ from pamcert.budget import DEFAULT_MAX_SIM_STEPS
 from pamcert.checks import Check, verdict_of
 from pamcert.design.types import Design
 from pamcert.model import build_model, check_consistency, check_stability
-from pamcert.progress import Progress
+from pamcert.progress import Progress, ProgressEvent, stage_progress
 from pamcert.result import CertificationResult
 
 __all__ = ["DEFAULT_MAX_SIM_STEPS", "certify", "simulate", "simulation_estimate",
@@ -177,7 +177,8 @@ def certify(
     jobs : int
         Worker processes for Monte Carlo runs.
     progress : callable, optional
-        ``progress(stage, done, total, label)`` (:class:`pamcert.progress.Progress`).
+        ``progress(event)`` with a :class:`pamcert.progress.ProgressEvent` per step of the
+        terminal-set iteration and of the simulation (:class:`pamcert.progress.Progress`).
     qp_solver : {"daqp", "clarabel", "auto", "clarabel-condensed"}
         QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`); default DAQP
         (same verdicts as Clarabel on every shipped scenario). Clarabel stays the SDP solver
@@ -250,13 +251,9 @@ def _set_stages(design: Design, model: Any, run: _StageLog, progress: Progress |
     tight_other, _ = tighten(design, model, formulation=other)
     tight_sound = tight if formulation == "sound" else tight_other
     tight_paper = tight if formulation == "paper" else tight_other
-
-    def terminal_progress(iteration: int, rows: int) -> None:
-        if progress is not None:
-            progress("terminal", iteration, None, f"{rows} rows")
-
     terminal, terminal_checks = run.timed("terminal", lambda: terminal_sets(
-        design, model, tight_sound, tight_paper, progress=terminal_progress))
+        design, model, tight_sound, tight_paper,
+        progress=stage_progress(progress, "terminal")))
     run.checks += terminal_checks
     return tight, tight_other, terminal
 
@@ -354,20 +351,16 @@ def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: 
         setup = SimSetup(design=design, model=model, P=P, tightening=tight,
                          terminal=terminal, sigma=sigma, solver=qp_solver)
         if progress is not None:
-            progress("simulation", 0, None, "estimating the simulation time")
+            progress(ProgressEvent("simulation", 0, None, "estimating the simulation time"))
         estimate = run.timed("simulation.estimate", lambda: simulation_estimate(
             design, setup, scenario=scenario, jobs=jobs))
         if estimate is not None and estimate["seconds"] > max_sim_seconds:
             run.checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
             return None
 
-    def sim_progress(done: int, total: int, label: str) -> None:
-        if progress is not None:
-            progress("simulation", done, total, label)
-
     simulation, sim_checks = run.timed("simulation", lambda: simulate_design(
         design, model, P=P, tightening=tight, terminal=terminal, sigma=sigma, local=local,
-        jobs=jobs, progress=sim_progress, scenario=scenario,
+        jobs=jobs, progress=stage_progress(progress, "simulation"), scenario=scenario,
         certified=certificate_verdict == "certified", qp_solver=qp_solver,
         max_seconds=max_sim_seconds))
     run.checks += sim_checks

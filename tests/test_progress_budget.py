@@ -9,6 +9,7 @@ import time
 from conftest import EXAMPLES
 
 from pamcert.cli.progress import TerminalProgress
+from pamcert.progress import ProgressEvent
 
 
 def test_plain_progress_lines_when_not_a_terminal():
@@ -16,9 +17,9 @@ def test_plain_progress_lines_when_not_a_terminal():
     heartbeat while the work goes on (here every 0.05 s), none after clear()."""
     out = io.StringIO()
     p = TerminalProgress(out, interval=0.05)
-    p("terminal", 1, None, "30 rows")
+    p(ProgressEvent("terminal", 1, None, "30 rows"))
     assert out.getvalue().splitlines()[-1].endswith("terminal: iteration 1 30 rows")
-    p("simulation", 250, 26800, "step-8deg / rh-eso-mpc: step 250/1,000")
+    p(ProgressEvent("simulation", 250, 26800, "step-8deg / rh-eso-mpc: step 250/1,000"))
     lines = out.getvalue().splitlines()
     assert lines[-1].startswith("pamcert: [") and "250/26,800 (1 %)" in lines[-1]
     for _ in range(400):  # the heartbeat repeats the last state
@@ -52,3 +53,15 @@ def test_an_over_budget_estimate_refuses_the_simulation_up_front():
     res = certify(d, max_sim_seconds=1e6)
     assert "sim.budget" not in {c.id for c in res.checks} and res.simulated
     assert "simulation.estimate" in res.timings
+
+
+def test_sweep_progress_line():
+    """The sweep's progress line: points done of those to compute, rate, ETA, and the skipped
+    and error counts only when there are any (the strings are written out by hand)."""
+    from pamcert.cli.sweep import format_sweep_progress
+
+    e = ProgressEvent("sweep", 3, 12, skipped=0, errors=0, elapsed_s=6.0, rate=0.5, eta_s=18.0)
+    assert format_sweep_progress(e) == "3/12 (25%)  0.50 pts/s  ETA 18 s"
+    e = ProgressEvent("sweep", 12, 12, skipped=4, errors=2, rate=2.0, eta_s=None)
+    assert format_sweep_progress(e) == "12/12 (100%)  2.00 pts/s  ETA ?  (4 skipped)  2 errors"
+    assert format_sweep_progress(ProgressEvent("sweep", 0, 0, rate=0.0)).startswith("0/0 (100%)")

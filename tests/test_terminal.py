@@ -118,7 +118,8 @@ def test_truncated_set_is_not_invariant_and_cap_is_inconclusive(fast):
     s, _, _ = fast
     calls = []
     capped = sound_terminal(s.model.loop.A, s.sound, max_iterations=5,
-                            progress=lambda j, rows: calls.append((j, rows)))
+                            progress=lambda j, total, label: calls.append(
+                                (j, int(label.removesuffix(" rows")))))
     assert capped.status == "cap" and capped.iterations == 5
     assert [j for j, _ in calls] == [1, 2, 3, 4, 5]
     assert all(r2 >= r1 for (_, r1), (_, r2) in zip(calls, calls[1:], strict=False))

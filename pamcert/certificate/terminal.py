@@ -27,7 +27,6 @@ on the solver's status alone.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +39,7 @@ from pamcert.design.types import Design
 from pamcert.errors import SolverError
 from pamcert.jsonutil import finite_or_none
 from pamcert.model import Model
+from pamcert.progress import StageProgress
 
 __all__ = [
     "PaperTerminal",
@@ -51,10 +51,6 @@ __all__ = [
     "terminal_sets",
     "zero_l_requirement",
 ]
-
-Progress = Callable[[int, int], None]
-"""progress(iteration, rows): called once per Kolmanovsky–Gilbert iteration."""
-
 
 @dataclass(frozen=True)
 class PaperTerminal:
@@ -240,7 +236,7 @@ def _base_set(t: Tightening) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
-                   progress: Progress | None = None,
+                   progress: StageProgress | None = None,
                    backend: Backend | None = None) -> SoundTerminal:
     """Kolmanovsky–Gilbert iteration for O_∞ of the sound tightened set (docs/derivation.md §7).
 
@@ -262,7 +258,8 @@ def sound_terminal(A: np.ndarray, t: Tightening, *, max_iterations: int = 500,
     max_iterations : int
         Iteration cap (status "cap" when reached).
     progress : callable, optional
-        ``progress(iteration, rows)`` after every iteration (rows: one-sided rows so far).
+        ``progress(iteration, None, "<rows> rows")`` after every iteration (rows: one-sided
+        rows so far).
     backend : Backend, optional
         LP back end of :func:`pamcert.certificate.sets.kg.kolmanovsky_gilbert` (default: one
         incremental HiGHS model).
@@ -365,7 +362,7 @@ def _inside(x: np.ndarray | None, H: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 def terminal_sets(design: Design, model: Model, tightening_sound: Tightening,
                   tightening_paper: Tightening | None = None, *, max_iterations: int = 500,
-                  progress: Progress | None = None) -> tuple[TerminalSets, list[Check]]:
+                  progress: StageProgress | None = None) -> tuple[TerminalSets, list[Check]]:
     """Terminal stage: the paper's X_T invariance test and the sound O_∞, with their checks.
 
     Checks

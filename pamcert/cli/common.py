@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pamcert._version import __version__
 from pamcert.cli.progress import TerminalProgress
 from pamcert.errors import UsageError
+from pamcert.progress import ProgressEvent
 
 __all__ = [
     "certify_all",
@@ -209,7 +210,7 @@ def certify_all(designs: list, args: argparse.Namespace, provenance: dict):
                         if debug_enabled(args):
                             raise
                         out = ("error", input_error(d.source.path, exc), "")
-                    progress("designs", n + 1, len(todo), d.source.path)
+                    progress(ProgressEvent("designs", n + 1, len(todo), d.source.path))
                     if out[0] == "ok":
                         yield i, replace(out[1], provenance=provenance), None
                     else:

@@ -1,6 +1,7 @@
 """The progress display of long computations: a bar on a terminal, plain lines in a log.
 
-It is the command line's :class:`pamcert.progress.Progress` callback. On a terminal it redraws
+It is the command line's :class:`pamcert.progress.Progress` callback: it formats each
+:class:`pamcert.progress.ProgressEvent`. On a terminal it redraws
 one line; when stderr is not a terminal (CI logs, pipes) it writes a plain line when a stage
 starts and then at least every :data:`LOG_INTERVAL` seconds while work is under way (from a
 background thread, so that a slow step cannot leave the log silent), so a CI log never sits
@@ -12,6 +13,8 @@ from __future__ import annotations
 import sys
 import threading
 import time
+
+from pamcert.progress import ProgressEvent
 
 __all__ = ["LOG_INTERVAL", "TerminalProgress"]
 
@@ -59,7 +62,8 @@ class TerminalProgress:
             return f"{stage}: iteration {done} {label}"
         return f"{stage}: {label}"
 
-    def __call__(self, stage: str, done: int, total: int | None, label: str) -> None:
+    def __call__(self, event: ProgressEvent) -> None:
+        stage, done, total, label = event.stage, event.done, event.total, event.label
         if self.tty:
             now = time.monotonic()
             if now - self._last < 0.1 and (total is None or done < total):

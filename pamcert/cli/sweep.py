@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pamcert.errors import DesignFileError, UsageError
+from pamcert.progress import Progress, ProgressEvent
 
 __all__ = ["add_parser", "load_spec", "rows_of", "run", "summary_lines"]
 
@@ -157,21 +158,35 @@ def summary_lines(spec: Any, rows: Sequence[dict]) -> list[str]:
     return lines
 
 
-def progress_printer(stream: Any = None) -> Any:
+def format_sweep_progress(p: ProgressEvent) -> str:
+    """One line for a sweep's :class:`~pamcert.progress.ProgressEvent`: points done of the
+    points to compute, rate, ETA, and the skipped and error counts when there are any."""
+    pct = 100.0 * p.done / p.total if p.total else 100.0
+    eta = "?" if p.eta_s is None else f"{p.eta_s:.0f} s"
+    s = f"{p.done}/{p.total} ({pct:.0f}%)  {p.rate or 0.0:.2f} pts/s  ETA {eta}"
+    if p.skipped:
+        s += f"  ({p.skipped} skipped)"
+    if p.errors:
+        s += f"  {p.errors} errors"
+    return s
+
+
+def progress_printer(stream: Any = None) -> Progress:
     """A progress callback: one self-overwriting line on a terminal, else a line per 10 %."""
     stream = stream or sys.stderr
     tty = hasattr(stream, "isatty") and stream.isatty()
     last = [-1]
 
-    def show(p: Any) -> None:
+    def show(p: ProgressEvent) -> None:
         if tty:
-            stream.write(f"\r{p}\033[K" + ("\n" if p.done >= p.total else ""))
+            stream.write(f"\r{format_sweep_progress(p)}\033[K"
+                         + ("\n" if p.total is None or p.done >= p.total else ""))
         else:
             decile = math.floor(10 * p.done / p.total) if p.total else 10
             if decile == last[0]:
                 return
             last[0] = decile
-            stream.write(f"{p}\n")
+            stream.write(f"{format_sweep_progress(p)}\n")
         stream.flush()
 
     return show

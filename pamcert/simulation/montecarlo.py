@@ -25,6 +25,7 @@ import numpy as np
 from pamcert.checks import Check
 from pamcert.design.scenario import MonteCarlo, Scenario
 from pamcert.jsonutil import finite_or_none, jsonable
+from pamcert.progress import StageProgress
 from pamcert.simulation.checks import CHECK_KINDS, scenario_checks
 from pamcert.simulation.metrics import RunMetrics
 from pamcert.simulation.run import SimSetup, SimulationBudgetExceeded, run_scenario
@@ -33,8 +34,9 @@ from pamcert.workers import process_map
 __all__ = ["WORST_METRICS", "MapFn", "MonteCarloRun", "Progress", "perturbation_text",
            "run_monte_carlo", "sample_plant"]
 
-Progress = Callable[[int, int, str], None]
-"""``progress(done, total, label)``."""
+Progress = StageProgress
+"""``progress(done, total, label)``: :data:`pamcert.progress.StageProgress` (the simulation
+stage's counter; the name stays for the modules that import it from here)."""
 
 MapFn = Callable[[Callable[[Any], Any], Iterable[Any]], Iterable[Any]]
 """Like the built-in ``map(fn, items)``: the results in item order."""

@@ -67,6 +67,7 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from pamcert.progress import Progress, ProgressEvent
 from pamcert.sweep.store import (
     FORMAT_VERSION,
     META_COLUMNS,
@@ -84,7 +85,6 @@ from pamcert.sweep.store import (
 __all__ = [
     "BLAS_ENV",
     "META_COLUMNS",
-    "Progress",
     "SweepError",
     "SweepInterrupted",
     "SweepResult",
@@ -519,29 +519,7 @@ def check_workers(client: Any) -> dict[str, dict[str, Any]]:
     return client.run(_worker_probe)
 
 
-# ------------------------------------------------------------------------ progress
-
-
-@dataclasses.dataclass(frozen=True)
-class Progress:
-    done: int          # points computed in this run so far
-    total: int         # points to compute in this run (after skipping)
-    skipped: int       # already stored, not recomputed
-    errors: int        # error rows written in this run
-    chunks_done: int
-    elapsed_s: float   # since the computation started (cluster already up)
-    rate: float        # points / s
-    eta_s: float | None
-
-    def __str__(self) -> str:
-        pct = 100.0 * self.done / self.total if self.total else 100.0
-        eta = "?" if self.eta_s is None else f"{self.eta_s:.0f} s"
-        s = f"{self.done}/{self.total} ({pct:.0f}%)  {self.rate:.2f} pts/s  ETA {eta}"
-        if self.skipped:
-            s += f"  ({self.skipped} skipped)"
-        if self.errors:
-            s += f"  {self.errors} errors"
-        return s
+# ------------------------------------------------------------------------ result
 
 
 @dataclasses.dataclass
@@ -614,7 +592,7 @@ class _InterruptLatch:
 class _Runner:
     def __init__(self, *, out_dir: Path, base_key: str, spec: Any, result: SweepResult,
                  index: DatasetIndex, supersede: set[str], chunk_size: int | None,
-                 target_s: float, max_chunk: int, progress: Callable[[Progress], None] | None,
+                 target_s: float, max_chunk: int, progress: Progress | None,
                  fsync: bool, inflight_per_thread: int = 1):
         self.out_dir, self.base_key, self.spec = out_dir, base_key, spec
         self.res, self.idx, self.supersede = result, index, supersede
@@ -669,8 +647,9 @@ class _Runner:
             el = time.perf_counter() - self.t_start
             rate = r.computed / el if el > 0 else 0.0
             eta = (r.to_compute - r.computed) / rate if rate > 0 else None
-            self.progress(Progress(r.computed, r.to_compute, r.skipped, r.errors, r.chunks,
-                                   el, rate, eta))
+            self.progress(ProgressEvent("sweep", r.computed, r.to_compute, "",
+                                        skipped=r.skipped, errors=r.errors, chunks_done=r.chunks,
+                                        elapsed_s=el, rate=rate, eta_s=eta))
         self.interrupts.check()
 
     # -- serial -------------------------------------------------------------------
@@ -806,7 +785,7 @@ def run_sweep(
     chunk_size: int | None = None,
     target_chunk_seconds: float = 1.0,
     max_chunk_points: int = 10_000,
-    progress: Callable[[Progress], None] | None = None,
+    progress: Progress | None = None,
     worker_env: Mapping[str, str] | None = None,
     quiet: bool = True,
     fsync: bool = True,
@@ -831,7 +810,9 @@ def run_sweep(
         ``n_workers`` (default: one per usable core).  No cluster is started
         when every point is already stored.
     chunk_size: fixed points per chunk; default adaptive (~target_chunk_seconds).
-    progress: called after every written chunk with a :class:`Progress`.
+    progress: called after every written chunk with a
+        :class:`pamcert.progress.ProgressEvent` (stage "sweep": points computed of the
+        points to compute, skipped, errors, chunks, elapsed time, rate, ETA).
     inflight_per_thread: chunks submitted per worker thread (1: the next chunk
         is sent when one finishes, a few ms of scheduler round-trip per ~1 s
         chunk; 2 hides that, but a worker crash then also charges the queued

@@ -25,12 +25,12 @@ beyond rounding (−1e-12 (1 + c_k)).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from pamcert.certificate.sets.lp import Backend, highs_backend
+from pamcert.progress import StageProgress
 
 __all__ = ["KGResult", "first_empty_iteration", "kolmanovsky_gilbert"]
 
@@ -121,7 +121,7 @@ def first_empty_iteration(A: Array, P: Array, c: Array, E: Array, w: Array,
 def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: Array, *,
                         max_iterations: int = 500, backend: Backend | None = None,
                         skip_redundant: bool = True, prescan: bool = True,
-                        progress: Callable[[int, int], None] | None = None) -> KGResult:
+                        progress: StageProgress | None = None) -> KGResult:
     """O_∞ of {|P_k y| ≤ c_k} under y⁺ = A y + E w, |w| ≤ w̄ (see the module docstring).
 
     Parameters
@@ -147,7 +147,7 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
         Each iteration's right-hand sides are tested again when it is reached, so the result
         is the same without it; an empty set then costs the LPs of every iteration before.
     progress : callable, optional
-        ``progress(iteration, one_sided_rows)`` after every iteration.
+        ``progress(iteration, None, "<one-sided rows> rows")`` after every iteration.
 
     Returns
     -------
@@ -166,7 +166,7 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
     if empty is not None:
         j, k, r = empty
         if progress is not None and j:
-            progress(j, 2 * pairs)
+            progress(j, None, f"{2 * pairs} rows")
         return KGResult("empty", j, (), 0, 0, k, r)
     session = (backend or highs_backend)(np.vstack([P, -P]), np.concatenate([c, c]), box)
     dead = np.zeros(m, dtype=bool)
@@ -180,7 +180,7 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
         if _emptied(rhs, zero, c):  # always tested: the prescan may have stopped early
             k = int(np.argmin(rhs))
             if progress is not None:
-                progress(j, 2 * pairs)
+                progress(j, None, f"{2 * pairs} rows")
             return KGResult("empty", j, (), session.count, naive, k, float(rhs[k]))
         dead |= zero
         new: list[tuple[int, int, Array, float]] = []
@@ -199,7 +199,7 @@ def kolmanovsky_gilbert(A: Array, P: Array, c: Array, E: Array, w: Array, box: A
             added.extend(new)
             pairs += len(new)
         if progress is not None:
-            progress(j, 2 * pairs)
+            progress(j, None, f"{2 * pairs} rows")
         if not new:
             status, iterations = "converged", j
             break
