@@ -75,9 +75,10 @@ def fake_simulation(design, *, scenario_names=("step to 10 deg", "sine"), n=400,
 
     Trajectories are plausible but synthetic, so that names (which pamcert.design.scenario restricts
     to letters, digits and ``-_.``) can be anything here: the report is a pure function of
-    them, and these tests check what it shows and how it escapes, not the closed loop. The
-    first run keeps its trajectories in a ``trajectories`` namespace, the others flat as
-    :class:`pamcert.simulation.run.Run` does; the report reads both.
+    them, and these tests check what it shows and how it escapes, not the closed loop. Every
+    attribute the report reads is there, as in :class:`pamcert.simulation.run.Run` and
+    :class:`pamcert.simulation.metrics.RunMetrics` (the report reads them directly: a missing
+    one is an error, not an empty cell).
     """
     T = design.T
     t = np.arange(n) * T
@@ -100,16 +101,14 @@ def fake_simulation(design, *, scenario_names=("step to 10 deg", "sine"), n=400,
                 qp_status=np.array(["solved"] * n if mpc else [""] * n),
                 lyapunov_slack=-np.abs(rng.normal(1e3, 10, n)) if mpc else np.full(n, np.nan))
             err = np.abs(theta - ref)
-            metrics = {"cost_J": float(np.sum(err**2 + 0.01 * u**2) * T),
-                       "max_tracking_error": float(err.max()),
-                       "constraints": {"violation_steps": 0, "worst_row": "u"},
-                       "internal_detail": 1.5}
-            if k == 0 and j == 0:
-                runs.append(SimpleNamespace(scenario=name, controller=ctrl, metrics=metrics,
-                                            trajectories=SimpleNamespace(**traj)))
-            else:
-                runs.append(SimpleNamespace(scenario=name, controller=ctrl, metrics=metrics,
-                                            **traj))
+            table = {"cost_J": float(np.sum(err**2 + 0.01 * u**2) * T),
+                     "max_tracking_error": float(err.max()),
+                     "constraints": {"violation_steps": 0, "worst_row": "u"},
+                     "internal_detail": 1.5}
+            metrics = SimpleNamespace(cost_J=table["cost_J"], local_bound=None,
+                                      to_dict=lambda table=table: table)
+            runs.append(SimpleNamespace(scenario=name, controller=ctrl, metrics=metrics,
+                                        **traj))
     mc = {"runs": 16, "seed": 3, "scenario": scenario_names[0],
           "settings": {"runs": 16, "seed": 3, "initial_s": [[0.0, 0.01], [0.0, 0.0]]},
           "worst": {"max_tracking_error": {"value": 0.0234567, "run": 5, "seed": 987654321,
@@ -120,7 +119,7 @@ def fake_simulation(design, *, scenario_names=("step to 10 deg", "sine"), n=400,
                        "statuses": {"feasible": "pass"}, "cost_J": 1.0,
                        "max_tracking_error": 0.01} for i in range(16)]}
     return SimpleNamespace(runs=runs, monte_carlo=mc if monte_carlo else None,
-                           notes=("a note from the simulator",),
+                           scenarios=(), notes=("a note from the simulator",),
                            qp_stats={"solver": "clarabel", "solves": 400},
                            to_dict=lambda include_trajectories=False: {"runs": len(runs)})
 
@@ -439,7 +438,7 @@ def test_scenarios_metrics_and_monte_carlo(certified):
     for name in ("step to 10 deg", "sine", "RH-ESO + MPC", "ADRC", "PD"):
         assert name in text
     run = result.simulation.runs[0]
-    assert f"{run.metrics['cost_J']:.4g}" in text  # the cost table (and the bar annotation)
+    assert f"{run.metrics.cost_J:.4g}" in text  # the cost table (and the bar annotation)
     # headline metrics first, the rest in the collapsed table
     assert "constraints.violation_steps" in text and "All 5 metrics" in text
     assert "internal_detail" in text

@@ -25,7 +25,7 @@ from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +35,10 @@ from pamcert.formatting import format_margin, format_number
 from pamcert.jsonutil import finite_or_none
 from pamcert.render.common import written_values
 from pamcert.result import CertificationResult
+
+if TYPE_CHECKING:
+    from pamcert.simulation.metrics import RunMetrics
+    from pamcert.simulation.run import Run
 
 __all__ = [
     "HEADLINE_METRICS",
@@ -131,47 +135,31 @@ def _written(x: Any) -> str:
 # --------------------------------------------------------------------------- result access
 
 
-def _get(obj: Any, name: str, default: Any = None) -> Any:
-    if obj is None:
-        return default
-    if isinstance(obj, Mapping):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
-
-
-def _series(run: Any, name: str) -> np.ndarray | None:
-    """A trajectory of a simulation run (``run.trajectories.<name>`` or ``run.<name>``)."""
-    traj = _get(run, "trajectories")
-    value = _get(traj, name) if traj is not None else None
-    if value is None:
-        value = _get(run, name)
+def _series(value: np.ndarray | None) -> np.ndarray | None:
+    """A trajectory of a :class:`~pamcert.simulation.run.Run` as floats (None when the run did
+    not keep it, or it is empty)."""
     if value is None:
         return None
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
+    arr = np.asarray(value, dtype=float)
     return arr if arr.size else None
 
 
-def _runs(result: CertificationResult) -> list[Any]:
+def _runs(result: CertificationResult) -> list[Run]:
     sim = result.simulation
-    return list(_get(sim, "runs", ()) or ())
+    return [] if sim is None else list(sim.runs)
 
 
 def _scenario_groups(result: CertificationResult) -> list[tuple[str, list[Any]]]:
     """Runs grouped by scenario, in order of appearance."""
     groups: dict[str, list[Any]] = {}
     for run in _runs(result):
-        groups.setdefault(str(_get(run, "scenario", "")), []).append(run)
+        groups.setdefault(run.scenario, []).append(run)
     return list(groups.items())
 
 
-def _cost(metrics: Any) -> float | None:
-    """The paper's cost J of a run (``metrics.cost_J`` of a
-    :class:`~pamcert.simulation.metrics.RunMetrics`, or ``metrics["cost_J"]`` of a mapping),
-    None when missing or not finite."""
-    v = _get(metrics, "cost_J")
+def _cost(metrics: RunMetrics) -> float | None:
+    """The paper's cost J of a run (``metrics.cost_J``), None when not finite."""
+    v = metrics.cost_J
     if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
         return float(v)
     return None
@@ -313,7 +301,7 @@ def _terminal_figure(result: CertificationResult, F: Any) -> ReportFigure:
         return ReportFigure("terminal", "Terminal sets", "",
                             missing="not run: the terminal-set stage did not run")
     planes = _terminal_planes(result)
-    sound_status = str(_get(term.sound, "status", "?"))
+    sound_status = term.sound.status
     return ReportFigure(
         "terminal", "Terminal sets, 2-D projections",
         "Projections of the paper's terminal set X_T (tightened box at Ts with its input "
@@ -436,7 +424,7 @@ def _terminal_planes(result: CertificationResult) -> list[Any]:
                       and result.tightening.formulation == "sound"
                       else result.tightening_other) or _box_bounds(result.tightening)
     sound = term.sound
-    sound_status = str(_get(sound, "status", "?"))
+    sound_status = sound.status
     sound_label = {"converged": "sound (maximal RPI)",
                    "cap": "sound, cap (not invariant)"}.get(sound_status, "sound")
     sets = [("paper's X_T", term.paper, F.PAPER_COLOUR, None),
@@ -445,7 +433,7 @@ def _terminal_planes(result: CertificationResult) -> list[Any]:
     for i, j in TERMINAL_PLANES:
         projs = []
         for label, obj, colour, no_set in sets:
-            G, g = _get(obj, "G"), _get(obj, "g")
+            G, g = obj.G, obj.g
             if no_set is not None or G is None or g is None:
                 projs.append(F.SetProjection(label, no_set or "missing", colour=colour))
                 continue
@@ -457,32 +445,32 @@ def _terminal_planes(result: CertificationResult) -> list[Any]:
     return planes
 
 
-def _tracking_error(run: Any) -> np.ndarray | None:
-    theta, ref = _series(run, "theta"), _series(run, "reference")
+def _tracking_error(run: Run) -> np.ndarray | None:
+    theta, ref = _series(run.theta), _series(run.reference)
     if theta is None or ref is None:
         return None
     n = min(len(theta), len(ref))
     return np.abs(theta[:n] - ref[:n])
 
 
-def _es_norm(run: Any) -> np.ndarray | None:
+def _es_norm(run: Run) -> np.ndarray | None:
     """‖e_s‖ = ‖(v1 − θ, v2 − θ')‖, the quantity the certified bound is about
     (docs/derivation.md §8).
 
     Falls back to |θ − reference| when the run does not record the TD outputs.
     """
-    v1, v2 = _series(run, "v1"), _series(run, "v2")
-    theta, omega = _series(run, "theta"), _series(run, "omega")
+    v1, v2 = _series(run.v1), _series(run.v2)
+    theta, omega = _series(run.theta), _series(run.omega)
     if v1 is None or v2 is None or theta is None or omega is None:
         return None
     n = min(len(v1), len(v2), len(theta), len(omega))
     return np.hypot(v1[:n] - theta[:n], v2[:n] - omega[:n])
 
 
-def _is_mpc(run: Any) -> bool:
-    if str(_get(run, "controller", "")) == "rh-eso-mpc":
+def _is_mpc(run: Run) -> bool:
+    if run.controller == "rh-eso-mpc":
         return True
-    js = _series(run, "J_star")
+    js = _series(run.J_star)
     return js is not None and bool(np.any(np.isfinite(js)))
 
 
@@ -517,7 +505,7 @@ def _bound_items(result: CertificationResult) -> tuple[list[tuple[str, float | N
                 fallback = fallback or worst is not None
             if worst is None:
                 continue
-            label = controller_style(str(_get(run, "controller", "")), k)[1]
+            label = controller_style(run.controller, k)[1]
             shown = figure_name(str(name), f"scenario {idx}")
             items.append((f"{shown}, {label}", worst, "sim"))
             names.append(shown if shown == str(name) else f"{shown} = {name}")
@@ -564,8 +552,8 @@ def _local_bound_rows(result: CertificationResult) -> list[dict]:
     sig = None if b is None else finite_or_none(b.tracking_bound)
     seen: dict[str, float] = {}
     for run in _runs(result):
-        m = _get(_get(run, "metrics", None), "local_bound", None)
-        after = _get(m, "max_settled", None) or {}
+        m = run.metrics.local_bound
+        after = {} if m is None else m.max_settled
         for q, v in dict(after).items():
             if v is not None and math.isfinite(float(v)):
                 seen[q] = max(seen.get(q, 0.0), float(v))
@@ -600,27 +588,26 @@ def _local_bound_note(result: CertificationResult) -> str:
             "contradicting it.")
 
 
-def _run_series(run: Any) -> Any:
+def _run_series(run: Run) -> Any:
     from pamcert.render.html.figures import RunSeries
 
-    metrics = _get(run, "metrics", {}) or {}
-    t = _series(run, "t")
+    t = _series(run.t)
     if t is None:
         t = np.zeros(0)
     mpc = _is_mpc(run)
     return RunSeries(
-        controller=str(_get(run, "controller", "")),
+        controller=run.controller,
         t=t,
-        reference=_series(run, "reference"),
-        theta=_series(run, "theta"),
+        reference=_series(run.reference),
+        theta=_series(run.theta),
         error=_tracking_error(run),
         error_es=_es_norm(run) if mpc else None,
-        u=_series(run, "u"),
-        eps=_series(run, "eps"),
-        l_decisions=_series(run, "l") if mpc else None,
-        J_star=_series(run, "J_star") if mpc else None,
-        lyapunov_slack=_series(run, "lyapunov_slack") if mpc else None,
-        cost=_cost(metrics),
+        u=_series(run.u),
+        eps=_series(run.eps),
+        l_decisions=_series(run.l) if mpc else None,
+        J_star=_series(run.J_star) if mpc else None,
+        lyapunov_slack=_series(run.lyapunov_slack) if mpc else None,
+        cost=_cost(run.metrics),
     )
 
 
@@ -756,7 +743,7 @@ def _key_numbers(result: CertificationResult) -> list[dict]:
         rows += [("sound terminal set", "not computed: A_ζ is not Schur"
                   if s.status == "not_schur" else
                   f"{s.status} after {s.iterations} iterations, {np.asarray(s.g).size} rows, "
-                  f"Chebyshev radius {fmt(_get(s, 'chebyshev_radius'), 3)}"),
+                  f"Chebyshev radius {fmt(s.chebyshev_radius, 3)}"),
                  ("paper's terminal set", "invariant" if term.paper.invariant else
                   f"NOT invariant (row {term.paper.worst_row}, slack "
                   f"{fmt(term.paper.worst_slack, 3)})")]
@@ -877,9 +864,9 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
     fig_by_name = dict(figs.scenarios)
     out = []
     for idx, (name, runs) in enumerate(_scenario_groups(result), start=1):
-        controllers = [controller_style(str(_get(r, "controller", "")), k)[1]
+        controllers = [controller_style(r.controller, k)[1]
                        for k, r in enumerate(runs)]
-        per_run = [dict(_flatten(_get(r, "metrics", {}) or {})) for r in runs]
+        per_run = [dict(_flatten(r.metrics)) for r in runs]
         keys = list(dict.fromkeys(k for m in per_run for k in m))
         rows = [{"metric": k, "label": metric_label(k),
                  "cells": [_leaf_text(m.get(k)) for m in per_run]} for k in keys]
@@ -888,9 +875,7 @@ def _scenario_tables(result: CertificationResult, figs: ReportFigures) -> list[d
             headline = rows
         statuses = []
         for r, ctrl in zip(runs, controllers, strict=True):
-            qp = _get(r, "qp_status")
-            if qp is None:
-                qp = _get(_get(r, "trajectories"), "qp_status")
+            qp = r.qp_status
             if qp is not None and not isinstance(qp, str):
                 tally: dict[str, int] = {}
                 for x in list(qp):
@@ -984,9 +969,9 @@ HEADLINE_METRICS = (
 
 
 def _scenario_of(result: CertificationResult, name: str) -> Any:
-    for s in list(_get(result.simulation, "scenarios", ()) or ()) + list(
-            result.design.scenarios):
-        if str(_get(s, "name", "")) == name:
+    simulated = () if result.simulation is None else result.simulation.scenarios
+    for s in (*simulated, *result.design.scenarios):
+        if s.name == name:
             return s
     return None
 
@@ -1011,7 +996,7 @@ def _scenario_settings(s: Any) -> list[dict]:
 
 def _monte_carlo(result: CertificationResult) -> dict | None:
     """Monte Carlo summary: settings, worst case per metric (with seed), per-check counts."""
-    mc = _get(result.simulation, "monte_carlo")
+    mc = None if result.simulation is None else result.simulation.monte_carlo
     if mc is None:
         return None
     if hasattr(mc, "to_dict") and not isinstance(mc, Mapping):
@@ -1227,9 +1212,10 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "simulation_run": sim is not None,
         "simulation_reason": _simulation_reason(result),
         "scenarios": _scenario_tables(result, figures),
-        "simulation_notes": [str(n) for n in (_get(sim, "notes", ()) or ())],
-        "qp_stats": [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
-                     for k, v in _flatten(_get(sim, "qp_stats", {}) or {})],
+        "simulation_notes": [] if sim is None else [str(n) for n in sim.notes],
+        "qp_stats": [] if sim is None else [
+            {"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+            for k, v in _flatten(sim.qp_stats)],
         "monte_carlo": _monte_carlo(result),
         "paper_vs_derivation": [p.to_dict() for p in result.paper_vs_derivation],
         "assumptions": assumed,
