@@ -413,7 +413,7 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
         assumption_checks,
         assumption_ledger,
     )
-    from pamcert.certificate.ledger import paper_vs_derivation
+    from pamcert.certificate.paper_comparison import paper_vs_derivation
 
     t0 = time.perf_counter()
     analysis = analyse_assumptions(design, model)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from pamcert._version import __version__
-from pamcert.certificate.ledger import PaperComparison
+from pamcert.certificate.paper_comparison import PaperComparison
 from pamcert.checks import Check, Verdict, cause_rank, verdict_of
 from pamcert.design.types import Design
 from pamcert.jsonutil import jsonable

@@ -14,13 +14,13 @@ import pytest
 from conftest import DEG, make_design
 from scipy.optimize import linprog
 
-from pamcert.certificate.geometry import project_polytope
 from pamcert.checks import Check
 from pamcert.design.types import Source
 from pamcert.model import build_model
 from pamcert.pipeline import certify
 from pamcert.render.html import context as report
 from pamcert.render.html.context import render_html
+from pamcert.render.html.geometry import project_polytope
 from pamcert.result import CertificationResult
 
 XSS_NAME = "<script>alert(1)</script>"

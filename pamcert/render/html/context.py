@@ -30,10 +30,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pamcert._version import __version__
-from pamcert.certificate.geometry import project_polytope
 from pamcert.formatting import format_margin, format_number
 from pamcert.jsonutil import finite_or_none
 from pamcert.render.common import written_values
+from pamcert.render.html.geometry import project_polytope
 from pamcert.result import CertificationResult
 
 if TYPE_CHECKING:
