@@ -24,6 +24,10 @@ from pamcert.certificate.qp import (
     NL,
     NP,
     NZ,
+    InputRows,
+    QPWeights,
+    StateRows,
+    TerminalRows,
     build_qp,
     qp_from_certificate,
 )
@@ -83,12 +87,11 @@ def case(request):
     exact0 = kind != "paper"
     zero_l = (N - 2, N - 1) if exact0 else ()
     b0, u_max = 0.05, 1000.0
-    data = build_qp(A, B, C, Q=Q, R=R, P=P, horizon=N, G=G, state_bounds=bounds,
-                    state_steps=steps, K_u=K_u, b0=b0, u_max=u_max, input_room=room,
-                    exact_input_at_0=exact0, G_T=G_T, g_T=g_T, zero_l_steps=zero_l,
-                    row_names=tuple(f"g{k}" for k in range(G.shape[0])),
-                    terminal_names=tuple(f"T{k}" for k in range(4)),
-                    zeta_scale=rng.uniform(0.5, 2.0, NZ))
+    data = build_qp(A, B, C, weights=QPWeights(Q, R, P), horizon=N,
+                    state=StateRows(G, bounds, steps, tuple(f"g{k}" for k in range(G.shape[0]))),
+                    inputs=InputRows(K_u, b0, u_max, room, exact0),
+                    terminal=TerminalRows(G_T, g_T, tuple(f"T{k}" for k in range(4))),
+                    zero_l_steps=zero_l, zeta_scale=rng.uniform(0.5, 2.0, NZ))
     return dict(rng=rng, A=A, B=B, C=C, Q=Q, R=R, P=P, G=G, bounds=bounds, steps=steps, K_u=K_u,
                 room=room, G_T=G_T, g_T=g_T, exact0=exact0, zero_l=zero_l, b0=b0, u_max=u_max,
                 data=data)
@@ -198,10 +201,10 @@ def test_horizon_must_be_positive():
     rng = np.random.default_rng(0)
     A, B, C = _system(rng)
     with pytest.raises(ValueError):
-        build_qp(A, B, C, Q=np.eye(8), R=np.eye(4), P=np.eye(8), horizon=0, G=np.eye(8),
-                 state_bounds=np.ones((1, 8)), state_steps=(), K_u=np.zeros(8), b0=1.0,
-                 u_max=1.0, input_room=np.ones(1), exact_input_at_0=True, G_T=np.eye(8),
-                 g_T=np.ones(8), zero_l_steps=())
+        build_qp(A, B, C, weights=QPWeights(np.eye(8), np.eye(4), np.eye(8)), horizon=0,
+                 state=StateRows(np.eye(8), np.ones((1, 8)), ()),
+                 inputs=InputRows(np.zeros(8), 1.0, 1.0, np.ones(1), True),
+                 terminal=TerminalRows(np.eye(8), np.ones(8)))
 
 
 # ----------------------------------------------------------------------------------------------

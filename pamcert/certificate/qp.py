@@ -17,12 +17,16 @@ import numpy as np
 
 __all__ = [
     "EMPTY_TERMINAL_ROW",
+    "InputRows",
     "NH",
     "NL",
     "NP",
     "NZ",
     "QPData",
+    "QPWeights",
     "SparseQP",
+    "StateRows",
+    "TerminalRows",
     "build_qp",
     "l_history_maps",
     "prediction_maps",
@@ -161,12 +165,70 @@ def prediction_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: int
     return XH, Xp
 
 
-def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: np.ndarray,
-             P: np.ndarray, horizon: int, G: np.ndarray, state_bounds: np.ndarray,
-             state_steps: tuple[int, ...], K_u: np.ndarray, b0: float, u_max: float,
-             input_room: np.ndarray, exact_input_at_0: bool, G_T: np.ndarray, g_T: np.ndarray,
-             zero_l_steps: tuple[int, ...], row_names: tuple[str, ...] | None = None,
-             terminal_names: tuple[str, ...] | None = None,
+@dataclass(frozen=True)
+class QPWeights:
+    """The cost of Prob 1: stage weights Q (8×8), R (4×4) and terminal weight P (8×8)."""
+
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+
+
+@dataclass(frozen=True)
+class StateRows:
+    """The symmetric state rows |G ζ̂(s)| ≤ bounds[s, k] of Prob 1, imposed at ``steps``.
+
+    Attributes
+    ----------
+    G : ndarray (nrows, 8)
+    bounds : ndarray (Ts+1, nrows)
+        bound − φ(s).
+    steps : tuple of int
+        Steps s at which the rows are imposed.
+    names : tuple of str, optional
+        One name per row of G (default ``row0``, ``row1``, …).
+    """
+
+    G: np.ndarray
+    bounds: np.ndarray
+    steps: tuple[int, ...]
+    names: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class InputRows:
+    """The input rows of Prob 1, u = K_u ζ + c − ŝ3/b0.
+
+    Attributes
+    ----------
+    K_u : ndarray (8,)
+    b0, u_max : float
+    room : ndarray (Ts+1,)
+        Room for |K_u ζ̂(s) + ĉ(s)| at s ≥ 1 (and at s = 0 when not ``exact_at_0``).
+    exact_at_0 : bool
+        Impose |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū at s = 0 (sound) instead of the room.
+    """
+
+    K_u: np.ndarray
+    b0: float
+    u_max: float
+    room: np.ndarray
+    exact_at_0: bool
+
+
+@dataclass(frozen=True)
+class TerminalRows:
+    """The one-sided terminal rows G_T ζ̂(Ts) ≤ g_T of Prob 1 (``names``: one per row,
+    default ``terminal0``, …)."""
+
+    G: np.ndarray
+    g: np.ndarray
+    names: tuple[str, ...] | None = None
+
+
+def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, weights: QPWeights, horizon: int,
+             state: StateRows, inputs: InputRows, terminal: TerminalRows,
+             zero_l_steps: tuple[int, ...] = (),
              zeta_scale: np.ndarray | None = None) -> QPData:
     """Condense Prob 1 into :class:`QPData`.
 
@@ -174,29 +236,23 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, R: n
     ----------
     A, B, C : ndarray
         A_ζ (8×8), B_ζ (8×4), C_ζ (8×6) of eq. (26).
-    Q, R, P : ndarray
-        Stage weights (8×8, 4×4) and terminal weight (8×8).
+    weights : QPWeights
+        Stage and terminal weights.
     horizon : int
         Ts ≥ 1.
-    G : ndarray (nrows, 8)
-        Symmetric state rows |G ζ̂(s)| ≤ state_bounds[s].
-    state_bounds : ndarray (Ts+1, nrows)
-        bound − φ(s).
-    state_steps : tuple of int
-        Steps s at which the state rows are imposed.
-    K_u, b0, u_max : ndarray, float, float
-        Input u = K_u ζ + c − ŝ3/b0.
-    input_room : ndarray (Ts+1,)
-        Room for |K_u ζ̂(s) + ĉ(s)| at s ≥ 1 (and at s = 0 when not ``exact_input_at_0``).
-    exact_input_at_0 : bool
-        Impose |K_u ζ̂(0) + ĉ(0) − ŝ3/b0| ≤ ū at s = 0 (sound) instead of the room.
-    G_T, g_T : ndarray
-        Terminal rows G_T ζ̂(Ts) ≤ g_T (one-sided).
+    state, inputs, terminal : StateRows, InputRows, TerminalRows
+        The constraint rows.
     zero_l_steps : tuple of int
         Steps s whose l-part of ĥ(s) is fixed to 0 (sound: Ts−2, Ts−1).
     zeta_scale : ndarray (8,), optional
         Scale of each ζ entry (the state bounds) for the state-space form :class:`SparseQP`.
     """
+    Q, R, P = weights.Q, weights.R, weights.P
+    G, state_bounds, state_steps = state.G, state.bounds, state.steps
+    K_u, b0, u_max = inputs.K_u, inputs.b0, inputs.u_max
+    input_room, exact_input_at_0 = inputs.room, inputs.exact_at_0
+    G_T, g_T, terminal_names = terminal.G, terminal.g, terminal.names
+    row_names = state.names
     N = int(horizon)
     if N < 1:
         raise ValueError("horizon must be >= 1")
@@ -429,13 +485,15 @@ def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.nda
         zero_l = ()
         exact0 = False
     loop = model.loop
-    data = build_qp(loop.A, loop.B, loop.C, Q=np.asarray(Q, float), R=np.asarray(R, float),
-                    P=np.asarray(P, float), horizon=N, G=np.asarray(t.G, float),
-                    state_bounds=bounds, state_steps=steps, K_u=np.asarray(t.K_u, float),
-                    b0=model.coefficients.b0, u_max=float(u_max), input_room=room,
-                    exact_input_at_0=exact0, G_T=G_T, g_T=g_T, zero_l_steps=zero_l,
-                    row_names=tuple(t.row_names), terminal_names=tnames,
-                    zeta_scale=_zeta_scale(t))
+    data = build_qp(
+        loop.A, loop.B, loop.C,
+        weights=QPWeights(np.asarray(Q, float), np.asarray(R, float), np.asarray(P, float)),
+        horizon=N,
+        state=StateRows(np.asarray(t.G, float), bounds, steps, tuple(t.row_names)),
+        inputs=InputRows(np.asarray(t.K_u, float), model.coefficients.b0, float(u_max), room,
+                         exact0),
+        terminal=TerminalRows(G_T, g_T, tnames),
+        zero_l_steps=zero_l, zeta_scale=_zeta_scale(t))
     return data, tuple(notes)
 
 
