@@ -197,7 +197,10 @@ def certify(
     run = _StageLog()
     model, lmi = _model_stages(design, run)
     P = None if lmi is None else lmi.P
-    tight, tight_other, terminal = _set_stages(design, model, run, progress)
+    from pamcert.certificate.disturbances import disturbance_stage
+
+    disturbances, _ = disturbance_stage(design, model)
+    tight, tight_other, terminal = _set_stages(design, model, disturbances, run, progress)
     bound = _bound_stage(design, model, tight, P, run)
     local, why_no_local = _local_bound_stage(design, model, tight, terminal, P, run)
     sampled = _sampled_loop_stage(design, model, tight, terminal, P, local, why_no_local, run)
@@ -206,7 +209,7 @@ def certify(
         scenario=scenario, jobs=jobs, progress=progress, qp_solver=qp_solver,
         max_sim_steps=max_sim_steps, max_sim_seconds=max_sim_seconds)
     return _result(design, run.checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, run.timings, sampled)
+                   simulation, run.timings, sampled, disturbances)
 
 
 class _StageLog:
@@ -238,17 +241,19 @@ def _model_stages(design: Design, run: _StageLog) -> tuple[Any, Any]:
     return model, lmi
 
 
-def _set_stages(design: Design, model: Any, run: _StageLog, progress: Progress | None
-                ) -> tuple[Any, Any, Any]:
-    """Tightened sets of both formulations (the design's checked) and the terminal sets."""
+def _set_stages(design: Design, model: Any, disturbances: Any, run: _StageLog,
+                progress: Progress | None) -> tuple[Any, Any, Any]:
+    """Tightened sets of both formulations (the design's checked), from the one disturbance
+    model, and the terminal sets."""
     from pamcert.certificate.terminal import terminal_sets
     from pamcert.certificate.tightening import tighten
 
     formulation = design.mpc.formulation
-    tight, tight_checks = run.timed("sets", lambda: tighten(design, model))
+    tight, tight_checks = run.timed("sets", lambda: tighten(design, model,
+                                                            disturbances=disturbances))
     run.checks += tight_checks
     other = "paper" if formulation == "sound" else "sound"
-    tight_other, _ = tighten(design, model, formulation=other)
+    tight_other, _ = tighten(design, model, formulation=other, disturbances=disturbances)
     tight_sound = tight if formulation == "sound" else tight_other
     tight_paper = tight if formulation == "paper" else tight_other
     terminal, terminal_checks = run.timed("terminal", lambda: terminal_sets(
@@ -405,7 +410,7 @@ def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
 
 
 def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
-            timings, sampled=None) -> CertificationResult:
+            timings, sampled=None, disturbances=None) -> CertificationResult:
     """The assumption ledger (with the simulation's evidence, when there is one), the
     paper-vs-derivation table, and the one result of every stage."""
     from pamcert.certificate.assumptions import (
@@ -416,7 +421,7 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
     from pamcert.certificate.paper_comparison import paper_vs_derivation
 
     t0 = time.perf_counter()
-    analysis = analyse_assumptions(design, model)
+    analysis = analyse_assumptions(design, model, disturbances=disturbances)
     ledger, assume_checks = assumption_checks(
         design, assumption_ledger(design, model, analysis), simulation)
     timings["assumptions"] = time.perf_counter() - t0

@@ -506,7 +506,7 @@ def test_accepted_only_marks_a_neglected_assumption():
 
 
 def test_effective_dd_max_is_none_unless_a_bound_is_given_or_derivable():
-    from pamcert.certificate.assumptions import effective_dd_max
+    from pamcert.certificate.disturbances import effective_dd_max
 
     assert effective_dd_max(make_design("fast")) is None  # neglected, not 0
     assert effective_dd_max(make_design("fast", dw_max=7.5)) == 7.5

@@ -5,11 +5,13 @@ takes for granted (docs/derivation.md §11). This module derives what can be der
 every assumption a status, *proved*, *given* or *neglected* (A4 in design-model scope is *out of
 scope*), and turns the ledger into the ``assume.*`` checks:
 
-The bounds it rests on (w̄, θ̄, θ̄', Δ̄d, η̄1 over the plant-parameter box) are computed by
-:mod:`pamcert.certificate.disturbance_bounds`.
-
 * :func:`analyse_assumptions`, :func:`assumption_ledger`, :func:`assumption_checks`: the ledger
   and its checks (after simulation with the largest values seen).
+
+The bounds it rests on (w̄, θ̄, θ̄', Δ̄d, η̄1 over the plant-parameter box) are computed by
+:mod:`pamcert.certificate.disturbance_bounds`; the Δ̄d and η̄1 the sets use are read from the
+design's :class:`~pamcert.certificate.disturbances.DisturbanceModel`, the one the tightening
+reads too.
 
 Units: SI, angles in radians.
 """
@@ -24,7 +26,6 @@ from typing import Any, Literal
 import numpy as np
 
 from pamcert.certificate.disturbance_bounds import (
-    PARAMETERS,
     BoundTerms,
     PlantBox,
     disturbance_rate_bound,
@@ -33,6 +34,12 @@ from pamcert.certificate.disturbance_bounds import (
     nominal_coefficients,
     plant_coefficient_ranges,
     sampled_residual_bound,
+)
+from pamcert.certificate.disturbances import (
+    DisturbanceModel,
+    disturbance_model,
+    nominal_parameters,
+    plant_box_used,
 )
 from pamcert.certificate.witnesses import (
     INTEGRATED_REL,
@@ -54,8 +61,6 @@ __all__ = [
     "analyse_assumptions",
     "assumption_checks",
     "assumption_ledger",
-    "effective_dd_max",
-    "sampled_residual_max",
 ]
 
 
@@ -201,52 +206,8 @@ class AssumptionAnalysis:
     row_names: tuple[str, ...]
 
 
-def _nominal_parameters(design: Design) -> dict[str, float]:
-    p = design.plant
-    return {k: float(getattr(p, k)) for k in PARAMETERS}
-
-
-def effective_dd_max(design: Design) -> float | None:
-    """Δ̄d the sets use: ``dw_max`` if given, else derived from ``du_max`` (§13), else None."""
-    c = design.constraints
-    if c.dw_max is not None:
-        return float(c.dw_max)
-    if c.du_max is None:
-        return None
-    th, om = _plant_box_used(design)
-    if th > math.pi / 2:
-        return None
-    nom = _nominal_parameters(design)
-    box = plant_coefficient_ranges(nom, design.plant_range or None)
-    return disturbance_rate_bound(box, nominal_coefficients(nom), th, om, c.u_max, design.T,
-                                  du_max=c.du_max).total
-
-
-def sampled_residual_max(design: Design) -> float | None:
-    """η̄1 of §14 for the design's plant box and θ̄ (None when θ̄ > π/2).
-
-    θ̈̄ uses the design's w̄d when ``constraints.w_max`` is given, else the derived bound.
-    """
-    c = design.constraints
-    th, _ = _plant_box_used(design)
-    if th > math.pi / 2:
-        return None
-    nom = _nominal_parameters(design)
-    box = plant_coefficient_ranges(nom, design.plant_range or None)
-    w_plant = None if c.w_max is None else float(c.w_max)
-    return sampled_residual_bound(box, th, c.u_max, design.T, w_plant_max=w_plant).total
-
-
-def _plant_box_used(design: Design) -> tuple[float, float]:
-    c = design.constraints
-    if c.ref_max is None or "plant_box" in design.certificate.given:
-        return float(c.s1_max), float(c.s2_max)
-    env = envelope_box(c.ref_max, c.r_max, c.eps_max, (c.s1_max, c.s2_max))
-    return env.theta_max, env.omega_max
-
-
-def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = True
-                        ) -> AssumptionAnalysis:
+def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = True,
+                        disturbances: DisturbanceModel | None = None) -> AssumptionAnalysis:
     """The bounds of docs/derivation.md §11–§14 for one design.
 
     Parameters
@@ -256,6 +217,9 @@ def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = Tru
         :func:`pamcert.model.build_model` of ``design`` (A_ζ, F_e).
     eta1_ratios : bool
         Compute the η1 support over an infinite horizon (the sampled-plant answer).
+    disturbances : DisturbanceModel, optional
+        :func:`pamcert.certificate.disturbances.disturbance_model` of ``design``: the Δ̄d and
+        η̄1 the sets use (computed here when not given).
     """
     from pamcert.certificate.support import (
         eta1_directions,
@@ -264,19 +228,18 @@ def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = Tru
     )
 
     c = design.constraints
-    nom = _nominal_parameters(design)
+    dm = disturbance_model(design, model) if disturbances is None else disturbances
+    nom = nominal_parameters(design)
     ctrl = nominal_coefficients(nom)
     box = plant_coefficient_ranges(nom, design.plant_range or None)
     env = (None if c.ref_max is None
            else envelope_box(c.ref_max, c.r_max, c.eps_max, (c.s1_max, c.s2_max)))
-    th, om = _plant_box_used(design)
+    th, om = plant_box_used(design)
     ok = th <= math.pi / 2
     w = lumped_disturbance_bound(box, ctrl, th, c.u_max) if ok else None
     dd = (disturbance_rate_bound(box, ctrl, th, om, c.u_max, design.T, du_max=c.du_max)
           if ok else None)
-    w_plant = None if c.w_max is None else float(c.w_max)
-    eta = (sampled_residual_bound(box, th, c.u_max, design.T, w_plant_max=w_plant)
-           if ok else None)
+    eta = dm.eta1
     eps1 = float(c.eps_max[0])
     bounds = np.array([*c.r_max, *c.eps_max, eps1, eps1, eps1], dtype=float)
     ratio = None
@@ -289,7 +252,7 @@ def analyse_assumptions(design: Design, model: Model, *, eta1_ratios: bool = Tru
             ratio = None
     return AssumptionAnalysis(
         nominal=ctrl, box=box, envelope=env, theta_max=th, omega_max=om, w_derived=w,
-        dd_derived=dd, dd_used=effective_dd_max(design), eta1=eta, eta1_ratio=ratio,
+        dd_derived=dd, dd_used=dm.dd_max, eta1=eta, eta1_ratio=ratio,
         row_names=("r1", "r2", "eps1", "eps2", "eps3", "eps1(i-1)", "eps1(i-2)", "eps1(i-3)"))
 
 
@@ -376,7 +339,7 @@ def _w_bound_assumption(design: Design, model: Model, a: AssumptionAnalysis) -> 
             f"with θ̄ = {_deg(a.theta_max)}°", terms=w.terms)
     if entry.status == "given" and wd is not None:
         # the derived bound is an upper bound: only a point of the box decides (a witness)
-        wit = lumped_disturbance_witness(_nominal_parameters(design), design.plant_range or None,
+        wit = lumped_disturbance_witness(nominal_parameters(design), design.plant_range or None,
                                          a.theta_max, c.u_max)
         entry = dataclasses.replace(entry, extra={**entry.extra, "witness": wit.to_dict()})
     return entry
@@ -396,7 +359,7 @@ def _dw_assumption(design: Design, a: AssumptionAnalysis) -> Assumption:
         extra_dw: dict[str, Any] = {}
         if c.du_max is not None and ddv is not None and c.dw_max < ddv:
             # an input-rate bound makes the admissible input steps known: a witness decides
-            wit_dd = disturbance_rate_witness(_nominal_parameters(design),
+            wit_dd = disturbance_rate_witness(nominal_parameters(design),
                                               design.plant_range or None, a.theta_max,
                                               a.omega_max, c.u_max, design.T, c.du_max)
             if wit_dd is not None:
@@ -455,7 +418,7 @@ def _sampled_data_assumption(design: Design, a: AssumptionAnalysis) -> Assumptio
                 "sampled-plant scope, but θ̄ > 90° leaves η1 without a bound", **extra)
         else:
             if c.w_max is not None:  # θ̈̄ used the given w̄d: a witness checks it
-                wit_eta = sampled_residual_witness(_nominal_parameters(design),
+                wit_eta = sampled_residual_witness(nominal_parameters(design),
                                                    design.plant_range or None, a.theta_max,
                                                    a.omega_max, c.u_max, design.T)
                 if wit_eta is not None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamcert.certificate.disturbances import DisturbanceModel, disturbance_model, q_bound
 from pamcert.checks import Check
 from pamcert.design.types import Design
 from pamcert.errors import DesignFileError
@@ -166,53 +167,12 @@ class Tightening:
         }
 
 
-def q_bound(design: Design, model: Model) -> float:
-    """q̄ = T r_s + T b1 (s̄1 + r̄1) (docs/derivation.md §4).
-
-    Examples
-    --------
-    >>> import math  # Table 1: T = 0.01, r_s = 100°/s², b1 = 0.497359, s̄1 = 15°, r̄1 = 20°
-    >>> round(0.01 * math.radians(100) + 0.01 * 0.497359 * math.radians(35), 6)
-    0.020491
-    """
-    c = design.constraints
-    T = design.T
-    # |ŝ1| = |v1 − r1| ≤ v̄1 + r̄1: the paper takes v̄1 = s̄1; a declared reference envelope
-    # above s̄1 (constraints.ref_max, docs/derivation.md §11) must be used instead
-    v1_max = c.s1_max if c.ref_max is None else max(c.s1_max, float(c.ref_max[0]))
-    return T * design.td.r + T * model.coefficients.b1 * (v1_max + float(c.r_max[0]))
-
-
 def disturbance_generator(design: Design, model: Model) -> tuple[np.ndarray, np.ndarray]:
-    """(E, w̄): the one-step disturbance of the ζ model (26) is E w with |w_m| ≤ w̄_m.
-
-    Column 0 is D_ζ with w̄ = q̄. With a bound Δ̄d (``constraints.dw_max``, or derived from
-    ``constraints.du_max``, docs/derivation.md §13; deviation D2), F_e J(i) is added:
-    J(i) = [T³Δd(i−2), T²Δd(i−1), TΔd(i), 0, 0, 0] enters ε_s through F_e, so E gains the
-    columns [0₂; F_e e_1], [0₂; F_e e_2], [0₂; F_e e_3] with bounds T³Δ̄d, T²Δ̄d, TΔ̄d. In
-    ``sampled-plant`` scope the sampled-data residual η1 (§14) adds the three columns
-    [0₂; F_e J_t] of J_η with bound η̄1 each. Within one step the three taps carry three
-    different values (Δd(i), Δd(i−1), Δd(i−2)), so treating them as independent is exact for
-    one step; across steps the same value recurs, and the exact ("grouped") support of §13 is
-    smaller, but the shift argument of Lemma 1 needs the per-step form (§13).
-    """
-    from pamcert.certificate.assumptions import effective_dd_max, sampled_residual_max
-
-    D = model.loop.D[:, 0]
-    cols, wmax = [D.reshape(8, 1)], [q_bound(design, model)]
-    dd = effective_dd_max(design)
-    T = design.T
-    if dd is not None:
-        cols.append(np.vstack([np.zeros((2, 3)), model.lifted.Fe[:, :3]]))
-        wmax += [T**3 * dd, T**2 * dd, T * dd]
-    if design.certificate.scope == "sampled-plant":
-        from pamcert.certificate.support import eta1_directions, zeta_directions
-
-        eta = sampled_residual_max(design)
-        if eta is not None:
-            cols.append(zeta_directions(model.lifted.Fe, eta1_directions(T)))
-            wmax += [eta, eta, eta]
-    return np.column_stack(cols), np.array(wmax)
+    """(E, w̄): the one-step disturbance of the ζ model (26) is E w with |w_m| ≤ w̄_m
+    (:func:`pamcert.certificate.disturbances.disturbance_model`, whose docstring lists the
+    columns and the assumption each rests on)."""
+    dm = disturbance_model(design, model)
+    return dm.E, dm.w_max
 
 
 def support_sums(rows: np.ndarray, A: np.ndarray, E: np.ndarray, wmax: np.ndarray,
@@ -231,8 +191,8 @@ def support_sums(rows: np.ndarray, A: np.ndarray, E: np.ndarray, wmax: np.ndarra
     return out
 
 
-def tighten(design: Design, model: Model, *, formulation: str | None = None
-            ) -> tuple[Tightening, list[Check]]:
+def tighten(design: Design, model: Model, *, formulation: str | None = None,
+            disturbances: DisturbanceModel | None = None) -> tuple[Tightening, list[Check]]:
     """Tightening stage: q̄, φ(s), χ(s) and the input room, with the two non-emptiness checks.
 
     Parameters
@@ -242,6 +202,9 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
         :func:`pamcert.model.build_model` of ``design``.
     formulation : {"sound", "paper"}, optional
         Default ``design.mpc.formulation``.
+    disturbances : DisturbanceModel, optional
+        :func:`pamcert.certificate.disturbances.disturbance_model` of ``design`` (computed
+        here when not given).
 
     Returns
     -------
@@ -262,8 +225,8 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
     Ts = int(design.mpc.horizon)
     A = model.loop.A
     b0 = model.coefficients.b0
-    q_max = q_bound(design, model)
-    E, wmax = disturbance_generator(design, model)
+    dm = disturbance_model(design, model) if disturbances is None else disturbances
+    q_max, E, wmax = dm.q_max, dm.E, dm.w_max
 
     names = SOUND_ROWS if formulation == "sound" else PAPER_ROWS
     eps1 = float(c.eps_max[0])
@@ -285,11 +248,7 @@ def tighten(design: Design, model: Model, *, formulation: str | None = None
         f"|q| <= q_max = T r_s + T b1 (s1_max + r1_max) = {q_max:.6g}: assumes |fhan| <= r_s "
         f"and |s1_hat| <= s1_max + r1_max (checked in simulation)",
     ]
-    from pamcert.certificate.assumptions import effective_dd_max, sampled_residual_max
-
-    dd_used = effective_dd_max(design)
-    eta_used = (sampled_residual_max(design) if design.certificate.scope == "sampled-plant"
-                else None)
+    dd_used, eta_used = dm.dd_max, dm.eta1_max
     if dd_used is None:
         assumptions.append(DD_NEGLECTED)
     else:
