@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import os
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pamcert
 from pamcert.errors import DesignFileError
+from pamcert.progress import Progress
 from pamcert.sweep.evaluate import make_base
 
 __all__ = ["EVALUATE", "base_of", "run_points"]
@@ -56,7 +57,7 @@ def run_points(base: dict[str, Any], base_key: str, points: Sequence[dict[str, A
                out_dir: str | os.PathLike[str], *, resume: bool = True,
                scheduler: str | None = None, workers: int | None = None,
                serial: bool = False, client: Any = None,
-               progress: Callable[[Any], None] | None = None, **engine_kw: Any) -> Any:
+               progress: Progress | None = None, **engine_kw: Any) -> Any:
     """Certify ``points`` through the engine; returns its :class:`SweepResult`.
 
     Raises
