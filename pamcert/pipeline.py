@@ -119,7 +119,7 @@ def simulation_estimate(design: Design, setup: Any, *, scenario: str | None = No
             n_mpc -= mc.runs * per - math.ceil(mc.runs / min(jobs, mc.runs)) * per
     size = {"variables": int(mpc.n), "rows": int(mpc.data.A.shape[0]),
             "solver": mpc.solver}
-    sq = getattr(mpc.data, "sparse", None)
+    sq = mpc.data.sparse
     size["factorised_nonzeros"] = (int(sq.P.nnz + sq.A_eq.nnz + sq.A_in.nnz)
                                    if sq is not None and mpc.solver in ("clarabel", "auto")
                                    else int(mpc.n * (mpc.n + 1) // 2
@@ -288,8 +288,8 @@ def _why_no_local_bound(design: Design, terminal: Any, P: Any) -> str:
                 "set)")
     if term_sound is None or term_sound.status != "converged":
         return (f"the sound terminal set did not converge (status "
-                f"{getattr(term_sound, 'status', None)!r}): the QP's terminal rows are not "
-                f"final")
+                f"{None if term_sound is None else term_sound.status!r}): the QP's terminal "
+                f"rows are not final")
     return ""
 
 

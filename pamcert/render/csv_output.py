@@ -75,7 +75,7 @@ def trajectory_csv(run) -> str:
     ValueError
         The run was made without trajectories (``keep_trajectories=False``).
     """
-    if getattr(run, "t", None) is None:
+    if run.t is None:
         raise ValueError(f"run {run.scenario}/{run.controller} has no trajectories")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
