@@ -25,7 +25,7 @@ from pamcert.budget import DEFAULT_MAX_SIM_STEPS
 from pamcert.checks import Check, verdict_of
 from pamcert.design.types import Design
 from pamcert.model import build_model, check_consistency, check_stability
-from pamcert.progress import Progress
+from pamcert.progress import Progress, ProgressEvent, stage_progress
 from pamcert.result import CertificationResult
 
 __all__ = ["DEFAULT_MAX_SIM_STEPS", "certify", "simulate", "simulation_estimate",
@@ -119,7 +119,7 @@ def simulation_estimate(design: Design, setup: Any, *, scenario: str | None = No
             n_mpc -= mc.runs * per - math.ceil(mc.runs / min(jobs, mc.runs)) * per
     size = {"variables": int(mpc.n), "rows": int(mpc.data.A.shape[0]),
             "solver": mpc.solver}
-    sq = getattr(mpc.data, "sparse", None)
+    sq = mpc.data.sparse
     size["factorised_nonzeros"] = (int(sq.P.nnz + sq.A_eq.nnz + sq.A_in.nnz)
                                    if sq is not None and mpc.solver in ("clarabel", "auto")
                                    else int(mpc.n * (mpc.n + 1) // 2
@@ -177,7 +177,8 @@ def certify(
     jobs : int
         Worker processes for Monte Carlo runs.
     progress : callable, optional
-        ``progress(stage, done, total, label)`` (:class:`pamcert.progress.Progress`).
+        ``progress(event)`` with a :class:`pamcert.progress.ProgressEvent` per step of the
+        terminal-set iteration and of the simulation (:class:`pamcert.progress.Progress`).
     qp_solver : {"daqp", "clarabel", "auto", "clarabel-condensed"}
         QP solver of the simulated MPC (see :mod:`pamcert.simulation.mpc`); default DAQP
         (same verdicts as Clarabel on every shipped scenario). Clarabel stays the SDP solver
@@ -196,7 +197,10 @@ def certify(
     run = _StageLog()
     model, lmi = _model_stages(design, run)
     P = None if lmi is None else lmi.P
-    tight, tight_other, terminal = _set_stages(design, model, run, progress)
+    from pamcert.certificate.disturbances import disturbance_stage
+
+    disturbances, _ = disturbance_stage(design, model)
+    tight, tight_other, terminal = _set_stages(design, model, disturbances, run, progress)
     bound = _bound_stage(design, model, tight, P, run)
     local, why_no_local = _local_bound_stage(design, model, tight, terminal, P, run)
     sampled = _sampled_loop_stage(design, model, tight, terminal, P, local, why_no_local, run)
@@ -205,7 +209,7 @@ def certify(
         scenario=scenario, jobs=jobs, progress=progress, qp_solver=qp_solver,
         max_sim_steps=max_sim_steps, max_sim_seconds=max_sim_seconds)
     return _result(design, run.checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, run.timings, sampled)
+                   simulation, run.timings, sampled, disturbances)
 
 
 class _StageLog:
@@ -225,39 +229,36 @@ class _StageLog:
 
 def _model_stages(design: Design, run: _StageLog) -> tuple[Any, Any]:
     """The lifted model, its consistency and stability checks, and the LMI certificate."""
-    from pamcert.certificate.lmi import certify_lmi
+    from pamcert.certificate.lmi import lmi_stage
 
     model = run.timed("model", lambda: build_model(design))
     run.checks += [
         run.timed("model.consistency", lambda: check_consistency(model, design.gains.beta)),
         check_stability(model, design.gains.beta, design.gains.k),
     ]
-    lmi, lmi_checks = run.timed("lmi", lambda: certify_lmi(
-        model.loop.A, design.mpc.Q, spectral_radius=model.spectral_radius))
+    lmi, lmi_checks = run.timed("lmi", lambda: lmi_stage(design, model))
     run.checks += lmi_checks
     return model, lmi
 
 
-def _set_stages(design: Design, model: Any, run: _StageLog, progress: Progress | None
-                ) -> tuple[Any, Any, Any]:
-    """Tightened sets of both formulations (the design's checked) and the terminal sets."""
+def _set_stages(design: Design, model: Any, disturbances: Any, run: _StageLog,
+                progress: Progress | None) -> tuple[Any, Any, Any]:
+    """Tightened sets of both formulations (the design's checked), from the one disturbance
+    model, and the terminal sets."""
     from pamcert.certificate.terminal import terminal_sets
     from pamcert.certificate.tightening import tighten
 
     formulation = design.mpc.formulation
-    tight, tight_checks = run.timed("sets", lambda: tighten(design, model))
+    tight, tight_checks = run.timed("sets", lambda: tighten(design, model,
+                                                            disturbances=disturbances))
     run.checks += tight_checks
     other = "paper" if formulation == "sound" else "sound"
-    tight_other, _ = tighten(design, model, formulation=other)
+    tight_other, _ = tighten(design, model, formulation=other, disturbances=disturbances)
     tight_sound = tight if formulation == "sound" else tight_other
     tight_paper = tight if formulation == "paper" else tight_other
-
-    def terminal_progress(iteration: int, rows: int) -> None:
-        if progress is not None:
-            progress("terminal", iteration, None, f"{rows} rows")
-
     terminal, terminal_checks = run.timed("terminal", lambda: terminal_sets(
-        design, model, tight_sound, tight_paper, progress=terminal_progress))
+        design, model, tight_sound, tight_paper,
+        progress=stage_progress(progress, "terminal")))
     run.checks += terminal_checks
     return tight, tight_other, terminal
 
@@ -287,8 +288,8 @@ def _why_no_local_bound(design: Design, terminal: Any, P: Any) -> str:
                 "set)")
     if term_sound is None or term_sound.status != "converged":
         return (f"the sound terminal set did not converge (status "
-                f"{getattr(term_sound, 'status', None)!r}): the QP's terminal rows are not "
-                f"final")
+                f"{None if term_sound is None else term_sound.status!r}): the QP's terminal "
+                f"rows are not final")
     return ""
 
 
@@ -355,20 +356,16 @@ def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: 
         setup = SimSetup(design=design, model=model, P=P, tightening=tight,
                          terminal=terminal, sigma=sigma, solver=qp_solver)
         if progress is not None:
-            progress("simulation", 0, None, "estimating the simulation time")
+            progress(ProgressEvent("simulation", 0, None, "estimating the simulation time"))
         estimate = run.timed("simulation.estimate", lambda: simulation_estimate(
             design, setup, scenario=scenario, jobs=jobs))
         if estimate is not None and estimate["seconds"] > max_sim_seconds:
             run.checks.append(_over_estimate_check(estimate, float(max_sim_seconds)))
             return None
 
-    def sim_progress(done: int, total: int, label: str) -> None:
-        if progress is not None:
-            progress("simulation", done, total, label)
-
     simulation, sim_checks = run.timed("simulation", lambda: simulate_design(
         design, model, P=P, tightening=tight, terminal=terminal, sigma=sigma, local=local,
-        jobs=jobs, progress=sim_progress, scenario=scenario,
+        jobs=jobs, progress=stage_progress(progress, "simulation"), scenario=scenario,
         certified=certificate_verdict == "certified", qp_solver=qp_solver,
         max_seconds=max_sim_seconds))
     run.checks += sim_checks
@@ -413,7 +410,7 @@ def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
 
 
 def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
-            timings, sampled=None) -> CertificationResult:
+            timings, sampled=None, disturbances=None) -> CertificationResult:
     """The assumption ledger (with the simulation's evidence, when there is one), the
     paper-vs-derivation table, and the one result of every stage."""
     from pamcert.certificate.assumptions import (
@@ -421,10 +418,10 @@ def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, loc
         assumption_checks,
         assumption_ledger,
     )
-    from pamcert.certificate.ledger import paper_vs_derivation
+    from pamcert.certificate.paper_comparison import paper_vs_derivation
 
     t0 = time.perf_counter()
-    analysis = analyse_assumptions(design, model)
+    analysis = analyse_assumptions(design, model, disturbances=disturbances)
     ledger, assume_checks = assumption_checks(
         design, assumption_ledger(design, model, analysis), simulation)
     timings["assumptions"] = time.perf_counter() - t0
