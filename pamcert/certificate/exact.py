@@ -38,6 +38,7 @@ __all__ = [
     "dyadic",
     "is_positive_definite_exact",
     "lmi_residual_exact",
+    "lmi_residual_positive_exact",
     "positive_definite_exact",
 ]
 
@@ -299,6 +300,27 @@ def lmi_residual_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> np.ndarra
         for j, x in enumerate(row):
             out[i, j] = Fraction(x, den)
     return out
+
+
+def lmi_residual_positive_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray, *,
+                                name: str = "S = P - A'PA - Q") -> ExactPDResult:
+    """Exact test of S = P − AᵀPA − Q ≻ 0 alone (float A, P, Q read exactly).
+
+    :func:`lmi_verify_exact` without its P ≻ 0 test: for several A with one P (the corners
+    of a polytope), P ≻ 0 is checked once by :func:`positive_definite_exact` instead.
+    A non-finite entry or a shape mismatch gives "not verified", never an exception.
+
+    Examples
+    --------
+    >>> lmi_residual_positive_exact(np.array([[0.5]]), np.array([[2.0]]),
+    ...                             np.array([[1.0]])).positive_definite
+    True
+    """
+    try:
+        S_int, k = lmi_residual_scaled(A, P, Q)
+    except ValueError as exc:
+        return ExactPDResult(False, f"{name} not verified: {exc}")
+    return _pd_integer_matrix(S_int, name, 1 << k)
 
 
 def lmi_verify_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> tuple[ExactPDResult,

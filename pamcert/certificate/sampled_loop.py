@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -468,6 +468,11 @@ class RobustStability:
         (1 + τ) q − τ λ̄ − (1 + 1/τ) ε² λ̄ (> 0 for a proof).
     message : str
     seconds : float
+    method : str
+        Where the proved P came from: "lyapunov" (a Lyapunov equation of the mean corner
+        matrix, tried first) or "sdp" (the common-P SDP, the fallback); "" when not proved.
+    sdp_status : str
+        The SDP's last solver status ("not run" when a Lyapunov candidate proved it).
     """
 
     proved: bool
@@ -482,6 +487,8 @@ class RobustStability:
     slack: float
     message: str
     seconds: float
+    method: str = ""
+    sdp_status: str = "not run"
 
     def to_dict(self) -> dict:
         return {"proved": self.proved, "rho_corners": [float(r) for r in self.rho_corners],
@@ -489,7 +496,8 @@ class RobustStability:
                 "worst_plant": {"a1": self.worst_plant[0], "b0": self.worst_plant[1]},
                 "nominal_mode": self.nominal.to_dict(), "epsilon": float(self.epsilon),
                 "q": float(self.q), "lambda_max_P": float(self.lambda_max),
-                "slack": float(self.slack), "message": self.message}
+                "slack": float(self.slack), "message": self.message, "method": self.method,
+                "sdp_status": self.sdp_status}
 
 
 def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
@@ -522,8 +530,9 @@ def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
 
 
 def _candidate_P(Ms: Sequence[Array]) -> list[Array]:
-    """Lyapunov matrices to try: of the average corner matrix, scaled towards the unit circle
-    (M/r for r between ρ and 1: a P whose decrease is robust to the corner differences)."""
+    """Lyapunov matrices to try first (fast): of the average corner matrix, scaled towards the
+    unit circle (M/r for r between ρ and 1: a P whose decrease is robust to the corner
+    differences)."""
     from pamcert.certificate.lmi import lyapunov_solution
 
     Mc = sum(Ms) / len(Ms)
@@ -539,6 +548,130 @@ def _candidate_P(Ms: Sequence[Array]) -> list[Array]:
         except (np.linalg.LinAlgError, ValueError):
             continue
     return [P for P in out if np.all(np.isfinite(P))]
+
+
+SDP_RATE_FRACTIONS: tuple[float, ...] = (0.5, 0.05)
+"""Decrease rates δ the common-P SDP asks for, as fractions of 1 − ρ_c² (ρ_c the largest
+corner spectral radius; no common P can have δ ≥ 1 − ρ_c²), tried in order."""
+
+
+def _sdp_candidates(Ms: Sequence[Array], rho_c: float, info: dict) -> Iterator[Array]:
+    """Common Lyapunov matrices of the corners from an SDP (cvxpy + Clarabel), one per rate.
+
+    In the coordinates of the congruence P = L X Lᵀ, L the Cholesky factor of the Lyapunov
+    solution P0 of the mean corner matrix (so that X ≈ I is well scaled): minimise trace X
+    subject to X ⪰ I and (1 − δ) X − Ãₖᵀ X Ãₖ ⪰ 0 at every corner (Ãₖ = Lᵀ Mₖ L⁻ᵀ), i.e.
+    Mₖᵀ P Mₖ ⪯ (1 − δ) P. For δ below the best common rate the problem is strictly feasible,
+    so its solution keeps a decrease δ P under the rounding of P and under perturbations of
+    the corners of relative size ≪ δ / cond(P). Every answer (also "optimal_inaccurate") is
+    only a candidate: the caller checks it in floating point and then exactly. ``info``
+    receives the status of the last solve.
+    """
+    from pamcert.certificate.lmi import lyapunov_solution
+
+    n = Ms[0].shape[0]
+    Mc = sum(Ms) / len(Ms)
+    try:
+        import cvxpy as cp
+
+        P0 = lyapunov_solution(Mc / (rho_c + 0.5 * (1.0 - rho_c)), np.eye(n))
+        L = np.linalg.cholesky(0.5 * (P0 + P0.T))
+    except (ImportError, np.linalg.LinAlgError, ValueError) as exc:
+        info["sdp"] = f"not run ({type(exc).__name__}: {exc})"
+        return
+    L_inv = np.linalg.inv(L)
+    As = [L.T @ M @ L_inv.T for M in Ms]
+    eye = np.eye(n)
+    X = cp.Variable((n, n), symmetric=True)
+    d = cp.Parameter(nonneg=True)
+    cons = [X >> eye]
+    for A in As:
+        S = (1.0 - d) * X - A.T @ X @ A
+        cons.append(0.5 * (S + S.T) >> 0)
+    prob = cp.Problem(cp.Minimize(cp.trace(X)), cons)
+    for frac in SDP_RATE_FRACTIONS:
+        d.value = frac * (1.0 - rho_c * rho_c)
+        try:
+            prob.solve(solver=cp.CLARABEL)
+            info["sdp"] = f"{prob.status} (rate fraction {frac:g})"
+        except cp.error.SolverError as exc:
+            info["sdp"] = f"solver error ({exc})"
+            continue
+        if X.value is not None and np.all(np.isfinite(X.value)):
+            Xv = 0.5 * (X.value + X.value.T)
+            yield L @ Xv @ L.T
+
+
+def _on_grid(X: Array, bits: int) -> tuple[Array, float]:
+    """X rounded to the grid g = 2^(⌊log2 max|X|⌋ − bits) and g (exact: scaling by a power of
+    two and rounding to an integer are exact in floating point; |X − X̃| ≤ g/2 entry-wise).
+
+    Few bits below the largest entry make small integers in the exact arithmetic (the cost
+    of the exact LDLᵀ grows with their length); the dyadic denominators of a float matrix
+    are otherwise set by its *smallest* entries."""
+    top = float(np.max(np.abs(X)))
+    if not (np.isfinite(top) and top > 0):
+        return X.copy(), 0.0
+    g = math.ldexp(1.0, math.frexp(top)[1] - 1 - bits)
+    return np.round(X / g) * g, g
+
+
+_P_BITS = 32
+"""Bits of the candidate P below its largest entry (any symmetric P serves as the certificate:
+the rounding only moves its decrease by ~2^-32 λ̄ (1 + ‖M‖²), which the score then sees)."""
+_M_BITS = 40
+"""Bits of the corner matrices below their largest entry (the rounding is an input of the
+remainder ε: ≤ 2^-41 max|M| per entry)."""
+
+
+def _rounded(P: Array) -> Array:
+    """P symmetrised and put on the grid of :data:`_P_BITS` (exactly symmetric)."""
+    return _on_grid(0.5 * (P + P.T), _P_BITS)[0]
+
+
+def _float_score(P: Array, Ms: Sequence[Array], eps: float) -> tuple[float, float, float] | None:
+    """(q_f, λ̄_f, slack_f) of a (rounded) candidate in floating point, or None when its
+    slack does not exceed the floating-point evaluation error (then the exact check would be
+    a coin toss).
+
+    The error of the computed eigenvalues of P − MₖᵀPMₖ is below n u λ̄ (1 + ‖Mₖ‖²)
+    (products and the symmetric eigensolver, u the unit roundoff); the margin asked is 16×
+    that.
+    """
+    lam_f = float(np.linalg.eigvalsh(P)[-1])
+    if not (np.isfinite(lam_f) and lam_f > 0):
+        return None
+    q_f = min(float(np.linalg.eigvalsh(P - M.T @ P @ M)[0]) for M in Ms)
+    slack_f = (1 + eps) * q_f - (2 * eps + eps * eps) * lam_f
+    n = P.shape[0]
+    err = 16.0 * n * np.finfo(float).eps * lam_f * (1.0 + max(
+        float(np.linalg.norm(M, 2)) ** 2 for M in Ms))
+    if not (q_f > err and slack_f > err):
+        return None
+    return q_f, lam_f, slack_f
+
+
+def _verify_exact(P: Array, Ms: Sequence[Array], q: float, lam: float,
+                  corners: Sequence[tuple[float, float]]) -> str:
+    """Exact rational checks of P ≻ 0, λ̄ I − P ≻ 0 and P − MₖᵀPMₖ − q I ≻ 0 (every corner):
+    "" when all hold, else the first failure. The cheap checks (no products) come first, and
+    P ≻ 0 is checked once (not per corner)."""
+    from pamcert.certificate.exact import lmi_residual_positive_exact, positive_definite_exact
+
+    n = P.shape[0]
+    rp = positive_definite_exact(P, name="P")
+    if not rp.positive_definite:
+        return f"P not verified exactly: {rp.message}"
+    rl = positive_definite_exact(lam * np.eye(n) - P, name="lambda_max I - P")
+    if not rl.positive_definite:
+        return f"lambda_max(P) bound not verified: {rl.message}"
+    qI = q * np.eye(n)
+    for k, M in enumerate(Ms):
+        rs = lmi_residual_positive_exact(M, P, qI, name="S = P - M'PM - qI")
+        if not rs.positive_definite:
+            return (f"corner {k + 1} (a1 = {corners[k][0]:.6g}, b0' = {corners[k][1]:.6g}) "
+                    f"not verified exactly: {rs.message}")
+    return ""
 
 
 def _worst_mode_on_grid(maps: ControllerMaps, box: ParameterBox, T: float,
@@ -558,8 +691,52 @@ def _worst_mode_on_grid(maps: ControllerMaps, box: ParameterBox, T: float,
     return worst_rho, worst_pl, worst_M
 
 
+def _corner_matrices(maps: ControllerMaps, box: ParameterBox, T: float
+                     ) -> tuple[list[Array], Array]:
+    """The loop matrices M_k at the corners (plant rows from the power series) and the
+    entry-wise interpolation remainder, both balanced by one diagonal similarity of powers
+    of two (exact in floating point; ρ and the Lyapunov argument are invariant under it);
+    the M_k rounded to the grid of :data:`_M_BITS`, the rounding added to the remainder."""
+    from scipy.linalg import matrix_balance
+
+    Ms = []
+    for a, b in box.corners():
+        Ms.append(sampled_loop(maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop)
+    _, (scale, _perm) = matrix_balance(sum(Ms) / len(Ms), permute=False, separate=True)
+    scale = np.exp2(np.round(np.log2(scale)))
+    E = _interpolation_remainder(box, T, maps.K_u) / scale[:, None] * scale[None, :]
+    Ms = [M / scale[:, None] * scale[None, :] for M in Ms]
+    # one grid for the four corners (a convex combination of grid matrices stays within g/2
+    # of the combination of the unrounded ones, entry by entry)
+    _, g = _on_grid(np.stack(Ms), _M_BITS)
+    return [np.round(M / g) * g for M in Ms], E + 0.5 * g
+
+
+def _candidates(Ms: Sequence[Array], rho_c: float, eps: float, info: dict, *, sdp: bool
+                ) -> Iterator[tuple[str, Array, tuple[float, float, float]]]:
+    """(method, rounded P, float score) of every candidate worth an exact check, in order:
+    the Lyapunov candidates by decreasing score (fast), then the SDP's (the fallback)."""
+    scored = []
+    for P in _candidate_P(Ms):
+        P = _rounded(P)
+        s = _float_score(P, Ms, eps)
+        if s is not None:
+            scored.append((s[2] / s[1], P, s))
+    scored.sort(key=lambda item: -item[0])
+    for _, P, s in scored:
+        yield "lyapunov", P, s
+    if not sdp:
+        return
+    info["sdp_tried"] = True
+    for P in _sdp_candidates(Ms, rho_c, info):
+        P = _rounded(P)
+        s = _float_score(P, Ms, eps)
+        if s is not None:
+            yield "sdp", P, s
+
+
 def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
-                     exact: bool = True) -> RobustStability:
+                     exact: bool = True, sdp: bool = True) -> RobustStability:
     """Prove ρ(M(a1, b0')) < 1 on the whole box, or say why not (module docstring).
 
     Parameters
@@ -570,86 +747,57 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
     exact : bool
         Decide the matrix inequalities in exact rational arithmetic (the proof); False uses
         floating-point eigenvalues only (a quick estimate, never called a proof).
+    sdp : bool
+        When no Lyapunov candidate proves it, search a common P by an SDP
+        (:func:`_sdp_candidates`; default). False: the Lyapunov candidates only.
     """
-    from pamcert.certificate.exact import lmi_verify_exact, positive_definite_exact
-
     t0 = time.perf_counter()
     corners = box.corners()
-    Ms = []
-    for a, b in corners:
-        Phi, Gam = plant_zoh_series(a, T)
-        Ms.append(sampled_loop(maps, a, b, T, zoh=(Phi, Gam)).M_loop)
+    Ms, E = _corner_matrices(maps, box, T)
     rho_c = [float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms]
     # evidence: a grid of the box (and the corners); the worst mode found
     worst_rho, worst_pl, worst_M = _worst_mode_on_grid(maps, box, T, corners[0], Ms[0])
     worst = dominant_mode(worst_M, T)
-    a_nom = 0.5 * (box.a_lo + box.a_hi)
-    nominal = dominant_mode(Ms[0] if len(Ms) == 1 else sampled_loop(
-        maps, a_nom, 0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
-    # balance the corner matrices by a diagonal similarity of powers of two (exact in
-    # floating point; ρ and the Lyapunov argument are invariant under it)
-    from scipy.linalg import matrix_balance
-
-    _, (scale, _perm) = matrix_balance(sum(Ms) / len(Ms), permute=False, separate=True)
-    scale = np.exp2(np.round(np.log2(scale)))
-    Ms = [M / scale[:, None] * scale[None, :] for M in Ms]
-    E = _interpolation_remainder(box, T, maps.K_u) / scale[:, None] * scale[None, :]
+    nominal = dominant_mode(sampled_loop(maps, 0.5 * (box.a_lo + box.a_hi),
+                                         0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
     eps = float(np.linalg.norm(E))            # Frobenius ≥ spectral norm
+    info: dict = {"sdp": "not run", "sdp_tried": False}
 
-    def result(proved: bool, q: float, lam: float, slack: float, msg: str) -> RobustStability:
+    def result(proved: bool, q: float, lam: float, slack: float, msg: str,
+               method: str = "") -> RobustStability:
         return RobustStability(proved, rho_c, worst_rho, worst, worst_pl, nominal, eps, q, lam,
-                               slack, msg, time.perf_counter() - t0)
+                               slack, msg, time.perf_counter() - t0, method, info["sdp"])
 
     if worst_rho >= 1.0:
         return result(False, math.nan, math.nan, math.nan,
                       f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
                       f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
-    best = None
-    for P in _candidate_P(Ms):
-        P = 0.5 * (P + P.T)
-        lam_f = float(np.linalg.eigvalsh(P)[-1])
-        qs = [float(np.linalg.eigvalsh(P - M.T @ P @ M)[0]) for M in Ms]
-        q_f = min(qs)
-        if not q_f > 0:
+    last = ("no common quadratic Lyapunov function found for the corner plants "
+            "(floating point)")
+    for method, P, (q_f, lam_f, _) in _candidates(Ms, max(rho_c), eps, info, sdp=sdp):
+        q, lam = 0.5 * q_f, 1.01 * lam_f      # exact checks with margins: q below, λ̄ above
+        slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
+        if slack <= 0:
+            last = (f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
+                    f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
             continue
-        slack_f = (1 + eps) * q_f - (2 * eps + eps * eps) * lam_f
-        if best is None or slack_f / lam_f > best[0]:
-            best = (slack_f / lam_f, P, q_f, lam_f)
-    if best is None or best[0] <= 0:
-        return result(False, math.nan, math.nan, math.nan,
-                      "no common quadratic Lyapunov function found for the corner plants "
-                      "(floating point): stability over the box is not proved")
-    _, P, q_f, lam_f = best
-    # P rounded to 24 significant bits: any symmetric P serves as the certificate, and short
-    # mantissas keep the exact integer arithmetic small (the decrease changes by ~1e-7 λ̄)
-    mant, ex = np.frexp(P)
-    P = np.ldexp(np.round(mant * 2.0 ** 24) / 2.0 ** 24, ex)
-    P = 0.5 * (P + P.T)
-    q = 0.5 * q_f                       # exact checks with margins: q below, λ̄ above
-    lam = 1.01 * lam_f
-    slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
-    if slack <= 0:
-        return result(False, q, lam, slack,
-                      f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
-                      f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
-    if not exact:
-        return result(False, q, lam, slack, "floating-point estimate only (not a proof)")
-    n = len(LOOP_STATES)
-    qI = q * np.eye(n)
-    for k, M in enumerate(Ms):
-        rp, rs = lmi_verify_exact(M, P, qI)
-        if not (rp.positive_definite and rs.positive_definite):
-            return result(False, q, lam, slack,
-                          f"corner {k + 1} (a1 = {corners[k][0]:.6g}, b0' = "
-                          f"{corners[k][1]:.6g}) not verified exactly: "
-                          f"{rs.message if rp.positive_definite else rp.message}")
-    rl = positive_definite_exact(lam * np.eye(n) - P, name="lambda_max I - P")
-    if not rl.positive_definite:
-        return result(False, q, lam, slack, f"lambda_max(P) bound not verified: {rl.message}")
-    return result(True, q, lam, slack,
-                  f"common quadratic Lyapunov function proved in exact rational arithmetic at "
-                  f"the 4 corners (P - M_k'PM_k >= {q:.3g} I, lambda_max(P) <= {lam:.4g}), "
-                  f"interpolation remainder epsilon = {eps:.3g}, slack {slack:.3g} > 0")
+        if not exact:
+            return result(False, q, lam, slack, "floating-point estimate only (not a proof)",
+                          method)
+        why = _verify_exact(P, Ms, q, lam, corners)
+        if why:
+            last = why
+            continue
+        how = ("SDP (cvxpy + Clarabel)" if method == "sdp"
+               else "Lyapunov equation of the mean corner plant")
+        return result(True, q, lam, slack,
+                      f"common quadratic Lyapunov function ({how}) proved in exact rational "
+                      f"arithmetic at the 4 corners (P - M_k'PM_k >= {q:.3g} I, "
+                      f"lambda_max(P) <= {lam:.4g}), interpolation remainder epsilon = "
+                      f"{eps:.3g}, slack {slack:.3g} > 0", method)
+    tried = (f"; SDP for a common P: {info['sdp']}" if info["sdp_tried"] else "")
+    return result(False, math.nan, math.nan, math.nan,
+                  f"{last}{tried}: stability over the box is not proved")
 
 
 # ------------------------------------------------------------------------------------------
