@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -473,6 +473,10 @@ class RobustStability:
         matrix, tried first) or "sdp" (the common-P SDP, the fallback); "" when not proved.
     sdp_status : str
         The SDP's last solver status ("not run" when a Lyapunov candidate proved it).
+    pieces : int
+        Into how many pieces the box was cut, one quadratic Lyapunov function each (1: one
+        common P for the whole box); q, lambda_max, slack, epsilon are then the weakest
+        piece's.
     """
 
     proved: bool
@@ -489,6 +493,7 @@ class RobustStability:
     seconds: float
     method: str = ""
     sdp_status: str = "not run"
+    pieces: int = 1
 
     def to_dict(self) -> dict:
         return {"proved": self.proved, "rho_corners": [float(r) for r in self.rho_corners],
@@ -497,7 +502,7 @@ class RobustStability:
                 "nominal_mode": self.nominal.to_dict(), "epsilon": float(self.epsilon),
                 "q": float(self.q), "lambda_max_P": float(self.lambda_max),
                 "slack": float(self.slack), "message": self.message, "method": self.method,
-                "sdp_status": self.sdp_status}
+                "sdp_status": self.sdp_status, "pieces": self.pieces}
 
 
 def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
@@ -735,8 +740,102 @@ def _candidates(Ms: Sequence[Array], rho_c: float, eps: float, info: dict, *, sd
             yield "sdp", P, s
 
 
+@dataclass(frozen=True)
+class _Proof:
+    """Outcome of the Lyapunov argument on one box (or on the pieces of a split box)."""
+
+    proved: bool
+    q: float
+    lam: float
+    slack: float
+    eps: float
+    message: str
+    method: str = ""
+    sdp_status: str = "not run"
+    pieces: int = 1
+
+
+def _prove_piece(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bool,
+                 sdp: bool) -> _Proof:
+    """One quadratic Lyapunov function for the whole of ``box`` (module docstring)."""
+    corners = box.corners()
+    Ms, E = _corner_matrices(maps, box, T)
+    rho_c = max(float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms)
+    eps = float(np.linalg.norm(E))            # Frobenius ≥ spectral norm
+    info: dict = {"sdp": "not run", "sdp_tried": False}
+    nan = math.nan
+    last = ("no common quadratic Lyapunov function found for the corner plants "
+            "(floating point)")
+    for method, P, (q_f, lam_f, _) in _candidates(Ms, rho_c, eps, info, sdp=sdp):
+        q, lam = 0.5 * q_f, 1.01 * lam_f      # exact checks with margins: q below, λ̄ above
+        slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
+        if slack <= 0:
+            last = (f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
+                    f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
+            continue
+        if not exact:
+            return _Proof(False, q, lam, slack, eps, "floating-point estimate only (not a "
+                          "proof)", method, info["sdp"])
+        why = _verify_exact(P, Ms, q, lam, corners)
+        if why:
+            last = why
+            continue
+        how = ("SDP (cvxpy + Clarabel)" if method == "sdp"
+               else "Lyapunov equation of the mean corner plant")
+        return _Proof(True, q, lam, slack, eps,
+                      f"common quadratic Lyapunov function ({how}) proved in exact rational "
+                      f"arithmetic at the 4 corners (P - M_k'PM_k >= {q:.3g} I, "
+                      f"lambda_max(P) <= {lam:.4g}), interpolation remainder epsilon = "
+                      f"{eps:.3g}, slack {slack:.3g} > 0", method, info["sdp"])
+    tried = f"; SDP for a common P: {info['sdp']}" if info["sdp_tried"] else ""
+    return _Proof(False, nan, nan, nan, eps, f"{last}{tried}", "", info["sdp"])
+
+
+SPLIT_DEPTH = 2
+"""How many times a box without one common P is halved (at most 2^SPLIT_DEPTH pieces)."""
+
+
+def _halves(box: ParameterBox, rho_corners: Sequence[float]) -> tuple[str, list[ParameterBox]]:
+    """The box halved across the parameter ρ varies more with at the corners (order of
+    :meth:`ParameterBox.corners`: (a_lo, β_lo), (a_lo, β_hi), (a_hi, β_lo), (a_hi, β_hi))."""
+    r = list(rho_corners)
+    along_a = max(abs(r[2] - r[0]), abs(r[3] - r[1])) >= max(abs(r[1] - r[0]),
+                                                             abs(r[3] - r[2]))
+    if along_a:
+        mid = 0.5 * (box.a_lo + box.a_hi)
+        return "a1", [replace(box, a_hi=mid), replace(box, a_lo=mid)]
+    mid = 0.5 * (box.beta_lo + box.beta_hi)
+    return "b0'", [replace(box, beta_hi=mid), replace(box, beta_lo=mid)]
+
+
+def _prove(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bool, sdp: bool,
+           depth: int) -> _Proof:
+    """:func:`_prove_piece` on the box, else on its two halves (recursively, ``depth``
+    times), one Lyapunov function per piece: the plant parameters are constants, so ρ(M) < 1
+    on each piece is ρ(M) < 1 on the box. The weakest piece's numbers are reported."""
+    whole = _prove_piece(maps, box, T, exact=exact, sdp=sdp)
+    if whole.proved or depth <= 0 or not exact:
+        return whole
+    rho = [float(np.max(np.abs(np.linalg.eigvals(sampled_loop(
+        maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop)))) for a, b in box.corners()]
+    axis, halves = _halves(box, rho)
+    parts = [_prove(maps, h, T, exact=exact, sdp=sdp, depth=depth - 1) for h in halves]
+    if not all(p.proved for p in parts):
+        bad = next(p for p in parts if not p.proved)
+        return replace(whole, message=f"{whole.message}; halved in {axis}: {bad.message}")
+    weak = min(parts, key=lambda p: p.slack / p.lam)
+    n = sum(p.pieces for p in parts)
+    method = "sdp" if any(p.method == "sdp" for p in parts) else "lyapunov"
+    return _Proof(True, weak.q, weak.lam, weak.slack, max(p.eps for p in parts),
+                  f"no one common P for the whole box, so it is cut into {n} pieces (halved "
+                  f"in {axis} first), one quadratic Lyapunov function each (the plant is "
+                  f"constant: rho(M) < 1 on every piece is rho(M) < 1 on the box); weakest "
+                  f"piece: {weak.message}", method, weak.sdp_status, n)
+
+
 def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
-                     exact: bool = True, sdp: bool = True) -> RobustStability:
+                     exact: bool = True, sdp: bool = True,
+                     split_depth: int = SPLIT_DEPTH) -> RobustStability:
     """Prove ρ(M(a1, b0')) < 1 on the whole box, or say why not (module docstring).
 
     Parameters
@@ -750,54 +849,31 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
     sdp : bool
         When no Lyapunov candidate proves it, search a common P by an SDP
         (:func:`_sdp_candidates`; default). False: the Lyapunov candidates only.
+    split_depth : int
+        When the box has no common P, prove its halves separately, up to this many times
+        (:data:`SPLIT_DEPTH`; 0: one P for the whole box).
     """
     t0 = time.perf_counter()
     corners = box.corners()
-    Ms, E = _corner_matrices(maps, box, T)
+    Ms, _ = _corner_matrices(maps, box, T)
     rho_c = [float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms]
     # evidence: a grid of the box (and the corners); the worst mode found
     worst_rho, worst_pl, worst_M = _worst_mode_on_grid(maps, box, T, corners[0], Ms[0])
     worst = dominant_mode(worst_M, T)
     nominal = dominant_mode(sampled_loop(maps, 0.5 * (box.a_lo + box.a_hi),
                                          0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
-    eps = float(np.linalg.norm(E))            # Frobenius ≥ spectral norm
-    info: dict = {"sdp": "not run", "sdp_tried": False}
-
-    def result(proved: bool, q: float, lam: float, slack: float, msg: str,
-               method: str = "") -> RobustStability:
-        return RobustStability(proved, rho_c, worst_rho, worst, worst_pl, nominal, eps, q, lam,
-                               slack, msg, time.perf_counter() - t0, method, info["sdp"])
-
     if worst_rho >= 1.0:
-        return result(False, math.nan, math.nan, math.nan,
-                      f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
-                      f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
-    last = ("no common quadratic Lyapunov function found for the corner plants "
-            "(floating point)")
-    for method, P, (q_f, lam_f, _) in _candidates(Ms, max(rho_c), eps, info, sdp=sdp):
-        q, lam = 0.5 * q_f, 1.01 * lam_f      # exact checks with margins: q below, λ̄ above
-        slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
-        if slack <= 0:
-            last = (f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
-                    f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
-            continue
-        if not exact:
-            return result(False, q, lam, slack, "floating-point estimate only (not a proof)",
-                          method)
-        why = _verify_exact(P, Ms, q, lam, corners)
-        if why:
-            last = why
-            continue
-        how = ("SDP (cvxpy + Clarabel)" if method == "sdp"
-               else "Lyapunov equation of the mean corner plant")
-        return result(True, q, lam, slack,
-                      f"common quadratic Lyapunov function ({how}) proved in exact rational "
-                      f"arithmetic at the 4 corners (P - M_k'PM_k >= {q:.3g} I, "
-                      f"lambda_max(P) <= {lam:.4g}), interpolation remainder epsilon = "
-                      f"{eps:.3g}, slack {slack:.3g} > 0", method)
-    tried = (f"; SDP for a common P: {info['sdp']}" if info["sdp_tried"] else "")
-    return result(False, math.nan, math.nan, math.nan,
-                  f"{last}{tried}: stability over the box is not proved")
+        eps = float(np.linalg.norm(_corner_matrices(maps, box, T)[1]))
+        pr = _Proof(False, math.nan, math.nan, math.nan, eps,
+                    f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
+                    f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
+    else:
+        pr = _prove(maps, box, T, exact=exact, sdp=sdp, depth=split_depth)
+        if not pr.proved and exact:
+            pr = replace(pr, message=f"{pr.message}: stability over the box is not proved")
+    return RobustStability(pr.proved, rho_c, worst_rho, worst, worst_pl, nominal, pr.eps,
+                           pr.q, pr.lam, pr.slack, pr.message, time.perf_counter() - t0,
+                           pr.method, pr.sdp_status, pr.pieces)
 
 
 # ------------------------------------------------------------------------------------------
