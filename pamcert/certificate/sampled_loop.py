@@ -463,9 +463,10 @@ class RobustStability:
     epsilon : float
         ‖Δ‖₂ bound of the interpolation remainder (plus rounding allowance).
     q, lambda_max : float
-        P − M_kᵀ P M_k ⪰ q I at every corner and λ_max(P) ≤ lambda_max (exact).
+        P − M_kᵀ P M_k ⪰ (1 − rate²) P ⪰ q I at every corner and λ_max(P) ≤ lambda_max
+        (exact).
     slack : float
-        (1 + τ) q − τ λ̄ − (1 + 1/τ) ε² λ̄ (> 0 for a proof).
+        1 − rate − ε √(λ_max/λ_min) (> 0 for a proof): ρ(M) ≤ 1 − slack on the box.
     message : str
     seconds : float
     method : str
@@ -475,8 +476,12 @@ class RobustStability:
         The SDP's last solver status ("not run" when a Lyapunov candidate proved it).
     pieces : int
         Into how many pieces the box was cut, one quadratic Lyapunov function each (1: one
-        common P for the whole box); q, lambda_max, slack, epsilon are then the weakest
-        piece's.
+        common P for the whole box); q, lambda_max, slack, rate, lambda_min are then the
+        weakest piece's, epsilon the largest.
+    rate : float
+        r with M_kᵀ P M_k ⪯ r² P at every corner (exact; r² = 1 − c, c dyadic).
+    lambda_min : float
+        λ_min(P) ≥ lambda_min (exact).
     """
 
     proved: bool
@@ -494,6 +499,8 @@ class RobustStability:
     method: str = ""
     sdp_status: str = "not run"
     pieces: int = 1
+    rate: float = math.nan
+    lambda_min: float = math.nan
 
     def to_dict(self) -> dict:
         return {"proved": self.proved, "rho_corners": [float(r) for r in self.rho_corners],
@@ -502,7 +509,8 @@ class RobustStability:
                 "nominal_mode": self.nominal.to_dict(), "epsilon": float(self.epsilon),
                 "q": float(self.q), "lambda_max_P": float(self.lambda_max),
                 "slack": float(self.slack), "message": self.message, "method": self.method,
-                "sdp_status": self.sdp_status, "pieces": self.pieces}
+                "sdp_status": self.sdp_status, "pieces": self.pieces,
+                "rate": float(self.rate), "lambda_min_P": float(self.lambda_min)}
 
 
 def _interpolation_remainder(box: ParameterBox, T: float, K_u: Array) -> Array:
@@ -634,45 +642,83 @@ def _rounded(P: Array) -> Array:
     return _on_grid(0.5 * (P + P.T), _P_BITS)[0]
 
 
-def _float_score(P: Array, Ms: Sequence[Array], eps: float) -> tuple[float, float, float] | None:
-    """(q_f, λ̄_f, slack_f) of a (rounded) candidate in floating point, or None when its
-    slack does not exceed the floating-point evaluation error (then the exact check would be
-    a coin toss).
+@dataclass(frozen=True)
+class _Score:
+    """A candidate P in floating point: the contraction it shows at the corners
+    (Mₖᵀ P Mₖ ⪯ (1 − c) P) and its eigenvalue range, with the margins the exact checks use."""
 
-    The error of the computed eigenvalues of P − MₖᵀPMₖ is below n u λ̄ (1 + ‖Mₖ‖²)
-    (products and the symmetric eigensolver, u the unit roundoff); the margin asked is 16×
-    that.
+    c: float           # dyadic, 16 significant bits, below the float decrease c_f
+    lam_lo: float      # below λ_min(P)
+    lam_hi: float      # above λ_max(P)
+    slack: float       # 1 − r − s, r = √(1 − c), s = ε √(λ̄/λ_) (float, for ranking)
+
+
+def _float_score(P: Array, Ms: Sequence[Array], eps: float) -> _Score | None:
+    """The :class:`_Score` of a (rounded) candidate, or None when it cannot prove anything:
+    P not positive definite, no contraction, or a margin below the floating-point error.
+
+    c_f = 1 − max_k λ_max(L⁻¹ MₖᵀPMₖ L⁻ᵀ), P = L Lᵀ (the best contraction of P at the
+    corners); the exact check asks for c = ¾ c_f, so its margin is ¼ c_f P. That margin must
+    exceed the error of the float estimate, about u cond(P) relative to P (u the unit
+    roundoff; asked 64× over). The gate only spares hopeless exact checks: the exact check
+    alone decides.
     """
-    lam_f = float(np.linalg.eigvalsh(P)[-1])
-    if not (np.isfinite(lam_f) and lam_f > 0):
+    try:
+        L = np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
         return None
-    q_f = min(float(np.linalg.eigvalsh(P - M.T @ P @ M)[0]) for M in Ms)
-    slack_f = (1 + eps) * q_f - (2 * eps + eps * eps) * lam_f
-    n = P.shape[0]
-    err = 16.0 * n * np.finfo(float).eps * lam_f * (1.0 + max(
-        float(np.linalg.norm(M, 2)) ** 2 for M in Ms))
-    if not (q_f > err and slack_f > err):
+    lam = np.linalg.eigvalsh(P)
+    if not (np.all(np.isfinite(lam)) and lam[0] > 0):
         return None
-    return q_f, lam_f, slack_f
+    L_inv = np.linalg.inv(L)
+    r2 = max(float(np.linalg.eigvalsh(L_inv @ (M.T @ P @ M) @ L_inv.T)[-1]) for M in Ms)
+    c_f = 1.0 - r2
+    kappa = float(lam[-1] / lam[0])
+    err = 64.0 * np.finfo(float).eps * kappa
+    if not (np.isfinite(c_f) and 0.25 * c_f > err):
+        return None
+    c = math.ldexp(math.floor(math.ldexp(0.75 * c_f, 16 - math.frexp(0.75 * c_f)[1])),
+                   math.frexp(0.75 * c_f)[1] - 16)
+    lam_lo, lam_hi = 0.5 * float(lam[0]), 1.01 * float(lam[-1])
+    slack = 1.0 - math.sqrt(1.0 - c) - eps * math.sqrt(lam_hi / lam_lo)
+    if not slack > 0:
+        return None
+    return _Score(c, lam_lo, lam_hi, slack)
 
 
-def _verify_exact(P: Array, Ms: Sequence[Array], q: float, lam: float,
+def _box_slack_positive(c: float, eps: float, lam_lo: float, lam_hi: float) -> bool:
+    """Decide r + s < 1 exactly, r = √(1 − c), s² = ε² λ̄/λ_ (rationals read from the floats):
+    with s < 1 it is (1 − s)² > 1 − c, i.e. c + s² > 2 s, i.e. (c + s²)² > 4 s²."""
+    from fractions import Fraction
+
+    s2 = Fraction(eps) ** 2 * Fraction(lam_hi) / Fraction(lam_lo)
+    cf = Fraction(c)
+    return s2 < 1 and 0 < cf <= 1 and (cf + s2) ** 2 > 4 * s2
+
+
+def _verify_exact(P: Array, Ms: Sequence[Array], sc: _Score, eps: float,
                   corners: Sequence[tuple[float, float]]) -> str:
-    """Exact rational checks of P ≻ 0, λ̄ I − P ≻ 0 and P − MₖᵀPMₖ − q I ≻ 0 (every corner):
-    "" when all hold, else the first failure. The cheap checks (no products) come first, and
-    P ≻ 0 is checked once (not per corner)."""
+    """Exact rational checks (module docstring): P − λ_ I ≻ 0, λ̄ I − P ≻ 0, the box slack
+    r + ε √(λ̄/λ_) < 1 and (1 − c) P − MₖᵀPMₖ ≻ 0 at every corner: "" when all hold, else
+    the first failure. The cheap checks (no products) come first."""
+    from fractions import Fraction
+
     from pamcert.certificate.exact import lmi_residual_positive_exact, positive_definite_exact
 
     n = P.shape[0]
-    rp = positive_definite_exact(P, name="P")
-    if not rp.positive_definite:
-        return f"P not verified exactly: {rp.message}"
-    rl = positive_definite_exact(lam * np.eye(n) - P, name="lambda_max I - P")
-    if not rl.positive_definite:
-        return f"lambda_max(P) bound not verified: {rl.message}"
-    qI = q * np.eye(n)
+    eye = np.eye(n)
+    for M, what in ((P - sc.lam_lo * eye, "lambda_min"), (sc.lam_hi * eye - P, "lambda_max")):
+        r = positive_definite_exact(M, name=f"{what} bound of P")
+        if not r.positive_definite:
+            return f"{what}(P) bound not verified: {r.message}"
+    if not _box_slack_positive(sc.c, eps, sc.lam_lo, sc.lam_hi):
+        return "the interpolation remainder is too large for the contraction (exact)"
+    Q = sc.c * P
+    cq = Fraction(sc.c)
+    if any(Fraction(q) != cq * Fraction(p) for q, p in zip(Q.ravel(), P.ravel(), strict=True)):
+        return "c P is not exact in floating point"        # never with the grids used
     for k, M in enumerate(Ms):
-        rs = lmi_residual_positive_exact(M, P, qI, name="S = P - M'PM - qI")
+        rs = lmi_residual_positive_exact(M, P, Q, name="(1 - c) P - M'PM")
         if not rs.positive_definite:
             return (f"corner {k + 1} (a1 = {corners[k][0]:.6g}, b0' = {corners[k][1]:.6g}) "
                     f"not verified exactly: {rs.message}")
@@ -718,15 +764,15 @@ def _corner_matrices(maps: ControllerMaps, box: ParameterBox, T: float
 
 
 def _candidates(Ms: Sequence[Array], rho_c: float, eps: float, info: dict, *, sdp: bool
-                ) -> Iterator[tuple[str, Array, tuple[float, float, float]]]:
+                ) -> Iterator[tuple[str, Array, _Score]]:
     """(method, rounded P, float score) of every candidate worth an exact check, in order:
-    the Lyapunov candidates by decreasing score (fast), then the SDP's (the fallback)."""
+    the Lyapunov candidates by decreasing slack (fast), then the SDP's (the fallback)."""
     scored = []
     for P in _candidate_P(Ms):
         P = _rounded(P)
         s = _float_score(P, Ms, eps)
         if s is not None:
-            scored.append((s[2] / s[1], P, s))
+            scored.append((s.slack, P, s))
     scored.sort(key=lambda item: -item[0])
     for _, P, s in scored:
         yield "lyapunov", P, s
@@ -745,9 +791,11 @@ class _Proof:
     """Outcome of the Lyapunov argument on one box (or on the pieces of a split box)."""
 
     proved: bool
-    q: float
-    lam: float
+    rate: float
+    lam_lo: float
+    lam_hi: float
     slack: float
+    c: float
     eps: float
     message: str
     method: str = ""
@@ -761,34 +809,31 @@ def _prove_piece(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bo
     corners = box.corners()
     Ms, E = _corner_matrices(maps, box, T)
     rho_c = max(float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms)
-    eps = float(np.linalg.norm(E))            # Frobenius ≥ spectral norm
+    eps = float(np.linalg.norm(E)) * (1.0 + 1e-12)    # Frobenius ≥ spectral norm
     info: dict = {"sdp": "not run", "sdp_tried": False}
     nan = math.nan
     last = ("no common quadratic Lyapunov function found for the corner plants "
             "(floating point)")
-    for method, P, (q_f, lam_f, _) in _candidates(Ms, rho_c, eps, info, sdp=sdp):
-        q, lam = 0.5 * q_f, 1.01 * lam_f      # exact checks with margins: q below, λ̄ above
-        slack = (1 + eps) * q - (2 * eps + eps * eps) * lam
-        if slack <= 0:
-            last = (f"the interpolation remainder (epsilon = {eps:.3g}) is too large for the "
-                    f"Lyapunov function found (q = {q:.3g}, lambda_max(P) = {lam:.3g})")
-            continue
+    for method, P, sc in _candidates(Ms, rho_c, eps, info, sdp=sdp):
+        rate = math.sqrt(1.0 - sc.c)
         if not exact:
-            return _Proof(False, q, lam, slack, eps, "floating-point estimate only (not a "
-                          "proof)", method, info["sdp"])
-        why = _verify_exact(P, Ms, q, lam, corners)
+            return _Proof(False, rate, sc.lam_lo, sc.lam_hi, sc.slack, sc.c, eps,
+                          "floating-point estimate only (not a proof)", method, info["sdp"])
+        why = _verify_exact(P, Ms, sc, eps, corners)
         if why:
             last = why
             continue
         how = ("SDP (cvxpy + Clarabel)" if method == "sdp"
                else "Lyapunov equation of the mean corner plant")
-        return _Proof(True, q, lam, slack, eps,
-                      f"common quadratic Lyapunov function ({how}) proved in exact rational "
-                      f"arithmetic at the 4 corners (P - M_k'PM_k >= {q:.3g} I, "
-                      f"lambda_max(P) <= {lam:.4g}), interpolation remainder epsilon = "
-                      f"{eps:.3g}, slack {slack:.3g} > 0", method, info["sdp"])
+        s = eps * math.sqrt(sc.lam_hi / sc.lam_lo)
+        return _Proof(True, rate, sc.lam_lo, sc.lam_hi, sc.slack, sc.c, eps,
+                      f"quadratic Lyapunov function ({how}) proved in exact rational "
+                      f"arithmetic: M_k'PM_k <= {rate:.6g}^2 P at the 4 corners, "
+                      f"{sc.lam_lo:.4g} I <= P <= {sc.lam_hi:.4g} I, interpolation remainder "
+                      f"epsilon = {eps:.3g} (at most {s:.3g} in the P-norm), so "
+                      f"rho(M) <= {rate + s:.6g} < 1 on the box", method, info["sdp"])
     tried = f"; SDP for a common P: {info['sdp']}" if info["sdp_tried"] else ""
-    return _Proof(False, nan, nan, nan, eps, f"{last}{tried}", "", info["sdp"])
+    return _Proof(False, nan, nan, nan, nan, nan, eps, f"{last}{tried}", "", info["sdp"])
 
 
 SPLIT_DEPTH = 2
@@ -823,10 +868,11 @@ def _prove(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bool, sd
     if not all(p.proved for p in parts):
         bad = next(p for p in parts if not p.proved)
         return replace(whole, message=f"{whole.message}; halved in {axis}: {bad.message}")
-    weak = min(parts, key=lambda p: p.slack / p.lam)
+    weak = min(parts, key=lambda p: p.slack)
     n = sum(p.pieces for p in parts)
     method = "sdp" if any(p.method == "sdp" for p in parts) else "lyapunov"
-    return _Proof(True, weak.q, weak.lam, weak.slack, max(p.eps for p in parts),
+    return _Proof(True, weak.rate, weak.lam_lo, weak.lam_hi, weak.slack, weak.c,
+                  max(p.eps for p in parts),
                   f"no one common P for the whole box, so it is cut into {n} pieces (halved "
                   f"in {axis} first), one quadratic Lyapunov function each (the plant is "
                   f"constant: rho(M) < 1 on every piece is rho(M) < 1 on the box); weakest "
@@ -864,7 +910,7 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
                                          0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
     if worst_rho >= 1.0:
         eps = float(np.linalg.norm(_corner_matrices(maps, box, T)[1]))
-        pr = _Proof(False, math.nan, math.nan, math.nan, eps,
+        pr = _Proof(False, math.nan, math.nan, math.nan, math.nan, math.nan, eps,
                     f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
                     f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
     else:
@@ -872,8 +918,9 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
         if not pr.proved and exact:
             pr = replace(pr, message=f"{pr.message}: stability over the box is not proved")
     return RobustStability(pr.proved, rho_c, worst_rho, worst, worst_pl, nominal, pr.eps,
-                           pr.q, pr.lam, pr.slack, pr.message, time.perf_counter() - t0,
-                           pr.method, pr.sdp_status, pr.pieces)
+                           pr.c * pr.lam_lo, pr.lam_hi, pr.slack, pr.message,
+                           time.perf_counter() - t0, pr.method, pr.sdp_status, pr.pieces,
+                           pr.rate, pr.lam_lo)
 
 
 # ------------------------------------------------------------------------------------------
