@@ -31,16 +31,22 @@ Closed loop: X(i+1) = M(a1, b0') X(i) + N w(i), w = [fhan, ρ̃1, ρ̃2].
 
 Stability over the box (:func:`robust_stability`): M is affine in the six plant numbers
 (Φ11, Φ12, Φ21, Φ22, b0'Γ1, b0'Γ2); Φ and Γ are power series in a1 (entire functions), so on
-the box a1 ∈ [a_lo, a_hi], b0' ∈ [β_lo, β_hi] every M equals a convex combination of the four
-corner matrices M_k (bilinear interpolation reproduces b0'·(linear function of a1) exactly)
-plus an interpolation remainder Δ in the plant rows with ‖Δ‖₂ ≤ ε (the second-derivative bound
-of the series). With P ≻ 0 and P − M_kᵀ P M_k − q I ≻ 0 proved in exact rational arithmetic at
-every corner and λ_max(P) ≤ λ̄ proved the same way,
+the box a1 ∈ [a_lo, a_hi], b0' ∈ [β_lo, β_hi] every M equals a convex combination Σ λ_k M_k
+of the four corner matrices (bilinear interpolation reproduces b0'·(linear function of a1)
+exactly) plus a remainder Δ with ‖Δ‖₂ ≤ ε (the second-derivative bound of the series in the
+plant rows, and the rounding of the corners to a short grid in every row). With P ≻ 0,
+λ_ I ⪯ P ⪯ λ̄ I and M_kᵀ P M_k ⪯ r² P at every corner, all proved in exact rational
+arithmetic, the P-norm ‖x‖_P = √(xᵀPx) gives, for every plant of the box,
 
-    Mᵀ P M ⪯ (1 + τ) Σ λ_k M_kᵀ P M_k + (1 + 1/τ) Δᵀ P Δ ⪯ P + [τ λ̄ − (1 + τ) q + (1 + 1/τ) ε² λ̄] I,
+    ‖M x‖_P ≤ Σ λ_k ‖M_k x‖_P + ‖Δ x‖_P ≤ (r + ε √(λ̄/λ_)) ‖x‖_P,
 
-so P − Mᵀ P M ≻ 0 — ρ(M) < 1 — for every plant of the box when the bracket is negative
-(τ = ε). Without ``[plant.range]`` the box still spans the operating angles |θ0| ≤ s̄1.
+so ρ(M) ≤ r + ε √(λ̄/λ_) < 1 when the slack 1 − r − ε √(λ̄/λ_) is positive (decided exactly
+too). The margins are relative to P, so they survive the rounding of P and small changes of
+the corners. P comes first from Lyapunov equations of the mean corner matrix (fast), else from
+an SDP that asks every corner for the decrease rate r² = 1 − δ (:func:`_sdp_candidates`); a
+box without one such P is halved (the parameters are constants, so one P per piece is enough
+for ρ(M) < 1 on the box) up to :data:`SPLIT_DEPTH` times. Without ``[plant.range]`` the box
+still spans the operating angles |θ0| ≤ s̄1.
 """
 
 from __future__ import annotations
@@ -951,8 +957,9 @@ def sampled_stability(design: Design, model: Model, K0: Array
     Checks
     ------
     ``sampled.stability``
-        Pass when ρ(M) < 1 is proved over the box (exact common quadratic Lyapunov function);
-        margin 1 − ρ_max (the largest ρ found on the box). Fail when ρ ≥ 1 somewhere (margin
+        Pass when ρ(M) < 1 is proved over the box (exact quadratic Lyapunov function, one per
+        piece of the box; the message gives the proved bound of ρ); margin 1 − ρ_max (the
+        largest ρ found on the box, evidence). Fail when ρ ≥ 1 somewhere (margin
         1 − ρ_max < 0; the message names the mode: z, |z|, period, "alternates every sample:
         u will chatter", and what moves it) or when stability is not proved (margin 0).
     """
