@@ -1,0 +1,201 @@
+"""The proof of ``sampled.stability`` (docs/derivation.md §17): robust to tiny changes of the
+design's numbers, the SDP fallback proves what the Lyapunov candidates cannot, a box without
+one common P is proved in pieces, and a proved bound of ρ is never below a computed ρ.
+
+References are independent of the proof: spectral radii from numpy's eigenvalues of the loop
+built with scipy's matrix exponential (not the power series the proof uses), on grids finer
+than the evidence grid of the stage.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import pamcert.certificate.sampled_loop as sl
+from pamcert.certificate.exact import lmi_residual_positive_exact, lmi_verify_exact
+from pamcert.certificate.local_bound import local_bound_inputs
+from pamcert.design.loader import load_design
+from pamcert.pipeline import certify
+from pamcert.sweep.points import design_of_point
+
+ROOT = Path(__file__).resolve().parents[1]
+CERTIFIED = ROOT / "examples" / "certified.toml"
+TABLE2 = ROOT / "examples" / "paper_table2.toml"
+
+
+def _maps(d, r, P=None):
+    """The controller maps for the main LMI's P (or another P), as the pipeline builds them."""
+    _, law, _, _ = local_bound_inputs(d, r.model, r.tightening, r.terminal,
+                                      r.lmi.P if P is None else P)
+    return sl.controller_maps(d, r.model, law.K0), law.K0
+
+
+def _bandwidth_design(omega_c: float, omega_o: float):
+    """A point of examples/sweep_bandwidth.toml: the certified example in bandwidth form."""
+    with CERTIFIED.open("rb") as f:
+        base = tomllib.load(f)
+    return design_of_point(base, {"gains.omega_c": f"{omega_c} rad/s",
+                                  "gains.omega_o": f"{omega_o} rad/s"})
+
+
+def _loop_rhos(maps, box, T, n: int) -> np.ndarray:
+    """ρ of the loop on an n × n grid of the box, exact hold by scipy's expm."""
+    out = []
+    for a in np.linspace(box.a_lo, box.a_hi, n):
+        for b in np.linspace(box.beta_lo, box.beta_hi, n):
+            M = sl.sampled_loop(maps, a, b, T).M_loop
+            out.append(float(np.max(np.abs(np.linalg.eigvals(M)))))
+    return np.array(out)
+
+
+def _rho_change_first_order(maps0, maps1, box, T) -> float:
+    """max over the stage's 5 × 5 evidence grid of the first-order change of the dominant
+    eigenvalue's modulus, |Re(z̄ yᴴ ΔM x)| / (|z| |yᴴ x|) with x, y its right and left
+    eigenvectors and ΔM = M₁ − M₀ (perturbation theory of a simple eigenvalue): the change
+    of ρ_max to first order."""
+    worst = 0.0
+    for a in np.linspace(box.a_lo, box.a_hi, 5):
+        for b in np.linspace(box.beta_lo, box.beta_hi, 5):
+            zoh = sl.plant_zoh_series(a, T)
+            M0 = sl.sampled_loop(maps0, a, b, T, zoh=zoh).M_loop
+            M1 = sl.sampled_loop(maps1, a, b, T, zoh=zoh).M_loop
+            ev, X = np.linalg.eig(M0)
+            evl, Y = np.linalg.eig(M0.conj().T)
+            k = int(np.argmax(np.abs(ev)))
+            j = int(np.argmin(np.abs(evl.conj() - ev[k])))
+            x, y = X[:, k], Y[:, j]
+            dz = np.vdot(y, (M1 - M0) @ x) / np.vdot(y, x)
+            worst = max(worst, abs(float(np.real(np.conj(ev[k]) * dz))) / abs(ev[k]))
+    return worst
+
+
+@pytest.mark.parametrize("path", [CERTIFIED, TABLE2], ids=["certified", "paper_table2"])
+def test_status_survives_a_1e_9_change_of_the_main_lmi_P(path):
+    """A relative change of 1e-9 of the main LMI's P (far below anything the design means)
+    moves K0 through the ill-conditioned QP (cond(P) ~ 1e10), hence the loop; the check keeps
+    its status, and its margin 1 − ρ_max moves by no more than the first-order change of the
+    dominant eigenvalues allows (2× for the second-order terms and a switch of the worst grid
+    point, plus 1e-12 for the float noise of eig on these ~1-norm matrices)."""
+    d = load_design(path)
+    r = certify(d, simulate=False)
+    c0 = next(c for c in r.checks if c.id == "sampled.stability")
+    assert c0.status == "pass"
+    maps0, _ = _maps(d, r)
+    box = sl.parameter_box(d)
+    rng = np.random.default_rng(18)
+    for _ in range(3):
+        P = r.lmi.P * (1.0 + 1e-9 * rng.standard_normal(r.lmi.P.shape))
+        P = 0.5 * (P + P.T)
+        maps1, K0 = _maps(d, r, P)
+        res, checks = sl.sampled_stability(d, r.model, K0)
+        assert checks[0].status == "pass", checks[0].message
+        assert res.proved and res.slack > 0
+        tol = 2.0 * _rho_change_first_order(maps0, maps1, box, float(d.T)) + 1e-12
+        assert abs(checks[0].margin - c0.margin) <= tol
+
+
+def test_sdp_proves_a_point_the_lyapunov_candidates_cannot():
+    """(ω_c, ω_o) = (12.3, 3.15) rad/s, one of the slow-observer points of the sweep map: ρ is
+    below 1 (0.997) but no Lyapunov candidate of the mean corner plant proves it; the SDP's
+    common P does, with one P for the whole box, and the proved bound of ρ is above every ρ
+    computed independently on a 9 × 9 grid."""
+    d = _bandwidth_design(12.3, 3.15)
+    r = certify(d, simulate=False)
+    maps, _ = _maps(d, r)
+    box = sl.parameter_box(d)
+    T = float(d.T)
+    lyap = sl.robust_stability(maps, box, T, sdp=False, split_depth=0)
+    assert not lyap.proved and lyap.rho_max < 1.0
+    res = sl.robust_stability(maps, box, T)
+    assert res.proved and res.method == "sdp" and res.pieces == 1
+    rhos = _loop_rhos(maps, box, T, 9)
+    assert rhos.max() < 1.0 - res.slack
+    assert res.rate < 1.0 and res.lambda_min > 0 and res.lambda_max > res.lambda_min
+    c = next(c for c in r.checks if c.id == "sampled.stability")
+    assert c.status == "pass" and "SDP" in c.message
+
+
+def test_a_box_without_one_common_P_is_proved_in_pieces():
+    """(ω_c, ω_o) = (1, 3.15) rad/s: ρ = 0.9997 and the SDP finds no common P for the whole box
+    (infeasible at both rates), but each half in a1 has one; the proved bound still dominates
+    the independently computed ρ."""
+    d = _bandwidth_design(1.0, 3.154)
+    r = certify(d, simulate=False)
+    maps, _ = _maps(d, r)
+    box = sl.parameter_box(d)
+    T = float(d.T)
+    whole = sl.robust_stability(maps, box, T, split_depth=0)
+    assert not whole.proved and whole.rho_max < 1.0
+    assert "not proved" in whole.message
+    res = sl.robust_stability(maps, box, T)
+    assert res.proved and res.pieces >= 2
+    assert _loop_rhos(maps, box, T, 9).max() < 1.0 - res.slack
+
+
+def test_exact_check_rejects_a_contraction_that_does_not_hold():
+    """The exact check is not a rubber stamp: the shipped design's best candidate with the
+    decrease c doubled beyond its float value (so r² = 1 − c is below the true contraction
+    of P at the corners) is refused at a corner."""
+    d = load_design(CERTIFIED)
+    r = certify(d, simulate=False)
+    maps, _ = _maps(d, r)
+    box = sl.parameter_box(d)
+    T = float(d.T)
+    Ms, E = sl._corner_matrices(maps, box, T)
+    eps = float(np.linalg.norm(E))
+    method, P, sc = next(sl._candidates(Ms, 0.99, eps, {"sdp": "", "sdp_tried": False},
+                                        sdp=False))
+    assert sl._verify_exact(P, Ms, sc, eps, box.corners()) == ""
+    too_much = sl._Score(c=4.0 * sc.c / 3.0 * 1.5, lam_lo=sc.lam_lo, lam_hi=sc.lam_hi,
+                         slack=sc.slack)
+    assert "not verified exactly" in sl._verify_exact(P, Ms, too_much, eps, box.corners())
+    wrong_lambda = sl._Score(c=sc.c, lam_lo=sc.lam_hi, lam_hi=sc.lam_hi, slack=sc.slack)
+    assert "lambda_min" in sl._verify_exact(P, Ms, wrong_lambda, eps, box.corners())
+
+
+@settings(max_examples=200, deadline=None)
+@given(c=st.floats(1e-6, 1.0), s=st.floats(0.0, 0.999))
+def test_exact_box_slack_agrees_with_the_float_formula(c, s):
+    """r + s < 1 with r = √(1 − c), decided in rationals without square roots, agrees with the
+    float formula wherever the float value is not within rounding (1e-9) of the boundary."""
+    lam_lo = 1.0
+    eps = s                      # s² = ε² λ̄/λ_ with λ̄ = λ_ = 1
+    f = 1.0 - math.sqrt(1.0 - c) - s
+    if abs(f) < 1e-9:
+        return
+    assert sl._box_slack_positive(c, eps, lam_lo, 1.0) == (f > 0)
+
+
+def test_residual_only_check_agrees_with_the_full_one():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        A = 0.3 * rng.standard_normal((5, 5))
+        G = rng.standard_normal((5, 5))
+        P = G @ G.T + 0.5 * np.eye(5)
+        Q = float(rng.uniform(0.0, 0.3)) * np.eye(5)
+        full = lmi_verify_exact(A, P, Q)[1]
+        alone = lmi_residual_positive_exact(A, P, Q)
+        assert alone.positive_definite == full.positive_definite
+    assert not lmi_residual_positive_exact(np.eye(2), np.eye(2), np.full((2, 2), np.nan)
+                                           ).positive_definite
+
+
+def test_rounding_grids_are_exact():
+    """P on its grid is exactly symmetric and c P is exact for a 16-bit c (the exact check
+    reads Q = c P as the product it stands for)."""
+    rng = np.random.default_rng(5)
+    G = rng.standard_normal((14, 14)) * np.exp2(rng.integers(-30, 30, (14, 1)))
+    P = sl._rounded(G @ G.T)
+    assert np.array_equal(P, P.T)
+    c = math.ldexp(40503, -23)
+    Q = c * P
+    assert all(Fraction(q) == Fraction(c) * Fraction(p)
+               for q, p in zip(Q.ravel(), P.ravel(), strict=True))
