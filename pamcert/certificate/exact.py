@@ -40,6 +40,7 @@ __all__ = [
     "lmi_residual_exact",
     "lmi_residual_positive_exact",
     "positive_definite_exact",
+    "positive_definite_float_exact",
 ]
 
 
@@ -153,8 +154,45 @@ def _to_float(x: Fraction) -> float:
         return float("inf") if x > 0 else float("-inf")
 
 
-def _pd_integer_matrix(M: list[list[int]], name: str, den: int = 1) -> ExactPDResult:
-    """Exact PD test of the matrix M/den (M integer, den > 0: the signs are those of M's)."""
+def _congruence_dominant(M: list[list[int]]) -> bool:
+    """A sufficient exact test of M ≻ 0 for a symmetric integer matrix M, cheaper than the
+    LDLᵀ of long integers.
+
+    W = L⁻ᵀ from a floating-point Cholesky factor L of (a float image of) M is any float
+    matrix, read exactly; T = Wᵀ M W is computed in exact integer arithmetic. If T has a
+    positive diagonal and is strictly diagonally dominant, T ≻ 0 (Gershgorin), so W is
+    nonsingular (T would be singular otherwise) and M ≻ 0 (Sylvester's law of inertia).
+    False says nothing (the float factorisation failed or was not accurate enough).
+    """
+    n = len(M)
+    top = max((abs(x) for row in M for x in row), default=0)
+    if top == 0:
+        return False
+    shift = max(top.bit_length() - 60, 0)
+    Mf = np.array([[float(x >> shift) for x in row] for row in M])
+    try:
+        L = np.linalg.cholesky(Mf)
+        W = np.linalg.inv(L).T
+    except np.linalg.LinAlgError:
+        return False
+    if not np.all(np.isfinite(W)):
+        return False
+    W_int, _ = dyadic(W)            # the scale 2^(2k) > 0 does not change any sign below
+    Wo = np.array(W_int, dtype=object)
+    T = Wo.T.dot(np.array(M, dtype=object)).dot(Wo)
+    for i in range(n):
+        off = sum(abs(T[i, j]) for j in range(n) if j != i)
+        if not T[i, i] > off:
+            return False
+    return True
+
+
+def _pd_integer_matrix(M: list[list[int]], name: str, den: int = 1, *,
+                       congruence: bool = False) -> ExactPDResult:
+    """Exact PD test of the matrix M/den (M integer, den > 0: the signs are those of M's).
+
+    ``congruence``: try :func:`_congruence_dominant` first (a proof when it succeeds; the
+    exact LDLᵀ otherwise)."""
     n = len(M)
     if any(len(row) != n for row in M):
         raise ValueError(f"{name} is not square")
@@ -165,6 +203,10 @@ def _pd_integer_matrix(M: list[list[int]], name: str, den: int = 1) -> ExactPDRe
                                      f"({i + 1},{j + 1}) != ({j + 1},{i + 1})")
     if n == 0:
         return ExactPDResult(False, f"{name} is empty")
+    if congruence and _congruence_dominant(M):
+        return ExactPDResult(True, f"{name} is positive definite: its exact congruence W'SW "
+                             f"by a float inverse Cholesky factor W is strictly diagonally "
+                             f"dominant with a positive diagonal")
     failed, minors = _leading_minors_positive(M)
     pivots = [Fraction(minors[0], den)] + [Fraction(minors[j], minors[j - 1] * den)
                                            for j in range(1, len(minors))]
@@ -178,7 +220,7 @@ def _pd_integer_matrix(M: list[list[int]], name: str, den: int = 1) -> ExactPDRe
 
 
 def positive_definite_exact(M: np.ndarray | Sequence[Sequence[object]], *,
-                            name: str = "M") -> ExactPDResult:
+                            name: str = "M", congruence: bool = False) -> ExactPDResult:
     """Exact positive-definiteness test with a detailed result.
 
     Parameters
@@ -187,6 +229,10 @@ def positive_definite_exact(M: np.ndarray | Sequence[Sequence[object]], *,
         Floats (read exactly as the dyadic rationals they are), ints or Fractions.
     name : str
         How the matrix is named in the message.
+    congruence : bool
+        Try the cheaper sufficient test first (an exact congruence by a float inverse
+        Cholesky factor, then strict diagonal dominance); the LDLᵀ decides when it does not
+        succeed. Either way a True is a proof.
 
     Returns
     -------
@@ -210,7 +256,20 @@ def positive_definite_exact(M: np.ndarray | Sequence[Sequence[object]], *,
     except ValueError as exc:
         return ExactPDResult(False, f"{name} not verified: {exc}")
     M_int, den = _common_denominator(R)  # den > 0 does not change the signs of the minors
-    return _pd_integer_matrix(M_int, name, den)
+    return _pd_integer_matrix(M_int, name, den, congruence=congruence)
+
+
+def positive_definite_float_exact(M: np.ndarray, *, name: str = "M",
+                                  congruence: bool = False) -> ExactPDResult:
+    """:func:`positive_definite_exact` for a finite float matrix, read by :func:`dyadic`
+    (M = M_int 2^(−k), faster than one Fraction per entry; the same exact test)."""
+    arr = np.asarray(M, dtype=float)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"{name} must be a square matrix, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        return ExactPDResult(False, f"{name} not verified: non-finite entries")
+    M_int, k = dyadic(arr)
+    return _pd_integer_matrix(M_int, name, 1 << k, congruence=congruence)
 
 
 def is_positive_definite_exact(M: np.ndarray | Sequence[Sequence[object]]) -> tuple[bool, str]:
@@ -243,8 +302,8 @@ def is_positive_definite_exact(M: np.ndarray | Sequence[Sequence[object]]) -> tu
 
 
 def _matmul_int(X: list[list[int]], Y: list[list[int]]) -> list[list[int]]:
-    cols = list(zip(*Y, strict=True))
-    return [[sum(a * b for a, b in zip(row, col, strict=True)) for col in cols] for row in X]
+    """X Y of integer matrices, exactly (Python integers; numpy's object dot loops in C)."""
+    return np.array(X, dtype=object).dot(np.array(Y, dtype=object)).tolist()
 
 
 def lmi_residual_scaled(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> tuple[list[list[int]], int]:
@@ -303,12 +362,14 @@ def lmi_residual_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> np.ndarra
 
 
 def lmi_residual_positive_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray, *,
-                                name: str = "S = P - A'PA - Q") -> ExactPDResult:
+                                name: str = "S = P - A'PA - Q",
+                                congruence: bool = False) -> ExactPDResult:
     """Exact test of S = P − AᵀPA − Q ≻ 0 alone (float A, P, Q read exactly).
 
     :func:`lmi_verify_exact` without its P ≻ 0 test: for several A with one P (the corners
     of a polytope), P ≻ 0 is checked once by :func:`positive_definite_exact` instead.
     A non-finite entry or a shape mismatch gives "not verified", never an exception.
+    ``congruence`` as in :func:`positive_definite_exact`.
 
     Examples
     --------
@@ -320,7 +381,7 @@ def lmi_residual_positive_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray, *,
         S_int, k = lmi_residual_scaled(A, P, Q)
     except ValueError as exc:
         return ExactPDResult(False, f"{name} not verified: {exc}")
-    return _pd_integer_matrix(S_int, name, 1 << k)
+    return _pd_integer_matrix(S_int, name, 1 << k, congruence=congruence)
 
 
 def lmi_verify_exact(A: np.ndarray, P: np.ndarray, Q: np.ndarray) -> tuple[ExactPDResult,

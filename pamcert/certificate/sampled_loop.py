@@ -51,6 +51,7 @@ still spans the operating angles |θ0| ≤ s̄1.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -134,20 +135,24 @@ def plant_zoh(a1: float, T: float) -> tuple[Array, Array]:
     return E[:2, :2].copy(), E[:2, 2].copy()
 
 
+@functools.lru_cache(maxsize=64)
 def _series_coefficients(T: float, n: int = _SERIES_TERMS) -> dict[str, Array]:
     """Coefficients c_j of the five plant functions as power series Σ c_j a1^j.
 
     cos(√a T) = Σ (−a)^j T^{2j}/(2j)!, sin(√a T)/√a = Σ (−a)^j T^{2j+1}/(2j+1)!,
     −√a sin(√a T) = −a · sin(√a T)/√a, (1 − cos(√a T))/a = Σ (−a)^j T^{2j+2}/(2j+2)!.
     """
-    j = np.arange(n)
+    j = np.arange(n)           # (cached per T: the arrays are read-only)
     sgn = (-1.0) ** j
     c11 = sgn * np.array([T ** (2 * k) / math.factorial(2 * k) for k in j])
     c12 = sgn * np.array([T ** (2 * k + 1) / math.factorial(2 * k + 1) for k in j])
     c21 = np.concatenate([[0.0], -c12[:-1]])
     g1 = sgn * np.array([T ** (2 * k + 2) / math.factorial(2 * k + 2) for k in j])
-    return {"phi11": c11, "phi12": c12, "phi21": c21, "phi22": c11, "gamma1": g1,
-            "gamma2": c12}
+    out = {"phi11": c11, "phi12": c12, "phi21": c21, "phi22": c11.copy(), "gamma1": g1,
+           "gamma2": c12.copy()}
+    for v in out.values():
+        v.flags.writeable = False
+    return out
 
 
 def plant_zoh_series(a1: float, T: float) -> tuple[Array, Array]:
@@ -488,6 +493,11 @@ class RobustStability:
         r with M_kᵀ P M_k ⪯ r² P at every corner (exact; r² = 1 − c, c dyadic).
     lambda_min : float
         λ_min(P) ≥ lambda_min (exact).
+    parts : dict
+        Seconds per part: "corners" (loop matrices at the corners, every piece), "grid" (the
+        evidence grid), "candidates" (Lyapunov candidates and their float scores, SDP
+        included), "sdp" (the SDP solves alone), "exact" (the rational checks). Not in
+        :meth:`to_dict` (a time is not a property of the design).
     """
 
     proved: bool
@@ -507,6 +517,7 @@ class RobustStability:
     pieces: int = 1
     rate: float = math.nan
     lambda_min: float = math.nan
+    parts: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"proved": self.proved, "rho_corners": [float(r) for r in self.rho_corners],
@@ -610,12 +621,15 @@ def _sdp_candidates(Ms: Sequence[Array], rho_c: float, info: dict) -> Iterator[A
     prob = cp.Problem(cp.Minimize(cp.trace(X)), cons)
     for frac in SDP_RATE_FRACTIONS:
         d.value = frac * (1.0 - rho_c * rho_c)
+        t0 = time.perf_counter()
         try:
             prob.solve(solver=cp.CLARABEL)
             info["sdp"] = f"{prob.status} (rate fraction {frac:g})"
         except cp.error.SolverError as exc:
             info["sdp"] = f"solver error ({exc})"
             continue
+        finally:
+            info["sdp_s"] = info.get("sdp_s", 0.0) + time.perf_counter() - t0
         if X.value is not None and np.all(np.isfinite(X.value)):
             Xv = 0.5 * (X.value + X.value.T)
             yield L @ Xv @ L.T
@@ -702,29 +716,64 @@ def _box_slack_positive(c: float, eps: float, lam_lo: float, lam_hi: float) -> b
     return s2 < 1 and 0 < cf <= 1 and (cf + s2) ** 2 > 4 * s2
 
 
+def _product_is_exact(c: float, P: Array) -> bool:
+    """Whether the float product c·P is exact entry by entry: the significant bits of c and
+    of each entry add up to at most 53, and no product leaves the normal range."""
+    num = abs(c.as_integer_ratio()[0])
+    bits_c = num.bit_length() - ((num & -num).bit_length() - 1)
+    mant = np.abs(np.frexp(P)[0][P != 0])
+    if mant.size == 0:
+        return True
+    ints = np.ldexp(mant, 53).astype(np.int64)
+    bits_p = 53 - np.log2((ints & -ints).astype(float)).astype(int)
+    lo = float(np.min(np.abs(P[P != 0]))) * abs(c)
+    hi = float(np.max(np.abs(P))) * abs(c)
+    return bool(np.all(bits_p + bits_c <= 53) and lo > 1e-300 and hi < 1e300)
+
+
+def _shift_exact(P: Array, lam: float, sign: float) -> Array:
+    """sign (P − lam I) in floating point, checked exact on the diagonal (the only entries
+    that change); if not, the exact matrix as Fractions."""
+    from fractions import Fraction
+
+    n = P.shape[0]
+    F = sign * (P - lam * np.eye(n))
+    d = [Fraction(float(x)) for x in np.diag(F)]
+    if all(d[i] == sign * (Fraction(float(P[i, i])) - Fraction(lam)) for i in range(n)):
+        return F
+    G = np.array([[Fraction(float(x)) for x in row] for row in sign * P], dtype=object)
+    for i in range(n):
+        G[i, i] = sign * (Fraction(float(P[i, i])) - Fraction(lam))
+    return G
+
+
 def _verify_exact(P: Array, Ms: Sequence[Array], sc: _Score, eps: float,
                   corners: Sequence[tuple[float, float]]) -> str:
     """Exact rational checks (module docstring): P − λ_ I ≻ 0, λ̄ I − P ≻ 0, the box slack
     r + ε √(λ̄/λ_) < 1 and (1 − c) P − MₖᵀPMₖ ≻ 0 at every corner: "" when all hold, else
-    the first failure. The cheap checks (no products) come first."""
-    from fractions import Fraction
+    the first failure. The cheap checks (no products) come first; each positive-definiteness
+    test tries the exact congruence first (:func:`~pamcert.certificate.exact
+    .positive_definite_exact`)."""
+    from pamcert.certificate.exact import (
+        lmi_residual_positive_exact,
+        positive_definite_exact,
+        positive_definite_float_exact,
+    )
 
-    from pamcert.certificate.exact import lmi_residual_positive_exact, positive_definite_exact
-
-    n = P.shape[0]
-    eye = np.eye(n)
-    for M, what in ((P - sc.lam_lo * eye, "lambda_min"), (sc.lam_hi * eye - P, "lambda_max")):
-        r = positive_definite_exact(M, name=f"{what} bound of P")
+    for F, what in ((_shift_exact(P, sc.lam_lo, 1.0), "lambda_min"),
+                    (_shift_exact(P, sc.lam_hi, -1.0), "lambda_max")):
+        name = f"{what} bound of P"
+        r = (positive_definite_float_exact(F, name=name, congruence=True) if F.dtype != object
+             else positive_definite_exact(F, name=name, congruence=True))
         if not r.positive_definite:
             return f"{what}(P) bound not verified: {r.message}"
     if not _box_slack_positive(sc.c, eps, sc.lam_lo, sc.lam_hi):
         return "the interpolation remainder is too large for the contraction (exact)"
-    Q = sc.c * P
-    cq = Fraction(sc.c)
-    if any(Fraction(q) != cq * Fraction(p) for q, p in zip(Q.ravel(), P.ravel(), strict=True)):
+    if not _product_is_exact(sc.c, P):
         return "c P is not exact in floating point"        # never with the grids used
+    Q = sc.c * P
     for k, M in enumerate(Ms):
-        rs = lmi_residual_positive_exact(M, P, Q, name="(1 - c) P - M'PM")
+        rs = lmi_residual_positive_exact(M, P, Q, name="(1 - c) P - M'PM", congruence=True)
         if not rs.positive_definite:
             return (f"corner {k + 1} (a1 = {corners[k][0]:.6g}, b0' = {corners[k][1]:.6g}) "
                     f"not verified exactly: {rs.message}")
@@ -809,26 +858,43 @@ class _Proof:
     pieces: int = 1
 
 
+def _tick(clock: dict[str, float], part: str, since: float) -> float:
+    """Add the seconds since ``since`` to ``clock[part]``; returns now."""
+    now = time.perf_counter()
+    clock[part] = clock.get(part, 0.0) + now - since
+    return now
+
+
 def _prove_piece(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bool,
-                 sdp: bool) -> _Proof:
-    """One quadratic Lyapunov function for the whole of ``box`` (module docstring)."""
+                 sdp: bool, clock: dict[str, float],
+                 corner_matrices: tuple[list[Array], Array] | None = None) -> _Proof:
+    """One quadratic Lyapunov function for the whole of ``box`` (module docstring); seconds
+    per part are added to ``clock``; ``corner_matrices``: :func:`_corner_matrices` of the
+    box when the caller has them."""
     corners = box.corners()
-    Ms, E = _corner_matrices(maps, box, T)
+    t0 = time.perf_counter()
+    Ms, E = _corner_matrices(maps, box, T) if corner_matrices is None else corner_matrices
+    _tick(clock, "corners", t0)
     rho_c = max(float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms)
     eps = float(np.linalg.norm(E)) * (1.0 + 1e-12)    # Frobenius ≥ spectral norm
     info: dict = {"sdp": "not run", "sdp_tried": False}
     nan = math.nan
     last = ("no common quadratic Lyapunov function found for the corner plants "
             "(floating point)")
+    t0 = time.perf_counter()
     for method, P, sc in _candidates(Ms, rho_c, eps, info, sdp=sdp):
+        _tick(clock, "candidates", t0)
         rate = math.sqrt(1.0 - sc.c)
         if not exact:
             return _Proof(False, rate, sc.lam_lo, sc.lam_hi, sc.slack, sc.c, eps,
                           "floating-point estimate only (not a proof)", method, info["sdp"])
+        t1 = time.perf_counter()
         why = _verify_exact(P, Ms, sc, eps, corners)
+        t0 = _tick(clock, "exact", t1)
         if why:
             last = why
             continue
+        clock["sdp"] = clock.get("sdp", 0.0) + info.get("sdp_s", 0.0)
         how = ("SDP (cvxpy + Clarabel)" if method == "sdp"
                else "Lyapunov equation of the mean corner plant")
         s = eps * math.sqrt(sc.lam_hi / sc.lam_lo)
@@ -838,6 +904,8 @@ def _prove_piece(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bo
                       f"{sc.lam_lo:.4g} I <= P <= {sc.lam_hi:.4g} I, interpolation remainder "
                       f"epsilon = {eps:.3g} (at most {s:.3g} in the P-norm), so "
                       f"rho(M) <= {rate + s:.6g} < 1 on the box", method, info["sdp"])
+    _tick(clock, "candidates", t0)
+    clock["sdp"] = clock.get("sdp", 0.0) + info.get("sdp_s", 0.0)
     tried = f"; SDP for a common P: {info['sdp']}" if info["sdp_tried"] else ""
     return _Proof(False, nan, nan, nan, nan, nan, eps, f"{last}{tried}", "", info["sdp"])
 
@@ -860,17 +928,20 @@ def _halves(box: ParameterBox, rho_corners: Sequence[float]) -> tuple[str, list[
 
 
 def _prove(maps: ControllerMaps, box: ParameterBox, T: float, *, exact: bool, sdp: bool,
-           depth: int) -> _Proof:
+           depth: int, clock: dict[str, float],
+           corner_matrices: tuple[list[Array], Array] | None = None) -> _Proof:
     """:func:`_prove_piece` on the box, else on its two halves (recursively, ``depth``
     times), one Lyapunov function per piece: the plant parameters are constants, so ρ(M) < 1
     on each piece is ρ(M) < 1 on the box. The weakest piece's numbers are reported."""
-    whole = _prove_piece(maps, box, T, exact=exact, sdp=sdp)
+    whole = _prove_piece(maps, box, T, exact=exact, sdp=sdp, clock=clock,
+                         corner_matrices=corner_matrices)
     if whole.proved or depth <= 0 or not exact:
         return whole
     rho = [float(np.max(np.abs(np.linalg.eigvals(sampled_loop(
         maps, a, b, T, zoh=plant_zoh_series(a, T)).M_loop)))) for a, b in box.corners()]
     axis, halves = _halves(box, rho)
-    parts = [_prove(maps, h, T, exact=exact, sdp=sdp, depth=depth - 1) for h in halves]
+    parts = [_prove(maps, h, T, exact=exact, sdp=sdp, depth=depth - 1, clock=clock)
+             for h in halves]
     if not all(p.proved for p in parts):
         bad = next(p for p in parts if not p.proved)
         return replace(whole, message=f"{whole.message}; halved in {axis}: {bad.message}")
@@ -906,27 +977,31 @@ def robust_stability(maps: ControllerMaps, box: ParameterBox, T: float, *,
         (:data:`SPLIT_DEPTH`; 0: one P for the whole box).
     """
     t0 = time.perf_counter()
+    clock: dict[str, float] = {}
     corners = box.corners()
-    Ms, _ = _corner_matrices(maps, box, T)
+    Ms, E = _corner_matrices(maps, box, T)
     rho_c = [float(np.max(np.abs(np.linalg.eigvals(M)))) for M in Ms]
+    t1 = _tick(clock, "corners", t0)
     # evidence: a grid of the box (and the corners); the worst mode found
     worst_rho, worst_pl, worst_M = _worst_mode_on_grid(maps, box, T, corners[0], Ms[0])
     worst = dominant_mode(worst_M, T)
     nominal = dominant_mode(sampled_loop(maps, 0.5 * (box.a_lo + box.a_hi),
                                          0.5 * (box.beta_lo + box.beta_hi), T).M_loop, T)
+    _tick(clock, "grid", t1)
     if worst_rho >= 1.0:
-        eps = float(np.linalg.norm(_corner_matrices(maps, box, T)[1]))
+        eps = float(np.linalg.norm(E))
         pr = _Proof(False, math.nan, math.nan, math.nan, math.nan, math.nan, eps,
                     f"rho(M) = {worst_rho:.6g} >= 1 at a1 = {worst_pl[0]:.6g}, "
                     f"b0' = {worst_pl[1]:.6g}: the real loop is unstable there")
     else:
-        pr = _prove(maps, box, T, exact=exact, sdp=sdp, depth=split_depth)
+        pr = _prove(maps, box, T, exact=exact, sdp=sdp, depth=split_depth, clock=clock,
+                    corner_matrices=(Ms, E))
         if not pr.proved and exact:
             pr = replace(pr, message=f"{pr.message}: stability over the box is not proved")
     return RobustStability(pr.proved, rho_c, worst_rho, worst, worst_pl, nominal, pr.eps,
                            pr.c * pr.lam_lo, pr.lam_hi, pr.slack, pr.message,
                            time.perf_counter() - t0, pr.method, pr.sdp_status, pr.pieces,
-                           pr.rate, pr.lam_lo)
+                           pr.rate, pr.lam_lo, clock)
 
 
 # ------------------------------------------------------------------------------------------
