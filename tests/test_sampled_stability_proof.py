@@ -199,3 +199,55 @@ def test_rounding_grids_are_exact():
     Q = c * P
     assert all(Fraction(q) == Fraction(c) * Fraction(p)
                for q, p in zip(Q.ravel(), P.ravel(), strict=True))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), shift=st.floats(-2.0, 2.0),
+       log_cond=st.floats(0.0, 14.0))
+def test_congruence_test_never_accepts_what_ldl_refuses(seed, shift, log_cond):
+    """The congruence shortcut is sufficient only: on symmetric matrices from well to badly
+    conditioned, definite or not, a True of the shortcut is always a True of the exact LDLᵀ,
+    and the combined test equals the LDLᵀ's answer."""
+    from pamcert.certificate.exact import (
+        _congruence_dominant,
+        dyadic,
+        positive_definite_exact,
+        positive_definite_float_exact,
+    )
+
+    rng = np.random.default_rng(seed)
+    Qm, _ = np.linalg.qr(rng.standard_normal((8, 8)))
+    ev = np.logspace(0.0, -log_cond, 8) + shift * 10.0 ** (-log_cond)
+    S = (Qm * ev) @ Qm.T
+    S = 0.5 * (S + S.T)
+    ints, _ = dyadic(S)
+    ldl = positive_definite_exact(S).positive_definite
+    if _congruence_dominant(ints):
+        assert ldl
+    assert positive_definite_float_exact(S, congruence=True).positive_definite == ldl
+    assert positive_definite_exact(S, congruence=True).positive_definite == ldl
+
+
+def test_product_exactness_is_detected():
+    """c P exact when the significant bits add up to ≤ 53 (checked against Fractions), and a
+    53-bit c times full-mantissa entries is recognised as inexact."""
+    P = sl._rounded(np.array([[3.0, 1.0 / 3.0], [1.0 / 3.0, 2.0]]))
+    c = math.ldexp(0b1011011, -9)
+    assert sl._product_is_exact(c, P)
+    assert all(Fraction(float(q)) == Fraction(c) * Fraction(float(p))
+               for q, p in zip((c * P).ravel(), P.ravel(), strict=True))
+    full = np.array([[1.0 / 3.0, 0.0], [0.0, 1.0 / 7.0]])
+    assert not sl._product_is_exact(1.0 / 3.0, full)
+
+
+def test_shift_of_P_is_exact():
+    """P − λ I as the proof reads it is exactly P − λ I, also when the float subtraction
+    would round (then the Fractions are used)."""
+    P = np.array([[1.0 + 2.0 ** -52, 0.25], [0.25, 3.0]])
+    for lam, sign in ((0.5, 1.0), (1e-30, 1.0), (7.0, -1.0)):
+        F = sl._shift_exact(P, lam, sign)
+        for i in range(2):
+            want = Fraction(int(sign)) * (Fraction(P[i, i]) - Fraction(lam))
+            got = F[i, i] if F.dtype == object else Fraction(float(F[i, i]))
+            assert got == want
+    assert sl._shift_exact(P, 1e-30, 1.0).dtype == object     # 1 + 2^-52 − 1e-30 rounds

@@ -737,13 +737,14 @@ def _shift_exact(P: Array, lam: float, sign: float) -> Array:
     from fractions import Fraction
 
     n = P.shape[0]
-    F = sign * (P - lam * np.eye(n))
-    d = [Fraction(float(x)) for x in np.diag(F)]
-    if all(d[i] == sign * (Fraction(float(P[i, i])) - Fraction(lam)) for i in range(n)):
+    sg = Fraction(1 if sign > 0 else -1)     # a Fraction: a float factor would round
+    F = float(sg) * (P - lam * np.eye(n))
+    want = [sg * (Fraction(float(P[i, i])) - Fraction(lam)) for i in range(n)]
+    if all(Fraction(float(F[i, i])) == want[i] for i in range(n)):
         return F
-    G = np.array([[Fraction(float(x)) for x in row] for row in sign * P], dtype=object)
+    G = np.array([[sg * Fraction(float(x)) for x in row] for row in P], dtype=object)
     for i in range(n):
-        G[i, i] = sign * (Fraction(float(P[i, i])) - Fraction(lam))
+        G[i, i] = want[i]
     return G
 
 
