@@ -243,9 +243,10 @@ def test_issue_scenario_worsen_then_improve(repo, capsys, monkeypatch):
     assert code == 1, err
     assert "gains.k  [70, 10] -> [70, 3]" in out
     assert "regressed  model.stability" in out
-    # the design model loses stability, and the real sampled loop with it
+    # the design model's stability margin drops by 70 %; the real sampled loop stays stable
+    # (largest rho 0.9939 over the box, proved), so it is not reported as a regression
     assert "REGRESSION: " in out and "model.stability: " in out
-    assert "sampled.stability: no longer passes: pass -> fail" in out
+    assert "sampled.stability: no longer passes" not in out
 
     f.write_text(TABLE2)
     git(repo, "commit", "-q", "-am", "better gains")

@@ -54,6 +54,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -623,10 +624,12 @@ def _sdp_candidates(Ms: Sequence[Array], rho_c: float, info: dict) -> Iterator[A
         d.value = frac * (1.0 - rho_c * rho_c)
         t0 = time.perf_counter()
         try:
-            prob.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():      # "solution may be inaccurate": the exact
+                warnings.simplefilter("ignore")  # check decides, a warning would be noise
+                prob.solve(solver=cp.CLARABEL)
             info["sdp"] = f"{prob.status} (rate fraction {frac:g})"
-        except cp.error.SolverError as exc:
-            info["sdp"] = f"solver error ({exc})"
+        except Exception as exc:  # noqa: BLE001 - any solver failure: no candidate, say why
+            info["sdp"] = f"solver error ({type(exc).__name__}: {exc})"
             continue
         finally:
             info["sdp_s"] = info.get("sdp_s", 0.0) + time.perf_counter() - t0
