@@ -251,3 +251,15 @@ def test_shift_of_P_is_exact():
             got = F[i, i] if F.dtype == object else Fraction(float(F[i, i]))
             assert got == want
     assert sl._shift_exact(P, 1e-30, 1.0).dtype == object     # 1 + 2^-52 − 1e-30 rounds
+
+
+def test_box_is_halved_across_the_parameter_rho_moves_most():
+    box = sl.ParameterBox(a_lo=30.0, a_hi=34.0, beta_lo=0.04, beta_hi=0.06, theta_op=0.1,
+                          u_op=1.0)
+    # corners in the order (a_lo, β_lo), (a_lo, β_hi), (a_hi, β_lo), (a_hi, β_hi)
+    axis, (lo, hi) = sl._halves(box, [0.90, 0.90, 0.99, 0.99])
+    assert axis == "a1" and lo.a_hi == hi.a_lo == 32.0
+    assert (lo.a_lo, hi.a_hi, lo.beta_lo, lo.beta_hi) == (30.0, 34.0, 0.04, 0.06)
+    axis, (lo, hi) = sl._halves(box, [0.90, 0.99, 0.90, 0.99])
+    assert axis == "b0'" and lo.beta_hi == hi.beta_lo == 0.05
+    assert (lo.a_lo, lo.a_hi) == (30.0, 34.0)
