@@ -201,7 +201,7 @@ def certify(
     local, why_no_local = _local_bound_stage(design, model, tight, terminal, P, run)
     sampled = _sampled_loop_stage(design, model, tight, terminal, P, local, why_no_local, run)
     simulation = _simulation_stage(
-        design, model, tight, terminal, P, bound, local, run, simulate=simulate,
+        design, model, tight, terminal, P, bound, local, run, simulate=simulate, sampled=sampled,
         scenario=scenario, jobs=jobs, progress=progress, qp_solver=qp_solver,
         max_sim_steps=max_sim_steps, max_sim_seconds=max_sim_seconds)
     return _result(design, run.checks, model, lmi, tight, tight_other, terminal, bound, local,
@@ -327,8 +327,8 @@ def _sampled_loop_stage(design: Design, model: Any, tight: Any, terminal: Any, P
 
 def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: Any,
                       bound: Any, local: Any, run: _StageLog, *, simulate: bool,
-                      scenario: str | None, jobs: int, progress: Progress | None,
-                      qp_solver: str, max_sim_steps: int | None,
+                      sampled: Any = None, scenario: str | None, jobs: int,
+                      progress: Progress | None, qp_solver: str, max_sim_steps: int | None,
                       max_sim_seconds: float | None) -> Any:
     """The closed-loop scenarios within the step and time budgets (None when not run)."""
     wanted = simulation_steps(design, scenario) if simulate else 0
@@ -366,13 +366,24 @@ def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: 
         if progress is not None:
             progress("simulation", done, total, label)
 
+    poly = run.timed("sampled.polytope", lambda: _sampled_polytope(design, model, sampled))
     simulation, sim_checks = run.timed("simulation", lambda: simulate_design(
         design, model, P=P, tightening=tight, terminal=terminal, sigma=sigma, local=local,
-        jobs=jobs, progress=sim_progress, scenario=scenario,
+        sampled_local=poly, jobs=jobs, progress=sim_progress, scenario=scenario,
         certified=certificate_verdict == "certified", qp_solver=qp_solver,
         max_seconds=max_sim_seconds))
     run.checks += sim_checks
     return simulation
+
+
+def _sampled_polytope(design: Design, model: Any, sampled: Any) -> Any:
+    """The real loop's invariant polytope O_s the simulation tests (None when the certificate
+    proved no ``sampled.local_invariant``, or O_s is not found)."""
+    if sampled is None or sampled[1] is None or not sampled[1].levels["q_ss"].invariant:
+        return None
+    from pamcert.certificate.sampled_loop import sampled_polytope
+
+    return sampled_polytope(design, model, sampled[1])
 
 
 def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):

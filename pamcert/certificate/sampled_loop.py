@@ -49,6 +49,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -776,6 +777,8 @@ class SampledLocalBound:
     theta_max: float
     omega_max: float
     spectral_radius: float
+    K0: Array | None = field(default=None, repr=False, compare=False)
+    rows: Any = field(default=None, repr=False, compare=False)
 
     @property
     def invariant(self) -> bool:
@@ -815,6 +818,61 @@ def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
     return float(sum(terms.values()) * (1 + 1e-12)), terms
 
 
+@dataclass(frozen=True)
+class _LoopCoordinates:
+    """The real loop at the nominal linearisation in the coordinates Y = X_loop − S v.
+
+    ``Y = to_Y @ X``; ``Y⁺ = Ml Y + E w``; an output or row g X equals ``GL Y + Gv v``.
+    Rows of ``GL``/``Gv``: the outputs :data:`_OUTPUTS`, then the QP rows.
+    """
+
+    T: float
+    maps: ControllerMaps
+    loop: SampledLoop
+    Ml: Array
+    S: Array
+    E: Array
+    to_Y: Array
+    GL: Array
+    Gv: Array
+    v1max: float
+    v2max: float
+
+
+_OUTPUTS = ("theta-v1", "theta", "dtheta", "u")
+
+
+def _loop_coordinates(design: Design, model: Model, K0: Array, rows) -> _LoopCoordinates:
+    """:class:`_LoopCoordinates` of the design (see :func:`sampled_local_bound`)."""
+    from scipy.linalg import solve_sylvester
+
+    T = float(design.T)
+    c = design.constraints
+    coef = model.coefficients
+    gl = float(design.plant.g) / float(design.plant.l)
+    maps = controller_maps(design, model, K0)
+    loop = sampled_loop(maps, coef.b1 + gl, coef.b0, T)
+    L = list(LOOP_STATES)
+    Ml = loop.M[np.ix_(L, L)]
+    Bv = loop.M[np.ix_(L, _V)]
+    Av = np.array([[1.0, T], [0.0, 1.0]])
+    S = solve_sylvester(Ml, -Av, -Bv)
+    E = np.zeros((len(L), 3))
+    E[:, 0] = -T * S[:, 1]
+    E[0, 1] = loop.Gamma[0]
+    E[1, 2] = loop.Gamma[1]
+    e = np.eye(N_X)
+    to_Y = e[L] - S @ e[_V]
+    outs = np.vstack([e[0] - e[5], e[0], e[1], maps.K_u])
+    Lfull = np.hstack([rows.L_x, rows.l_s3[:, None]])          # on p = [ζ̂(0); l̄; ŝ3]
+    G = np.vstack([outs, Lfull @ maps.P_map])                  # outputs and rows on X
+    GL = G[:, L]
+    v1max = float(c.ref_max[0]) if c.ref_max is not None else float(c.s1_max)
+    v2max = float(c.ref_max[1]) if c.ref_max is not None else float(c.s2_max)
+    return _LoopCoordinates(T=T, maps=maps, loop=loop, Ml=Ml, S=S, E=E, to_Y=to_Y, GL=GL,
+                            Gv=GL @ S + G[:, _V], v1max=v1max, v2max=v2max)
+
+
 def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> SampledLocalBound:
     """The invariant outer bound of the real loop around the tracking manifold.
 
@@ -833,47 +891,19 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
         The QP rows at the unconstrained solution (:func:`~pamcert.certificate.local_bound
         .rows_from_qp`), L_x on [ζ̂(0); l̄] and l_s3 on ŝ3.
     """
-    from scipy.linalg import solve_sylvester
-
     from pamcert.certificate.invariance import Disturbance, mrpi_support
 
-    T = float(design.T)
-    c = design.constraints
-    coef = model.coefficients
-    gl = float(design.plant.g) / float(design.plant.l)
-    maps = controller_maps(design, model, K0)
-    loop = sampled_loop(maps, coef.b1 + gl, coef.b0, T)
-    L = list(LOOP_STATES)
-    Ml = loop.M[np.ix_(L, L)]
-    Bv = loop.M[np.ix_(L, _V)]
-    Av = np.array([[1.0, T], [0.0, 1.0]])
-    S = solve_sylvester(Ml, -Av, -Bv)
-    E = np.zeros((len(L), 3))
-    E[:, 0] = -T * S[:, 1]
-    E[0, 1] = loop.Gamma[0]
-    E[1, 2] = loop.Gamma[1]
-    # outputs: any linear function g X = g_L (Y + S v) + g_v v
-    def split(G: Array) -> tuple[Array, Array]:
-        G = np.atleast_2d(G)
-        GL = G[:, L]
-        return GL, GL @ S + G[:, _V]
-
-    e = np.eye(N_X)
-    outs = {"theta-v1": e[0] - e[5], "theta": e[0], "dtheta": e[1], "u": maps.K_u}
-    Lfull = np.hstack([rows.L_x, rows.l_s3[:, None]])          # on p = [ζ̂(0); l̄; ŝ3]
-    Grows = Lfull @ maps.P_map                                # rows as functions of X
-    u_max = float(c.u_max)
-    v1max = float(c.ref_max[0]) if c.ref_max is not None else float(c.s1_max)
-    v2max = float(c.ref_max[1]) if c.ref_max is not None else float(c.s2_max)
-    G_out = np.vstack(list(outs.values()))
-    GL, Gv = split(np.vstack([G_out, Grows]))
+    lc = _loop_coordinates(design, model, K0, rows)
+    T, Ml, E, GL, Gv = lc.T, lc.Ml, lc.E, lc.GL, lc.Gv
+    u_max = float(design.constraints.u_max)
+    v1max, v2max = lc.v1max, lc.v2max
+    idx = {k: j for j, k in enumerate(_OUTPUTS)}
+    no = len(_OUTPUTS)
     # the support is linear in the bounds: one sum per input, combined per level
     unit = {nm: mrpi_support(Ml, (Disturbance.independent(E, wk, nm),), GL).upper
             for nm, wk in (("fhan", np.array([1.0, 0.0, 0.0])),
                            ("rho", np.array([0.0, 1.0, 1.0])))}
     h_rho = unit["rho"]
-    no = len(outs)
-    idx = {k: j for j, k in enumerate(outs)}
     levels = {}
     rho_bar, terms = math.nan, {}
     for name, fh, vmax in (("q_ss", 0.0, (v1max, 0.0)),
@@ -920,7 +950,8 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
     omega_max = levels["q_max"].sup["dtheta"]
     rho = float(np.max(np.abs(np.linalg.eigvals(Ml))))
     return SampledLocalBound(levels=levels, rho_bar=rho_bar, rho_terms=terms,
-                             theta_max=theta_max, omega_max=omega_max, spectral_radius=rho)
+                             theta_max=theta_max, omega_max=omega_max, spectral_radius=rho,
+                             K0=np.asarray(K0, dtype=float), rows=rows)
 
 
 def _deg(x: float) -> str:
@@ -990,3 +1021,125 @@ def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str
     return [inv, Check("sampled.local_bound", st, margin,
                        f"{both}; requirements.tracking_error_max = {_deg(req)}{beside}",
                        key="requirements.tracking_error_max")]
+
+
+# ------------------------------------------------------------------------------------------
+# an explicit invariant polytope of the real loop (what the simulation tests)
+# ------------------------------------------------------------------------------------------
+
+_SCALES = (8.0, 4.0, 2.0, 1.5, 1.2, 1.05)
+
+
+@dataclass(frozen=True)
+class SampledPolytope:
+    """O_s: a robust positively invariant polytope of the real constrained loop.
+
+    O_s = {X : G X ≤ g} is the maximal RPI subset, for the real loop's linear dynamics in the
+    coordinates Y = X_loop − S v, of the region C where every QP row is inactive and
+    |θ|, |θ'|, |u| stay within the bounds ``assumed`` that the remainder bound ``rho_O``
+    rests on (for every reference level |v1| ≤ v̄1 and, at the ``"q_ss"`` level, v2 = 0,
+    fhan = 0). On C the MPC is its linear law and the plant is the linear loop driven by
+    |ρ̃| ≤ ρ_O, so a state of O_s has its successor in O_s: once the real loop is in O_s it
+    stays there (docs/derivation.md §17).
+
+    Attributes
+    ----------
+    level : {"q_ss", "q_max"}
+    G : ndarray (m, 16)
+        Rows on X (:data:`STATE_NAMES`), X in absolute coordinates (no shift).
+    g : ndarray (m,)
+    v_max : (v̄1, v̄2)
+        The reference envelope the polytope holds for (v̄2 = 0 at ``"q_ss"``).
+    fhan_max : float
+    rho_O : float
+        The remainder bound on C (≥ the bound of the minimal set F).
+    assumed : dict of str to float
+        sup |θ|, |θ'|, |u| allowed on C (with the reference term).
+    scale : float
+        ρ_a/ρ̄: C's bounds are the supports of F at the remainder level ρ_a = scale · ρ̄.
+    transient : ndarray (K+1,)
+        B_k ≥ |θ − v1| k steps after a step in O_s (nonincreasing; B_K for every later k).
+    bound : float
+        h_F(θ − v1) of the level (the claim of ``sampled.local_bound`` at that level).
+    iterations : int
+    """
+
+    level: str
+    G: Array
+    g: Array
+    v_max: tuple[float, float]
+    fhan_max: float
+    rho_O: float
+    assumed: dict[str, float]
+    scale: float
+    transient: Array
+    bound: float
+    iterations: int
+
+    def excess(self, X: Array) -> Array:
+        """max over rows of (G X − g)/(1 + |g|) per row of X (n, 16) (≤ 0: inside)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        return ((X @ self.G.T - self.g) / (1.0 + np.abs(self.g))).max(axis=1)
+
+
+def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
+                     max_iterations: int = 300) -> SampledPolytope | None:
+    """O_s for the widest level of ``res`` that is invariant (None when none is, or the
+    iteration does not converge to a non-empty set at any of :data:`_SCALES`).
+
+    For a trial ρ_a = scale · ρ̄ the region C bounds θ, θ', u by their supports on F(ρ_a),
+    its remainder bound is ρ_O = R(those bounds) (:func:`remainder_bound`); it is accepted when
+    ρ_O ≤ ρ_a (so F(ρ_O) ⊆ C) and every QP row keeps room on F(ρ_O); then the
+    Kolmanovsky–Gilbert iteration (:func:`~pamcert.certificate.invariance.maximal_rpi`) gives
+    O_s ⊇ F(ρ_O). Every row of C is symmetric: a row lo ≤ r ≤ hi is kept as
+    |r| ≤ min(hi, −lo) minus its reference term (a subset: sound).
+    """
+    from pamcert.certificate.invariance import Disturbance, maximal_rpi, mrpi_support
+
+    if res.K0 is None or res.rows is None or not res.invariant and not res.levels[
+            "q_ss"].invariant:
+        return None
+    name = "q_max" if res.levels["q_max"].invariant else "q_ss"
+    lv = res.levels[name]
+    rows = res.rows
+    lc = _loop_coordinates(design, model, res.K0, rows)
+    vmax = np.asarray(lv.v_max)
+    fh = float(lv.w_max[0])
+    u_max = float(design.constraints.u_max)
+    no = len(_OUTPUTS)
+    idx = {k: j for j, k in enumerate(_OUTPUTS)}
+    unit = {nm: mrpi_support(lc.Ml, (Disturbance.independent(lc.E, wk, nm),), lc.GL).upper
+            for nm, wk in (("fhan", np.array([1.0, 0.0, 0.0])),
+                           ("rho", np.array([0.0, 1.0, 1.0])))}
+    vterm = np.abs(lc.Gv) @ vmax
+    half = np.minimum(rows.hi, -rows.lo)
+    for scale in _SCALES:
+        rho_a = scale * float(lv.w_max[1])
+        sup_a = vterm + unit["fhan"] * fh + unit["rho"] * rho_a
+        th = sup_a[idx["theta"]] + lc.T * sup_a[idx["dtheta"]]
+        if not (th < math.pi / 2 and sup_a[idx["u"]] <= u_max):
+            continue
+        rho_O = remainder_bound(design, model, th, sup_a[idx["u"]])[0]
+        sup_O = vterm + unit["fhan"] * fh + unit["rho"] * rho_O
+        if not (rho_O <= rho_a and np.all(sup_O[no:] < half)):
+            continue
+        c_all = np.concatenate([sup_a[1:no], half]) - vterm[1:]
+        H = lc.GL[1:]
+        poly = maximal_rpi(lc.Ml, (Disturbance.independent(lc.E, np.array(
+            [fh, rho_O, rho_O]), "w"),), np.vstack([H, -H]), np.concatenate([c_all, c_all]),
+            max_iterations=max_iterations)
+        if poly.status != "converged":
+            continue
+        dist = (Disturbance.independent(lc.E, np.array([fh, rho_O, rho_O]), "w"),)
+        from pamcert.certificate.invariance import transient_bound
+
+        b = transient_bound(poly, lc.Ml, dist, lc.GL[0], 400,
+                            stop_below=float(unit["fhan"][0] * fh + unit["rho"][0] * rho_O)
+                            * (1 + 1e-3))
+        B = np.minimum.accumulate(b) + vterm[0]
+        return SampledPolytope(
+            level=name, G=poly.G @ lc.to_Y, g=np.asarray(poly.g, dtype=float),
+            v_max=(float(vmax[0]), float(vmax[1])), fhan_max=fh, rho_O=float(rho_O),
+            assumed={k: float(sup_a[idx[k]]) for k in ("theta", "dtheta", "u")},
+            scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations)
+    return None

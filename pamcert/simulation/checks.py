@@ -37,6 +37,7 @@ from pamcert.formatting import format_number
 from pamcert.jsonutil import finite_or_none
 from pamcert.simulation.metrics import LYAPUNOV_REL_TOL, RunMetrics
 from pamcert.simulation.run import Run, SimSetup
+from pamcert.simulation.sampled_crosscheck import check_sampled_local
 
 __all__ = [
     "CHECK_KINDS",
@@ -688,4 +689,5 @@ def scenario_checks(setup: SimSetup, scenario: Scenario, run: Run | None,
                       f"scenario {scenario.name!r} has no rh-eso-mpc run (controllers: "
                       f"{', '.join(scenario.controllers)}): nothing to cross-check",
                       key=f"{scenario.key}.controllers") for k in CHECK_KINDS]
-    return [check(setup, scenario, run, pre) for _, check in CHECKS]
+    return ([check(setup, scenario, run, pre) for _, check in CHECKS]
+            + check_sampled_local(setup, scenario, run, pre))

@@ -296,6 +296,9 @@ class RunMetrics:
     local_bound : pamcert.simulation.local.LocalBoundMetrics or None
         The run against the local bound's polytope O (rh-eso-mpc, when the certificate
         claims a local bound).
+    sampled_local : pamcert.simulation.sampled_crosscheck.SampledLocalMetrics or None
+        The run against the real sampled loop's invariant polytope O_s (rh-eso-mpc, when
+        the certificate proved ``sampled.local_invariant``).
     smoothness : SmoothnessMetrics or None
         Total variation and chattering of u (and l for rh-eso-mpc).
     wall_time_s, steps_per_second : float or None
@@ -321,6 +324,7 @@ class RunMetrics:
     qp: QPMetrics | None = None
     lyapunov: LyapunovMetrics | None = None
     local_bound: Any = None
+    sampled_local: Any = None
     smoothness: SmoothnessMetrics | None = None
     wall_time_s: float | None = None
     steps_per_second: float | None = None
@@ -383,6 +387,8 @@ class RunMetrics:
             out["lyapunov"] = self.lyapunov.to_dict()
         if self.local_bound is not None:
             out["local_bound"] = self.local_bound.to_dict()
+        if self.sampled_local is not None:
+            out["sampled_local"] = self.sampled_local.to_dict()
         if self.smoothness is not None:
             out["smoothness"] = self.smoothness.to_dict()
         out["wall_time_s"] = self.wall_time_s

@@ -65,6 +65,7 @@ from pamcert.simulation.metrics import (
     tracking_metrics,
 )
 from pamcert.simulation.plant import PlantDiverged, make_plant
+from pamcert.simulation.sampled_crosscheck import real_loop_states, sampled_local_metrics
 from pamcert.simulation.steps import steps_of
 from pamcert.simulation.td import td_step
 
@@ -184,6 +185,10 @@ class SimSetup:
     local : pamcert.simulation.local.LocalBoundTest or None
         O and the transient bounds of the local bound (docs/derivation.md §15); None when
         the certificate claims none. Dropped for a scenario of another formulation.
+    sampled_local : pamcert.certificate.sampled_loop.SampledPolytope or None
+        The real sampled loop's invariant polytope (``sim.<name>.sampled_local``); None when
+        the certificate proved no ``sampled.local_invariant``. Dropped for a scenario of
+        another formulation or initial state (another controller).
     """
 
     design: Any
@@ -195,6 +200,7 @@ class SimSetup:
     solver: str = "clarabel"
     certified: bool | None = None
     local: Any = None
+    sampled_local: Any = None
 
     @property
     def tracking_bound(self) -> float | None:
@@ -219,15 +225,16 @@ class SimSetup:
             return self
         design = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, formulation=f,
                                                                 initial_state=ist))
-        if f == self.tightening.formulation:
-            return dataclasses.replace(self, design=design)
+        if f == self.tightening.formulation:  # another ζ̂(0): not the real loop certified
+            return dataclasses.replace(self, design=design, sampled_local=None)
         from pamcert.certificate.bound import ultimate_bound
         from pamcert.certificate.tightening import tighten
 
         t, _ = tighten(design, self.model, formulation=f)
         sigma = ultimate_bound(design, self.model, t, self.P)[0].sigma
         return dataclasses.replace(self, design=design, tightening=t,
-                                   sigma=float(sigma), certified=False, local=None)
+                                   sigma=float(sigma), certified=False, local=None,
+                                   sampled_local=None)
 
     def build_mpc(self):
         """Prob 1 of this setup (:func:`pamcert.simulation.mpc.problem_from_certificate`)."""
@@ -477,6 +484,9 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         if setup.local is not None:
             kw["local_bound"] = local_bound_metrics(
                 setup.local, state_history(zeta, A_l), T=T, last=last)
+        if setup.sampled_local is not None:
+            kw["sampled_local"] = sampled_local_metrics(setup.sampled_local, real_loop_states(
+                A_s[:, 0], A_s[:, 1], A_sh, A_v[:, 0], A_v[:, 1], A_l), T=T, last=last)
     metrics = RunMetrics(**kw, wall_time_s=wall,
                          steps_per_second=last / wall if wall > 0 else None)
     is_mpc = rec is not None

@@ -165,7 +165,7 @@ def _budget_check(scenarios: list[Scenario], finished: list[str], stopped: tuple
 
 
 def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None,
-                    jobs: int = 1,
+                    sampled_local=None, jobs: int = 1,
                     progress: Progress | None = None, scenario: str | None = None,
                     keep_trajectories: bool = True, qp_solver: str = "daqp",
                     certified: bool | None = None, map_fn: MapFn | None = None,
@@ -189,6 +189,9 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None
     local : pamcert.certificate.local_bound.LocalBoundResult, optional
         The local bound (docs/derivation.md §15); its polytope O and transient bounds are
         tested on every rh-eso-mpc run (``sim.<name>.local_bound``).
+    sampled_local : pamcert.certificate.sampled_loop.SampledPolytope, optional
+        The real sampled loop's invariant polytope, tested on every rh-eso-mpc run
+        (``sim.<name>.sampled_local``).
     jobs : int
         Worker processes for the Monte Carlo runs (:func:`pamcert.workers.process_map`).
     progress : callable, optional
@@ -225,7 +228,8 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None
     setup = SimSetup(design=design, model=model, P=np.asarray(P, dtype=float),
                      tightening=tightening, terminal=terminal,
                      sigma=None if sigma is None else float(sigma), solver=qp_solver,
-                     certified=certified, local=LocalBoundTest.of(local))
+                     certified=certified, local=LocalBoundTest.of(local),
+                     sampled_local=sampled_local)
     mpcs: dict[str, Any] = {}
 
     def mpc_for(s: Scenario):
