@@ -137,14 +137,15 @@ def test_settled_level_tests_only_steps_with_the_td_at_rest(k200):
     assert m.entry_step == last_move + 1
 
 
-def test_no_polytope_without_a_proof(tmp_path):
-    d = load_design_text(tmp_path, CERTIFIED_CORE)
-    r = certify(d, simulate=False)
-    assert {c.id: c.status for c in r.checks}["sampled.local_invariant"] != "pass"
-    assert _sampled_polytope(d, r.model, (r.sampled, r.sampled_local)) is None
-
-
-def load_design_text(tmp_path, text):
-    p = tmp_path / "d.toml"
-    p.write_text(text, encoding="utf-8")
-    return load_design(p)
+def test_no_polytope_without_a_proof(k200):
+    """Nothing proved (no invariant level), or proved only in the increment form (whose set
+    is not a polytope in X): no polytope, so no cross-check."""
+    d, r, _ = k200
+    res = r.sampled_local
+    none = dataclasses.replace(res, levels={k: dataclasses.replace(v, invariant=False)
+                                            for k, v in res.levels.items()})
+    assert _sampled_polytope(d, r.model, (r.sampled, none)) is None
+    rate_only = dataclasses.replace(res, levels={
+        "q_ss": dataclasses.replace(res.levels["q_ss"], method="rate"),
+        "q_max": dataclasses.replace(res.levels["q_max"], invariant=False)})
+    assert sl.sampled_polytope(d, r.model, rate_only) is None

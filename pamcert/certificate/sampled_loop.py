@@ -743,6 +743,12 @@ class SampledLevel:
         sup |θ| ≤ θ̄, sup |θ'| ≤ θ̄', sup |u| ≤ ū on F (the remainder bound ρ̄ assumed them).
     invariant : bool
         Every QP row strictly inactive on F and ``consistent``.
+    method : {"bounded", "rate"}
+        ``"bounded"``: the remainder is an arbitrary sequence |ρ̃| ≤ ρ̄; ``"rate"``: split into
+        its previous value (|ρ̃| ≤ ρ̄, absorbed by the loop's static response) and its
+        increment |Δρ̃| ≤ ``rate`` (:func:`_rate_form_level`).
+    rate : float or None
+        The bound D of the remainder's increment per sample (``"rate"`` only).
     """
 
     name: str
@@ -754,6 +760,8 @@ class SampledLevel:
     row_names: tuple[str, ...]
     consistent: bool
     invariant: bool
+    method: str = "bounded"
+    rate: float | None = None
 
     def tightest(self) -> tuple[str, float]:
         k = int(np.argmin(self.row_room))
@@ -764,7 +772,8 @@ class SampledLevel:
         return {"w_max": [float(x) for x in self.w_max], "v_max": list(self.v_max),
                 "theta_v1": float(self.theta_v1), "sup": dict(self.sup),
                 "tightest_row": name, "tightest_room": room, "consistent": self.consistent,
-                "invariant": self.invariant}
+                "invariant": self.invariant, "method": self.method,
+                "rate": None if self.rate is None else float(self.rate)}
 
 
 @dataclass(frozen=True)
@@ -779,6 +788,7 @@ class SampledLocalBound:
     spectral_radius: float
     K0: Array | None = field(default=None, repr=False, compare=False)
     rows: Any = field(default=None, repr=False, compare=False)
+    rate_level: SampledLevel | None = None
 
     @property
     def invariant(self) -> bool:
@@ -789,7 +799,8 @@ class SampledLocalBound:
                 "theta_max": float(self.theta_max), "omega_max": float(self.omega_max),
                 "spectral_radius": float(self.spectral_radius),
                 "invariant": self.invariant,
-                "levels": {k: v.to_dict() for k, v in self.levels.items()}}
+                "levels": {k: v.to_dict() for k, v in self.levels.items()},
+                "rate_level": None if self.rate_level is None else self.rate_level.to_dict()}
 
 
 def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
@@ -816,6 +827,138 @@ def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
                     + box["g_over_l"][1] * (th - math.sin(th)) * (1 + 1e-12)),
     }
     return float(sum(terms.values()) * (1 + 1e-12)), terms
+
+
+def _plant_box(design: Design) -> dict[str, tuple[float, float]]:
+    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
+
+    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
+    return plant_coefficient_ranges(nom, dict(design.plant_range or {}) or None)
+
+
+def intersample_bounds(design: Design, theta_s: float, omega_s: float, u_s: float
+                       ) -> tuple[float, float]:
+    """(θ̂, ω̂) ≥ sup |θ(t)|, |θ'(t)| over a period that starts at |θ| ≤ θ_s, |θ'| ≤ ω_s with
+    |u| ≤ u_s held, for every plant of the box.
+
+    |θ''| ≤ A(θ̂) = b0' u_s + b1' θ̂ + kw' θ̂² u_s + (g/l̃') θ̂ while |θ| ≤ θ̂; θ̂ is accepted when
+    θ_s + T ω_s + T²/2 A(θ̂) < θ̂ (then |θ| cannot reach θ̂ within the period: at the first
+    time it did, the bound before it would give a smaller value), and ω̂ = ω_s + T A(θ̂).
+    Returns (inf, inf) when no θ̂ < π/2 is accepted.
+    """
+    box = _plant_box(design)
+    T = float(design.T)
+    b0, b1, kw, gl = (box[k][1] for k in ("b0", "b1", "kw", "g_over_l"))
+
+    def acc(th: float) -> float:
+        return (b0 * u_s + b1 * th + kw * th * th * u_s + gl * th) * (1 + 1e-12)
+
+    base = theta_s + T * omega_s
+    th = base * (1 + 1e-9) + 1e-15
+    for _ in range(50):
+        nxt = (base + 0.5 * T * T * acc(th)) * (1 + 1e-9) + 1e-15
+        if nxt <= th:
+            return th, (omega_s + T * acc(th)) * (1 + 1e-12)
+        th = nxt
+        if th >= math.pi / 2:
+            break
+    return math.inf, math.inf
+
+
+def remainder_slopes(design: Design, model: Model, theta_max: float, u_max: float
+                     ) -> tuple[float, float]:
+    """(L_θ, L_u): Lipschitz constants of the remainder ρ(θ, u) of :func:`remainder_bound` in
+    θ and in u over |θ| ≤ θ̄, |u| ≤ ū and the parameter box.
+
+    ∂ρ/∂θ = −(b1' − b1) + 2 kw' θ u − ((g/l̃') cos θ − g/l̃), so
+    L_θ = |b1' − b1| + 2 kw' θ̄ ū + |g/l̃' − g/l̃| + (g/l̃')(1 − cos θ̄);
+    ∂ρ/∂u = (b0' − b0) + kw' θ², so L_u = |b0' − b0| + kw' θ̄².
+    """
+    box = _plant_box(design)
+    c = model.coefficients
+    gl = float(design.plant.g) / float(design.plant.l)
+    th = min(float(theta_max), math.pi / 2)
+
+    def dev(k: str, nominal: float) -> float:
+        return max(abs(box[k][0] - nominal), abs(box[k][1] - nominal))
+
+    L_th = (dev("b1", c.b1) + 2 * box["kw"][1] * th * u_max + dev("g_over_l", gl)
+            + box["g_over_l"][1] * (1 - math.cos(th)))
+    L_u = dev("b0", c.b0) + box["kw"][1] * th * th
+    return L_th * (1 + 1e-12), L_u * (1 + 1e-12)
+
+
+def _rate_form_level(design: Design, model: Model, lc: _LoopCoordinates, rows
+                     ) -> SampledLevel:
+    """The settled-reference level with the remainder split into its value and its increment.
+
+    For a settled reference (v constant, fhan = 0) let G0 = (I − M_loop)⁻¹ E_ρ (the loop's
+    static response to a constant remainder; E_ρ the two plant-remainder columns of E) and
+    Z(i) = Y(i) − G0 ρ̃(i−1). Then Z⁺ = M_loop Z + (E_ρ − G0) Δρ̃(i), Δρ̃(i) = ρ̃(i) − ρ̃(i−1):
+    Z is driven by the increments only, and every output is g Z + g G0 ρ̃(i−1) + (v term).
+    With |ρ̃| ≤ ρ̄ and |Δρ̃| ≤ D, F_Z the minimal RPI set of Z, each output is bounded by
+    h_{F_Z}(g) D + Σ_k |g G0 e_k| ρ̄ + |g_v| v̄; the input increment
+    Δu(i) = K_u (M_loop − I) Z(i−1) + K_u E_ρ Δρ̃(i−1) by h_{F_Z}(K_u (M − I)) D + |K_u E_ρ| D.
+    The remainder's increment between two periods, at the same offset into each, is at most
+    L_θ T ω̂ + L_u |Δu| (:func:`remainder_slopes`, :func:`intersample_bounds`); ρ̄ is
+    :func:`remainder_bound` at the intersample θ̂. The least fixed point (ρ̄, D) of those two
+    maps is found by monotone iteration and accepted only when both maps are at or below it;
+    then, by induction over the samples, a state of the set keeps every QP row inactive, its
+    remainder within ρ̄ and its increment within D (docs/derivation.md §17).
+    """
+    from pamcert.certificate.invariance import Disturbance, mrpi_support
+
+    Ml, E, GL = lc.Ml, lc.E, lc.GL
+    n = Ml.shape[0]
+    E_rho = E[:, 1:3]
+    G0 = np.linalg.solve(np.eye(n) - Ml, E_rho)
+    Er = E_rho - G0
+    Ku = GL[_OUTPUTS.index("u")]
+    dirs = np.vstack([GL, Ku @ (Ml - np.eye(n))])
+    hZ = mrpi_support(Ml, (Disturbance.independent(Er, np.ones(2), "increment"),),
+                      dirs).upper
+    h_out = hZ[:len(GL)]
+    h_du = float(hZ[len(GL)] + np.abs(Ku @ E_rho).sum())
+    stat = np.abs(GL @ G0).sum(axis=1)
+    vmax = (lc.v1max, 0.0)
+    vterm = np.abs(lc.Gv) @ np.asarray(vmax)
+    u_max = float(design.constraints.u_max)
+    idx = {k: j for j, k in enumerate(_OUTPUTS)}
+
+    def maps(rb: float, D: float) -> tuple[float, float, Array, float]:
+        sp = vterm + stat * rb + h_out * D
+        th_hat, om_hat = intersample_bounds(design, sp[idx["theta"]], sp[idx["dtheta"]],
+                                            sp[idx["u"]])
+        if not math.isfinite(th_hat):
+            return math.inf, math.inf, sp, th_hat
+        u_s = min(sp[idx["u"]], u_max)
+        L_th, L_u = remainder_slopes(design, model, th_hat, u_s)
+        return (remainder_bound(design, model, th_hat, u_s)[0],
+                (L_th * lc.T * om_hat + L_u * h_du * D) * (1 + 1e-12), sp, th_hat)
+
+    rb, D, ok = 0.0, 0.0, False
+    for _ in range(200):
+        rb_n, D_n, sp, _th = maps(rb, D)
+        if not (math.isfinite(rb_n) and math.isfinite(D_n)):
+            break
+        if rb_n <= rb and D_n <= D:
+            ok = True
+            break
+        rb, D = max(rb, rb_n) * (1 + 1e-9), max(D, D_n) * (1 + 1e-9)
+        if D > 1e6 or sp[idx["u"]] > 10 * u_max:
+            break
+    sp = vterm + stat * rb + h_out * D
+    consistent = bool(ok and sp[idx["u"]] <= u_max)
+    rs = sp[len(_OUTPUTS):]
+    with np.errstate(invalid="ignore"):
+        room = np.minimum(np.where(np.isfinite(rows.hi), rows.hi - rs, np.inf),
+                          np.where(np.isfinite(rows.lo), -rs - rows.lo, np.inf))
+    return SampledLevel(
+        name="q_ss", w_max=np.array([0.0, rb, rb]), v_max=(float(vmax[0]), 0.0),
+        theta_v1=float(sp[idx["theta-v1"]]),
+        sup={k: float(sp[idx[k]]) for k in ("theta", "dtheta", "u")}, row_room=room,
+        row_names=tuple(rows.names), consistent=consistent,
+        invariant=bool(consistent and np.all(room > 0)), method="rate", rate=float(D))
 
 
 @dataclass(frozen=True)
@@ -894,7 +1037,7 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
     from pamcert.certificate.invariance import Disturbance, mrpi_support
 
     lc = _loop_coordinates(design, model, K0, rows)
-    T, Ml, E, GL, Gv = lc.T, lc.Ml, lc.E, lc.GL, lc.Gv
+    Ml, E, GL, Gv = lc.Ml, lc.E, lc.GL, lc.Gv
     u_max = float(design.constraints.u_max)
     v1max, v2max = lc.v1max, lc.v2max
     idx = {k: j for j, k in enumerate(_OUTPUTS)}
@@ -915,7 +1058,11 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
 
         def needed(rb: float) -> tuple[float, dict[str, float], Array]:
             sp = sups(rb)
-            th = sp[idx["theta"]] + T * sp[idx["dtheta"]]
+            # θ over the whole period (the samples' sup plus the intersample motion)
+            th = intersample_bounds(design, sp[idx["theta"]], sp[idx["dtheta"]],
+                                    sp[idx["u"]])[0]
+            if not math.isfinite(th):
+                return math.inf, {}, sp
             r, t = remainder_bound(design, model, th, min(sp[idx["u"]], u_max))
             return r, t, sp
 
@@ -925,6 +1072,8 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
         ok = False
         for _ in range(60):
             r_next, t_next, sp_next = needed(rb)
+            if not math.isfinite(r_next):
+                break
             if r_next <= rb:
                 ok = True
                 break
@@ -946,12 +1095,17 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
             sup={k: float(sp[idx[k]]) for k in ("theta", "dtheta", "u")},
             row_room=room, row_names=tuple(rows.names), consistent=consistent,
             invariant=bool(consistent and np.all(room > 0)))
+    # the settled level with the remainder's increment (the sharper form, when it proves)
+    rate = _rate_form_level(design, model, lc, rows)
+    if rate.invariant and not (levels["q_ss"].invariant
+                               and levels["q_ss"].theta_v1 <= rate.theta_v1):
+        levels["q_ss"] = rate
     theta_max = levels["q_max"].sup["theta"]
     omega_max = levels["q_max"].sup["dtheta"]
     rho = float(np.max(np.abs(np.linalg.eigvals(Ml))))
     return SampledLocalBound(levels=levels, rho_bar=rho_bar, rho_terms=terms,
                              theta_max=theta_max, omega_max=omega_max, spectral_radius=rho,
-                             K0=np.asarray(K0, dtype=float), rows=rows)
+                             K0=np.asarray(K0, dtype=float), rows=rows, rate_level=rate)
 
 
 def _deg(x: float) -> str:
@@ -978,6 +1132,11 @@ def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str
     head = (f"real sampled loop (nominal linearisation at theta0 = 0, rho = "
             f"{res.spectral_radius:.6g}); remainder |rho| <= {res.rho_bar:.4g} rad/s^2 "
             f"({terms}; model (37)'s d, f not included)")
+    rl = res.rate_level
+    if ss.method == "rate":
+        head += (f"; at the settled-reference level the remainder is split into its previous "
+                 f"value (|rho| <= {ss.w_max[1]:.4g}, absorbed by the loop's static response) "
+                 f"and its increment per sample (|d rho| <= {ss.rate:.3g})")
     if ss.invariant:
         rn, room = ss.tightest()
         tail = ("; at the any-reference level too" if mv.invariant else
@@ -998,11 +1157,20 @@ def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str
             rn, room = ss.tightest()
             why_t = (f"row {rn} becomes active on F (its supremum exceeds the bound by "
                      f"{-room:.4g})")
+        if rl is None:
+            rate_t = ""
+        elif not rl.consistent:
+            rate_t = ("; split into its value and its increment per sample, the remainder "
+                      "bounds are not self-consistent either")
+        else:
+            rate_t = (f"; split into its value and its increment per sample (|d rho| <= "
+                      f"{rl.rate:.3g}), row {rl.tightest()[0]} still exceeds its bound by "
+                      f"{-rl.tightest()[1]:.4g}")
         inv = Check("sampled.local_invariant", bad, None,
                     f"{head}: not proved invariant for the constrained MPC on the sampled plant "
                     f"at the settled-reference level: {why_t}; the remainder is treated as an "
                     f"arbitrary bounded sequence, so the slowest real-loop mode amplifies it"
-                    f"{beside}", key="gains")
+                    f"{rate_t}{beside}", key="gains")
     if not ss.invariant:
         return [inv, Check("sampled.local_bound", "skip", None,
                            "no tracking bound on the sampled plant: sampled.local_invariant "
@@ -1101,6 +1269,8 @@ def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
         return None
     name = "q_max" if res.levels["q_max"].invariant else "q_ss"
     lv = res.levels[name]
+    if lv.method != "bounded":  # the increment form's set is not a polytope in X
+        return None
     rows = res.rows
     lc = _loop_coordinates(design, model, res.K0, rows)
     vmax = np.asarray(lv.v_max)
