@@ -70,7 +70,7 @@ def test_polytope_is_robustly_invariant_for_the_linear_real_loop(k200):
     M[0:2, 0:2] = Phi
     M[0:2] += np.outer(Gam, coef.b0 * maps.K_u)
     rng = np.random.default_rng(3)
-    bounds = [(None, None)] * 16
+    bounds = [(-1e3, 1e3)] * 16
     bounds[5] = (-poly.v_max[0], poly.v_max[0])
     bounds[6] = (0.0, 0.0)
     worst = -np.inf
@@ -138,14 +138,92 @@ def test_settled_level_tests_only_steps_with_the_td_at_rest(k200):
 
 
 def test_no_polytope_without_a_proof(k200):
-    """Nothing proved (no invariant level), or proved only in the increment form (whose set
-    is not a polytope in X): no polytope, so no cross-check."""
+    """Nothing proved (no invariant level): no polytope, so no cross-check."""
     d, r, _ = k200
     res = r.sampled_local
     none = dataclasses.replace(res, levels={k: dataclasses.replace(v, invariant=False)
                                             for k, v in res.levels.items()})
     assert _sampled_polytope(d, r.model, (r.sampled, none)) is None
-    rate_only = dataclasses.replace(res, levels={
-        "q_ss": dataclasses.replace(res.levels["q_ss"], method="rate"),
-        "q_max": dataclasses.replace(res.levels["q_max"], invariant=False)})
-    assert sl.sampled_polytope(d, r.model, rate_only) is None
+
+
+# ------------------------------------------------------------------------------------------
+# the increment form (the shipped example: the settled level is proved only that way)
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    d = load_design_text_core()
+    r = certify(d, simulate=False)
+    poly = sl.sampled_polytope(d, r.model, r.sampled_local)
+    assert poly is not None and poly.method == "rate" and poly.level == "q_ss"
+    return d, r, poly
+
+
+def load_design_text_core():
+    from conftest import EXAMPLES
+
+    return load_design(EXAMPLES / "certified.toml")
+
+
+def test_increment_polytope_is_invariant_for_the_linear_real_loop(shipped):
+    """Points (X, ρ̃(i−1)) of O_Z found by LPs (v2 = 0, |v1| ≤ v̄1, |ρ̃(i−1)| ≤ ρ_O), stepped
+    with ρ̃(i) = ρ̃(i−1) ± D_O: the successor (X⁺, ρ̃(i)) is in O_Z."""
+    d, r, poly = shipped
+    coef = r.model.coefficients
+    maps = sl.controller_maps(d, r.model, r.sampled_local.K0)
+    Phi, Gam = sl.plant_zoh(coef.b1 + d.plant.g / d.plant.l, d.T)
+    M = maps.M_ctrl.copy()
+    M[0:2, 0:2] = Phi
+    M[0:2] += np.outer(Gam, coef.b0 * maps.K_u)
+    A = np.hstack([poly.G, poly.G_rho])
+    # O_Z is a cylinder along the directions no row sees: a box keeps the LP points at the
+    # scale of the states (unbounded ones lose the rows' precision to cancellation)
+    bounds = [(-1e3, 1e3)] * 18
+    bounds[5] = (-poly.v_max[0], poly.v_max[0])
+    bounds[6] = (0.0, 0.0)
+    bounds[16] = bounds[17] = (-poly.rho_O, poly.rho_O)
+    rng = np.random.default_rng(5)
+    worst = -np.inf
+    for _ in range(25):
+        c = rng.standard_normal(len(poly.g)) @ A
+        lp = linprog(-c, A_ub=A, b_ub=poly.g, bounds=bounds, method="highs")
+        assert lp.status == 0
+        X, rho_prev = lp.x[:16], lp.x[16:]
+        for _ in range(4):
+            rho = rho_prev + rng.choice([-1.0, 1.0], 2) * poly.rate_O
+            Xn = M @ X
+            Xn[0:2] += Gam * rho
+            worst = max(worst, float(poly.excess(Xn, rho)[0]))
+    assert worst <= 1e-6  # HiGHS's primal feasibility tolerance, relative to 1 + |g|
+
+
+def test_held_remainder_is_the_plant_remainder_on_a_linear_plant(shipped):
+    """On samples of the linear ZOH plant driven by a known ρ̃, the inversion returns it."""
+    _, _, poly = shipped
+    Phi, Gam, b0 = poly.zoh
+    rng = np.random.default_rng(2)
+    u = rng.uniform(-100, 100, 50)
+    rho = rng.uniform(-0.05, 0.05, (49, 2))
+    x = np.zeros((50, 2))
+    for i in range(49):
+        x[i + 1] = Phi @ x[i] + Gam * (b0 * u[i]) + Gam * rho[i]
+    # x ~ 1e-2, Γ1 = 5e-5: rounding 1e-17/5e-5 ≈ 1e-13 relative, far below 1e-9
+    np.testing.assert_allclose(poly.held_remainder(x, u), rho, rtol=0, atol=1e-9)
+
+
+def test_shipped_step_passes_and_a_shrunken_bound_fails(shipped):
+    d, r, poly = shipped
+    setup, sc, run = _run(d, r, poly, duration="5 s")
+    m = run.metrics.sampled_local
+    assert m.entry_step is not None and m.exits == 0 and m.transient_violations == 0
+    assert m.max_settled <= poly.bound
+    (chk,) = [c for c in scenario_checks(setup, sc, run) if c.id.endswith(".sampled_local")]
+    assert chk.status == "pass", chk.message
+    X = _states(run)
+    n = run.metrics.steps_simulated
+    tight = dataclasses.replace(poly, transient=poly.transient * 0.3)
+    assert sampled_local_metrics(tight, X, T=d.T, last=n, u=run.u_applied).transient_violations
+    # a smaller remainder allowance is left by the measured remainder: exits
+    small = dataclasses.replace(poly, rate_O=poly.rate_O * 1e-3)
+    assert sampled_local_metrics(small, X, T=d.T, last=n, u=run.u_applied).exits

@@ -1243,11 +1243,32 @@ class SampledPolytope:
     transient: Array
     bound: float
     iterations: int
+    G_rho: Array | None = None
+    rate_O: float | None = None
+    zoh: tuple[Array, Array, float] | None = None
 
-    def excess(self, X: Array) -> Array:
-        """max over rows of (G X − g)/(1 + |g|) per row of X (n, 16) (≤ 0: inside)."""
+    @property
+    def method(self) -> str:
+        """``"bounded"`` (X alone) or ``"rate"`` (X and the previous remainder ρ̃(i−1))."""
+        return "bounded" if self.G_rho is None else "rate"
+
+    def excess(self, X: Array, rho_prev: Array | None = None) -> Array:
+        """max over rows of (G X [+ G_rho ρ̃(i−1)] − g)/(1 + |g|) per row of X (n, 16)
+        (≤ 0: inside); ``rho_prev`` (n, 2) is needed in the increment form."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        return ((X @ self.G.T - self.g) / (1.0 + np.abs(self.g))).max(axis=1)
+        val = X @ self.G.T
+        if self.G_rho is not None:
+            val = val + np.atleast_2d(np.asarray(rho_prev, dtype=float)) @ self.G_rho.T
+        return ((val - self.g) / (1.0 + np.abs(self.g))).max(axis=1)
+
+    def held_remainder(self, x: Array, u: Array) -> Array:
+        """ρ̃(i) (n−1, 2) from the samples x = (θ, θ') (n, 2) and the applied u (n,):
+        diag(Γ) ρ̃(i) = x(i+1) − Φ x(i) − Γ b0 u(i) (the nominal linearisation's exact
+        zero-order hold, solved row by row)."""
+        Phi, Gam, b0 = self.zoh
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        return (x[1:] - x[:-1] @ Phi.T - np.outer(b0 * u[:-1], Gam)) / Gam
 
 
 def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
@@ -1269,8 +1290,8 @@ def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
         return None
     name = "q_max" if res.levels["q_max"].invariant else "q_ss"
     lv = res.levels[name]
-    if lv.method != "bounded":  # the increment form's set is not a polytope in X
-        return None
+    if lv.method != "bounded":  # the increment form: a polytope in (X, ρ̃(i−1))
+        return _rate_polytope(design, model, res, lv, max_iterations=max_iterations)
     rows = res.rows
     lc = _loop_coordinates(design, model, res.K0, rows)
     vmax = np.asarray(lv.v_max)
@@ -1312,4 +1333,81 @@ def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
             v_max=(float(vmax[0]), float(vmax[1])), fhan_max=fh, rho_O=float(rho_O),
             assumed={k: float(sup_a[idx[k]]) for k in ("theta", "dtheta", "u")},
             scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations)
+    return None
+
+
+def _rate_polytope(design: Design, model: Model, res: SampledLocalBound, lv: SampledLevel, *,
+                   max_iterations: int = 300) -> SampledPolytope | None:
+    """O_Z: the increment form's invariant set as a polytope (the settled level).
+
+    In Z = Y − G0 ρ̃(i−1) (:func:`_rate_form_level`) the region C bounds θ, θ', u and the
+    Z(i−1) part of Δu by their supports at (ρ_a, D_a) = scale · (ρ̄, D), and every QP row by
+    its bound less the static and reference terms; with ρ_O = R(θ̂, ū) and
+    D_O = (L_θ T ω̂ + L_u h_Δu D_a)/(1 − L_u |K_u E_ρ|) it is accepted when ρ_O ≤ ρ_a and
+    D_O ≤ D_a; O_Z is the maximal RPI subset of C for Z⁺ = M Z + (E_ρ − G0) Δρ̃,
+    |Δρ̃| ≤ D_O. A state with Z(j) ∈ O_Z, |ρ̃(j−1)| ≤ ρ_O and |Δρ̃(j−1)| ≤ D_O keeps all three
+    from then on (the induction of :func:`_rate_form_level` with O_Z for F_Z).
+    """
+    from pamcert.certificate.invariance import (
+        Disturbance,
+        maximal_rpi,
+        mrpi_support,
+        transient_bound,
+    )
+
+    rows = res.rows
+    lc = _loop_coordinates(design, model, res.K0, rows)
+    Ml, GL, T = lc.Ml, lc.GL, lc.T
+    n = Ml.shape[0]
+    E_rho = lc.E[:, 1:3]
+    G0 = np.linalg.solve(np.eye(n) - Ml, E_rho)
+    Er = E_rho - G0
+    Ku = GL[_OUTPUTS.index("u")]
+    Kdu = Ku @ (Ml - np.eye(n))
+    unit = Disturbance.independent(Er, np.ones(2), "increment")
+    hZ = mrpi_support(Ml, (unit,), np.vstack([GL, Kdu])).upper
+    h_out, h_du = hZ[:len(GL)], float(hZ[len(GL)])
+    ku_e = float(np.abs(Ku @ E_rho).sum())
+    stat = np.abs(GL @ G0).sum(axis=1)
+    vmax = np.array([lc.v1max, 0.0])
+    vterm = np.abs(lc.Gv) @ vmax
+    half = np.minimum(rows.hi, -rows.lo)
+    u_max = float(design.constraints.u_max)
+    idx = {k: j for j, k in enumerate(_OUTPUTS)}
+    no = len(_OUTPUTS)
+    for scale in _SCALES:
+        rho_a, D_a = scale * float(lv.w_max[1]), scale * float(lv.rate)
+        sup_a = vterm + stat * rho_a + h_out * D_a
+        th_hat, om_hat = intersample_bounds(design, sup_a[idx["theta"]],
+                                            sup_a[idx["dtheta"]], sup_a[idx["u"]])
+        if not (math.isfinite(th_hat) and sup_a[idx["u"]] <= u_max):
+            continue
+        rho_O = remainder_bound(design, model, th_hat, sup_a[idx["u"]])[0]
+        L_th, L_u = remainder_slopes(design, model, th_hat, sup_a[idx["u"]])
+        if L_u * ku_e >= 1.0:
+            continue
+        D_O = (L_th * T * om_hat + L_u * h_du * D_a) / (1.0 - L_u * ku_e) * (1 + 1e-12)
+        c_rows = half - vterm[no:] - stat[no:] * rho_a
+        if not (rho_O <= rho_a and D_O <= D_a and np.all(c_rows > 0)):
+            continue
+        H = np.vstack([GL[1:no], Kdu[None, :], GL[no:]])
+        c = np.concatenate([h_out[1:no] * D_a, [h_du * D_a], c_rows])
+        dist = (unit.scaled(D_O),)
+        poly = maximal_rpi(Ml, dist, np.vstack([H, -H]), np.concatenate([c, c]),
+                           max_iterations=max_iterations)
+        if poly.status != "converged":
+            continue
+        g0 = GL[0]
+        b = transient_bound(poly, Ml, dist, g0, 400,
+                            stop_below=float(h_out[0] * D_O) * (1 + 1e-3))
+        B = np.minimum.accumulate(b) + vterm[0] + stat[0] * rho_O
+        Gy = poly.G                       # rows on Z = to_Y X − G0 ρ̃(i−1)
+        loop = lc.loop
+        return SampledPolytope(
+            level="q_ss", G=Gy @ lc.to_Y, g=np.asarray(poly.g, dtype=float),
+            v_max=(float(vmax[0]), 0.0), fhan_max=0.0, rho_O=float(rho_O),
+            assumed={k: float(sup_a[idx[k]]) for k in ("theta", "dtheta", "u")},
+            scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations,
+            G_rho=-(Gy @ G0), rate_O=float(D_O),
+            zoh=(loop.Phi.copy(), loop.Gamma.copy(), float(model.coefficients.b0)))
     return None

@@ -486,7 +486,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
                 setup.local, state_history(zeta, A_l), T=T, last=last)
         if setup.sampled_local is not None:
             kw["sampled_local"] = sampled_local_metrics(setup.sampled_local, real_loop_states(
-                A_s[:, 0], A_s[:, 1], A_sh, A_v[:, 0], A_v[:, 1], A_l), T=T, last=last)
+                A_s[:, 0], A_s[:, 1], A_sh, A_v[:, 0], A_v[:, 1], A_l), T=T, last=last, u=A_ua)
     metrics = RunMetrics(**kw, wall_time_s=wall,
                          steps_per_second=last / wall if wall > 0 else None)
     is_mpc = rec is not None

@@ -29,12 +29,18 @@ from pamcert.jsonutil import finite_or_none
 from pamcert.simulation.local import FIRST_TESTED_STEP, MEMBERSHIP_TOL
 
 __all__ = [
+    "REMAINDER_TOL",
     "SampledLocalMetrics",
     "TD_REST_TOL",
     "check_sampled_local",
     "real_loop_states",
     "sampled_local_metrics",
 ]
+
+REMAINDER_TOL = 1e-6
+"""Accepted error (rad/s²) of the remainder ρ̃(i) measured from the samples: the division by
+Γ1 = T²/2 amplifies the integration error of a period (RK4, below 1e-12 rad here) to about
+1e-8 rad/s² at T = 10 ms."""
 
 TD_REST_TOL = 1e-12
 """|v2| and |fhan| T below this (rad/s) count as the TD at rest: Han's fhan reaches the
@@ -138,8 +144,29 @@ def _premises(poly: Any, X: np.ndarray) -> np.ndarray:
     return ok
 
 
-def sampled_local_metrics(poly: Any, X: np.ndarray, *, T: float, last: int
-                          ) -> SampledLocalMetrics:
+def _remainder_excess(poly: Any, X: np.ndarray, u: np.ndarray | None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The increment form's extra coordinates: ρ̃(i−1) (n, 2) measured from the samples
+    (:meth:`~pamcert.certificate.sampled_loop.SampledPolytope.held_remainder`) and, per step,
+    the excess of |ρ̃(i−1)| over ρ_O and of |Δρ̃(i−1)| over D_O relative to them (≤ 0:
+    within; inf where not measured)."""
+    n = len(X)
+    rho_prev = np.zeros((n, 2))
+    over = np.full(n, np.inf)
+    if u is None:
+        return rho_prev, over
+    rho = poly.held_remainder(X[:, :2], np.asarray(u, dtype=float)[:n])   # ρ̃(0..n−2)
+    rho_prev[1:] = rho
+    d_rho = np.full((n, 2), np.inf)
+    d_rho[2:] = np.abs(np.diff(rho, axis=0))
+    tol = REMAINDER_TOL
+    over[1:] = (np.abs(rho).max(axis=1) - poly.rho_O - tol) / poly.rho_O
+    over = np.maximum(over, (d_rho.max(axis=1) - poly.rate_O - tol) / poly.rate_O)
+    return rho_prev, np.where(np.isfinite(over), over, np.inf)
+
+
+def sampled_local_metrics(poly: Any, X: np.ndarray, *, T: float, last: int,
+                          u: np.ndarray | None = None) -> SampledLocalMetrics:
     """Entries into O_s, exits after them and the transient bound of |θ − v1| on a run.
 
     Parameters
@@ -150,11 +177,20 @@ def sampled_local_metrics(poly: Any, X: np.ndarray, *, T: float, last: int
     T : float
     last : int
         Steps simulated.
+    u : ndarray (n,), optional
+        The applied input; needed by a polytope of the increment form (``poly.method ==
+        "rate"``), whose coordinates include the previous remainder ρ̃(i−1), measured from
+        the samples; there the remainder's value and increment must also stay within
+        ρ_O and D_O after entry (beyond :data:`REMAINDER_TOL` they count as exits).
     """
     X = np.asarray(X, dtype=float)[:last]
     ok = _premises(poly, X)
     ex = np.full(len(X), np.inf)
-    ex[ok] = poly.excess(X[ok])
+    if poly.method == "rate":
+        rho_prev, over = _remainder_excess(poly, X, None if u is None else u[:last])
+        ex[ok] = np.maximum(poly.excess(X[ok], rho_prev[ok]), over[ok])
+    else:
+        ex[ok] = poly.excess(X[ok])
     err = np.abs(X[:, 0] - X[:, 5])
     B = np.asarray(poly.transient)
     entry, after, exits, first_exit = None, 0, 0, None
@@ -208,7 +244,7 @@ def check_sampled_local(setup: Any, scenario: Any, run: Any, pre: str) -> list[C
     [] when the setup carries no polytope (nothing proved, nothing to cross-check). Inside
     the polytope's premises a step outside O_s after entry, or |θ − v1| above its transient
     bound, contradicts ``sampled.local_invariant`` / ``sampled.local_bound`` and fails; never
-    entering is inconclusive; a plant outside the remainder bound turns a violation into a
+    entering is a skip that says so; a plant outside the remainder bound turns a violation into a
     warning.
     """
     poly = getattr(setup, "sampled_local", None)
@@ -222,8 +258,8 @@ def check_sampled_local(setup: Any, scenario: Any, run: Any, pre: str) -> list[C
     if m is None:
         return [Check(cid, "skip", None, f"{label}: no record of the real loop's state",
                       key="mpc")]
-    if m.entry_step is None:
-        return [Check(cid, "inconclusive", None,
+    if m.entry_step is None:  # nothing tested: says so, and does not decide the verdict
+        return [Check(cid, "skip", None,
                       f"{label}: the real loop's state never entered its invariant polytope "
                       f"O_s ({lvl}; {m.tested_steps} steps where its premises held); "
                       f"sampled.local_invariant is not tested by this run", key=key)]
