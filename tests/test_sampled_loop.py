@@ -255,8 +255,13 @@ def test_sampled_local_bound_covers_simulated_trajectories(shipped):
         # start on the equilibrium of the constant reference (the linear loop from rest at v1)
         for _ in range(3000):
             X = loop.M @ X
+        w = np.zeros(3)
         for _ in range(600):
-            w = np.array([0.0, *rng.choice([-1.0, 1.0], 2) * lv.w_max[1]])
+            if lv.method == "rate":  # the level's premise: increments within lv.rate
+                w[1:] = np.clip(w[1:] + rng.choice([-1.0, 1.0], 2) * lv.rate,
+                                -lv.w_max[1], lv.w_max[1])
+            else:
+                w = np.array([0.0, *rng.choice([-1.0, 1.0], 2) * lv.w_max[1]])
             X = loop.M @ X + loop.N @ w
             worst = max(worst, abs(X[0] - X[5]))
     assert worst <= lv.theta_v1

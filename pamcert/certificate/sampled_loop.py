@@ -45,6 +45,7 @@ so P − Mᵀ P M ≻ 0 — ρ(M) < 1 — for every plant of the box when the br
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -803,19 +804,91 @@ class SampledLocalBound:
                 "rate_level": None if self.rate_level is None else self.rate_level.to_dict()}
 
 
-def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
-                    ) -> tuple[float, dict[str, float]]:
+@dataclass(frozen=True)
+class PlantTerms:
+    """Model (37)'s d(t) + f(θ, θ') as the design's scenarios declare them.
+
+    Attributes
+    ----------
+    scenarios : tuple of (str, tuple of Expression or None, float, float)
+        (name, (d, f), duration [s], largest factor on d and f: the Monte Carlo
+        ``disturbance_scale`` upper end for its scenario, else 1).
+    caps : tuple of (θ_cap, ω_cap)
+        The boxes |θ| ≤ θ_cap, |θ'| ≤ ω_cap on which the bounds are computed (increasing);
+        a query outside the largest gets an infinite bound.
+    """
+
+    scenarios: tuple[tuple[str, tuple[Any, ...], float, float], ...]
+    caps: tuple[tuple[float, float], ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(nm for nm, *_ in self.scenarios)
+
+    def _bounds(self, theta: float, omega: float):
+        from pamcert.certificate.expression_bounds import ExpressionBounds
+
+        cap = next((c for c in self.caps if theta <= c[0] and omega <= c[1]), None)
+        if cap is None:
+            return [(ExpressionBounds(math.inf, math.inf, math.inf, math.inf), 1.0)]
+        return [(_expression_bounds_cached(tuple(e.source for e in ex if e is not None),
+                                           dur, cap), scale)
+                for _, ex, dur, scale in self.scenarios]
+
+    def bound(self, theta: float, omega: float) -> float:
+        """sup |d + f| over every declared scenario, |θ| ≤ θ, |θ'| ≤ ω."""
+        return max(sc * b.value for b, sc in self._bounds(theta, omega))
+
+    def increment(self, theta: float, omega: float, acc: float, T: float) -> float:
+        """sup |(d + f)(t + T) − (d + f)(t)| along a motion with |θ'| ≤ ω, |θ''| ≤ acc."""
+        return max(sc * T * (b.d_t + b.d_theta * omega + b.d_omega * acc)
+                   for b, sc in self._bounds(theta, omega))
+
+
+@functools.lru_cache(maxsize=256)
+def _expression_bounds_cached(sources: tuple[str, ...], duration: float,
+                              cap: tuple[float, float]):
+    """|d| + |f| bounds (each expression separately, then summed) on one box."""
+    from pamcert.certificate.expression_bounds import ExpressionBounds, expression_bounds
+    from pamcert.design.expr import parse_expression
+
+    parts = [expression_bounds([parse_expression(src)], (0.0, duration), *cap)
+             for src in sources]
+    return ExpressionBounds(*(float(sum(getattr(b, k) for b in parts) * (1 + 1e-12))
+                              for k in ("value", "d_t", "d_theta", "d_omega")))
+
+
+def plant_terms(design: Design) -> PlantTerms | None:
+    """The d, f of the design's model-(37) scenarios (None when no scenario declares any)."""
+    mc = getattr(design, "monte_carlo", None)
+    out = []
+    for sc in design.scenarios or ():
+        if getattr(sc, "plant", None) != "model37" or (sc.d is None and sc.f is None):
+            continue
+        scale = 1.0
+        if mc is not None and getattr(mc, "scenario", None) == sc.name \
+                and getattr(mc, "disturbance_scale", None) is not None:
+            scale = max(1.0, abs(float(mc.disturbance_scale[0])),
+                        abs(float(mc.disturbance_scale[1])))
+        out.append((sc.name, (sc.d, sc.f), float(sc.duration), scale))
+    if not out:
+        return None
+    c = design.constraints
+    caps = ((float(c.s1_max), float(c.s2_max)), (math.pi / 2, 10.0 * float(c.s2_max) + 10.0))
+    return PlantTerms(scenarios=tuple(out), caps=caps)
+
+
+def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float,
+                    omega_max: float = 0.0) -> tuple[float, dict[str, float]]:
     """ρ̄ ≥ |ρ| for the nominal linearisation θ'' = −(b1 + g/l̃) θ + b0 u + ρ about θ0 = 0.
 
-    ρ = (b0' − b0) u − (b1' − b1) θ + kw' θ² u − ((g/l̃') sin θ − (g/l̃) θ) over the parameter
-    box and |θ| ≤ θ̄, |u| ≤ ū (outward-rounded coefficient ranges): the parameter mismatch,
-    the kw term and the gravity curvature, (g/l̃') sin θ − (g/l̃) θ bounded by
-    |g/l̃' − g/l̃| θ̄ + max(g/l̃') (θ̄ − sin θ̄). Model (37)'s d and f are not included.
+    ρ = (b0' − b0) u − (b1' − b1) θ + kw' θ² u − ((g/l̃') sin θ − (g/l̃) θ) [+ d + f] over the
+    parameter box and |θ| ≤ θ̄, |u| ≤ ū, |θ'| ≤ θ̄' (outward-rounded coefficient ranges): the
+    parameter mismatch, the kw term and the gravity curvature, (g/l̃') sin θ − (g/l̃) θ
+    bounded by |g/l̃' − g/l̃| θ̄ + max(g/l̃') (θ̄ − sin θ̄); with model (37) scenarios
+    (:func:`plant_terms`) also sup |d + f| over their time spans (``"d_f"``).
     """
-    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
-
-    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
-    box = plant_coefficient_ranges(nom, dict(design.plant_range or {}) or None)
+    box = _plant_box(design)
     c = model.coefficients
     gl = float(design.plant.g) / float(design.plant.l)
     th = min(float(theta_max), math.pi / 2)
@@ -826,6 +899,9 @@ def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
         "gravity": (max(abs(box["g_over_l"][0] - gl), abs(box["g_over_l"][1] - gl)) * th
                     + box["g_over_l"][1] * (th - math.sin(th)) * (1 + 1e-12)),
     }
+    pt = plant_terms(design)
+    if pt is not None:
+        terms["d_f"] = pt.bound(float(theta_max), float(omega_max))
     return float(sum(terms.values()) * (1 + 1e-12)), terms
 
 
@@ -841,28 +917,46 @@ def intersample_bounds(design: Design, theta_s: float, omega_s: float, u_s: floa
     """(θ̂, ω̂) ≥ sup |θ(t)|, |θ'(t)| over a period that starts at |θ| ≤ θ_s, |θ'| ≤ ω_s with
     |u| ≤ u_s held, for every plant of the box.
 
-    |θ''| ≤ A(θ̂) = b0' u_s + b1' θ̂ + kw' θ̂² u_s + (g/l̃') θ̂ while |θ| ≤ θ̂; θ̂ is accepted when
-    θ_s + T ω_s + T²/2 A(θ̂) < θ̂ (then |θ| cannot reach θ̂ within the period: at the first
-    time it did, the bound before it would give a smaller value), and ω̂ = ω_s + T A(θ̂).
-    Returns (inf, inf) when no θ̂ < π/2 is accepted.
+    |θ''| ≤ A(θ̂, ω̂) = b0' u_s + b1' θ̂ + kw' θ̂² u_s + (g/l̃') θ̂ [+ sup |d + f|] while
+    |θ| ≤ θ̂, |θ'| ≤ ω̂; the pair is accepted when θ_s + T ω_s + T²/2 A < θ̂ and
+    ω_s + T A < ω̂ (then neither bound can be reached within the period: at the first time
+    one was, the bounds before it would give a smaller value). Returns (inf, inf) when no
+    θ̂ < π/2 is accepted.
     """
     box = _plant_box(design)
     T = float(design.T)
     b0, b1, kw, gl = (box[k][1] for k in ("b0", "b1", "kw", "g_over_l"))
+    pt = plant_terms(design)
 
-    def acc(th: float) -> float:
-        return (b0 * u_s + b1 * th + kw * th * th * u_s + gl * th) * (1 + 1e-12)
+    def acc(th: float, om: float) -> float:
+        extra = 0.0 if pt is None else pt.bound(th, om)
+        return (b0 * u_s + b1 * th + kw * th * th * u_s + gl * th + extra) * (1 + 1e-12)
 
     base = theta_s + T * omega_s
     th = base * (1 + 1e-9) + 1e-15
+    om = omega_s * (1 + 1e-9) + 1e-15
     for _ in range(50):
-        nxt = (base + 0.5 * T * T * acc(th)) * (1 + 1e-9) + 1e-15
-        if nxt <= th:
-            return th, (omega_s + T * acc(th)) * (1 + 1e-12)
-        th = nxt
+        a = acc(th, om)
+        if not math.isfinite(a):
+            break
+        nth = (base + 0.5 * T * T * a) * (1 + 1e-9) + 1e-15
+        nom = (omega_s + T * a) * (1 + 1e-9) + 1e-15
+        if nth <= th and nom <= om:
+            return th, om
+        th, om = max(th, nth), max(om, nom)
         if th >= math.pi / 2:
             break
     return math.inf, math.inf
+
+
+def _terms_increment(design: Design, th_hat: float, om_hat: float, om_s: float) -> float:
+    """The d, f part of the remainder's increment per sample (0 without model (37) terms):
+    |θ''| over the period is at most (ω̂ − ω_s)/T (:func:`intersample_bounds`)."""
+    pt = plant_terms(design)
+    if pt is None:
+        return 0.0
+    T = float(design.T)
+    return pt.increment(th_hat, om_hat, max(om_hat - om_s, 0.0) / T, T)
 
 
 def remainder_slopes(design: Design, model: Model, theta_max: float, u_max: float
@@ -933,8 +1027,9 @@ def _rate_form_level(design: Design, model: Model, lc: _LoopCoordinates, rows
             return math.inf, math.inf, sp, th_hat
         u_s = min(sp[idx["u"]], u_max)
         L_th, L_u = remainder_slopes(design, model, th_hat, u_s)
-        return (remainder_bound(design, model, th_hat, u_s)[0],
-                (L_th * lc.T * om_hat + L_u * h_du * D) * (1 + 1e-12), sp, th_hat)
+        inc = _terms_increment(design, th_hat, om_hat, sp[idx["dtheta"]])
+        return (remainder_bound(design, model, th_hat, u_s, om_hat)[0],
+                (L_th * lc.T * om_hat + L_u * h_du * D + inc) * (1 + 1e-12), sp, th_hat)
 
     rb, D, ok = 0.0, 0.0, False
     for _ in range(200):
@@ -1059,11 +1154,11 @@ def sampled_local_bound(design: Design, model: Model, K0: Array, rows) -> Sample
         def needed(rb: float) -> tuple[float, dict[str, float], Array]:
             sp = sups(rb)
             # θ over the whole period (the samples' sup plus the intersample motion)
-            th = intersample_bounds(design, sp[idx["theta"]], sp[idx["dtheta"]],
-                                    sp[idx["u"]])[0]
+            th, om = intersample_bounds(design, sp[idx["theta"]], sp[idx["dtheta"]],
+                                        sp[idx["u"]])
             if not math.isfinite(th):
                 return math.inf, {}, sp
-            r, t = remainder_bound(design, model, th, min(sp[idx["u"]], u_max))
+            r, t = remainder_bound(design, model, th, min(sp[idx["u"]], u_max), om)
             return r, t, sp
 
         # least fixed point of ρ̄ = R(sup on F(ρ̄)) by monotone iteration; the final ρ̄ is
@@ -1129,9 +1224,13 @@ def sampled_local_checks(design: Design, res: SampledLocalBound | None, why: str
                 Check("sampled.local_bound", "skip", None, msg, key="gains")]
     ss, mv = res.levels["q_ss"], res.levels["q_max"]
     terms = ", ".join(f"{k} {v:.3g}" for k, v in res.rho_terms.items())
+    pt = plant_terms(design)
+    df = ("no scenario declares model (37)'s d, f" if pt is None else
+          "d_f: model (37)'s d, f of scenario" + ("s " if len(pt.names) > 1 else " ")
+          + ", ".join(repr(n) for n in pt.names))
     head = (f"real sampled loop (nominal linearisation at theta0 = 0, rho = "
             f"{res.spectral_radius:.6g}); remainder |rho| <= {res.rho_bar:.4g} rad/s^2 "
-            f"({terms}; model (37)'s d, f not included)")
+            f"({terms}; {df})")
     rl = res.rate_level
     if ss.method == "rate":
         head += (f"; at the settled-reference level the remainder is split into its previous "
@@ -1230,6 +1329,11 @@ class SampledPolytope:
     bound : float
         h_F(θ − v1) of the level (the claim of ``sampled.local_bound`` at that level).
     iterations : int
+    G_rho, rate_O, zoh
+        The increment form only: the rows' coefficients of ρ̃(i−1) (m, 2), the increment
+        bound D_O, and (Φ, Γ, b0) of the nominal hold that measures ρ̃ from samples.
+    covered : tuple of str
+        The scenarios whose model (37) d, f are in the remainder bound.
     """
 
     level: str
@@ -1246,6 +1350,7 @@ class SampledPolytope:
     G_rho: Array | None = None
     rate_O: float | None = None
     zoh: tuple[Array, Array, float] | None = None
+    covered: tuple[str, ...] = ()
 
     @property
     def method(self) -> str:
@@ -1307,10 +1412,11 @@ def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
     for scale in _SCALES:
         rho_a = scale * float(lv.w_max[1])
         sup_a = vterm + unit["fhan"] * fh + unit["rho"] * rho_a
-        th = sup_a[idx["theta"]] + lc.T * sup_a[idx["dtheta"]]
-        if not (th < math.pi / 2 and sup_a[idx["u"]] <= u_max):
+        th, om = intersample_bounds(design, sup_a[idx["theta"]], sup_a[idx["dtheta"]],
+                                    sup_a[idx["u"]])
+        if not (math.isfinite(th) and sup_a[idx["u"]] <= u_max):
             continue
-        rho_O = remainder_bound(design, model, th, sup_a[idx["u"]])[0]
+        rho_O = remainder_bound(design, model, th, sup_a[idx["u"]], om)[0]
         sup_O = vterm + unit["fhan"] * fh + unit["rho"] * rho_O
         if not (rho_O <= rho_a and np.all(sup_O[no:] < half)):
             continue
@@ -1332,7 +1438,8 @@ def sampled_polytope(design: Design, model: Model, res: SampledLocalBound, *,
             level=name, G=poly.G @ lc.to_Y, g=np.asarray(poly.g, dtype=float),
             v_max=(float(vmax[0]), float(vmax[1])), fhan_max=fh, rho_O=float(rho_O),
             assumed={k: float(sup_a[idx[k]]) for k in ("theta", "dtheta", "u")},
-            scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations)
+            scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations,
+            covered=_covered(design))
     return None
 
 
@@ -1382,11 +1489,13 @@ def _rate_polytope(design: Design, model: Model, res: SampledLocalBound, lv: Sam
                                             sup_a[idx["dtheta"]], sup_a[idx["u"]])
         if not (math.isfinite(th_hat) and sup_a[idx["u"]] <= u_max):
             continue
-        rho_O = remainder_bound(design, model, th_hat, sup_a[idx["u"]])[0]
+        rho_O = remainder_bound(design, model, th_hat, sup_a[idx["u"]], om_hat)[0]
         L_th, L_u = remainder_slopes(design, model, th_hat, sup_a[idx["u"]])
         if L_u * ku_e >= 1.0:
             continue
-        D_O = (L_th * T * om_hat + L_u * h_du * D_a) / (1.0 - L_u * ku_e) * (1 + 1e-12)
+        inc = _terms_increment(design, th_hat, om_hat, sup_a[idx["dtheta"]])
+        D_O = ((L_th * T * om_hat + L_u * h_du * D_a + inc) / (1.0 - L_u * ku_e)
+               * (1 + 1e-12))
         c_rows = half - vterm[no:] - stat[no:] * rho_a
         if not (rho_O <= rho_a and D_O <= D_a and np.all(c_rows > 0)):
             continue
@@ -1409,5 +1518,11 @@ def _rate_polytope(design: Design, model: Model, res: SampledLocalBound, lv: Sam
             assumed={k: float(sup_a[idx[k]]) for k in ("theta", "dtheta", "u")},
             scale=scale, transient=B, bound=float(lv.theta_v1), iterations=poly.iterations,
             G_rho=-(Gy @ G0), rate_O=float(D_O),
-            zoh=(loop.Phi.copy(), loop.Gamma.copy(), float(model.coefficients.b0)))
+            zoh=(loop.Phi.copy(), loop.Gamma.copy(), float(model.coefficients.b0)),
+            covered=_covered(design))
     return None
+
+
+def _covered(design: Design) -> tuple[str, ...]:
+    pt = plant_terms(design)
+    return () if pt is None else pt.names

@@ -227,13 +227,14 @@ def sampled_local_metrics(poly: Any, X: np.ndarray, *, T: float, last: int,
         max_settled=fin(max_settled), bound=float(poly.bound))
 
 
-def _outside(scenario: Any) -> list[str]:
+def _outside(scenario: Any, poly: Any) -> list[str]:
     """Why a scenario's plant is outside the polytope's remainder bound ([] when inside)."""
     out = []
     if scenario.plant == "design":
         out.append("the plant is the Euler design model (3), not the continuous plant the "
                    "real loop is built from")
-    if scenario.d is not None or scenario.f is not None:
+    if (scenario.d is not None or scenario.f is not None) and \
+            scenario.name not in getattr(poly, "covered", ()):
         out.append("the scenario's d, f (model (37)) are not in the remainder bound")
     return out
 
@@ -265,7 +266,7 @@ def check_sampled_local(setup: Any, scenario: Any, run: Any, pre: str) -> list[C
                       f"sampled.local_invariant is not tested by this run", key=key)]
     head = (f"{label}: the real loop's state entered O_s ({lvl}) at t = {m.entry_time:.4g} s "
             f"(step {m.entry_step}); over the {m.steps_after_entry} tested steps from there")
-    outside = _outside(scenario)
+    outside = _outside(scenario, poly)
     status = "warn" if outside else "fail"
     why = (" The run is outside the real loop's remainder bound (" + "; ".join(outside)
            + "), so this does not contradict the certificate." if outside else
