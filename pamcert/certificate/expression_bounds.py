@@ -230,9 +230,13 @@ def expression_bounds(exprs: Sequence[object], t_range: tuple[float, float],
         return ExpressionBounds(0.0, 0.0, 0.0, 0.0)
     tree = ast.parse("(" + ") + (".join(srcs) + ")", mode="eval").body
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id in _VARS}
-    pieces = {"t": _splits(*t_range, 64 if "t" in used else 1),
-              "theta": _splits(-theta_max, theta_max, 16 if "theta" in used else 1),
-              "omega": _splits(-omega_max, omega_max, 16 if "omega" in used else 1)}
+    # about 600 sub-boxes at most: finer along a variable the expression uses alone
+    one = len(used) <= 1
+    pieces = {"t": _splits(*t_range, (64 if one else 16) if "t" in used else 1),
+              "theta": _splits(-theta_max, theta_max,
+                               (32 if one else 6) if "theta" in used else 1),
+              "omega": _splits(-omega_max, omega_max,
+                               (32 if one else 6) if "omega" in used else 1)}
     best = [0.0, 0.0, 0.0, 0.0]
     try:
         for tl, th in pieces["t"]:
