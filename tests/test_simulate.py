@@ -330,6 +330,14 @@ def test_shipped_certified_example_passes_its_cross_checks_on_shortened_scenario
                             monte_carlo=dataclasses.replace(d.monte_carlo, runs=2))
     res = certify(d)
     sim = [c for c in res.checks if c.id.startswith("sim.")]
+    # the real sampled loop's cross-check where the certificate proved it: every scenario
+    # that runs the design's controller (not the oracle-initialised one)
+    sampled = [c for c in sim if c.id.endswith(".sampled_local")]
+    own = [s for s in short if s.initial_state in (None, d.mpc.initial_state)
+           and s.formulation in (None, d.mpc.formulation)]
+    assert len(sampled) == len(own)
+    assert all(c.status in ("pass", "skip") for c in sampled), [c.message for c in sampled]
+    sim = [c for c in sim if not c.id.endswith(".sampled_local")]
     assert len(sim) == 8 * len(short) + 7  # seven cross-checks + smoothness; seven for MC
     # a run on a continuous plant is outside the local bound's assumptions (the sampled-data
     # residual is outside the design model's scope), which its check says (a warning, not a

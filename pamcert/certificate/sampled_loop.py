@@ -75,9 +75,15 @@ __all__ = [
     "robust_stability",
     "SampledLevel",
     "SampledLocalBound",
+    "SampledPolytope",
+    "PlantTerms",
+    "intersample_bounds",
+    "plant_terms",
+    "remainder_slopes",
     "sampled_local_bound",
     "sampled_local_checks",
     "sampled_loop",
+    "sampled_polytope",
     "sampled_stability",
 ]
 
