@@ -66,7 +66,8 @@ def test_remainder_includes_the_declared_d_and_f():
     a 10 s Monte Carlo base scaled by up to 1.5: the bound is on the box |θ| ≤ s̄1."""
     d = load_design(EXAMPLES / "certified.toml")
     pt = sl.plant_terms(d)
-    assert pt is not None and set(pt.names) == {"sine-model37", "mc-sine"}
+    # the falsify search defaults to the first model (37) scenario's d, f (10 s, factor 1)
+    assert pt is not None and set(pt.names) == {"sine-model37", "mc-sine", "[falsify]"}
     s1 = d.constraints.s1_max
     expected = max(2.0 + math.sin(s1 / 2), 1.5 * (2 * math.sin(10 / 20) + math.sin(s1 / 2)))
     assert pt.bound(0.1, 0.1) == pytest.approx(expected, rel=1e-9)
@@ -96,3 +97,26 @@ def test_simulation_counts_a_covered_scenario_as_inside():
 
     assert _outside(sc, Poly()) == []
     assert _outside(sc, object())  # a polytope that covers nothing: outside
+
+
+def test_falsify_table_terms_are_included(tmp_path):
+    """A ``[falsify]`` search on model (37) with d and f scaled up to 2: its d, f times 2."""
+    from conftest import CERTIFIED_CORE
+
+    text = CERTIFIED_CORE + '''
+[falsify]
+plants = ["model1", "model37"]
+disturbance_scale = [0.5, 2.0]
+d = "0.5*sin(t)"
+f = "0.1*theta"
+duration = "5 s"
+'''
+    p = tmp_path / "f.toml"
+    p.write_text(text, encoding="utf-8")
+    d = load_design(p)
+    pt = sl.plant_terms(d)
+    assert pt is not None and pt.names == ("[falsify]",)
+    s1 = d.constraints.s1_max
+    assert pt.bound(0.1, 0.1) == pytest.approx(2.0 * (0.5 + 0.1 * s1), rel=1e-9)
+    assert pt.increment(0.1, 0.3, 1.0, d.T) == pytest.approx(2.0 * d.T * (0.5 + 0.1 * 0.3),
+                                                            rel=1e-9)

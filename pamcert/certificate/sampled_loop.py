@@ -865,7 +865,8 @@ def _expression_bounds_cached(sources: tuple[str, ...], duration: float,
 
 
 def plant_terms(design: Design) -> PlantTerms | None:
-    """The d, f of the design's model-(37) scenarios (None when no scenario declares any)."""
+    """The d, f of the design's model-(37) scenarios and of its ``[falsify]`` search (when it
+    searches model (37) with d or f); None when none declares any."""
     mc = getattr(design, "monte_carlo", None)
     out = []
     for sc in design.scenarios or ():
@@ -877,6 +878,12 @@ def plant_terms(design: Design) -> PlantTerms | None:
             scale = max(1.0, abs(float(mc.disturbance_scale[0])),
                         abs(float(mc.disturbance_scale[1])))
         out.append((sc.name, (sc.d, sc.f), float(sc.duration), scale))
+    fz = getattr(design, "falsify", None)
+    if fz is not None and "model37" in tuple(fz.plants) and (fz.d is not None
+                                                             or fz.f is not None):
+        # the scenarios `pamcert falsify` searches: its d, f times any factor of its range
+        out.append(("[falsify]", (fz.d, fz.f), float(fz.duration),
+                    max(abs(float(x)) for x in fz.disturbance_scale)))
     if not out:
         return None
     c = design.constraints
