@@ -53,7 +53,6 @@ MAX_FUNCTION_CODE_LINES = 100
 # Functions still over the limit, in modules another line of work is changing; each is
 # (path relative to the repository, function name). Remove an entry once it is split.
 LONG_FUNCTIONS_ALLOWED = {
-    ("pamcert/simulation/run.py", "run_scenario"),
     ("pamcert/certificate/lmi.py", "certify_lmi"),
     ("pamcert/cli/app.py", "build_parser"),
 }

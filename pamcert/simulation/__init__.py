@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from pamcert.simulation.controllers import Controller, make_controller
     from pamcert.simulation.metrics import RunMetrics
     from pamcert.simulation.run import Run, SimSetup, run_scenario
-    from pamcert.simulation.stage import SimulationResult, simulate_design
+    from pamcert.simulation.stage import SimulationOptions, SimulationResult, simulate_design
     from pamcert.simulation.steps import steps_of
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "Run",
     "RunMetrics",
     "SimSetup",
+    "SimulationOptions",
     "SimulationResult",
     "make_controller",
     "run_scenario",
@@ -45,6 +46,7 @@ __all__ = [
 _HOME = {
     "Controller": "controllers", "make_controller": "controllers", "RunMetrics": "metrics",
     "Run": "run", "SimSetup": "run", "run_scenario": "run", "SimulationResult": "stage",
+    "SimulationOptions": "stage",
     "simulate_design": "stage", "steps_of": "steps",
 }
 

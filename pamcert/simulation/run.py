@@ -47,6 +47,7 @@ from pamcert.jsonutil import jsonable
 from pamcert.plant import PlantModel
 from pamcert.simulation.controllers import (
     Observation,
+    QPRecords,
     eso_step,
     make_controller,
     stack_rows,
@@ -259,6 +260,336 @@ class SimulationBudgetExceeded(Exception):
         self.steps = steps
 
 
+@dataclass
+class _Trace:
+    """The per-step values of one run, as flat lists (an append costs a fraction of a numpy row
+    assignment; :meth:`arrays` makes the (n, ·) arrays after the loop)."""
+
+    ref: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)  # v1, v2 a step
+    s: list[float] = field(default_factory=list)  # θ, θ' a step
+    u: list[float] = field(default_factory=list)
+    ua: list[float] = field(default_factory=list)
+    wd: list[float] = field(default_factory=list)
+    sh: list[float] = field(default_factory=list)  # ŝ1..ŝ3 a step (observer only)
+    eps: list[float] = field(default_factory=list)  # ε1..ε3 a step (observer only)
+    r: list[float] = field(default_factory=list)  # r1, r2 a step (observer only)
+    c: list[float] = field(default_factory=list)
+    l: list[float] = field(default_factory=list)  # noqa: E741 - l1..l3 a step
+    q: list[float] = field(default_factory=list)
+
+    def arrays(self, n: int, last: int) -> dict[str, np.ndarray]:
+        """The (n, ·) arrays; a step not reached is NaN, and c, l of a loop without an observer
+        are zero over the steps reached."""
+
+        def filled(flat: list[float], *tail: int, default: float = np.nan) -> np.ndarray:
+            arr = np.full((n, *tail), np.nan)
+            if flat:
+                width = tail[0] if tail else 1
+                arr[:len(flat) // width] = stack_rows(flat, *tail)
+            elif default == 0.0:  # not recorded (no observer): zero over the steps reached
+                arr[:last] = 0.0
+            return arr
+
+        return {"reference": filled(self.ref), "v": filled(self.v, 2), "s": filled(self.s, 2),
+                "u": filled(self.u), "u_applied": filled(self.ua), "w_d": filled(self.wd),
+                "s_hat": filled(self.sh, 3), "eps": filled(self.eps, 3), "r": filled(self.r, 2),
+                "q": filled(self.q), "c": filled(self.c, default=0.0),
+                "l": filled(self.l, 3, default=0.0)}
+
+
+@dataclass(frozen=True)
+class _LoopEnd:
+    """How a loop ended: steps reached (``last``), the divergence (step and message) and the
+    loop's wall-clock time [s]."""
+
+    last: int
+    diverged_at: int | None
+    diverged: str
+    wall: float
+
+
+@dataclass
+class _LoopState:
+    """The loop's state at step 0: plant (θ, θ'), observer ŝ, TD (v1, v2)."""
+
+    theta: float
+    omega: float
+    s_hat: tuple[float, float, float]
+    v1: float
+    v2: float
+
+
+class _StepKernel:
+    """One closed loop ready to run: the plant's period map, the TD, the controller and the
+    RH-ESO with their constants, all bound once (the loop is the simulation's hot path).
+
+    Parameters
+    ----------
+    setup : SimSetup
+        Already specialised for the scenario.
+    scenario : Scenario
+    ctrl : pamcert.simulation.controllers.Controller
+    plant : pamcert.simulation.plant.SimPlant
+        The true plant.
+    """
+
+    def __init__(self, setup: SimSetup, scenario: Scenario, ctrl, plant) -> None:
+        d = setup.design
+        coef = setup.model.coefficients
+        self.T, self.b0, self.b1 = d.T, coef.b0, coef.b1
+        self.reference = scenario.reference
+        self.td = (d.td.r, d.td.h0)
+        self.ctrl = ctrl
+        self.step = plant.stepper()
+        self.saturate = plant.saturate
+        self.wd_of = plant.disturbance_fn()
+
+    def run(self, x: _LoopState, n: int, *, deadline: float | None = None,
+            on_steps: Callable[[int, int], None] | None = None) -> tuple[_Trace, _LoopEnd]:
+        """Run ``n`` steps from ``x``: the trace and how the loop ended.
+
+        Raises
+        ------
+        SimulationBudgetExceeded
+            The deadline passed before the last step.
+        """
+        tr = _Trace()
+        T, b0, b1 = self.T, self.b0, self.b1
+        ctrl, ref, (r_s, h0) = self.ctrl, self.reference, self.td
+        step, saturate, wd_of = self.step, self.saturate, self.wd_of
+        beta, decide, oracle, uses_eso = ctrl.beta, ctrl.decide, ctrl.needs_oracle, ctrl.uses_eso
+        L_ref, L_u, L_ua, L_wd, L_q, L_c = tr.ref, tr.u, tr.ua, tr.wd, tr.q, tr.c
+        theta, omega, sh, v1, v2 = x.theta, x.omega, x.s_hat, x.v1, x.v2
+        eps_or = None
+        u_prev = 0.0
+        diverged_at: int | None = None
+        diverged_msg = ""
+        T_b1 = T * b1
+        t_start = time.perf_counter()
+        last = n
+        for i in range(n):
+            if i % PROGRESS_EVERY == 0 and i:
+                if on_steps is not None:
+                    on_steps(i, n)
+                if deadline is not None and time.monotonic() > deadline:
+                    raise SimulationBudgetExceeded(i, n)
+            t = i * T
+            v0 = ref(t)
+            v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
+            L_ref.append(v0)
+            tr.v += (v1, v2)
+            tr.s += (theta, omega)
+            if oracle:  # ε3 at u(i−1): u(i) depends on the MPC's solution
+                eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
+            u, c, lv = decide(i, Observation(v0, v1, v2, theta, sh, eps_or))
+            ua, _ = saturate(u)
+            L_u.append(u)
+            L_ua.append(ua)
+            wd = wd_of(t, theta, omega, ua)
+            L_wd.append(wd)
+            if uses_eso:
+                e1 = theta - sh[0]
+                L_q.append(T * fh + T_b1 * sh[0])  # q = T fhan + T b1 ŝ1
+                tr.sh += sh
+                tr.r += (v1 - sh[0], v2 - sh[1])
+                L_c.append(c)
+                tr.l += lv
+                tr.eps += (e1, omega - sh[1], wd - sh[2])
+            try:
+                theta, omega = step(t, theta, omega, ua)
+            except PlantDiverged as exc:
+                diverged_at, diverged_msg, last = i, str(exc), i + 1
+                break
+            if not (abs(theta) < DIVERGENCE_ANGLE):
+                diverged_at, last = i, i + 1
+                diverged_msg = f"|theta| exceeded {DIVERGENCE_ANGLE:g} rad after step {i}"
+                break
+            if uses_eso:
+                sh = eso_step(sh, e1, ua, lv, T, b0, b1, beta)
+                if not max(abs(sh[0]), abs(sh[1]), abs(sh[2])) < DIVERGENCE_ESTIMATE:
+                    diverged_at, last = i, i + 1
+                    diverged_msg = (f"the ESO estimates exceeded {DIVERGENCE_ESTIMATE:g} after "
+                                    f"step {i} (t = {t:.4g} s): the observer is unstable")
+                    break
+            v1, v2 = v1_next, v2_next
+            u_prev = ua
+        wall = time.perf_counter() - t_start
+        if on_steps is not None:
+            on_steps(n, n)
+        return tr, _LoopEnd(last, diverged_at, diverged_msg, wall)
+
+
+def _true_plant(setup: SimSetup, scenario: Scenario, plant_parameters: dict[str, float] | None,
+                disturbance_scale: float):
+    """The simulated plant of a run: the design's, or one drawn from ``[plant.range]``
+    (``plant_parameters``, default the scenario's ``true_plant``) with the controller's nominal
+    b0, b1."""
+    d, coef = setup.design, setup.model.coefficients
+    b0, b1 = coef.b0, coef.b1
+    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, coef.g_over_l
+    if plant_parameters is None and scenario.true_plant:
+        plant_parameters = dict(scenario.true_plant)
+    if plant_parameters:
+        tc = PlantModel.of(d.plant).drawn(plant_parameters)
+        true_b0, true_b1, true_kw, true_gl = tc.b0, tc.b1, tc.kw, tc.g_over_l
+    return make_plant(scenario.plant, T=d.T, b0=true_b0, b1=true_b1, kw=true_kw,
+                      g_over_l=true_gl, u_max=d.constraints.u_max,
+                      d=scenario.d, f=scenario.f, substeps=scenario.substeps,
+                      disturbance_scale=disturbance_scale, path=d.source.path,
+                      key=scenario.key,
+                      b0_nominal=b0 if plant_parameters else None,
+                      b1_nominal=b1 if plant_parameters else None)
+
+
+def _initial_state(scenario: Scenario, s0: tuple[float, float],
+                   s_hat0: tuple[float, float, float] | str, wd_of
+                   ) -> tuple[_LoopState, tuple[float, float, float]]:
+    """The loop's state at step 0 and the true ε(0) (``s_hat0 = "plant"``: ŝ(0) on the plant,
+    ε(0) = 0; the TD at ``scenario.v0``, default θ(0), θ'(0))."""
+    theta, omega = float(s0[0]), float(s0[1])
+    if isinstance(s_hat0, str):  # "plant": the observer starts on the plant, ε(0) = 0
+        s_hat0 = (theta, omega, wd_of(0.0, theta, omega, 0.0))
+    sh = tuple(float(x) for x in s_hat0)
+    v1, v2 = (theta, omega) if scenario.v0 is None else (float(scenario.v0[0]),
+                                                          float(scenario.v0[1]))
+    eps0 = (theta - sh[0], omega - sh[1], wd_of(0.0, theta, omega, 0.0) - sh[2])
+    return _LoopState(theta, omega, sh, v1, v2), eps0
+
+
+def _derived(setup: SimSetup, scenario: Scenario, A: dict[str, np.ndarray],
+             true_past: list[float], uses_eso: bool) -> None:
+    """Add Δd, the true ζ (with the delayed ε1 copies) and ‖ζ‖²_Q to the arrays ``A``; the
+    sampled-plant certificate's runs measure the effective disturbance of the samples."""
+    d, coef = setup.design, setup.model.coefficients
+    T, n = d.T, len(A["u"])
+    dd = np.full(n, np.nan)
+    dd[:-1] = np.diff(A["w_d"]) / T
+    if d.certificate.scope == "sampled-plant" and scenario.plant != "design":
+        # the sampled-plant certificate bounds the effective disturbance of the samples
+        # (the one that makes row 2 of (3) exact), so that is what the run measures
+        A["w_d"], dd, _eta1 = effective_disturbance(A["s"][:, 0], A["s"][:, 1], A["u_applied"],
+                                                    T, coef.b0, coef.b1)
+    A["dd"] = dd
+    # true ζ with the delayed ε1 copies (virtual past of the true ε(0) before i = 0)
+    eps = A["eps"]
+    e1_all = np.concatenate([np.array(true_past[::-1]), eps[:, 0]])
+    A["zeta"] = np.column_stack([A["r"], eps, e1_all[2:n + 2], e1_all[1:n + 1], e1_all[0:n]])
+    Q = np.asarray(d.mpc.Q, dtype=float)
+    A["zeta_norm_Q"] = (np.einsum("ij,jk,ik->i", A["zeta"], Q, A["zeta"]) if uses_eso
+                        else np.full(n, np.nan))
+
+
+def _constraint_rows(c, A: dict[str, np.ndarray], uses_eso: bool
+                     ) -> list[tuple[str, np.ndarray, float]]:
+    """The constraint rows (name, values, bound) a run is measured on."""
+    rows = [("theta", A["s"][:, 0], c.s1_max), ("omega", A["s"][:, 1], c.s2_max),
+            ("u", A["u"], c.u_max)]
+    if uses_eso:
+        r, eps = A["r"], A["eps"]
+        rows += [("r1", r[:, 0], float(c.r_max[0])), ("r2", r[:, 1], float(c.r_max[1])),
+                 ("eps1", eps[:, 0], float(c.eps_max[0])),
+                 ("eps2", eps[:, 1], float(c.eps_max[1])),
+                 ("eps3", eps[:, 2], float(c.eps_max[2]))]
+    return rows
+
+
+def _qp_part(setup: SimSetup, rec: QPRecords | None, A: dict[str, np.ndarray], last: int,
+             kw: dict[str, Any]) -> None:
+    """J*, the QP statuses and the Lyapunov slack into ``A``; their metrics (and the local
+    bound's) into ``kw`` (nothing but NaN / "" arrays without a QP)."""
+    d = setup.design
+    n = len(A["u"])
+    A["J_star"] = np.full(n, np.nan)
+    A["qp_status"] = np.full(n, "", dtype=object)
+    A["lyapunov_slack"] = np.full(n, np.nan)
+    if rec is None:
+        return
+    A["J_star"] = J_star = rec.J_star
+    status = np.array([s if s is not None else "not run" for s in rec.status], dtype=object)
+    A["qp_status"] = status
+    A["lyapunov_slack"], worst_dec = lyapunov_decrease(
+        J_star=J_star, zeta_hat=rec.zeta_hat, h=rec.h, status=status,
+        Q=np.asarray(d.mpc.Q, dtype=float), R=np.asarray(d.mpc.R, dtype=float),
+        sigma=setup.sigma)
+    kw["qp"] = qp_metrics(status=status, detail=rec.solver_status, solve_time=rec.solve_time,
+                          iterations=rec.iterations, last=last)
+    kw["lyapunov"] = lyapunov_metrics(slack=A["lyapunov_slack"], J_star=J_star,
+                                      sigma=setup.sigma, worst_decrease=worst_dec, last=last)
+    if setup.local is not None:
+        kw["local_bound"] = local_bound_metrics(
+            setup.local, state_history(A["zeta"], A["l"]), T=d.T, last=last)
+
+
+def _run_metrics(setup: SimSetup, A: dict[str, np.ndarray], ctrl, end: _LoopEnd) -> RunMetrics:
+    """The metrics of a run from its arrays (and the QP arrays added to ``A``)."""
+    d = setup.design
+    T, c, last, n = d.T, d.constraints, end.last, len(A["u"])
+    tt, s = A["t"], A["s"]
+    kw: dict[str, Any] = tracking_metrics(
+        t=tt, reference=A["reference"], theta=s[:, 0], omega=s[:, 1], u=A["u"],
+        u_applied=A["u_applied"], w_d=A["w_d"], dd=A["dd"], T=T, u_max=c.u_max,
+        settle_time=d.requirements.settle_time, last=last)
+    kw["constraints"] = constraint_metrics(_constraint_rows(c, A, ctrl.uses_eso), T=T,
+                                           last=last, n=n)
+    if ctrl.uses_eso:
+        kw["observer"] = observer_metrics(q=A["q"], zeta_norm_Q=A["zeta_norm_Q"], v=A["v"], s=s,
+                                          sigma=setup.sigma, T=T, last=last)
+    beta_arr = np.asarray(d.gains.beta, dtype=float)
+    h1 = float(c.eps_max[0])
+    rec = ctrl.qp
+    kw["smoothness"] = smoothness_metrics(
+        t=tt, u=A["u"], l=A["l"] if rec is not None else None, T=T, u_max=c.u_max,
+        settle_time=d.requirements.settle_time, last=last,
+        l_scales=tuple(float(b * h1) for b in beta_arr))
+    _qp_part(setup, rec, A, last, kw)
+    wall = end.wall
+    return RunMetrics(**kw, wall_time_s=wall,
+                      steps_per_second=last / wall if wall > 0 else None)
+
+
+def _run_info(setup: SimSetup, scenario: Scenario, ctrl, end: _LoopEnd, n: int, s0, s_hat0,
+              disturbance_scale: float) -> dict[str, Any]:
+    """The ``info`` of a :class:`Run`."""
+    d, rec = setup.design, ctrl.qp
+    is_mpc = rec is not None
+    return {
+        "plant": scenario.plant,
+        "substeps": scenario.substeps,
+        "steps": n,
+        "T": d.T,
+        "diverged_at_step": end.diverged_at,
+        "diverged": end.diverged or None,
+        "initial_state": d.mpc.initial_state if is_mpc else None,
+        "formulation": setup.tightening.formulation if is_mpc else None,
+        "qp_solver": setup.solver if is_mpc else None,
+        "qp_notes": list(rec.notes) if is_mpc else [],
+        "gains": ctrl.gains(),
+        "s0": list(s0),
+        "s_hat0": list(s_hat0),
+        "disturbance_scale": disturbance_scale,
+    }
+
+
+def _make_run(scenario: Scenario, controller: str, metrics: RunMetrics, info: dict,
+              A: dict[str, np.ndarray], rec: QPRecords | None, keep_trajectories: bool) -> Run:
+    """The :class:`Run` record (the trajectories only when kept)."""
+    qp_arrays = {"qp_solve_time": None if rec is None else rec.solve_time,
+                 "qp_iterations": None if rec is None else rec.iterations}
+    if not keep_trajectories:
+        return Run(scenario.name, controller, metrics, info, **qp_arrays)
+    n = len(A["u"])
+    v, s = A["v"], A["s"]
+    return Run(
+        scenario.name, controller, metrics, info, **qp_arrays, t=A["t"],
+        reference=A["reference"], v1=v[:, 0], v2=v[:, 1], theta=s[:, 0], omega=s[:, 1],
+        s_hat=A["s_hat"], eps=A["eps"], r=A["r"], u=A["u"], u_applied=A["u_applied"], c=A["c"],
+        l=A["l"], J_star=A["J_star"], qp_status=A["qp_status"].astype(str),
+        lyapunov_slack=A["lyapunov_slack"], w_d=A["w_d"], q=A["q"], dd=A["dd"],
+        zeta_hat=rec.zeta_hat if rec is not None else np.full((n, 8), np.nan),
+        zeta_norm_Q=A["zeta_norm_Q"])
+
+
 def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=None,
                  s0: tuple[float, float] | None = None,
                  s_hat0: tuple[float, float, float] | None = None,
@@ -299,211 +630,24 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
         The deadline passed before the last step (the partial run is discarded).
     """
     setup = setup.for_scenario(scenario)
-    d, model = setup.design, setup.model
-    T = d.T
-    coef = model.coefficients
-    b0, b1 = coef.b0, coef.b1
-    n = steps_of(scenario.duration, T)
+    d = setup.design
+    n = steps_of(scenario.duration, d.T)
     s0 = scenario.s0 if s0 is None else s0
     s_hat0 = scenario.s_hat0 if s_hat0 is None else s_hat0
-    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, coef.g_over_l
-    if plant_parameters is None and scenario.true_plant:
-        plant_parameters = dict(scenario.true_plant)
-    if plant_parameters:
-        tc = PlantModel.of(d.plant).drawn(plant_parameters)
-        true_b0, true_b1, true_kw, true_gl = tc.b0, tc.b1, tc.kw, tc.g_over_l
-    plant = make_plant(scenario.plant, T=T, b0=true_b0, b1=true_b1, kw=true_kw,
-                       g_over_l=true_gl, u_max=d.constraints.u_max,
-                       d=scenario.d, f=scenario.f, substeps=scenario.substeps,
-                       disturbance_scale=disturbance_scale, path=d.source.path,
-                       key=scenario.key,
-                       b0_nominal=b0 if plant_parameters else None,
-                       b1_nominal=b1 if plant_parameters else None)
-    step = plant.stepper()
-    wd_of = plant.disturbance_fn()
+    plant = _true_plant(setup, scenario, plant_parameters, disturbance_scale)
     ctrl = make_controller(controller, setup, scenario, mpc)
-    beta = ctrl.beta
-
-    ref = scenario.reference
-    r_s, h0 = d.td.r, d.td.h0
-    theta, omega = float(s0[0]), float(s0[1])
-    if isinstance(s_hat0, str):  # "plant": the observer starts on the plant, ε(0) = 0
-        s_hat0 = (theta, omega, wd_of(0.0, theta, omega, 0.0))
-    sh = tuple(float(x) for x in s_hat0)
-    v1, v2 = (theta, omega) if scenario.v0 is None else (float(scenario.v0[0]),
-                                                          float(scenario.v0[1]))
-    eps0 = (theta - sh[0], omega - sh[1], wd_of(0.0, theta, omega, 0.0) - sh[2])
+    kernel = _StepKernel(setup, scenario, ctrl, plant)
+    x0, eps0 = _initial_state(scenario, s0, s_hat0, kernel.wd_of)
+    if isinstance(s_hat0, str):
+        s_hat0 = x0.s_hat
     ctrl.start(n, eps0)
-    uses_eso = ctrl.uses_eso
-    true_past = virtual_history(eps0, T, b1, beta, 3) if uses_eso else [math.nan] * 3
-
-    tt = np.arange(n) * T
-    # per-step values go to flat lists (an append costs a fraction of a numpy row assignment)
-    # and become the (n, ·) arrays after the loop; a step not reached is NaN
-    L_ref: list[float] = []
-    L_v: list[float] = []
-    L_s: list[float] = []
-    L_u: list[float] = []
-    L_ua: list[float] = []
-    L_wd: list[float] = []
-    L_sh: list[float] = []
-    L_eps: list[float] = []
-    L_r: list[float] = []
-    L_c: list[float] = []
-    L_l: list[float] = []
-    L_q: list[float] = []
-    decide = ctrl.decide
-    saturate = plant.saturate
-    oracle = ctrl.needs_oracle
-    eps_or = None
-    u_prev = 0.0
-    diverged_at: int | None = None
-    diverged_msg = ""
-    T_b1 = T * b1
-    t_start = time.perf_counter()
-    last = n
-    for i in range(n):
-        if i % PROGRESS_EVERY == 0 and i:
-            if on_steps is not None:
-                on_steps(i, n)
-            if deadline is not None and time.monotonic() > deadline:
-                raise SimulationBudgetExceeded(i, n)
-        t = i * T
-        v0 = ref(t)
-        v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
-        L_ref.append(v0)
-        L_v += (v1, v2)
-        L_s += (theta, omega)
-        if oracle:  # ε3 at u(i−1): u(i) depends on the MPC's solution
-            eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
-        u, c, lv = decide(i, Observation(v0, v1, v2, theta, sh, eps_or))
-        ua, _ = saturate(u)
-        L_u.append(u)
-        L_ua.append(ua)
-        wd = wd_of(t, theta, omega, ua)
-        L_wd.append(wd)
-        if uses_eso:
-            e1 = theta - sh[0]
-            L_q.append(T * fh + T_b1 * sh[0])  # q = T fhan + T b1 ŝ1
-            L_sh += sh
-            L_r += (v1 - sh[0], v2 - sh[1])
-            L_c.append(c)
-            L_l += lv
-            L_eps += (e1, omega - sh[1], wd - sh[2])
-        try:
-            theta, omega = step(t, theta, omega, ua)
-        except PlantDiverged as exc:
-            diverged_at, diverged_msg, last = i, str(exc), i + 1
-            break
-        if not (abs(theta) < DIVERGENCE_ANGLE):
-            diverged_at, last = i, i + 1
-            diverged_msg = f"|theta| exceeded {DIVERGENCE_ANGLE:g} rad after step {i}"
-            break
-        if uses_eso:
-            sh = eso_step(sh, e1, ua, lv, T, b0, b1, beta)
-            if not max(abs(sh[0]), abs(sh[1]), abs(sh[2])) < DIVERGENCE_ESTIMATE:
-                diverged_at, last = i, i + 1
-                diverged_msg = (f"the ESO estimates exceeded {DIVERGENCE_ESTIMATE:g} after step "
-                                f"{i} (t = {t:.4g} s): the observer is unstable")
-                break
-        v1, v2 = v1_next, v2_next
-        u_prev = ua
-    wall = time.perf_counter() - t_start
-    if on_steps is not None:
-        on_steps(n, n)
-
-    def filled(flat: list[float], *tail: int, default: float = np.nan) -> np.ndarray:
-        arr = np.full((n, *tail), np.nan)
-        if flat:
-            width = tail[0] if tail else 1
-            arr[:len(flat) // width] = stack_rows(flat, *tail)
-        elif default == 0.0:  # not recorded (no observer): zero over the steps reached
-            arr[:last] = 0.0
-        return arr
-
-    A_ref, A_v, A_s = filled(L_ref), filled(L_v, 2), filled(L_s, 2)
-    A_u, A_ua, A_wd = filled(L_u), filled(L_ua), filled(L_wd)
-    A_sh, A_eps, A_r, A_q = filled(L_sh, 3), filled(L_eps, 3), filled(L_r, 2), filled(L_q)
-    A_c, A_l = filled(L_c, default=0.0), filled(L_l, 3, default=0.0)
-
-    dd = np.full(n, np.nan)
-    dd[:-1] = np.diff(A_wd) / T
-    if d.certificate.scope == "sampled-plant" and scenario.plant != "design":
-        # the sampled-plant certificate bounds the effective disturbance of the samples
-        # (the one that makes row 2 of (3) exact), so that is what the run measures
-        A_wd, dd, _eta1 = effective_disturbance(A_s[:, 0], A_s[:, 1], A_ua, T, b0, b1)
-    # true ζ with the delayed ε1 copies (virtual past of the true ε(0) before i = 0)
-    e1_all = np.concatenate([np.array(true_past[::-1]), A_eps[:, 0]])
-    zeta = np.column_stack([A_r, A_eps, e1_all[2:n + 2], e1_all[1:n + 1], e1_all[0:n]])
-    Q = np.asarray(d.mpc.Q, dtype=float)
-    znq = np.einsum("ij,jk,ik->i", zeta, Q, zeta) if uses_eso else np.full(n, np.nan)
-
-    c = d.constraints
-    rows = [("theta", A_s[:, 0], c.s1_max), ("omega", A_s[:, 1], c.s2_max), ("u", A_u, c.u_max)]
-    if uses_eso:
-        rows += [("r1", A_r[:, 0], float(c.r_max[0])), ("r2", A_r[:, 1], float(c.r_max[1])),
-                 ("eps1", A_eps[:, 0], float(c.eps_max[0])),
-                 ("eps2", A_eps[:, 1], float(c.eps_max[1])),
-                 ("eps3", A_eps[:, 2], float(c.eps_max[2]))]
-    kw: dict[str, Any] = tracking_metrics(
-        t=tt, reference=A_ref, theta=A_s[:, 0], omega=A_s[:, 1], u=A_u, u_applied=A_ua,
-        w_d=A_wd, dd=dd, T=T, u_max=c.u_max, settle_time=d.requirements.settle_time, last=last)
-    kw["constraints"] = constraint_metrics(rows, T=T, last=last, n=n)
-    if uses_eso:
-        kw["observer"] = observer_metrics(q=A_q, zeta_norm_Q=znq, v=A_v, s=A_s,
-                                          sigma=setup.sigma, T=T, last=last)
-
-    beta_arr = np.asarray(d.gains.beta, dtype=float)
-    h1 = float(c.eps_max[0])
-    kw["smoothness"] = smoothness_metrics(
-        t=tt, u=A_u, l=A_l if ctrl.qp is not None else None, T=T, u_max=c.u_max,
-        settle_time=d.requirements.settle_time, last=last,
-        l_scales=tuple(float(b * h1) for b in beta_arr))
-    rec = ctrl.qp
-    J_star = np.full(n, np.nan)
-    status = np.full(n, "", dtype=object)
-    slack = np.full(n, np.nan)
-    if rec is not None:
-        J_star = rec.J_star
-        status = np.array([s if s is not None else "not run" for s in rec.status], dtype=object)
-        slack, worst_dec = lyapunov_decrease(J_star=J_star, zeta_hat=rec.zeta_hat, h=rec.h,
-                                             status=status, Q=Q,
-                                             R=np.asarray(d.mpc.R, dtype=float),
-                                             sigma=setup.sigma)
-        kw["qp"] = qp_metrics(status=status, detail=rec.solver_status,
-                              solve_time=rec.solve_time, iterations=rec.iterations, last=last)
-        kw["lyapunov"] = lyapunov_metrics(slack=slack, J_star=J_star, sigma=setup.sigma,
-                                          worst_decrease=worst_dec, last=last)
-        if setup.local is not None:
-            kw["local_bound"] = local_bound_metrics(
-                setup.local, state_history(zeta, A_l), T=T, last=last)
-    metrics = RunMetrics(**kw, wall_time_s=wall,
-                         steps_per_second=last / wall if wall > 0 else None)
-    is_mpc = rec is not None
-    info = {
-        "plant": scenario.plant,
-        "substeps": scenario.substeps,
-        "steps": n,
-        "T": T,
-        "diverged_at_step": diverged_at,
-        "diverged": diverged_msg or None,
-        "initial_state": d.mpc.initial_state if is_mpc else None,
-        "formulation": setup.tightening.formulation if is_mpc else None,
-        "qp_solver": setup.solver if is_mpc else None,
-        "qp_notes": list(rec.notes) if is_mpc else [],
-        "gains": ctrl.gains(),
-        "s0": list(s0),
-        "s_hat0": list(s_hat0),
-        "disturbance_scale": disturbance_scale,
-    }
-    qp_arrays = {"qp_solve_time": None if rec is None else rec.solve_time,
-                 "qp_iterations": None if rec is None else rec.iterations}
-    if not keep_trajectories:
-        return Run(scenario.name, controller, metrics, info, **qp_arrays)
-    return Run(
-        scenario.name, controller, metrics, info, **qp_arrays, t=tt, reference=A_ref, v1=A_v[:, 0],
-        v2=A_v[:, 1], theta=A_s[:, 0], omega=A_s[:, 1], s_hat=A_sh, eps=A_eps, r=A_r, u=A_u,
-        u_applied=A_ua, c=A_c, l=A_l, J_star=J_star, qp_status=status.astype(str),
-        lyapunov_slack=slack, w_d=A_wd, q=A_q, dd=dd,
-        zeta_hat=rec.zeta_hat if rec is not None else np.full((n, 8), np.nan),
-        zeta_norm_Q=znq)
+    b1 = setup.model.coefficients.b1
+    true_past = (virtual_history(eps0, d.T, b1, ctrl.beta, 3) if ctrl.uses_eso
+                 else [math.nan] * 3)
+    trace, end = kernel.run(x0, n, deadline=deadline, on_steps=on_steps)
+    A = trace.arrays(n, end.last)
+    A["t"] = np.arange(n) * d.T
+    _derived(setup, scenario, A, true_past, ctrl.uses_eso)
+    metrics = _run_metrics(setup, A, ctrl, end)
+    info = _run_info(setup, scenario, ctrl, end, n, s0, s_hat0, disturbance_scale)
+    return _make_run(scenario, controller, metrics, info, A, ctrl.qp, keep_trajectories)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from pamcert.simulation.montecarlo import MapFn, Progress, run_monte_carlo
 from pamcert.simulation.run import Run, SimSetup, SimulationBudgetExceeded, run_scenario
 from pamcert.simulation.steps import steps_of
 
-__all__ = ["SimulationResult", "simulate_design"]
+__all__ = ["SimulationOptions", "SimulationResult", "simulate_design"]
 
 
 @dataclass(frozen=True)
@@ -164,31 +164,12 @@ def _budget_check(scenarios: list[Scenario], finished: list[str], stopped: tuple
                  f"scenarios, or raise --max-sim-seconds", key="scenario")
 
 
-def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None,
-                    jobs: int = 1,
-                    progress: Progress | None = None, scenario: str | None = None,
-                    keep_trajectories: bool = True, qp_solver: str = "daqp",
-                    certified: bool | None = None, map_fn: MapFn | None = None,
-                    max_seconds: float | None = None
-                    ) -> tuple[SimulationResult, list[Check]]:
-    """Simulation stage: every scenario (or the named one) for each of its controllers,
-    plus Monte Carlo when ``design.monte_carlo`` is set.
+@dataclass(frozen=True)
+class SimulationOptions:
+    """How :func:`simulate_design` runs (every field a keyword of it too).
 
-    Parameters
+    Attributes
     ----------
-    design : Design
-        With validated :class:`~pamcert.design.scenario.Scenario` objects in ``design.scenarios``.
-    model : pamcert.model.Model
-    P : ndarray (8, 8)
-        Terminal weight (LMI stage).
-    tightening : pamcert.certificate.tightening.Tightening
-        For the design's formulation.
-    terminal : pamcert.certificate.terminal.TerminalSets or None
-    sigma : float or None
-        Ultimate bound σ (bound stage).
-    local : pamcert.certificate.local_bound.LocalBoundResult, optional
-        The local bound (docs/derivation.md §15); its polytope O and transient bounds are
-        tested on every rh-eso-mpc run (``sim.<name>.local_bound``).
     jobs : int
         Worker processes for the Monte Carlo runs (:func:`pamcert.workers.process_map`).
     progress : callable, optional
@@ -209,6 +190,162 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None
         Wall-clock budget of the stage: when it passes, the run under way is dropped, the
         remaining runs are not started, and an inconclusive ``sim.budget`` check lists what
         was and was not run (the checks of the finished scenarios stay).
+    """
+
+    jobs: int = 1
+    progress: Progress | None = None
+    scenario: str | None = None
+    keep_trajectories: bool = True
+    qp_solver: str = "daqp"
+    certified: bool | None = None
+    map_fn: MapFn | None = None
+    max_seconds: float | None = None
+
+
+class _MPCs:
+    """One MPC per formulation, built when a scenario first needs it, reused by every run."""
+
+    def __init__(self, setup: SimSetup) -> None:
+        self.setup = setup
+        self.by_formulation: dict[str, Any] = {}
+
+    def for_scenario(self, s: Scenario):
+        f = s.formulation or self.setup.design.mpc.formulation
+        if f not in self.by_formulation:
+            self.by_formulation[f] = self.setup.for_scenario(s).build_mpc()
+        return self.by_formulation[f]
+
+    def main(self):
+        """The MPC of the design's formulation (or the first built; built when none is)."""
+        mpcs = self.by_formulation
+        return mpcs.get(self.setup.design.mpc.formulation) or (
+            next(iter(mpcs.values())) if mpcs else self.setup.build_mpc())
+
+
+@dataclass
+class _Ledger:
+    """What the stage has run so far: steps done of the total, runs, checks, the scenarios
+    finished, and where the budget stopped it ((run, steps done, steps) or None)."""
+
+    total: int
+    done: int = 0
+    runs: list[Run] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
+    finished: list[str] = field(default_factory=list)
+    stopped: tuple[str, int, int] | None = None
+
+
+def _scenario_runs(setup: SimSetup, s: Scenario, mpcs: _MPCs, opts: SimulationOptions,
+                   deadline: float | None, ledger: _Ledger) -> list[Run] | None:
+    """Every controller of one scenario (None when the budget stopped a run)."""
+    runs: list[Run] = []
+    done = ledger.done
+    for ctrl in s.controllers:
+        label = f"{s.name} / {ctrl}"
+
+        def on_steps(k: int, n: int, label: str = label, done: int = done) -> None:
+            if opts.progress:
+                opts.progress(done + k, ledger.total, f"{label}: step {k:,}/{n:,}")
+
+        try:
+            run = run_scenario(setup, s, ctrl,
+                               mpc=mpcs.for_scenario(s) if ctrl == "rh-eso-mpc" else None,
+                               keep_trajectories=opts.keep_trajectories, deadline=deadline,
+                               on_steps=on_steps)
+        except SimulationBudgetExceeded as exc:
+            ledger.stopped = (label, exc.steps_done, exc.steps)
+            return None
+        runs.append(run)
+        done += steps_of(s.duration, setup.design.T)
+    ledger.done = done
+    return runs
+
+
+def _all_scenarios(setup: SimSetup, scenarios: list[Scenario], mpcs: _MPCs,
+                   opts: SimulationOptions, deadline: float | None, ledger: _Ledger) -> None:
+    """The scenarios in file order, each cross-checked by its rh-eso-mpc run, until the budget
+    stops one."""
+    for s in scenarios:
+        runs = _scenario_runs(setup, s, mpcs, opts, deadline, ledger)
+        if runs is None:
+            return
+        ledger.runs += runs
+        ledger.finished.append(s.name)
+        mpc_run = next((r for r in reversed(runs) if r.controller == "rh-eso-mpc"), None)
+        ledger.checks += scenario_checks(setup, s, mpc_run)
+        ledger.checks.append(check_smoothness(setup.for_scenario(s), s, runs))
+
+
+def _monte_carlo(setup: SimSetup, mc: MonteCarlo, scenario: Scenario, opts: SimulationOptions,
+                 deadline: float | None, ledger: _Ledger) -> tuple[dict | None, str]:
+    """The ``[monte_carlo]`` runs; their checks go to the ledger. Returns (summary, note on
+    the runs the budget cut)."""
+    per = steps_of(scenario.duration, setup.design.T)
+    done, total = ledger.done, ledger.total
+
+    def mc_progress(k: int, n: int, label: str) -> None:
+        if opts.progress:
+            opts.progress(done + (k - done) * per, total, label)
+
+    summary, mc_checks = run_monte_carlo(setup, mc, scenario, jobs=opts.jobs,
+                                         map_fn=opts.map_fn, progress=mc_progress, done0=done,
+                                         total=total, deadline=deadline)
+    ledger.checks += mc_checks
+    completed = 0 if summary is None else summary["runs_completed"]
+    if completed < mc.runs:
+        ledger.stopped = ("monte carlo", completed, mc.runs)
+        return summary, f"; Monte Carlo: {completed} of {mc.runs} runs finished"
+    return summary, ""
+
+
+def _stats_and_notes(design, mpcs: _MPCs, runs: list[Run]) -> tuple[dict, list[str]]:
+    """The QP statistics (per formulation) and the notes of the stage."""
+    main = mpcs.main()
+    stats = _qp_stats(main, [r for r in runs if r.info.get("formulation")
+                             in (None, main.formulation)])
+    if len(mpcs.by_formulation) > 1:
+        stats["other_formulations"] = {
+            f: _qp_stats(m, [r for r in runs if r.info.get("formulation") == f])
+            for f, m in mpcs.by_formulation.items() if m is not main}
+    notes = ["Δd neglected in the certificate (as in the paper); the simulation reports the "
+             "largest |Δd|"] if design.constraints.dw_max is None else []
+    for m in mpcs.by_formulation.values():
+        notes += [f"{m.formulation}: {n}" for n in m.notes]
+    return stats, notes
+
+
+def _options(options: SimulationOptions | None, fields: dict[str, Any]) -> SimulationOptions:
+    """``options`` with the keyword overrides ``fields`` (a TypeError names an unknown one)."""
+    base = options if options is not None else SimulationOptions()
+    return dataclasses.replace(base, **fields) if fields else base
+
+
+def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None,
+                    options: SimulationOptions | None = None, **option_fields: Any
+                    ) -> tuple[SimulationResult, list[Check]]:
+    """Simulation stage: every scenario (or the named one) for each of its controllers,
+    plus Monte Carlo when ``design.monte_carlo`` is set.
+
+    Parameters
+    ----------
+    design : Design
+        With validated :class:`~pamcert.design.scenario.Scenario` objects in ``design.scenarios``.
+    model : pamcert.model.Model
+    P : ndarray (8, 8)
+        Terminal weight (LMI stage).
+    tightening : pamcert.certificate.tightening.Tightening
+        For the design's formulation.
+    terminal : pamcert.certificate.terminal.TerminalSets or None
+    sigma : float or None
+        Ultimate bound σ (bound stage).
+    local : pamcert.certificate.local_bound.LocalBoundResult, optional
+        The local bound (docs/derivation.md §15); its polytope O and transient bounds are
+        tested on every rh-eso-mpc run (``sim.<name>.local_bound``).
+    options : SimulationOptions, optional
+        How to run (jobs, progress, scenario, keep_trajectories, qp_solver, certified,
+        map_fn, max_seconds).
+    **option_fields
+        Any field of :class:`SimulationOptions` as a keyword (overrides ``options``).
 
     Returns
     -------
@@ -218,98 +355,39 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None
     ------
     ValueError
         ``scenario`` names no scenario of the design.
+    TypeError
+        A keyword that is no field of :class:`SimulationOptions`.
     """
-    scenarios = [s for s in design.scenarios if scenario is None or s.name == scenario]
-    if scenario is not None and not scenarios:
-        raise ValueError(f"no scenario named {scenario!r}")
+    opts = _options(options, option_fields)
+    scenarios = [s for s in design.scenarios if opts.scenario is None or s.name == opts.scenario]
+    if opts.scenario is not None and not scenarios:
+        raise ValueError(f"no scenario named {opts.scenario!r}")
     setup = SimSetup(design=design, model=model, P=np.asarray(P, dtype=float),
                      tightening=tightening, terminal=terminal,
-                     sigma=None if sigma is None else float(sigma), solver=qp_solver,
-                     certified=certified, local=LocalBoundTest.of(local))
-    mpcs: dict[str, Any] = {}
-
-    def mpc_for(s: Scenario):
-        f = s.formulation or design.mpc.formulation
-        if f not in mpcs:
-            mpcs[f] = setup.for_scenario(s).build_mpc()
-        return mpcs[f]
-
+                     sigma=None if sigma is None else float(sigma), solver=opts.qp_solver,
+                     certified=opts.certified, local=LocalBoundTest.of(local))
+    mpcs = _MPCs(setup)
     mc = design.monte_carlo
     mc_scen = None
     if isinstance(mc, MonteCarlo):
         mc_scen = next((s for s in scenarios if s.name == mc.scenario), None)
-    steps_of_run = {s.name: steps_of(s.duration, design.T) for s in scenarios}
-    total = (sum(len(s.controllers) * steps_of_run[s.name] for s in scenarios)
-             + (mc.runs * steps_of_run[mc_scen.name] if mc_scen else 0))
+    total = (sum(len(s.controllers) * steps_of(s.duration, design.T) for s in scenarios)
+             + (mc.runs * steps_of(mc_scen.duration, design.T) if mc_scen else 0))
     t0 = time.monotonic()
-    deadline = None if max_seconds is None else t0 + float(max_seconds)
-    done = 0
-    runs: list[Run] = []
-    checks: list[Check] = []
-    finished: list[str] = []
-    stopped: tuple[str, int, int] | None = None  # (run, steps done, steps) when over budget
-    for s in scenarios:
-        mpc_run = None
-        scenario_runs: list[Run] = []
-        for ctrl in s.controllers:
-            is_mpc = ctrl == "rh-eso-mpc"
-            label = f"{s.name} / {ctrl}"
-
-            def on_steps(k: int, n: int, label: str = label, done: int = done) -> None:
-                if progress:
-                    progress(done + k, total, f"{label}: step {k:,}/{n:,}")
-
-            try:
-                run = run_scenario(setup, s, ctrl, mpc=mpc_for(s) if is_mpc else None,
-                                   keep_trajectories=keep_trajectories, deadline=deadline,
-                                   on_steps=on_steps)
-            except SimulationBudgetExceeded as exc:
-                stopped = (label, exc.steps_done, exc.steps)
-                break
-            if is_mpc:
-                mpc_run = run
-            scenario_runs.append(run)
-            done += steps_of_run[s.name]
-        if stopped is not None:
-            break
-        runs += scenario_runs
-        finished.append(s.name)
-        checks += scenario_checks(setup, s, mpc_run)
-        checks.append(check_smoothness(setup.for_scenario(s), s, scenario_runs))
-    summary = None
-    mc_note = ""
-    if mc_scen is not None and stopped is None:
-        per = steps_of_run[mc_scen.name]
-
-        def mc_progress(k: int, n: int, label: str) -> None:
-            if progress:
-                progress(done + (k - done) * per, total, label)
-
-        summary, mc_checks = run_monte_carlo(setup, mc, mc_scen, jobs=jobs, map_fn=map_fn,
-                                             progress=mc_progress, done0=done, total=total,
-                                             deadline=deadline)
-        completed = 0 if summary is None else summary["runs_completed"]
-        if completed < mc.runs:
-            mc_note = f"; Monte Carlo: {completed} of {mc.runs} runs finished"
-            stopped = ("monte carlo", completed, mc.runs)
-        checks += mc_checks
-    if stopped is not None:
-        checks.append(_budget_check(scenarios, finished, stopped, mc if mc_scen else None,
-                                    summary, float(max_seconds or 0.0),
-                                    time.monotonic() - t0, mc_note))
-    main = mpcs.get(design.mpc.formulation) or (next(iter(mpcs.values())) if mpcs
-                                                  else setup.build_mpc())
-    stats = _qp_stats(main, [r for r in runs if r.info.get("formulation")
-                             in (None, main.formulation)])
-    if len(mpcs) > 1:
-        stats["other_formulations"] = {
-            f: _qp_stats(m, [r for r in runs if r.info.get("formulation") == f])
-            for f, m in mpcs.items() if m is not main}
-    notes = ["Δd neglected in the certificate (as in the paper); the simulation reports the "
-             "largest |Δd|"] if design.constraints.dw_max is None else []
-    for m in mpcs.values():
-        notes += [f"{m.formulation}: {n}" for n in m.notes]
-    result = SimulationResult(runs=tuple(runs), monte_carlo=summary, qp_stats=stats,
+    deadline = None if opts.max_seconds is None else t0 + float(opts.max_seconds)
+    ledger = _Ledger(total=total)
+    _all_scenarios(setup, scenarios, mpcs, opts, deadline, ledger)
+    summary, mc_note = None, ""
+    if mc_scen is not None and ledger.stopped is None:
+        summary, mc_note = _monte_carlo(setup, mc, mc_scen, opts, deadline, ledger)
+    if ledger.stopped is not None:
+        ledger.checks.append(_budget_check(scenarios, ledger.finished, ledger.stopped,
+                                           mc if mc_scen else None, summary,
+                                           float(opts.max_seconds or 0.0),
+                                           time.monotonic() - t0, mc_note))
+    stats, notes = _stats_and_notes(design, mpcs, ledger.runs)
+    checks = ledger.checks
+    result = SimulationResult(runs=tuple(ledger.runs), monte_carlo=summary, qp_stats=stats,
                               checks=tuple(checks), scenarios=tuple(scenarios),
                               notes=tuple(notes))
     return result, checks
