@@ -73,22 +73,22 @@ def baseline(rev: str, design: str, steps: int, repeat: int) -> dict | None:
 
 def bare_daqp(mpc: MPCProblem, setup: SimSetup, steps: int, repeat: int, T: float) -> float:
     """CPU seconds per step of DAQP's update + solve alone on the QPs of the loop."""
-    fast = mpc._fast
+    fast = mpc.deferred
     captured: list[np.ndarray] = []
-    solve = mpc.solve_augmented
+    solve = fast.solve_deferred
 
-    def record(pa: np.ndarray) -> QPSolution:
-        captured.append(pa.copy())
-        return solve(pa)
+    def record(p: np.ndarray):
+        captured.append(p.copy())
+        return solve(p)
 
-    mpc.solve_augmented = record  # type: ignore[method-assign]
+    fast.solve_deferred = record  # type: ignore[method-assign]
     try:
         run_scenario(setup, scenario(steps, T), "rh-eso-mpc", mpc=mpc, keep_trajectories=False)
     finally:
-        del mpc.solve_augmented
+        del fast.solve_deferred
     k = fast.cuts
     data = [(y[:k[1]], y[k[1]:k[2]], y[k[2]:k[3]])
-            for y in (fast.S.dot(pa[:-1]) + fast.c for pa in captured)]
+            for y in (fast.S.dot(p) + fast.c for p in captured)]
     model = fast.model
     best = math.inf
     for _ in range(repeat):

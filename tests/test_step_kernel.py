@@ -124,3 +124,74 @@ def test_options_object_and_keywords_run_the_same_stage(cert):
     assert [r.scenario for r in both.runs] == ["b"]
     with pytest.raises(TypeError):
         simulate_design(d, st.model, options=opts, no_such_option=1, **kw)
+
+
+def _mpc_setup(cert, formulation="sound"):
+    st, term, P = cert
+    d = dataclasses.replace(st.design, mpc=dataclasses.replace(st.design.mpc,
+                                                               formulation=formulation))
+    t = st.sound if formulation == "sound" else st.paper
+    setup = SimSetup(design=d, model=st.model, P=P, tightening=t, terminal=term, sigma=None,
+                     solver="daqp")
+    sc = parse_scenarios([{"name": "step", "duration": 200 * d.T, "plant": "model1",
+                           "reference": {"kind": "step", "value": "8 deg"},
+                           "controllers": ["rh-eso-mpc"]}], path="t", key_lines={})[0]
+    return setup, sc
+
+
+@pytest.mark.parametrize("formulation", ["sound", "paper"])
+def test_deferred_checks_give_the_per_step_checked_run(cert, formulation):
+    """The loop defers the check of DAQP's solutions to the end of the run; a run whose
+    controller checks every step as it is taken (``mpc.solve``) is the same run."""
+    setup, sc = _mpc_setup(cert, formulation)
+    mpc = setup.build_mpc()
+    fast = run_scenario(setup, sc, "rh-eso-mpc", mpc=mpc)
+    checked_mpc = setup.build_mpc()
+    checked_mpc._fast = None  # no deferred path: every step through MPCProblem.solve
+    checked = run_scenario(setup, sc, "rh-eso-mpc", mpc=checked_mpc)
+    for name in ("theta", "omega", "u", "s_hat", "zeta_hat", "l", "c"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(checked, name), name)
+    np.testing.assert_array_equal(fast.qp_status, checked.qp_status)
+    # J* from the fused product on the deferred path, the general formula on the checked
+    # one: a few roundings of a sum of ~100 terms of J's size apart (1e-12 relative)
+    np.testing.assert_allclose(fast.J_star, checked.J_star, rtol=1e-12)
+
+
+def test_a_failed_deferred_check_repeats_the_run_checked(cert, monkeypatch):
+    setup, sc = _mpc_setup(cert)
+    mpc = setup.build_mpc()
+    want = run_scenario(setup, sc, "rh-eso-mpc", mpc=setup.build_mpc())
+    calls = []
+    verify = mpc.deferred.verify_deferred
+
+    def failing(p, z):
+        calls.append(len(p))
+        return None if len(calls) == 1 else verify(p, z)
+
+    monkeypatch.setattr(mpc.deferred, "verify_deferred", failing)
+    got = run_scenario(setup, sc, "rh-eso-mpc", mpc=mpc)
+    assert calls == [200]  # verified once, failed, repeated without deferring
+    for name in ("theta", "u", "zeta_hat", "J_star"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12,
+                                   err_msg=name)
+
+
+def test_deferred_verification_rejects_a_violated_row_and_gives_the_solve_cost(cert):
+    setup, sc = _mpc_setup(cert)
+    mpc = setup.build_mpc()
+    dq = mpc.deferred
+    p = np.zeros(15)
+    p[0], p[1] = 0.05, -0.1  # a small tracking error: solved with some rows near active
+    sol = mpc.solve_parameters(p)
+    assert sol.status == "solved"
+    z = sol.H[mpc.data.free]
+    J = dq.verify_deferred(p[None, :], z[None, :])
+    assert J is not None and J[0] == sol.J  # the same product: bit for bit
+    # move z until one row is violated by 1e-5 of its scale (> the 1e-6 tolerance)
+    rows = mpc._rows
+    j = int(np.argmax(np.abs(rows.A).sum(axis=1)))
+    a = rows.A[j]
+    slack = rows.b0[j] + rows.E[j] @ p - a @ z
+    z_bad = z + a * (slack + 1e-5 * (1 + abs(rows.b0[j]))) / (a @ a)
+    assert mpc.residual(z_bad, p) > mpc.feas_tol  # the general path calls it not solved
+    assert dq.verify_deferred(np.vstack([p, p]), np.vstack([z, z_bad])) is None

@@ -259,8 +259,14 @@ class Controller(Protocol):
     needs_oracle: bool
     qp: QPRecords | None
 
-    def start(self, n: int, eps0_true: Vec3) -> None:
-        """Reset for a run of ``n`` steps; ``eps0_true`` is the true ε(0)."""
+    def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
+        """Reset for a run of ``n`` steps; ``eps0_true`` is the true ε(0). ``defer_checks``:
+        the controller may leave per-step verification to :meth:`finish`."""
+        ...
+
+    def finish(self) -> bool:
+        """After the run's last step: False when a check deferred to the end failed (the run
+        must then be repeated from :meth:`start` without ``defer_checks``)."""
         ...
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
@@ -297,8 +303,12 @@ class Adrc:
         self.beta = (float(beta[0]), float(beta[1]), float(beta[2]))
         self.b0 = float(b0)
 
-    def start(self, n: int, eps0_true: Vec3) -> None:
+    def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
         """Nothing to reset: the ADRC keeps no history."""
+
+    def finish(self) -> bool:
+        """Nothing is deferred: True."""
+        return True
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """u = k1 r1 + k2 r2 − ŝ3/b0, c = 0, l = 0."""
@@ -334,9 +344,13 @@ class Pd:
         self.beta = beta
         self._e_prev: float | None = None
 
-    def start(self, n: int, eps0_true: Vec3) -> None:
+    def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
         """Forget the previous error (ė(0) = 0)."""
         self._e_prev = None
+
+    def finish(self) -> bool:
+        """Nothing is deferred: True."""
+        return True
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """u for the tracking error e(i) = v0 − θ [rad]; c = 0, l = 0."""
@@ -401,21 +415,89 @@ class RhEsoMpc:
                                                        tuple(self.mpc.notes))
         return rec
 
-    def start(self, n: int, eps0_true: Vec3) -> None:
-        """Reset the history for a run of ``n`` steps (virtual past, see the module doc)."""
+    def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
+        """Reset the history for a run of ``n`` steps (virtual past, see the module doc).
+
+        ``defer_checks``: with DAQP's fused step (:attr:`MPCProblem.deferred`), verify the
+        solutions and the parameter-only rows once, after the run (:meth:`finish`), instead of
+        at every step.
+        """
         e1 = eps0_true[0]
         eps0 = eps0_true if self.needs_oracle else (e1, 0.0, 0.0)
         past = virtual_history(eps0, self.T, self.b1, self.beta, 3)
         self._e1 = [e1, *past]  # ε1(i), ε1(i−1), ε1(i−2), ε1(i−3) (index 0 refreshed in decide)
         self._l1: Vec3 = _NO_L  # l(i−1)
         self._l2: Vec3 = _NO_L  # l(i−2)
-        self._plan: np.ndarray | None = None
+        self._plan: np.ndarray | None = None  # H of the last solved step (or its z, see below)
+        self._plan_is_z = False
         self._plan_age = 0
         self._n = n
         self._steps = []
         self._zeta: list[float] = []
         self._h: list[float] = []
         self._records = None
+        self._dq = getattr(self.mpc, "deferred", None) if defer_checks else None
+        self._p_rows: list[np.ndarray] = []  # deferred: p, z and step of each solved step
+        self._z_rows: list[np.ndarray] = []
+        self._z_steps: list[int] = []
+
+    def finish(self) -> bool:
+        """Verify the deferred steps (:meth:`_FastDaqpStep.verify_deferred`) and record their
+        costs; False when the run must be repeated with the per-step checks."""
+        dq, self._dq = self._dq, None
+        if dq is None:
+            return True
+        if not self._z_steps:
+            return True
+        J = dq.verify_deferred(np.array(self._p_rows), np.array(self._z_rows))
+        if J is None:
+            return False
+        steps = self._steps
+        for j, i in enumerate(self._z_steps):
+            steps[i] = (float(J[j]), *steps[i][1:])
+        self._records = None
+        return True
+
+    def _shifted_plan(self) -> list[float]:
+        """ĥ of a step without a solution: the previous plan shifted, or zero."""
+        self._plan_age += 1
+        plan = self._plan
+        if plan is None or self._plan_age >= self.N:
+            return [0.0, 0.0, 0.0, 0.0]
+        if self._plan_is_z:
+            plan = self._plan = self.mpc.data.expand(plan)
+            self._plan_is_z = False
+        return plan[4 * self._plan_age: 4 * self._plan_age + 4].tolist()
+
+    def _solved(self, sol) -> list[float]:
+        """ĥ(0) of a solution (its plan kept), or the shifted plan; the step recorded."""
+        self._steps.append((sol.J if sol.status == "solved" else math.nan, sol.status,
+                            sol.solver_status, sol.solve_time, sol.iterations))
+        if sol.status == "solved":
+            self._plan, self._plan_is_z = sol.H, False
+            self._plan_age = 0
+            return sol.H[0:4].tolist()
+        return self._shifted_plan()
+
+    def _solve(self, i: int, x0: list[float], l1p: Vec3, l2p: Vec3, s3_hat: float
+               ) -> list[float]:
+        """Solve Prob 1 for step i: ĥ(0) (or the shifted plan), the step recorded."""
+        dq = self._dq
+        if dq is not None:
+            p = np.array([*x0, *l1p, *l2p, s3_hat])
+            z, dt, iters, sol = dq.solve_deferred(p)
+            if z is None:
+                return self._solved(sol)
+            self._steps.append((math.nan, "solved", dq.optimal, dt, iters))  # J: in finish
+            self._p_rows.append(p)
+            self._z_rows.append(z)
+            self._z_steps.append(i)
+            self._plan, self._plan_is_z = z, True
+            self._plan_age = 0
+            return z[0:4].tolist() if dq.head_free else self.mpc.data.expand(z)[0:4].tolist()
+        if self._solve_p is not None:  # p̃ = [ζ̂(0); l̄; ŝ3; 1] in one array
+            return self._solved(self._solve_p(np.array([*x0, *l1p, *l2p, s3_hat, 1.0])))
+        return self._solved(self.mpc.solve(np.array(x0), np.array([*l1p, *l2p]), s3_hat))
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """Solve Prob 1 for step i and return (u, c, l).
@@ -434,25 +516,8 @@ class RhEsoMpc:
             eps2, eps3 = obs.eps_oracle
         else:
             eps2, eps3 = reconstruct_eps((e[0], e[1], e[2]), self._l1, self._l2, self.m)
-        l1p, l2p = self._l1, self._l2
         x0 = [r1, r2, e[0], eps2, eps3, e[1], e[2], e[3]]
-        if self._solve_p is not None:  # p̃ = [ζ̂(0); l̄; ŝ3; 1] in one array
-            sol = self._solve_p(np.array([*x0, *l1p, *l2p, s3_hat, 1.0]))
-        else:
-            sol = self.mpc.solve(np.array(x0), np.array([*l1p, *l2p]), s3_hat)
-        if sol.status == "solved":
-            J = sol.J
-            self._plan = sol.H
-            self._plan_age = 0
-            h = sol.H[0:4].tolist()
-        else:
-            J = math.nan
-            self._plan_age += 1
-            if self._plan is not None and self._plan_age < self.N:
-                h = self._plan[4 * self._plan_age: 4 * self._plan_age + 4].tolist()
-            else:
-                h = [0.0, 0.0, 0.0, 0.0]
-        self._steps.append((J, sol.status, sol.solver_status, sol.solve_time, sol.iterations))
+        h = self._solve(i, x0, self._l1, self._l2, s3_hat)
         self._zeta += x0
         self._h += h
         c, l1, l2, l3 = h

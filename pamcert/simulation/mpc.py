@@ -430,6 +430,12 @@ class MPCProblem:
                       if solver == "daqp" and fast else None)
 
     @property
+    def deferred(self) -> _FastDaqpStep | None:
+        """DAQP's fused step with the checks deferred to the end of a run
+        (:meth:`_FastDaqpStep.solve_deferred`); None for another solver or ``fast=False``."""
+        return self._fast
+
+    @property
     def n(self) -> int:
         """Number of free decision variables (4 Ts minus the ones fixed to zero)."""
         return self.data.P_qp.shape[0]
@@ -598,6 +604,15 @@ class _FastDaqpStep:
         self.nr = nr
         self.names = backend._names
         self.optimal = backend._names[1]
+        # the deferred path (solve_deferred / verify_deferred): the products of solve written
+        # into one buffer, whose views DAQP is given every step
+        k = self.cuts
+        self._y = np.empty(k[5])
+        self._f, self._bu, self._bl = self._y[:k[1]], self._y[k[1]:k[2]], self._y[k[2]:k[3]]
+        self._pr = self._y[k[3]:k[5]]
+        self.V_res = np.ascontiguousarray(self.V[:nr])
+        self.V_cost = np.ascontiguousarray(self.V[nr:])
+        self.head_free = bool(len(self.free) >= 4 and np.array_equal(self.free[:4], np.arange(4)))
 
     def solve(self, pa: np.ndarray) -> QPSolution:
         """:meth:`MPCProblem.solve_augmented` on the fused path."""
@@ -634,6 +649,77 @@ class _FastDaqpStep:
         H[self.free] = z
         return QPSolution("solved", H, J, self.optimal, res, dt,
                           int(info["iterations"]))
+
+    def solve_deferred(self, p: np.ndarray) -> tuple[np.ndarray | None, float, int,
+                                                      QPSolution | None]:
+        """:meth:`solve` on p = [ζ̂(0); l̄; ŝ3] (length NP) with the check of a solution deferred.
+
+        Everything :meth:`solve` does before DAQP's answer is done here, on the same data: the
+        parameter-only rows (a step near or over their threshold goes to the general path) and
+        DAQP's update and solve. Returns ``(z, solve_time, iterations, None)`` when DAQP reports
+        an optimum: z is *provisionally* solved, and :meth:`verify_deferred` checks its rows and
+        computes its cost after the run. Otherwise ``(None, solve_time, iterations, solution)``
+        with the general path's verdict (as :meth:`solve` gives it).
+        """
+        y = self._y
+        np.dot(self.S, p, out=y)
+        y += self.c  # added after the product, as in solve: the same data, bit for bit
+        pr = self._pr
+        if self.has_param_rows and not pr[pr.argmax()] <= self.half_tol:
+            sol = self.mpc._solve_general(p)  # near or over the threshold, or NaN
+            return None, sol.solve_time, sol.iterations, sol
+        t0 = time.perf_counter()
+        try:
+            self.model.update(f=self._f, bupper=self._bu, blower=self._bl)
+            z, _fval, flag, info = self.model.solve()
+        except Exception as exc:  # noqa: BLE001 - any solver exception is a failed step
+            dt = time.perf_counter() - t0
+            return None, dt, 0, QPSolution("failed", None, math.nan,
+                                           f"{type(exc).__name__}: {exc}", math.nan, dt, 0)
+        if flag != 1:
+            sol = self._finish_general(p, flag, z, info, t0)
+            return None, sol.solve_time, sol.iterations, sol
+        return z, time.perf_counter() - t0, info["iterations"], None
+
+    def verify_deferred(self, p: np.ndarray, z: np.ndarray) -> np.ndarray | None:
+        """The check of the provisionally solved steps of a run (:meth:`solve_deferred`).
+
+        Parameters
+        ----------
+        p : ndarray (m, NP)
+            Their parameters.
+        z : ndarray (m, n)
+            DAQP's optimum at each.
+
+        Returns
+        -------
+        ndarray (m,) or None
+            The costs J (the numbers :meth:`solve` computes, to the last bit) when every row
+            holds at every step with the margin :meth:`solve` requires for its fast verdict
+            (half the tolerance); None otherwise — then the run must be repeated with
+            :meth:`solve`. The rows are checked in one product over the run: a row value
+            differs from the per-step product by a rounding error, far inside the
+            half-tolerance margin, so every step of a run that passes is one :meth:`solve`
+            calls "solved".
+        """
+        m, n = z.shape
+        zp = np.empty((m, n + NP + 1))
+        zp[:, :n] = z
+        zp[:, n:-1] = p
+        zp[:, -1] = 1.0
+        if m and self.nr and not (zp @ self.V_res.T).max() <= self.half_tol:
+            return None  # over the margin, or NaN
+        J = np.empty(m)
+        if self.has_cost:
+            Vc = self.V_cost
+            for j in range(m):  # per step, as solve computes it: J to the last bit
+                v = Vc.dot(zp[j])
+                J[j] = float(v.dot(v))
+        else:
+            mpc = self.mpc
+            for j in range(m):
+                J[j] = mpc.cost(mpc.data.expand(z[j]), p[j])
+        return J
 
     def _finish_general(self, p: np.ndarray, flag: int, x: np.ndarray, info: dict,
                         t0: float) -> QPSolution:

@@ -345,15 +345,32 @@ class _StepKernel:
         self.saturate = plant.saturate
         self.wd_of = plant.disturbance_fn()
 
-    def run(self, x: _LoopState, n: int, *, deadline: float | None = None,
-            on_steps: Callable[[int, int], None] | None = None) -> tuple[_Trace, _LoopEnd]:
-        """Run ``n`` steps from ``x``: the trace and how the loop ended.
+    def run(self, x: _LoopState, n: int, eps0: tuple[float, float, float], *,
+            deadline: float | None = None, on_steps: Callable[[int, int], None] | None = None
+            ) -> tuple[_Trace, _LoopEnd]:
+        """Run ``n`` steps from ``x`` (true ε(0) ``eps0``): the trace and how the loop ended.
+
+        The controller may defer its per-step checks to the end of the run
+        (:meth:`~pamcert.simulation.controllers.Controller.finish`); when one fails there, the
+        run is repeated with every step checked as it is taken.
 
         Raises
         ------
         SimulationBudgetExceeded
             The deadline passed before the last step.
         """
+        ctrl = self.ctrl
+        ctrl.start(n, eps0, defer_checks=True)
+        trace, end = self._loop(x, n, deadline, on_steps)
+        if ctrl.finish():
+            return trace, end
+        ctrl.start(n, eps0)
+        trace, again = self._loop(x, n, deadline, on_steps)
+        return trace, dataclasses.replace(again, wall=end.wall + again.wall)
+
+    def _loop(self, x: _LoopState, n: int, deadline: float | None,
+              on_steps: Callable[[int, int], None] | None) -> tuple[_Trace, _LoopEnd]:
+        """The steps of :meth:`run` (the controller started)."""
         tr = _Trace()
         T, b0, b1 = self.T, self.b0, self.b1
         ctrl, ref, (r_s, h0) = self.ctrl, self.reference, self.td
@@ -640,11 +657,10 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     x0, eps0 = _initial_state(scenario, s0, s_hat0, kernel.wd_of)
     if isinstance(s_hat0, str):
         s_hat0 = x0.s_hat
-    ctrl.start(n, eps0)
     b1 = setup.model.coefficients.b1
     true_past = (virtual_history(eps0, d.T, b1, ctrl.beta, 3) if ctrl.uses_eso
                  else [math.nan] * 3)
-    trace, end = kernel.run(x0, n, deadline=deadline, on_steps=on_steps)
+    trace, end = kernel.run(x0, n, eps0, deadline=deadline, on_steps=on_steps)
     A = trace.arrays(n, end.last)
     A["t"] = np.arange(n) * d.T
     _derived(setup, scenario, A, true_past, ctrl.uses_eso)
