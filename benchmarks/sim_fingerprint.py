@@ -73,6 +73,31 @@ def _equal(a, b) -> bool:
     return a == b
 
 
+def _relative(a, b) -> str:
+    """`` (max relative difference r)`` of two float arrays of one shape, else ``""``."""
+    try:
+        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    except (TypeError, ValueError):
+        return ""
+    if x.shape != y.shape:
+        return ""
+    both = np.isfinite(x) & np.isfinite(y)
+    if not both.any():
+        return ""
+    scale = np.maximum(np.abs(x[both]), np.abs(y[both]))
+    rel = np.abs(x[both] - y[both]) / np.where(scale > 0, scale, 1.0)
+    return f" (max relative difference {rel.max():.2g})"
+
+
+def _leaf_diffs(a, b, path: str = ""):
+    """(path, a, b) of every differing leaf of two nested dicts."""
+    if isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys():
+        for k in a:
+            yield from _leaf_diffs(a[k], b[k], f"{path}.{k}" if path else str(k))
+    elif not _equal(a, b):
+        yield path, a, b
+
+
 def compare(old: dict, new: dict) -> list[str]:
     """Every difference between two recordings, as lines."""
     diffs = []
@@ -85,11 +110,13 @@ def compare(old: dict, new: dict) -> list[str]:
             a, b = o[key], n[key]
             if isinstance(a, dict) and "arrays" in a:
                 for name in sorted(a["arrays"].keys() | b["arrays"].keys()):
-                    if not _equal(a["arrays"].get(name), b["arrays"].get(name)):
-                        diffs.append(f"{design}: {key}: array {name} differs")
+                    x, y = a["arrays"].get(name), b["arrays"].get(name)
+                    if not _equal(x, y):
+                        diffs.append(f"{design}: {key}: array {name} differs"
+                                     f"{_relative(x, y)}")
                 for part in ("metrics", "info"):
-                    if not _equal(a[part], b[part]):
-                        diffs.append(f"{design}: {key}: {part} differ")
+                    diffs += [f"{design}: {key}: {part} {path} differs{_relative(x, y)}"
+                              for path, x, y in _leaf_diffs(a[part], b[part])]
             elif not _equal(a, b):
                 diffs.append(f"{design}: {key} differ")
     return diffs

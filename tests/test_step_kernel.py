@@ -186,7 +186,9 @@ def test_deferred_verification_rejects_a_violated_row_and_gives_the_solve_cost(c
     assert sol.status == "solved"
     z = sol.H[mpc.data.free]
     J = dq.verify_deferred(p[None, :], z[None, :])
-    assert J is not None and J[0] == sol.J  # the same product: bit for bit
+    # the same sum of squares, its products grouped differently: a few roundings of a sum of
+    # ~100 terms of J's size apart (1e-12 relative)
+    assert J is not None and J[0] == pytest.approx(sol.J, rel=1e-12)
     # move z until one row is violated by 1e-5 of its scale (> the 1e-6 tolerance)
     rows = mpc._rows
     j = int(np.argmax(np.abs(rows.A).sum(axis=1)))

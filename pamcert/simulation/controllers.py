@@ -413,6 +413,8 @@ class RhEsoMpc:
         if rec is None or rec.n_recorded != len(steps):
             rec = self._records = QPRecords.from_steps(self._n, steps, self._zeta, self._h,
                                                        tuple(self.mpc.notes))
+            if self._deferred_J is not None:  # J of the steps verified after the run
+                rec.J_star[self._deferred_J[0]] = self._deferred_J[1]
         return rec
 
     def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
@@ -440,6 +442,7 @@ class RhEsoMpc:
         self._p_rows: list[np.ndarray] = []  # deferred: p, z and step of each solved step
         self._z_rows: list[np.ndarray] = []
         self._z_steps: list[int] = []
+        self._deferred_J: tuple[np.ndarray, np.ndarray] | None = None
 
     def finish(self) -> bool:
         """Verify the deferred steps (:meth:`_FastDaqpStep.verify_deferred`) and record their
@@ -449,12 +452,12 @@ class RhEsoMpc:
             return True
         if not self._z_steps:
             return True
-        J = dq.verify_deferred(np.array(self._p_rows), np.array(self._z_rows))
+        k = len(self._z_steps)  # (one concatenation is cheaper than np.array on the rows)
+        J = dq.verify_deferred(np.concatenate(self._p_rows).reshape(k, -1),
+                               np.concatenate(self._z_rows).reshape(k, -1))
         if J is None:
             return False
-        steps = self._steps
-        for j, i in enumerate(self._z_steps):
-            steps[i] = (float(J[j]), *steps[i][1:])
+        self._deferred_J = (np.array(self._z_steps, dtype=int), J)
         self._records = None
         return True
 

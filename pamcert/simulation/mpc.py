@@ -694,13 +694,15 @@ class _FastDaqpStep:
         Returns
         -------
         ndarray (m,) or None
-            The costs J (the numbers :meth:`solve` computes, to the last bit) when every row
-            holds at every step with the margin :meth:`solve` requires for its fast verdict
-            (half the tolerance); None otherwise — then the run must be repeated with
-            :meth:`solve`. The rows are checked in one product over the run: a row value
-            differs from the per-step product by a rounding error, far inside the
-            half-tolerance margin, so every step of a run that passes is one :meth:`solve`
-            calls "solved".
+            The costs J when every row holds at every step with the margin :meth:`solve`
+            requires for its fast verdict (half the tolerance); None otherwise — then the run
+            must be repeated with :meth:`solve`. Rows and costs are evaluated in one product
+            over the run. A row value differs from the per-step product by a rounding error,
+            far inside the half-tolerance margin, so every step of a run that passes is one
+            :meth:`solve` calls "solved". J is the same sum of squares of the same affine map
+            of (z, p) as :meth:`solve`'s, its products grouped differently: it can differ in
+            its last bits (a few ulps; :meth:`solve`'s own fused and general paths differ by
+            as much), and it is a record only — no decision of the loop reads it.
         """
         m, n = z.shape
         zp = np.empty((m, n + NP + 1))
@@ -709,17 +711,11 @@ class _FastDaqpStep:
         zp[:, -1] = 1.0
         if m and self.nr and not (zp @ self.V_res.T).max() <= self.half_tol:
             return None  # over the margin, or NaN
-        J = np.empty(m)
-        if self.has_cost:
-            Vc = self.V_cost
-            for j in range(m):  # per step, as solve computes it: J to the last bit
-                v = Vc.dot(zp[j])
-                J[j] = float(v.dot(v))
-        else:
-            mpc = self.mpc
-            for j in range(m):
-                J[j] = mpc.cost(mpc.data.expand(z[j]), p[j])
-        return J
+        if self.has_cost:  # the factored cost ‖[Mz; Rc] z + [Mp; 0] p‖² of solve, all at once
+            W = zp @ self.V_cost.T
+            return np.einsum("ij,ij->i", W, W)
+        mpc = self.mpc
+        return np.array([mpc.cost(mpc.data.expand(z[j]), p[j]) for j in range(m)])
 
     def _finish_general(self, p: np.ndarray, flag: int, x: np.ndarray, info: dict,
                         t0: float) -> QPSolution:

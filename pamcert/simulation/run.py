@@ -48,7 +48,6 @@ from pamcert.plant import PlantModel
 from pamcert.simulation.controllers import (
     Observation,
     QPRecords,
-    eso_step,
     make_controller,
     stack_rows,
     virtual_history,
@@ -67,7 +66,7 @@ from pamcert.simulation.metrics import (
 )
 from pamcert.simulation.plant import PlantDiverged, make_plant
 from pamcert.simulation.steps import steps_of
-from pamcert.simulation.td import td_step
+from pamcert.simulation.td import fhan, td_step
 
 __all__ = [
     "PROGRESS_EVERY",
@@ -342,7 +341,7 @@ class _StepKernel:
         self.td = (d.td.r, d.td.h0)
         self.ctrl = ctrl
         self.step = plant.stepper()
-        self.saturate = plant.saturate
+        self.saturate, self.u_max = plant.saturate, plant.u_max
         self.wd_of = plant.disturbance_fn()
 
     def run(self, x: _LoopState, n: int, eps0: tuple[float, float, float], *,
@@ -370,71 +369,121 @@ class _StepKernel:
 
     def _loop(self, x: _LoopState, n: int, deadline: float | None,
               on_steps: Callable[[int, int], None] | None) -> tuple[_Trace, _LoopEnd]:
-        """The steps of :meth:`run` (the controller started)."""
+        """The steps of :meth:`run` (the controller started), :data:`PROGRESS_EVERY` at a
+        time, with the progress call and the deadline check between two blocks."""
         tr = _Trace()
-        T, b0, b1 = self.T, self.b0, self.b1
-        ctrl, ref, (r_s, h0) = self.ctrl, self.reference, self.td
-        step, saturate, wd_of = self.step, self.saturate, self.wd_of
-        beta, decide, oracle, uses_eso = ctrl.beta, ctrl.decide, ctrl.needs_oracle, ctrl.uses_eso
-        L_ref, L_u, L_ua, L_wd, L_q, L_c = tr.ref, tr.u, tr.ua, tr.wd, tr.q, tr.c
-        theta, omega, sh, v1, v2 = x.theta, x.omega, x.s_hat, x.v1, x.v2
-        eps_or = None
-        u_prev = 0.0
-        diverged_at: int | None = None
-        diverged_msg = ""
-        T_b1 = T * b1
+        block = self._observer_steps if self.ctrl.uses_eso else self._plain_steps
+        state = [x.theta, x.omega, x.s_hat, x.v1, x.v2, 0.0]
         t_start = time.perf_counter()
-        last = n
-        for i in range(n):
-            if i % PROGRESS_EVERY == 0 and i:
+        stop = None
+        for start in range(0, n, PROGRESS_EVERY):
+            if start:
                 if on_steps is not None:
-                    on_steps(i, n)
+                    on_steps(start, n)
                 if deadline is not None and time.monotonic() > deadline:
-                    raise SimulationBudgetExceeded(i, n)
+                    raise SimulationBudgetExceeded(start, n)
+            stop = block(tr, state, start, min(start + PROGRESS_EVERY, n))
+            if stop is not None:
+                break
+        wall = time.perf_counter() - t_start
+        if on_steps is not None:
+            on_steps(n, n)
+        if stop is None:
+            return tr, _LoopEnd(n, None, "", wall)
+        return tr, _LoopEnd(stop[0] + 1, stop[0], stop[1], wall)
+
+    def _observer_steps(self, tr: _Trace, state: list, i0: int, i1: int
+                        ) -> tuple[int, str] | None:
+        """Steps i0..i1−1 of a controller with the RH-ESO, recorded into ``tr``; ``state``
+        (θ, θ', ŝ, v1, v2, u(i−1)) updated. Returns (step, message) when the loop diverged.
+
+        The TD step (:func:`~pamcert.simulation.td.td_step`), the saturation
+        (:meth:`~pamcert.simulation.plant.SimPlant.saturate`) and the ESO step
+        (:func:`~pamcert.simulation.controllers.eso_step`) are written out here with the same
+        operations in the same order (the products of constants, T β1 and the like, are the
+        left-most factors there too), so the numbers are theirs to the last bit.
+        """
+        T, T_b1 = self.T, self.T * self.b1
+        Tb0, mTb1 = T * self.b0, -T * self.b1
+        ctrl, ref, (r_s, h0), u_max = self.ctrl, self.reference, self.td, self.u_max
+        Tbeta1, Tbeta2, Tbeta3 = (T * b for b in ctrl.beta)
+        step, wd_of, decide, oracle = self.step, self.wd_of, ctrl.decide, ctrl.needs_oracle
+        L_ref, L_u, L_ua, L_wd, L_q, L_c = tr.ref, tr.u, tr.ua, tr.wd, tr.q, tr.c
+        L_v, L_s, L_sh, L_r, L_l, L_eps = tr.v, tr.s, tr.sh, tr.r, tr.l, tr.eps
+        DA, DE = DIVERGENCE_ANGLE, DIVERGENCE_ESTIMATE
+        theta, omega, sh, v1, v2, u_prev = state
+        for i in range(i0, i1):
             t = i * T
             v0 = ref(t)
-            v1_next, v2_next, fh = td_step(v1, v2, v0, r_s, h0, T)
+            fh = fhan(v1 - v0, v2, r_s, h0)
             L_ref.append(v0)
-            tr.v += (v1, v2)
-            tr.s += (theta, omega)
-            if oracle:  # ε3 at u(i−1): u(i) depends on the MPC's solution
-                eps_or = (omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2])
+            L_v += (v1, v2)
+            L_s += (theta, omega)
+            s1, s2, s3 = sh
+            # the oracle's ε3 is at u(i−1): u(i) depends on the MPC's solution
+            eps_or = (omega - s2, wd_of(t, theta, omega, u_prev) - s3) if oracle else None
             u, c, lv = decide(i, Observation(v0, v1, v2, theta, sh, eps_or))
-            ua, _ = saturate(u)
+            ua = u_max if u > u_max else (-u_max if u < -u_max else u)
             L_u.append(u)
             L_ua.append(ua)
             wd = wd_of(t, theta, omega, ua)
             L_wd.append(wd)
-            if uses_eso:
-                e1 = theta - sh[0]
-                L_q.append(T * fh + T_b1 * sh[0])  # q = T fhan + T b1 ŝ1
-                tr.sh += sh
-                tr.r += (v1 - sh[0], v2 - sh[1])
-                L_c.append(c)
-                tr.l += lv
-                tr.eps += (e1, omega - sh[1], wd - sh[2])
+            e1 = theta - s1
+            L_q.append(T * fh + T_b1 * s1)  # q = T fhan + T b1 ŝ1
+            L_sh += sh
+            L_r += (v1 - s1, v2 - s2)
+            L_c.append(c)
+            L_l += lv
+            L_eps += (e1, omega - s2, wd - s3)
             try:
                 theta, omega = step(t, theta, omega, ua)
             except PlantDiverged as exc:
-                diverged_at, diverged_msg, last = i, str(exc), i + 1
-                break
+                return i, str(exc)
+            if not -DA < theta < DA:
+                return i, f"|theta| exceeded {DA:g} rad after step {i}"
+            l1, l2, l3 = lv
+            sh = (s1 + T * s2 + Tbeta1 * e1 + T * l1,
+                  mTb1 * s1 + s2 + T * s3 + Tb0 * ua + Tbeta2 * e1 + T * l2,
+                  s3 + Tbeta3 * e1 + T * l3)
+            if not (-DE < sh[0] < DE and -DE < sh[1] < DE and -DE < sh[2] < DE):
+                return i, (f"the ESO estimates exceeded {DE:g} after step {i} "
+                           f"(t = {t:.4g} s): the observer is unstable")
+            v1, v2 = v1 + T * v2, v2 + T * fh
+            u_prev = ua
+        state[:] = theta, omega, sh, v1, v2, u_prev
+        return None
+
+    def _plain_steps(self, tr: _Trace, state: list, i0: int, i1: int
+                     ) -> tuple[int, str] | None:
+        """:meth:`_observer_steps` for a controller without an observer (nothing of the ESO
+        recorded; ŝ stays at its initial value)."""
+        T, ctrl, ref, (r_s, h0) = self.T, self.ctrl, self.reference, self.td
+        step, saturate, wd_of, oracle = self.step, self.saturate, self.wd_of, ctrl.needs_oracle
+        theta, omega, sh, v1, v2, u_prev = state
+        for i in range(i0, i1):
+            t = i * T
+            v0 = ref(t)
+            v1_next, v2_next, _fh = td_step(v1, v2, v0, r_s, h0, T)
+            tr.ref.append(v0)
+            tr.v += (v1, v2)
+            tr.s += (theta, omega)
+            eps_or = ((omega - sh[1], wd_of(t, theta, omega, u_prev) - sh[2]) if oracle
+                      else None)
+            u, _c, _lv = ctrl.decide(i, Observation(v0, v1, v2, theta, sh, eps_or))
+            ua, _ = saturate(u)
+            tr.u.append(u)
+            tr.ua.append(ua)
+            tr.wd.append(wd_of(t, theta, omega, ua))
+            try:
+                theta, omega = step(t, theta, omega, ua)
+            except PlantDiverged as exc:
+                return i, str(exc)
             if not (abs(theta) < DIVERGENCE_ANGLE):
-                diverged_at, last = i, i + 1
-                diverged_msg = f"|theta| exceeded {DIVERGENCE_ANGLE:g} rad after step {i}"
-                break
-            if uses_eso:
-                sh = eso_step(sh, e1, ua, lv, T, b0, b1, beta)
-                if not max(abs(sh[0]), abs(sh[1]), abs(sh[2])) < DIVERGENCE_ESTIMATE:
-                    diverged_at, last = i, i + 1
-                    diverged_msg = (f"the ESO estimates exceeded {DIVERGENCE_ESTIMATE:g} after "
-                                    f"step {i} (t = {t:.4g} s): the observer is unstable")
-                    break
+                return i, f"|theta| exceeded {DIVERGENCE_ANGLE:g} rad after step {i}"
             v1, v2 = v1_next, v2_next
             u_prev = ua
-        wall = time.perf_counter() - t_start
-        if on_steps is not None:
-            on_steps(n, n)
-        return tr, _LoopEnd(last, diverged_at, diverged_msg, wall)
+        state[:] = theta, omega, sh, v1, v2, u_prev
+        return None
 
 
 def _true_plant(setup: SimSetup, scenario: Scenario, plant_parameters: dict[str, float] | None,
