@@ -394,6 +394,8 @@ class RhEsoMpc:
         self.initial_state = initial_state
         self.needs_oracle = initial_state == "oracle"
         self.m = lifted_coefficients(self.T, self.b1, np.asarray(self.beta))
+        self._m_eps = tuple(self.m[f"m{j}"] for j in (21, 22, 23, 24, 25, 26, 27, 28,
+                                                       31, 32, 33, 34, 35, 36))
         self.N = mpc.horizon
         self._solve_p = getattr(mpc, "solve_augmented", None)
         self._steps: list[tuple] | None = None
@@ -482,53 +484,63 @@ class RhEsoMpc:
             return sol.H[0:4].tolist()
         return self._shifted_plan()
 
-    def _solve(self, i: int, x0: list[float], l1p: Vec3, l2p: Vec3, s3_hat: float
-               ) -> list[float]:
-        """Solve Prob 1 for step i: ĥ(0) (or the shifted plan), the step recorded."""
-        dq = self._dq
-        if dq is not None:
-            p = np.array([*x0, *l1p, *l2p, s3_hat])
-            z, dt, iters, sol = dq.solve_deferred(p)
-            if z is None:
-                return self._solved(sol)
-            self._steps.append((math.nan, "solved", dq.optimal, dt, iters))  # J: in finish
-            self._p_rows.append(p)
-            self._z_rows.append(z)
-            self._z_steps.append(i)
-            self._plan, self._plan_is_z = z, True
-            self._plan_age = 0
-            return z[0:4].tolist() if dq.head_free else self.mpc.data.expand(z)[0:4].tolist()
+    def _solve(self, x0: list[float], l1p: Vec3, l2p: Vec3, s3_hat: float) -> list[float]:
+        """Solve Prob 1 with every check at the step: ĥ(0) (or the shifted plan), recorded."""
         if self._solve_p is not None:  # p̃ = [ζ̂(0); l̄; ŝ3; 1] in one array
             return self._solved(self._solve_p(np.array([*x0, *l1p, *l2p, s3_hat, 1.0])))
         return self._solved(self.mpc.solve(np.array(x0), np.array([*l1p, *l2p]), s3_hat))
+
+    def _solve_deferred(self, i: int, x0: list[float], l1p: Vec3, l2p: Vec3, s3_hat: float
+                        ) -> list[float]:
+        """:meth:`_solve` with the check of DAQP's optimum left to :meth:`finish`."""
+        dq = self._dq
+        p = np.array([*x0, *l1p, *l2p, s3_hat])
+        z, dt, iters, sol = dq.solve_deferred(p)
+        if z is None:
+            return self._solved(sol)
+        self._steps.append((math.nan, "solved", dq.optimal, dt, iters))  # J: in finish
+        self._p_rows.append(p)
+        self._z_rows.append(z)
+        self._z_steps.append(i)
+        self._plan, self._plan_is_z = z, True
+        self._plan_age = 0
+        return z[0:4].tolist() if dq.head_free else self.mpc.data.expand(z)[0:4].tolist()
 
     def decide(self, i: int, obs: Observation) -> tuple[float, float, Vec3]:
         """Solve Prob 1 for step i and return (u, c, l).
 
         ζ̂(0, i) = [r1, r2, ε1(i), ε2, ε3, ε1(i−1..i−3)] with (ε2, ε3) reconstructed from the
-        history, or ``obs.eps_oracle`` for the oracle initial state. Steps are decided in
-        order, i = 0, 1, … after :meth:`start`.
+        history (:func:`reconstruct_eps`, written out here with its operations in its order),
+        or ``obs.eps_oracle`` for the oracle initial state. Steps are decided in order,
+        i = 0, 1, … after :meth:`start`.
         """
-        sh = obs.s_hat
-        r1 = obs.v1 - sh[0]
-        r2 = obs.v2 - sh[1]
-        s3_hat = sh[2]
+        s1, s2, s3_hat = obs.s_hat
+        r1 = obs.v1 - s1
+        r2 = obs.v2 - s2
         e = self._e1
-        e[0] = obs.theta - sh[0]
+        e0 = e[0] = obs.theta - s1
+        l1p, l2p = self._l1, self._l2
         if self.needs_oracle:
             eps2, eps3 = obs.eps_oracle
         else:
-            eps2, eps3 = reconstruct_eps((e[0], e[1], e[2]), self._l1, self._l2, self.m)
-        x0 = [r1, r2, e[0], eps2, eps3, e[1], e[2], e[3]]
-        h = self._solve(i, x0, self._l1, self._l2, s3_hat)
+            m21, m22, m23, m24, m25, m26, m27, m28, m31, m32, m33, m34, m35, m36 = self._m_eps
+            eps2 = (m21 * e0 + m22 * e[1] + m23 * e[2] + m24 * l1p[0] + m25 * l2p[0]
+                    + m26 * l1p[1] + m27 * l2p[1] + m28 * l2p[2])
+            eps3 = (m31 * e0 + m32 * e[1] + m33 * eps2 + m34 * l1p[0] + m35 * l1p[1]
+                    + m36 * l1p[2])
+        x0 = [r1, r2, e0, eps2, eps3, e[1], e[2], e[3]]
+        if self._dq is not None:
+            h = self._solve_deferred(i, x0, l1p, l2p, s3_hat)
+        else:
+            h = self._solve(x0, l1p, l2p, s3_hat)
         self._zeta += x0
         self._h += h
         c, l1, l2, l3 = h
         lv = (l1, l2, l3)
         u = self.k[0] * r1 + self.k[1] * r2 + c - s3_hat / self.b0
         # shift the histories for step i+1
-        e[3], e[2], e[1] = e[2], e[1], e[0]
-        self._l2, self._l1 = self._l1, lv
+        e[3], e[2], e[1] = e[2], e[1], e0
+        self._l2, self._l1 = l1p, lv
         return u, c, lv
 
     def gains(self) -> dict[str, Any]:
