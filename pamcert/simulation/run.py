@@ -271,15 +271,15 @@ class _Trace:
     ua: list[float] = field(default_factory=list)
     wd: list[float] = field(default_factory=list)
     sh: list[float] = field(default_factory=list)  # ŝ1..ŝ3 a step (observer only)
-    eps: list[float] = field(default_factory=list)  # ε1..ε3 a step (observer only)
-    r: list[float] = field(default_factory=list)  # r1, r2 a step (observer only)
-    c: list[float] = field(default_factory=list)
-    l: list[float] = field(default_factory=list)  # noqa: E741 - l1..l3 a step
+    c: list[float] = field(default_factory=list)  # (a controller without QP records)
+    l: list[float] = field(default_factory=list)  # noqa: E741 - l1..l3 a step (likewise)
     q: list[float] = field(default_factory=list)
 
-    def arrays(self, n: int, last: int) -> dict[str, np.ndarray]:
-        """The (n, ·) arrays; a step not reached is NaN, and c, l of a loop without an observer
-        are zero over the steps reached."""
+    def arrays(self, n: int, last: int, h: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The (n, ·) arrays; a step not reached is NaN. c, l are the QP records' ĥ = [c; l]
+        (``h``, (n, 4)) when given, else what was recorded, else zero over the steps reached.
+        ε = (θ − ŝ1, θ' − ŝ2, w_d − ŝ3) and r = (v1 − ŝ1, v2 − ŝ2) are formed here from the
+        recorded values (the loop's own differences, element by element: the same numbers)."""
 
         def filled(flat: list[float], *tail: int, default: float = np.nan) -> np.ndarray:
             arr = np.full((n, *tail), np.nan)
@@ -290,11 +290,18 @@ class _Trace:
                 arr[:last] = 0.0
             return arr
 
-        return {"reference": filled(self.ref), "v": filled(self.v, 2), "s": filled(self.s, 2),
-                "u": filled(self.u), "u_applied": filled(self.ua), "w_d": filled(self.wd),
-                "s_hat": filled(self.sh, 3), "eps": filled(self.eps, 3), "r": filled(self.r, 2),
-                "q": filled(self.q), "c": filled(self.c, default=0.0),
-                "l": filled(self.l, 3, default=0.0)}
+        A = {"reference": filled(self.ref), "v": filled(self.v, 2), "s": filled(self.s, 2),
+             "u": filled(self.u), "u_applied": filled(self.ua), "w_d": filled(self.wd),
+             "s_hat": filled(self.sh, 3), "q": filled(self.q),
+             "c": filled(self.c, default=0.0), "l": filled(self.l, 3, default=0.0)}
+        if h is not None:
+            A["c"][:last] = h[:last, 0]
+            A["l"][:last] = h[:last, 1:4]
+        sh, s = A["s_hat"], A["s"]
+        A["eps"] = np.column_stack([s[:, 0] - sh[:, 0], s[:, 1] - sh[:, 1],
+                                    A["w_d"] - sh[:, 2]])
+        A["r"] = A["v"] - sh[:, :2]
+        return A
 
 
 @dataclass(frozen=True)
@@ -343,6 +350,7 @@ class _StepKernel:
         self.step = plant.stepper()
         self.saturate, self.u_max = plant.saturate, plant.u_max
         self.wd_of = plant.disturbance_fn()
+        self._keep_h = True  # record c, l in the loop (set per run: not when the QP records them)
 
     def run(self, x: _LoopState, n: int, eps0: tuple[float, float, float], *,
             deadline: float | None = None, on_steps: Callable[[int, int], None] | None = None
@@ -373,6 +381,7 @@ class _StepKernel:
         time, with the progress call and the deadline check between two blocks."""
         tr = _Trace()
         block = self._observer_steps if self.ctrl.uses_eso else self._plain_steps
+        self._keep_h = self.ctrl.qp is None
         state = [x.theta, x.omega, x.s_hat, x.v1, x.v2, 0.0]
         t_start = time.perf_counter()
         stop = None
@@ -408,8 +417,9 @@ class _StepKernel:
         ctrl, ref, (r_s, h0), u_max = self.ctrl, self.reference, self.td, self.u_max
         Tbeta1, Tbeta2, Tbeta3 = (T * b for b in ctrl.beta)
         step, wd_of, decide, oracle = self.step, self.wd_of, ctrl.decide, ctrl.needs_oracle
-        L_ref, L_u, L_ua, L_wd, L_q, L_c = tr.ref, tr.u, tr.ua, tr.wd, tr.q, tr.c
-        L_v, L_s, L_sh, L_r, L_l, L_eps = tr.v, tr.s, tr.sh, tr.r, tr.l, tr.eps
+        L_ref, L_u, L_ua, L_wd, L_q = tr.ref, tr.u, tr.ua, tr.wd, tr.q
+        L_v, L_s, L_sh, L_c, L_l = tr.v, tr.s, tr.sh, tr.c, tr.l
+        keep_h = self._keep_h  # c, l not in QP records: recorded here
         DA, DE = DIVERGENCE_ANGLE, DIVERGENCE_ESTIMATE
         theta, omega, sh, v1, v2, u_prev = state
         for i in range(i0, i1):
@@ -431,10 +441,9 @@ class _StepKernel:
             e1 = theta - s1
             L_q.append(T * fh + T_b1 * s1)  # q = T fhan + T b1 ŝ1
             L_sh += sh
-            L_r += (v1 - s1, v2 - s2)
-            L_c.append(c)
-            L_l += lv
-            L_eps += (e1, omega - s2, wd - s3)
+            if keep_h:
+                L_c.append(c)
+                L_l += lv
             try:
                 theta, omega = step(t, theta, omega, ua)
             except PlantDiverged as exc:
@@ -710,7 +719,7 @@ def run_scenario(setup: SimSetup, scenario: Scenario, controller: str, *, mpc=No
     true_past = (virtual_history(eps0, d.T, b1, ctrl.beta, 3) if ctrl.uses_eso
                  else [math.nan] * 3)
     trace, end = kernel.run(x0, n, eps0, deadline=deadline, on_steps=on_steps)
-    A = trace.arrays(n, end.last)
+    A = trace.arrays(n, end.last, None if ctrl.qp is None else ctrl.qp.h)
     A["t"] = np.arange(n) * d.T
     _derived(setup, scenario, A, true_past, ctrl.uses_eso)
     metrics = _run_metrics(setup, A, ctrl, end)
