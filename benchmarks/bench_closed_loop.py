@@ -8,8 +8,9 @@ this run:
 
 - ``bare DAQP``: DAQP's ``update`` + ``solve`` alone on the QPs of the run (their data
   precomputed, the warm start as in the loop) — the floor a step cannot go below;
-- ``loop``: :func:`pamcert.simulation.run.run_scenario` with DAQP (the default), and the same
-  loop with the MPC's general path (``MPCProblem(fast=False)``);
+- ``loop``: :func:`pamcert.simulation.run.run_scenario` with DAQP (the default: the fused QP
+  step, the check of DAQP's solutions and their costs deferred to the end of the run), and the
+  same loop with the MPC's general path (``MPCProblem(fast=False)``, every step checked);
 - ``baseline``: the loop of an earlier revision of the package (``--baseline-rev``, extracted
   with ``git archive`` into a temporary folder and run in a subprocess), when git has it.
 
@@ -21,6 +22,8 @@ mostly measures the other processes) and, for reference, wall seconds; best of `
 with a cvxpy Parameter problem (``benchmarks/cvxpy_mpc.py``).
 
 Run:  python benchmarks/bench_closed_loop.py [--steps 5000] [--baseline-rev REV] [--solvers]
+
+(``--baseline-rev`` with the revision before a change gives before and after in one run.)
 """
 
 from __future__ import annotations

@@ -46,7 +46,10 @@ variables do not help. The state-space form keeps the prediction model as equali
 
 A solution is accepted as ``"solved"`` only when the solver says so *and* the returned H
 satisfies every row to ``feas_tol·(1 + |b|)`` (checked here in floating point; the
-verification always uses the condensed rows, whichever form was solved).
+verification always uses the condensed rows, whichever form was solved). In the closed loop
+with DAQP's fused step that check (and the cost J) is made once for all the solved steps of a
+run (:meth:`_FastDaqpStep.verify_deferred`); a run that fails it is repeated with the check at
+every step, so the statuses are the per-step ones.
 """
 
 from __future__ import annotations

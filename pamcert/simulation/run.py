@@ -22,6 +22,14 @@ disturbance at the applied input, Δd(i) = (w_d(i+1) − w_d(i))/T, q(i), and th
 initial state of the MPC uses ε3(i) = w_d(θ(i), u(i−1)) − ŝ3(i): u(i) itself depends on the
 MPC's solution.
 
+The loop is a :class:`_StepKernel` (everything bound once, the steps run in blocks of
+:data:`PROGRESS_EVERY` with the progress call and the deadline check between blocks); what can
+be formed from the recorded values (ε, r, Δd, ζ, the metrics) is formed after the loop, and the
+RH-ESO + MPC controller checks DAQP's solutions once after the run
+(:meth:`~pamcert.simulation.controllers.Controller.finish`): when that check fails the run is
+repeated with every step checked as it is taken, so each step's status is the one the per-step
+check gives.
+
 A run of duration D has :func:`~pamcert.simulation.steps.steps_of` (D, T) steps. It starts
 with the TD at ``initial.v`` (default θ(0), θ'(0)); the MPC's history before i = 0 is the
 virtual past of :mod:`pamcert.simulation.controllers`. A scenario may override
