@@ -422,9 +422,10 @@ class RhEsoMpc:
     def start(self, n: int, eps0_true: Vec3, *, defer_checks: bool = False) -> None:
         """Reset the history for a run of ``n`` steps (virtual past, see the module doc).
 
-        ``defer_checks``: with DAQP's fused step (:attr:`MPCProblem.deferred`), verify the
-        solutions and the parameter-only rows once, after the run (:meth:`finish`), instead of
-        at every step.
+        ``defer_checks``: with DAQP's fused step (:attr:`MPCProblem.deferred`), check DAQP's
+        solutions (their rows) and compute their costs once, after the run (:meth:`finish`),
+        instead of at every step; the parameter-only rows are still checked at every step
+        (a violated one means no solve at that step).
         """
         e1 = eps0_true[0]
         eps0 = eps0_true if self.needs_oracle else (e1, 0.0, 0.0)
