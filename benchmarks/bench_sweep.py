@@ -105,12 +105,18 @@ def main() -> None:
                for i in range(n_c) for j in range(10)][:N]
         print(f"== {len(pts)}-point certificate-only sweep (omega_c 5..100 x omega_o 20..150) ==")
         evaluate_point(base, pts[0])  # this process warm too, as the workers get
+        cpu0 = time.process_time()
         _, t_serial = timed(lambda: [evaluate_point(base, p) for p in pts])
+        cpu_serial = time.process_time() - cpu0
         print(f"  serial in-process loop  : {t_serial:7.1f} s  {len(pts) / t_serial:5.2f} "
-              f"designs/s  ({t_serial / len(pts) * 1e3:.0f} ms/point)")
+              f"designs/s  ({t_serial / len(pts) * 1e3:.0f} ms/point); CPU {cpu_serial:.1f} s "
+              f"= {cpu_serial / len(pts) * 1e3:.0f} ms/point, {len(pts) / cpu_serial:.2f} "
+              f"designs per CPU second (on a shared machine the CPU figure is the steadier)")
         with engine.open_client(n_workers=W) as client:
+            wcpu0 = client.run(time.process_time)
             res, dt = timed(engine.run_sweep, EVALUATE, base, pts, tmp / "sweep",
                             base_key=key, client=client)
+            wcpu = sum(client.run(time.process_time).values()) - sum(wcpu0.values())
             comp = res.compute_s
             print(f"  LocalCluster({W}) sweep : {dt:7.1f} s  {len(pts) / dt:5.2f} designs/s  "
                   f"speed-up {t_serial / dt:.2f} (target >= {TARGET_SPEEDUP}), efficiency "
@@ -118,6 +124,8 @@ def main() -> None:
             print(f"    compute phase       : {comp:7.1f} s  {len(pts) / comp:5.2f} designs/s  "
                   f"speed-up {t_serial / comp:.2f}; {res.chunks} chunks, sizes "
                   f"{sorted(set(res.chunk_sizes))}")
+            print(f"    worker CPU          : {wcpu:7.1f} s = {wcpu / len(pts) * 1e3:.0f} "
+                  f"ms/point ({len(pts) / wcpu:.2f} designs per worker-CPU second)")
             rows = store.read_rows(tmp / "sweep")
             ev = sum(r["eval_s"] for r in rows)
             print(f"    sum of in-worker evaluation times {ev:.1f} s = "

@@ -197,3 +197,30 @@ def test_deferred_verification_rejects_a_violated_row_and_gives_the_solve_cost(c
     z_bad = z + a * (slack + 1e-5 * (1 + abs(rows.b0[j]))) / (a @ a)
     assert mpc.residual(z_bad, p) > mpc.feas_tol  # the general path calls it not solved
     assert dq.verify_deferred(np.vstack([p, p]), np.vstack([z, z_bad])) is None
+
+
+def test_an_estimate_that_turns_nan_stops_the_run_at_that_step(cert):
+    """A NaN in ŝ2 alone (ŝ1 still finite) is an unstable observer at the step it appears."""
+    from pamcert.simulation.controllers import Adrc
+    from pamcert.simulation.run import _initial_state, _StepKernel, _true_plant
+
+    st, term, P = cert
+    d = st.design
+    setup = SimSetup(design=d, model=st.model, P=P, tightening=st.sound, terminal=term,
+                     sigma=None)
+    sc = parse_scenarios([{"name": "nan", "duration": 20 * d.T, "plant": "design",
+                           "reference": {"kind": "step", "value": "2 deg"},
+                           "controllers": ["adrc"]}], path="t", key_lines={})[0]
+
+    class NanAtFive(Adrc):
+        def decide(self, i, obs):
+            u, c, lv = super().decide(i, obs)
+            return u, c, ((0.0, math.nan, 0.0) if i == 5 else lv)
+
+    b0 = st.model.coefficients.b0
+    ctrl = NanAtFive(k=tuple(d.gains.k), beta=tuple(d.gains.beta), b0=b0)
+    kernel = _StepKernel(setup, sc, ctrl, _true_plant(setup, sc, None, 1.0))
+    x0, eps0 = _initial_state(sc, sc.s0, sc.s_hat0, kernel.wd_of)
+    _, end = kernel.run(x0, 20, eps0)
+    assert end.diverged_at == 5 and end.last == 6
+    assert "observer is unstable" in end.diverged
