@@ -375,9 +375,13 @@ class _StepKernel:
             The deadline passed before the last step.
         """
         ctrl = self.ctrl
+        finish = getattr(ctrl, "finish", None)  # (a controller of the older protocol: none)
+        if finish is None:
+            ctrl.start(n, eps0)
+            return self._loop(x, n, deadline, on_steps)
         ctrl.start(n, eps0, defer_checks=True)
         trace, end = self._loop(x, n, deadline, on_steps)
-        if ctrl.finish():
+        if finish():
             return trace, end
         ctrl.start(n, eps0)
         trace, again = self._loop(x, n, deadline, on_steps)
