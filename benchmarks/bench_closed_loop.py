@@ -8,8 +8,9 @@ this run:
 
 - ``bare DAQP``: DAQP's ``update`` + ``solve`` alone on the QPs of the run (their data
   precomputed, the warm start as in the loop) — the floor a step cannot go below;
-- ``loop``: :func:`pamcert.simulation.run.run_scenario` with DAQP (the default), and the same
-  loop with the MPC's general path (``MPCProblem(fast=False)``);
+- ``loop``: :func:`pamcert.simulation.run.run_scenario` with DAQP (the default: the fused QP
+  step, the check of DAQP's solutions and their costs deferred to the end of the run), and the
+  same loop with the MPC's general path (``MPCProblem(fast=False)``, every step checked);
 - ``baseline``: the loop of an earlier revision of the package (``--baseline-rev``, extracted
   with ``git archive`` into a temporary folder and run in a subprocess), when git has it.
 
@@ -21,6 +22,8 @@ mostly measures the other processes) and, for reference, wall seconds; best of `
 with a cvxpy Parameter problem (``benchmarks/cvxpy_mpc.py``).
 
 Run:  python benchmarks/bench_closed_loop.py [--steps 5000] [--baseline-rev REV] [--solvers]
+
+(``--baseline-rev`` with the revision before a change gives before and after in one run.)
 """
 
 from __future__ import annotations
@@ -73,22 +76,22 @@ def baseline(rev: str, design: str, steps: int, repeat: int) -> dict | None:
 
 def bare_daqp(mpc: MPCProblem, setup: SimSetup, steps: int, repeat: int, T: float) -> float:
     """CPU seconds per step of DAQP's update + solve alone on the QPs of the loop."""
-    fast = mpc._fast
+    fast = mpc.deferred
     captured: list[np.ndarray] = []
-    solve = mpc.solve_augmented
+    solve = fast.solve_deferred
 
-    def record(pa: np.ndarray) -> QPSolution:
-        captured.append(pa.copy())
-        return solve(pa)
+    def record(p: np.ndarray):
+        captured.append(p.copy())
+        return solve(p)
 
-    mpc.solve_augmented = record  # type: ignore[method-assign]
+    fast.solve_deferred = record  # type: ignore[method-assign]
     try:
         run_scenario(setup, scenario(steps, T), "rh-eso-mpc", mpc=mpc, keep_trajectories=False)
     finally:
-        del mpc.solve_augmented
+        del fast.solve_deferred
     k = fast.cuts
     data = [(y[:k[1]], y[k[1]:k[2]], y[k[2]:k[3]])
-            for y in (fast.S.dot(pa[:-1]) + fast.c for pa in captured)]
+            for y in (fast.S.dot(p) + fast.c for p in captured)]
     model = fast.model
     best = math.inf
     for _ in range(repeat):

@@ -52,9 +52,7 @@ def test_every_cited_section_exists():
 MAX_FUNCTION_CODE_LINES = 100
 # Functions still over the limit, in modules another line of work is changing; each is
 # (path relative to the repository, function name). Remove an entry once it is split.
-LONG_FUNCTIONS_ALLOWED = {
-    ("pamcert/simulation/run.py", "run_scenario"),
-}
+LONG_FUNCTIONS_ALLOWED: set[tuple[str, str]] = set()
 
 
 def function_code_lines(source: str) -> list[tuple[str, int]]:
