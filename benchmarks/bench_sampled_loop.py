@@ -35,7 +35,7 @@ def _exact_baseline(design, result, repeat: int) -> tuple[float, float]:
     proof on the candidate the stage uses."""
     import numpy as np
 
-    import pamcert.certificate.sampled_loop as sl
+    import pamcert.certificate.sampled as sl
     from pamcert.certificate.exact import lmi_verify_exact, positive_definite_exact
     from pamcert.certificate.local_bound import local_bound_inputs
 
@@ -43,17 +43,17 @@ def _exact_baseline(design, result, repeat: int) -> tuple[float, float]:
                                       result.terminal, result.lmi.P)
     maps = sl.controller_maps(design, result.model, law.K0)
     box = sl.parameter_box(design)
-    Ms, E = sl._corner_matrices(maps, box, float(design.T))
+    Ms, E = sl.stability._corner_matrices(maps, box, float(design.T))
     eps = float(np.linalg.norm(E))
     info = {"sdp": "not run", "sdp_tried": False}
-    _, P, sc = next(sl._candidates(Ms, max(result.sampled.rho_corners), eps, info,
+    _, P, sc = next(sl.stability._candidates(Ms, max(result.sampled.rho_corners), eps, info,
                                    sdp=True))
     Q = sc.c * P
     n = P.shape[0]
     new, old = [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        assert sl._verify_exact(P, Ms, sc, eps, box.corners()) == ""
+        assert sl.stability._verify_exact(P, Ms, sc, eps, box.corners()) == ""
         new.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         for M in Ms:

@@ -379,7 +379,7 @@ def _sampled_polytope(design: Design, model: Any, sampled: Any) -> Any:
     proved no ``sampled.local_invariant``, or O_s is not found)."""
     if sampled is None or sampled[1] is None or not sampled[1].levels["q_ss"].invariant:
         return None
-    from pamcert.certificate.sampled_loop import sampled_polytope
+    from pamcert.certificate.sampled import sampled_polytope
 
     return sampled_polytope(design, model, sampled[1])
 
@@ -391,7 +391,7 @@ def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
     plant under a zero-order hold; checks ``sampled.stability`` and, when the QP's rows are
     final (the local bound's conditions), ``sampled.local_invariant``, ``sampled.local_bound``."""
     from pamcert.certificate.local_bound import local_bound_inputs
-    from pamcert.certificate.sampled_loop import (
+    from pamcert.certificate.sampled import (
         sampled_local_bound,
         sampled_local_checks,
         sampled_stability,

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from pamcert.certificate.bound import UltimateBound
     from pamcert.certificate.lmi import LmiResult
     from pamcert.certificate.local_bound import LocalBoundResult
-    from pamcert.certificate.sampled_loop import RobustStability, SampledLocalBound
+    from pamcert.certificate.sampled import RobustStability, SampledLocalBound
     from pamcert.certificate.terminal import TerminalSets
     from pamcert.certificate.tightening import Tightening
     from pamcert.simulation.stage import SimulationResult

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import EXAMPLES
 
-import pamcert.certificate.sampled_loop as sl
+import pamcert.certificate.sampled as sl
 from pamcert.certificate.expression_bounds import expression_bounds
 from pamcert.design.expr import parse_expression
 from pamcert.design.loader import load_design

@@ -17,7 +17,7 @@ import pytest
 from conftest import CERTIFIED_CORE
 from scipy.optimize import linprog
 
-import pamcert.certificate.sampled_loop as sl
+import pamcert.certificate.sampled as sl
 from pamcert.design.loader import load_design
 from pamcert.design.scenario import parse_scenarios
 from pamcert.pipeline import _sampled_polytope, certify

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pamcert.certificate.sampled_loop as sl
+import pamcert.certificate.sampled as sl
 from pamcert.design.loader import load_design
 from pamcert.design.scenario import parse_scenarios
 from pamcert.pipeline import certify

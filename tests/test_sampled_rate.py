@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import EXAMPLES
 
-import pamcert.certificate.sampled_loop as sl
+import pamcert.certificate.sampled as sl
 from pamcert.design.loader import load_design
 from pamcert.pipeline import certify
 

@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import pamcert.certificate.sampled_loop as sl
+import pamcert.certificate.sampled as sl
 from pamcert.certificate.exact import lmi_residual_positive_exact, lmi_verify_exact
 from pamcert.certificate.local_bound import local_bound_inputs
 from pamcert.design.loader import load_design
@@ -149,16 +149,16 @@ def test_exact_check_rejects_a_contraction_that_does_not_hold():
     maps, _ = _maps(d, r)
     box = sl.parameter_box(d)
     T = float(d.T)
-    Ms, E = sl._corner_matrices(maps, box, T)
+    Ms, E = sl.stability._corner_matrices(maps, box, T)
     eps = float(np.linalg.norm(E))
-    method, P, sc = next(sl._candidates(Ms, 0.99, eps, {"sdp": "", "sdp_tried": False},
+    method, P, sc = next(sl.stability._candidates(Ms, 0.99, eps, {"sdp": "", "sdp_tried": False},
                                         sdp=False))
-    assert sl._verify_exact(P, Ms, sc, eps, box.corners()) == ""
-    too_much = sl._Score(c=4.0 * sc.c / 3.0 * 1.5, lam_lo=sc.lam_lo, lam_hi=sc.lam_hi,
+    assert sl.stability._verify_exact(P, Ms, sc, eps, box.corners()) == ""
+    too_much = sl.stability._Score(c=4.0 * sc.c / 3.0 * 1.5, lam_lo=sc.lam_lo, lam_hi=sc.lam_hi,
                          slack=sc.slack)
-    assert "not verified exactly" in sl._verify_exact(P, Ms, too_much, eps, box.corners())
-    wrong_lambda = sl._Score(c=sc.c, lam_lo=sc.lam_hi, lam_hi=sc.lam_hi, slack=sc.slack)
-    assert "lambda_min" in sl._verify_exact(P, Ms, wrong_lambda, eps, box.corners())
+    assert "not verified exactly" in sl.stability._verify_exact(P, Ms, too_much, eps, box.corners())
+    wrong_lambda = sl.stability._Score(c=sc.c, lam_lo=sc.lam_hi, lam_hi=sc.lam_hi, slack=sc.slack)
+    assert "lambda_min" in sl.stability._verify_exact(P, Ms, wrong_lambda, eps, box.corners())
 
 
 @settings(max_examples=200, deadline=None)
@@ -171,7 +171,7 @@ def test_exact_box_slack_agrees_with_the_float_formula(c, s):
     f = 1.0 - math.sqrt(1.0 - c) - s
     if abs(f) < 1e-9:
         return
-    assert sl._box_slack_positive(c, eps, lam_lo, 1.0) == (f > 0)
+    assert sl.stability._box_slack_positive(c, eps, lam_lo, 1.0) == (f > 0)
 
 
 def test_residual_only_check_agrees_with_the_full_one():
@@ -193,7 +193,7 @@ def test_rounding_grids_are_exact():
     reads Q = c P as the product it stands for)."""
     rng = np.random.default_rng(5)
     G = rng.standard_normal((14, 14)) * np.exp2(rng.integers(-30, 30, (14, 1)))
-    P = sl._rounded(G @ G.T)
+    P = sl.stability._rounded(G @ G.T)
     assert np.array_equal(P, P.T)
     c = math.ldexp(40503, -23)
     Q = c * P
@@ -231,13 +231,13 @@ def test_congruence_test_never_accepts_what_ldl_refuses(seed, shift, log_cond):
 def test_product_exactness_is_detected():
     """c P exact when the significant bits add up to ≤ 53 (checked against Fractions), and a
     53-bit c times full-mantissa entries is recognised as inexact."""
-    P = sl._rounded(np.array([[3.0, 1.0 / 3.0], [1.0 / 3.0, 2.0]]))
+    P = sl.stability._rounded(np.array([[3.0, 1.0 / 3.0], [1.0 / 3.0, 2.0]]))
     c = math.ldexp(0b1011011, -9)
-    assert sl._product_is_exact(c, P)
+    assert sl.stability._product_is_exact(c, P)
     assert all(Fraction(float(q)) == Fraction(c) * Fraction(float(p))
                for q, p in zip((c * P).ravel(), P.ravel(), strict=True))
     full = np.array([[1.0 / 3.0, 0.0], [0.0, 1.0 / 7.0]])
-    assert not sl._product_is_exact(1.0 / 3.0, full)
+    assert not sl.stability._product_is_exact(1.0 / 3.0, full)
 
 
 def test_shift_of_P_is_exact():
@@ -245,21 +245,21 @@ def test_shift_of_P_is_exact():
     would round (then the Fractions are used)."""
     P = np.array([[1.0 + 2.0 ** -52, 0.25], [0.25, 3.0]])
     for lam, sign in ((0.5, 1.0), (1e-30, 1.0), (7.0, -1.0)):
-        F = sl._shift_exact(P, lam, sign)
+        F = sl.stability._shift_exact(P, lam, sign)
         for i in range(2):
             want = Fraction(int(sign)) * (Fraction(P[i, i]) - Fraction(lam))
             got = F[i, i] if F.dtype == object else Fraction(float(F[i, i]))
             assert got == want
-    assert sl._shift_exact(P, 1e-30, 1.0).dtype == object     # 1 + 2^-52 − 1e-30 rounds
+    assert sl.stability._shift_exact(P, 1e-30, 1.0).dtype == object     # 1 + 2^-52 − 1e-30 rounds
 
 
 def test_box_is_halved_across_the_parameter_rho_moves_most():
     box = sl.ParameterBox(a_lo=30.0, a_hi=34.0, beta_lo=0.04, beta_hi=0.06, theta_op=0.1,
                           u_op=1.0)
     # corners in the order (a_lo, β_lo), (a_lo, β_hi), (a_hi, β_lo), (a_hi, β_hi)
-    axis, (lo, hi) = sl._halves(box, [0.90, 0.90, 0.99, 0.99])
+    axis, (lo, hi) = sl.stability._halves(box, [0.90, 0.90, 0.99, 0.99])
     assert axis == "a1" and lo.a_hi == hi.a_lo == 32.0
     assert (lo.a_lo, hi.a_hi, lo.beta_lo, lo.beta_hi) == (30.0, 34.0, 0.04, 0.06)
-    axis, (lo, hi) = sl._halves(box, [0.90, 0.99, 0.90, 0.99])
+    axis, (lo, hi) = sl.stability._halves(box, [0.90, 0.99, 0.90, 0.99])
     assert axis == "b0'" and lo.beta_hi == hi.beta_lo == 0.05
     assert (lo.a_lo, lo.a_hi) == (30.0, 34.0)

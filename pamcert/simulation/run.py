@@ -193,7 +193,7 @@ class SimSetup:
     local : pamcert.simulation.local.LocalBoundTest or None
         O and the transient bounds of the local bound (docs/derivation.md §15); None when
         the certificate claims none. Dropped for a scenario of another formulation.
-    sampled_local : pamcert.certificate.sampled_loop.SampledPolytope or None
+    sampled_local : pamcert.certificate.sampled.SampledPolytope or None
         The real sampled loop's invariant polytope (``sim.<name>.sampled_local``); None when
         the certificate proved no ``sampled.local_invariant``. Dropped for a scenario of
         another formulation or initial state (another controller).

@@ -2,13 +2,14 @@
 
 The certificate's ``sampled.local_invariant`` says that the real loop — the continuous plant
 under a zero-order hold, the RH-ESO, the TD and the MPC — cannot leave the polytope O_s of
-:func:`~pamcert.certificate.sampled_loop.sampled_polytope` once it is in it, and
+:func:`~pamcert.certificate.sampled.sampled_polytope` once it is in it, and
 ``sampled.local_bound`` that |θ − v1| then tends to within its bound (B_k k steps after entry,
-:attr:`~pamcert.certificate.sampled_loop.SampledPolytope.transient`). A run can contradict
-both: this module rebuilds the real loop's state X(i) (:data:`~pamcert.certificate
-.sampled_loop.STATE_NAMES`) from the recorded samples, finds the first step in O_s and
-tests every later step. It is a pure function of the trajectory and the certificate's
-polytope; :func:`check_sampled_local` turns the result into ``sim.<name>.sampled_local``.
+:attr:`~pamcert.certificate.sampled.SampledPolytope.transient`). A run can contradict
+both: this module rebuilds the real loop's state X(i)
+(:data:`~pamcert.certificate.sampled.STATE_NAMES`) from the recorded samples, finds the
+first step in O_s and tests every later step. It is a pure function of the trajectory and the
+certificate's polytope; :func:`check_sampled_local` turns the result into
+``sim.<name>.sampled_local``.
 
 Only the steps where the polytope's premises hold are tested: the reference within its
 envelope and, for the settled-reference level (``"q_ss"``), the TD at rest (v2 = 0 and
@@ -147,7 +148,7 @@ def _premises(poly: Any, X: np.ndarray) -> np.ndarray:
 def _remainder_excess(poly: Any, X: np.ndarray, u: np.ndarray | None
                       ) -> tuple[np.ndarray, np.ndarray]:
     """The increment form's extra coordinates: ρ̃(i−1) (n, 2) measured from the samples
-    (:meth:`~pamcert.certificate.sampled_loop.SampledPolytope.held_remainder`) and, per step,
+    (:meth:`~pamcert.certificate.sampled.SampledPolytope.held_remainder`) and, per step,
     the excess of |ρ̃(i−1)| over ρ_O and of |Δρ̃(i−1)| over D_O relative to them (≤ 0:
     within; inf where not measured)."""
     n = len(X)
@@ -171,7 +172,7 @@ def sampled_local_metrics(poly: Any, X: np.ndarray, *, T: float, last: int,
 
     Parameters
     ----------
-    poly : pamcert.certificate.sampled_loop.SampledPolytope
+    poly : pamcert.certificate.sampled.SampledPolytope
     X : ndarray (n, 16)
         :func:`real_loop_states` of the run.
     T : float

@@ -342,7 +342,7 @@ def simulate_design(design, model, *, P, tightening, terminal, sigma, local=None
     local : pamcert.certificate.local_bound.LocalBoundResult, optional
         The local bound (docs/derivation.md §15); its polytope O and transient bounds are
         tested on every rh-eso-mpc run (``sim.<name>.local_bound``).
-    sampled_local : pamcert.certificate.sampled_loop.SampledPolytope, optional
+    sampled_local : pamcert.certificate.sampled.SampledPolytope, optional
         The real sampled loop's invariant polytope, tested on every rh-eso-mpc run
         (``sim.<name>.sampled_local``).
     options : SimulationOptions, optional
