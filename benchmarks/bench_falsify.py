@@ -27,11 +27,15 @@ ROOT = Path(__file__).resolve().parent.parent
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dw-max", type=float, default=16.4)
+    ap.add_argument("--rate-max", type=float, default=30.0,
+                    help="the envelope's rate bound in deg/s (ref_max[1]; the shipped example "
+                         "has 28, where dw_max = 16.4 has no counterexample)")
     ap.add_argument("--references", default="", help="e.g. step,sine (default: all kinds)")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--budget", type=int, default=150)
-    ap.add_argument("--methods", default="de,mc",
-                    help="comma-separated: de (differential evolution), cma (CMA-ES, needs the "
+    ap.add_argument("--methods", default="shapes,de,mc",
+                    help="comma-separated: shapes (the default search), de (differential "
+                         "evolution), cma (CMA-ES, needs the "
                          "cma package), mc (Monte Carlo)")
     args = ap.parse_args()
 
@@ -40,6 +44,8 @@ def main() -> None:
 
     text = (ROOT / "examples" / "certified.toml").read_text(encoding="utf-8")
     text = text.replace("\ndw_max = 20 ", f"\ndw_max = {args.dw_max!r} ", 1)
+    text = text.replace('ref_max = ["10 deg", "28 deg/s"]',
+                        f'ref_max = ["10 deg", "{args.rate_max!r} deg/s"]', 1)
     if args.references:
         kinds = ", ".join(f'"{k.strip()}"' for k in args.references.split(","))
         text += f"\n[falsify]\nreferences = [{kinds}]\n"
@@ -55,15 +61,17 @@ def main() -> None:
           f"population {F.population_size(dim, args.budget)}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     found: dict[str, list[float]] = {m: [] for m in methods}
+    lowest: dict[str, list[float]] = {m: [] for m in methods}
     t0 = time.perf_counter()
     for seed in range(args.seeds):
         line = [f"seed {seed}:"]
         for method in methods:
             res = F.search(dim, F.serial_map(base), method=method, budget=args.budget,
-                           seed=seed)
+                           seed=seed, space=ctx["space"], stop_at_first=False)
             n = res.first_violation
             found[method].append(float(n) if n is not None else float("inf"))
             best = res.best()
+            lowest[method].append(best["objective"] if best else float("inf"))
             line.append(f"{method} {n if n is not None else f'>{args.budget}'} "
                         f"(lowest margin {best['objective']:.4g})")
         print("  ".join(line), flush=True)
@@ -73,12 +81,15 @@ def main() -> None:
         return f">{args.budget}" if v == float("inf") else f"{v:.1f}"
 
     labels = {"de": "differential evolution from a Latin hypercube",
-              "cma": "CMA-ES from the best Latin-hypercube point", "mc": "Monte Carlo baseline"}
+              "cma": "CMA-ES from the best Latin-hypercube point", "mc": "Monte Carlo baseline",
+              "shapes": "per-shape Latin hypercubes, pattern search, successive halving"}
     for method in methods:
         label, xs = labels[method], found[method]
         print(f"{label}: median {stat(xs, statistics.median)}, mean {stat(xs, statistics.mean)}"
               f" evaluations to the first counterexample; found in "
-              f"{sum(x != float('inf') for x in xs)}/{len(xs)} seeds")
+              f"{sum(x != float('inf') for x in xs)}/{len(xs)} seeds; lowest margin after "
+              f"{args.budget}: median {statistics.median(lowest[method]):.4g}, worst seed "
+              f"{max(lowest[method]):.4g}")
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

@@ -148,10 +148,11 @@ def test_true_plant_must_lie_inside_the_plant_range(tmp_path):
     assert err.value.key == "scenario.4.true_plant.m" and "[plant.range]" in str(err.value)
 
 
-@pytest.mark.parametrize("method", ["de", "mc"])
+@pytest.mark.parametrize("method", ["shapes", "mc"])
 def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     ctx, base = variant
-    res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0)
+    res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0,
+                   space=ctx["space"])
     assert res.first_violation is not None, "no counterexample in 80 evaluations"
     v1, v2 = ctx["design"].constraints.ref_max
     for r in res.rows:
@@ -161,11 +162,54 @@ def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     assert found and all(r["margin.assume.dw"] < 0 for r in found)
 
 
-def test_search_is_reproducible_with_its_seed(variant):
+@pytest.mark.parametrize("method", ["shapes", "de"])
+def test_search_is_reproducible_with_its_seed(variant, method):
     ctx, base = variant
-    runs = [F.search(ctx["space"].dim, F.serial_map(base), method="de", budget=16, seed=5,
-                     stop_at_first=False) for _ in range(2)]
+    runs = [F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=16, seed=5,
+                     stop_at_first=False, space=ctx["space"]) for _ in range(2)]
     assert [r["objective"] for r in runs[0].rows] == [r["objective"] for r in runs[1].rows]
+
+
+def test_shape_arms_fix_the_categorical_coordinates_to_their_option(wide):
+    # every (shape, plant) pair is one arm; decoding any point of an arm gives that shape and
+    # plant, and moving an inactive coordinate does not change the scenario
+    ctx, _ = wide
+    space, design = ctx["space"], ctx["design"]
+    arms = F.shape_arms(space.names, space.families, space.plants)
+    assert len(arms) == len(space.families) * len(space.plants)
+    rng = np.random.default_rng(1)
+    seen = set()
+    for label, fixed, active in arms:
+        assert sorted([*fixed, *active]) == list(range(space.dim))
+        x = np.full(space.dim, 0.5)
+        for i, v in fixed.items():
+            x[i] = v
+        x[active] = rng.random(len(active))
+        cand = F.decode(space, x, design)
+        assert label == f"{cand.reference.kind} on {cand.plant}"
+        seen.add(label)
+        for i in fixed:
+            if space.names[i] in ("family", "plant"):
+                continue
+            y = x.copy()
+            y[i] = rng.random()
+            other = F.decode(space, y, design)
+            assert other.describe() == cand.describe(), space.names[i]
+    assert len(seen) == len(arms)
+
+
+def test_shapes_search_spends_exactly_the_budget_inside_the_unit_cube(variant):
+    ctx, base = variant
+    seen: list[list[float]] = []
+
+    def recording(points: list[dict]) -> list[dict]:
+        seen.extend([p[f"x{i}"] for i in range(ctx["space"].dim)] for p in points)
+        return F.serial_map(base)(points)
+
+    res = F.search(ctx["space"].dim, recording, method="shapes", budget=37, seed=3,
+                   stop_at_first=False, space=ctx["space"])
+    assert len(res.rows) == 37 == len(seen) and res.stopped == "budget"
+    assert np.all((np.array(seen) >= 0.0) & (np.array(seen) <= 1.0))
 
 
 def _check_json(path: Path, scenario: str, tmp_path: Path, capsys) -> dict:

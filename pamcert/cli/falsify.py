@@ -42,8 +42,9 @@ budget (the lowest margin per target is printed), 2 bad input
 def add_parser(sub: Any, command: Any) -> None:
     p = command("falsify", help="search the certified envelope for a scenario that fails a "
                                 "check, and write it as a design file",
-                description="Falsification: differential evolution (from a Latin hypercube) "
-                            "over the references, initial states, plants and disturbance "
+                description="Falsification: a Latin hypercube per reference shape and plant, "
+                            "then pattern search with successive halving across them, over "
+                            "the references, initial states, plants and disturbance "
                             "scales the certificate covers, minimising the smallest "
                             "normalised margin of the targeted checks, against a Monte "
                             "Carlo baseline. Counterexamples are written as design files "
@@ -156,10 +157,10 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
 
         outcome = F.falsify(ctx["space"].dim, targets, map_points, budget=budget, seed=seed,
                             baseline=baseline, max_seconds=max_seconds,
-                            stop_at_first=not keep_going,
+                            stop_at_first=not keep_going, space=ctx["space"],
                             on_batch=None if quiet else _printer(
                                 None if max_seconds is not None
-                                else {"de": budget, "mc": baseline}))
+                                else {F.DEFAULT_METHOD: budget, "mc": baseline}))
     return outcome, ctx
 
 
@@ -225,7 +226,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                             protected=(args.file,))
     for s in outcome.searches:
         fv = s.first_violation
-        print(f"{'falsifier' if s.method == 'de' else 'Monte Carlo'}: {len(s.rows)} "
+        print(f"{'Monte Carlo' if s.method == 'mc' else 'falsifier'}: {len(s.rows)} "
               f"evaluations ({s.stopped}), "
               + (f"first counterexample at evaluation {fv}" if fv else "no counterexample"))
     for t in outcome.targets:

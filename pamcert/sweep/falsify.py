@@ -25,9 +25,18 @@ it), |w_d| against w̄d, |θ|, |θ'| against the plant box. A check *fails* exac
 ``pamcert check`` would fail it on the same scenario, so a point with a failing target is a
 counterexample (:func:`counterexample_text` writes it as a replayable design).
 
-Optimiser: scipy's differential evolution (derivative-free, deferred updating so that a
-generation is evaluated as one batch), started from a Latin-hypercube sample
-(:class:`scipy.stats.qmc.LatinHypercube`); the baseline is Monte Carlo (uniform x). Each batch
+Optimiser (``shapes``, the default): the search space is split into arms, one per reference
+shape and plant (:func:`shape_arms`), so no coordinate is categorical and each arm searches
+only the coordinates its scenarios use; a Latin hypercube in every arm
+(:class:`scipy.stats.qmc.LatinHypercube`) is followed by a pattern search from each arm's best
+point (poll ± h along a random orthonormal basis, move on improvement, halve h otherwise,
+restart from the arm's next-best point when h is small), the worse half of the arms dropped each
+time another share of the budget is spent (successive halving). A smallest-margin objective is
+a minimum over targets and a maximum over time: piecewise smooth with kinks, where a local
+derivative-free descent keeps lowering the worst margin while a population method spreads its
+budget thin (``benchmarks/bench_falsify.py`` measures both). Also available: scipy's
+differential evolution (``de``, deferred updating so that a generation is one batch) and CMA-ES
+(``cma``, optional package). The baseline is Monte Carlo (uniform x). Each batch
 goes through a ``map_points`` callable: in-process (:func:`serial_map`) or the sweep engine's
 Dask cluster (:func:`pamcert.sweep.driver.run_points` with :data:`EVALUATE`), which also
 persists every evaluated point in the Parquet dataset.
@@ -46,6 +55,7 @@ import numpy as np
 
 __all__ = [
     "ASSUMPTION_TARGETS",
+    "DEFAULT_METHOD",
     "EVALUATE",
     "SIM_TARGETS",
     "Candidate",
@@ -63,6 +73,7 @@ __all__ = [
     "simulate_candidate",
     "search",
     "serial_map",
+    "shape_arms",
     "summarise",
     "target_margins",
     "td_envelope",
@@ -75,6 +86,9 @@ SIM_TARGETS = ("sim.feasible", "sim.constraints", "sim.assumptions", "sim.lyapun
                "sim.bound", "sim.local_bound", "sim.requirement")
 #: Assumption checks whose simulated quantity a search may target.
 ASSUMPTION_TARGETS = ("assume.dw", "assume.w_bound", "assume.plant_box")
+#: The falsifier's search method (:func:`search`); measured against the others in
+#: ``benchmarks/bench_falsify.py``.
+DEFAULT_METHOD = "shapes"
 #: Margin given to a failed check without a margin of its own (e.g. ``sim.feasible``).
 FAILED_WITHOUT_MARGIN = -1.0
 
@@ -619,12 +633,166 @@ def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[floa
         x0 = rng.random(dim)
 
 
-def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: str = "de",
+#: Coordinates each reference shape uses (``level.k``/``gap.k`` by prefix); the rest of a
+#: shape's coordinates are inactive and held at 0.5.
+_SHAPE_COORDS = {"step": ("level.0",), "steps": ("level.", "gap."),
+                 "sine": ("amplitude", "frequency", "phase", "offset")}
+_SHARED_COORDS = ("theta0", "omega0", "scale", "plant.")
+
+
+def _uses(name: str, prefixes: Sequence[str]) -> bool:
+    return any(name == p or (p.endswith(".") and name.startswith(p)) for p in prefixes)
+
+
+def shape_arms(names: Sequence[str], families: Sequence[str], plants: Sequence[str]
+               ) -> list[tuple[str, dict[int, float], list[int]]]:
+    """The arms of the search: one per (reference shape, plant), its categorical coordinates
+    fixed, as (label, {index: fixed value}, active indices).
+
+    A categorical coordinate picks option k of n at x = (k + 0.5)/n (as :func:`decode`
+    reads it); a shape's coordinates that it does not use (a step's ``level.1``, a sine's
+    levels) and ``scale`` on model 1 (which has no d, f to scale) are fixed at 0.5, so an arm
+    searches only the coordinates that change its scenario.
+    """
+    idx = {n: i for i, n in enumerate(names)}
+    arms = []
+    for fk, fam in enumerate(families):
+        for pk, plant in enumerate(plants):
+            fixed: dict[int, float] = {}
+            if "family" in idx:
+                fixed[idx["family"]] = (fk + 0.5) / len(families)
+            if "plant" in idx:
+                fixed[idx["plant"]] = (pk + 0.5) / len(plants)
+            active = []
+            for i, n in enumerate(names):
+                if i in fixed:
+                    continue
+                use = _uses(n, _SHAPE_COORDS[fam]) or _uses(n, _SHARED_COORDS)
+                if n == "scale" and plant == "model1":
+                    use = False
+                if fam == "step" and n.startswith("level.") and n != "level.0":
+                    use = False
+                if use:
+                    active.append(i)
+                else:
+                    fixed[i] = 0.5
+            arms.append((f"{fam} on {plant}", fixed, active))
+    return arms
+
+
+@dataclasses.dataclass
+class _Arm:
+    """One arm's pattern search: its incumbent, poll step and restart points."""
+
+    label: str
+    fixed: dict[int, float]
+    active: list[int]
+    x: np.ndarray | None = None
+    f: float = math.inf
+    h: float = 0.25
+    best: float = math.inf
+    starts: list[tuple[float, np.ndarray]] = dataclasses.field(default_factory=list)
+
+    def full(self, z: Sequence[float], dim: int) -> np.ndarray:
+        x = np.full(dim, 0.5)
+        for i, v in self.fixed.items():
+            x[i] = v
+        x[self.active] = z
+        return x
+
+    def poll(self, rng: np.random.Generator) -> list[np.ndarray]:
+        """x ± h along the columns of a random orthonormal basis of the active coordinates
+        (clipped to [0, 1], repeats left out): fresh directions every poll, so the search does
+        not stall at a kink of the smallest-margin objective that no coordinate direction
+        descends from."""
+        n = len(self.active)
+        basis, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        out: list[np.ndarray] = []
+        for j in range(n):
+            for sgn in (1.0, -1.0):
+                z = np.clip(self.x + sgn * self.h * basis[:, j], 0.0, 1.0)
+                if not np.array_equal(z, self.x) and not any(np.array_equal(z, o) for o in out):
+                    out.append(z)
+        return out
+
+    def update(self, zs: Sequence[np.ndarray], fs: Sequence[float],
+               rng: np.random.Generator) -> None:
+        """Move to the best polled point if it improves, else halve h; restart when h is
+        below 1/128 (or nothing can be polled) from the next unused start, else a random
+        point."""
+        if fs:
+            k = int(np.argmin(fs))
+            self.best = min(self.best, float(fs[k]))
+            if fs[k] < self.f:
+                self.x, self.f = zs[k], float(fs[k])
+                self.h = min(2.0 * self.h, 0.5)
+                return
+        self.h *= 0.5
+        if self.h < 1 / 128 or not fs:
+            if self.starts:
+                self.f, self.x = self.starts.pop(0)
+            else:
+                self.x, self.f = rng.random(len(self.active)), math.inf
+            self.h = 0.25
+
+
+def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
+                   arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
+                   rng: np.random.Generator) -> None:
+    """Per-arm Latin hypercubes, then pattern search with successive halving across arms.
+
+    Phase 1 evaluates a Latin hypercube of 2·(active coordinates) + 2 points in every arm
+    (:func:`shape_arms`; at most a third of the budget in all). Phase 2 polls every live
+    arm's incumbent in one batch per round (:meth:`_Arm.poll`), and each time another sixth
+    of the budget is spent the worse half of the live arms (by the lowest margin each has
+    reached) is dropped, down to one. Runs until ``evaluate`` raises.
+    """
+    from scipy.stats import qmc
+
+    arms = [_Arm(label, dict(fixed), list(active)) for label, fixed, active in arms_of]
+    sizes = [2 * len(a.active) + 2 for a in arms]
+    cap = max(budget // 3, len(arms))
+    if sum(sizes) > cap:
+        sizes = [max(1, s * cap // sum(sizes)) for s in sizes]
+    batch, owner = [], []
+    for k, (a, n) in enumerate(zip(arms, sizes, strict=True)):
+        zs = (qmc.LatinHypercube(d=len(a.active), rng=rng).random(n) if a.active
+              else np.zeros((1, 0)))
+        for z in zs:
+            batch.append(z)
+            owner.append(k)
+    fs = evaluate([arms[k].full(z, dim) for k, z in zip(owner, batch, strict=True)])
+    for k, a in enumerate(arms):
+        mine = sorted(((f, z) for f, z, o in zip(fs, batch, owner, strict=False) if o == k),
+                      key=lambda t: t[0])
+        a.starts = mine[1:]
+        a.f, a.x = mine[0] if mine else (math.inf, rng.random(len(a.active)))
+        a.best = a.f
+    live = [a for a in arms if a.active]
+    if not live:
+        return
+    spent, next_cut = len(fs), len(fs)
+    while True:
+        live.sort(key=lambda a: a.best)
+        while spent >= next_cut and len(live) > 1:
+            live = live[:(len(live) + 1) // 2]
+            next_cut += budget // 8
+        polls = [(a, z) for a in live for z in a.poll(rng)]
+        fs = evaluate([a.full(z, dim) for a, z in polls]) if polls else []
+        spent += len(fs)
+        for a in live:
+            mine = [(z, f) for (b, z), f in zip(polls, fs, strict=False) if b is a]
+            a.update([z for z, _ in mine], [f for _, f in mine], rng)
+
+
+def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
+           method: str = "shapes",
            budget: int = 400, seed: int = 0, max_seconds: float | None = None,
-           stop_at_first: bool = True,
+           stop_at_first: bool = True, space: SearchSpace | None = None,
            on_batch: Callable[[SearchResult], None] | None = None) -> SearchResult:
-    """Minimise the objective over [0, 1]^dim: differential evolution ("de") from a Latin
-    hypercube, or the Monte Carlo baseline ("mc", uniform points), in batches.
+    """Minimise the objective over [0, 1]^dim in batches: the default search ("shapes",
+    :func:`_shapes_search`), differential evolution ("de") from a Latin hypercube, CMA-ES
+    ("cma"), or the Monte Carlo baseline ("mc", uniform points).
 
     Parameters
     ----------
@@ -633,8 +801,11 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
     map_points : callable
         ``map_points(points) -> rows`` in the same order; a point is ``{"method", "eval",
         "x0", …}``, a row carries ``inside``, ``objective``, ``failed``.
-    method : {"de", "cma", "mc"}
-        ``"cma"``: CMA-ES (the ``cma`` package) from the best point of a Latin hypercube.
+    method : {"shapes", "de", "cma", "mc"}
+        ``"shapes"``: a Latin hypercube in each (reference shape, plant) arm, then pattern
+        search from each arm's best point with successive halving across arms (it needs
+        ``space`` to know the arms; without it, one arm of every coordinate). ``"cma"``:
+        CMA-ES (the ``cma`` package) from the best point of a Latin hypercube.
     budget : int
         Most evaluations.
     seed : int
@@ -643,6 +814,8 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
         Stop before a batch that would start after this many seconds.
     stop_at_first : bool
         Stop after the batch in which the first counterexample was found.
+    space : SearchSpace, optional
+        The coordinates' meaning (the arms of ``"shapes"``).
     on_batch : callable, optional
         Called with the result so far after every batch (progress).
     """
@@ -681,6 +854,10 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
         elif method == "mc":
             while True:
                 evaluate(rng.random((pop, dim)))
+        elif method == "shapes":
+            arms = (shape_arms(space.names, space.families, space.plants) if space is not None
+                    else [("all", {}, list(range(dim)))])
+            _shapes_search(evaluate, dim, arms, budget, rng)
         elif method == "cma":
             _cma_with_restarts(evaluate, dim, pop, rng)
         elif method == "de":
@@ -694,7 +871,7 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *, method: 
                                    polish=False, updating="deferred", workers=workers,
                                    rng=rng, mutation=(0.5, 1.0), recombination=0.7)
         else:
-            raise ValueError(f"unknown method {method!r} (de, cma or mc)")
+            raise ValueError(f"unknown method {method!r} (shapes, de, cma or mc)")
     except _Stop as stop:
         res.stopped = stop.why
     res.elapsed_s = time.perf_counter() - t0
@@ -828,11 +1005,13 @@ def summarise(targets: Sequence[str], searches: list[SearchResult]) -> Outcome:
 
 def falsify(dim: int, targets: Sequence[str], map_points: Callable[[list[dict]], list[dict]],
             *, budget: int, seed: int, baseline: int = 0, max_seconds: float | None = None,
-            stop_at_first: bool = True,
+            stop_at_first: bool = True, space: SearchSpace | None = None,
+            method: str = DEFAULT_METHOD,
             on_batch: Callable[[SearchResult], None] | None = None) -> Outcome:
-    """The falsifier (``budget`` evaluations) then the Monte Carlo baseline (``baseline``)."""
-    searches = [search(dim, map_points, method="de", budget=budget, seed=seed,
-                       max_seconds=max_seconds, stop_at_first=stop_at_first,
+    """The falsifier (``method``, ``budget`` evaluations) then the Monte Carlo baseline
+    (``baseline``)."""
+    searches = [search(dim, map_points, method=method, budget=budget, seed=seed,
+                       max_seconds=max_seconds, stop_at_first=stop_at_first, space=space,
                        on_batch=on_batch)]
     if baseline > 0:
         searches.append(search(dim, map_points, method="mc", budget=baseline, seed=seed,

@@ -18,7 +18,7 @@ import numpy as np
 __all__ = ["render_falsify_html", "worst_trace"]
 
 _W, _H, _PAD = 640, 260, 48
-_COLOURS = {"de": "#1f6fb4", "mc": "#e07b00", "bound": "#b00020", "trace": "#1f6fb4"}
+_COLOURS = {"shapes": "#1f6fb4", "de": "#1f6fb4", "cma": "#1f6fb4", "mc": "#e07b00", "bound": "#b00020", "trace": "#1f6fb4"}
 
 
 def _esc(x: Any) -> str:
@@ -149,7 +149,10 @@ def render_falsify_html(*, design: Any, targets: Sequence[str],
     settings : mapping
         Shown as given (budget, seed, workers, ...).
     """
-    names = {"de": "falsifier (differential evolution from a Latin hypercube)",
+    names = {"shapes": "falsifier (Latin hypercube per reference shape and plant, pattern "
+                       "search, successive halving)",
+             "de": "falsifier (differential evolution from a Latin hypercube)",
+             "cma": "falsifier (CMA-ES)",
              "mc": "Monte Carlo baseline (uniform)"}
     curves = []
     for s in searches:
