@@ -325,3 +325,61 @@ def test_check_option_falsify_reports_the_counterexample(tmp_path, capsys):
     dw = next(c for c in data["checks"] if c["id"] == "assume.dw")
     assert dw["status"] == "fail" and "falsify-dw-1.toml" in dw["message"]
     assert (tmp_path / "fz" / "falsify-dw-1.toml").exists()
+
+
+def test_summarise_keeps_the_lowest_margin_failing_row_per_target():
+    # hand-made rows: each refuted target gets its own counterexample, the row with its lowest
+    # margin (not the first found, not one row for every target)
+    rows = [
+        {"inside": True, "failed": "assume.dw", "margin.assume.dw": -0.01,
+         "margin.sim.constraints": 0.2, "describe": "a"},
+        {"inside": True, "failed": "assume.dw,sim.constraints", "margin.assume.dw": -0.002,
+         "margin.sim.constraints": -0.03, "describe": "b"},
+        {"inside": True, "failed": "assume.dw", "margin.assume.dw": -0.05,
+         "margin.sim.constraints": 0.1, "describe": "c"},
+        {"inside": False, "failed": "assume.dw", "margin.assume.dw": -9.0, "describe": "out"},
+        {"inside": True, "failed": "", "margin.assume.dw": 0.3, "margin.sim.constraints": 0.4,
+         "margin.sim.bound": 0.5, "describe": "d"},
+    ]
+    res = F.SearchResult(method="shapes", rows=rows, stopped="budget", elapsed_s=0.0)
+    out = F.summarise(("assume.dw", "sim.constraints", "sim.bound"), [res])
+    assert {t: r["describe"] for t, r in out.found.items()} == {"assume.dw": "c",
+                                                                  "sim.constraints": "b"}
+    assert out.lowest["assume.dw"]["margin"] == -0.05
+    assert out.lowest["sim.bound"]["margin"] == 0.5 and "sim.bound" not in out.found
+
+
+def test_falsification_figure_draws_only_finite_searches():
+    from pamcert.render.html.figures import falsification_figure
+
+    assert falsification_figure([("a", [math.inf, math.inf])], label="x") is None
+    svg = falsification_figure([("a", [math.inf, 0.3, 0.1]), ("b", [0.2, 0.2, -0.1])],
+                               label="lowest margin")
+    assert svg.startswith("<svg") and 'aria-label="lowest margin"' in svg
+
+
+def test_report_falsify_adds_a_falsification_section(tmp_path, capsys):
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    page, plain = tmp_path / "r.html", tmp_path / "plain.html"
+    code = cli.main(["report", str(design), "--no-sim", "--falsify", "40", "--falsify-out",
+                     str(tmp_path / "fz"), "-o", str(page)])
+    capsys.readouterr()
+    assert code == 1  # the counterexample fails assume.dw: not certified
+    html = page.read_text(encoding="utf-8")
+    section = html[html.index('<section id="falsification">'):]
+    section = section[:section.index("</section>")]
+    assert 'href="#falsification"' in html
+    assert "[10°, 30°/s]" in section  # the searched envelope, from the design's ref_max
+    row = section[section.index("<code>assume.dw</code>"):]
+    row = row[:row.index("</tr>")]
+    assert "REFUTED" in row and "falsify-dw-1.toml" in row
+    assert (tmp_path / "fz" / "falsify-dw-1.toml").exists()
+    assert "<svg" in section
+    # every counterexample listed is a file that was written
+    for name in {s.split("<")[0] for s in section.split('<td class="break mono">')[1:]}:
+        if name.endswith(".toml"):
+            assert (tmp_path / "fz" / name).exists(), name
+    assert cli.main(["report", str(design), "--no-sim", "-o", str(plain)]) == 0
+    capsys.readouterr()
+    assert 'id="falsification"' not in plain.read_text(encoding="utf-8")

@@ -90,6 +90,16 @@ def _add_run_options(p: argparse.ArgumentParser, *, no_sim: bool = True,
                         "steps refuses a design estimated above it, and the runs stop when it "
                         "passes (sim.budget is inconclusive and says what ran); 0: no budget")
 
+def _add_falsify_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--falsify", type=int, metavar="N",
+                   help="after the checks, search the certified envelope with N "
+                        "simulations (pamcert falsify): a counterexample fails its "
+                        "check; otherwise the lowest margin joins the assumptions (and the "
+                        "report gets a falsification section)")
+    p.add_argument("--falsify-out", metavar="DIR",
+                   help="where --falsify writes (default falsify/<design name>)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (importing nothing heavy)."""
     parser = _Parser(
@@ -136,12 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="print every check with its full message (default: failing and "
                             "undecided checks in full, warnings grouped by cause, the other "
                             "checks one line each)")
-    check.add_argument("--falsify", type=int, metavar="N",
-                       help="after the checks, search the certified envelope with N "
-                            "simulations (pamcert falsify): a counterexample fails its "
-                            "check; otherwise the lowest margin joins the assumptions")
-    check.add_argument("--falsify-out", metavar="DIR",
-                       help="where --falsify writes (default falsify/<design name>)")
+    _add_falsify_options(check)
 
     diff = command(
         "diff", help="compare two designs: changed parameters, checks before -> after "
@@ -178,12 +183,15 @@ def build_parser() -> argparse.ArgumentParser:
                "  SOURCE_DATE_EPOCH=1765000000 pamcert report examples/certified*.toml "
                "examples/paper_*.toml\n"
                "                                          (regenerates reports/, reproducibly)\n"
-               "  pamcert report gains.toml -o review.html --no-sim\n")
+               "  pamcert report gains.toml -o review.html --no-sim\n"
+               "  pamcert report examples/certified.toml --falsify 200   with a falsification "
+               "section\n")
     report.add_argument("files", nargs="+", metavar="FILE")
     report.add_argument("-o", "--out", metavar="PATH",
                         help="the HTML file (one design) or a folder for "
                              "<design-name>.html (default: reports)")
     _add_run_options(report)
+    _add_falsify_options(report)
 
     sim = command(
         "simulate", help="simulate the scenarios of a design and write CSV trajectories",

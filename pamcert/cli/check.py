@@ -53,14 +53,15 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             outcome[slots[j]] = error
             print_error(error)
             continue
+        section = None
         if getattr(args, "falsify", None):
-            from pamcert.cli.falsify import falsify_result
+            from pamcert.cli.falsify import run_falsification
 
-            result = falsify_result(result, args.falsify, jobs=args.jobs, out=Path(
+            result, section = run_falsification(result, args.falsify, jobs=args.jobs, out=Path(
                 args.falsify_out or Path("falsify") / result.design.name))
         outcome[slots[j]] = result
         if html_paths:
-            reports.append((result, html_paths[j]))
+            reports.append((result, html_paths[j], section))
         if fmt == "text" and not args.quiet:
             from pamcert.render import render_text
 
@@ -95,8 +96,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         from pamcert.render import render_junit
 
         atomic_write_text(args.junit, render_junit(results, errors), protected=inputs)
-    for result, path in reports:
-        write_report(result, path, inputs)
+    for result, path, section in reports:
+        write_report(result, path, inputs, falsification=section)
     return code
 
 def print_summary(outcome: list, *, quiet: bool, color: bool) -> None:

@@ -249,13 +249,15 @@ def design_text(design) -> str | None:
         return None
     return raw.decode("utf-8", errors="replace").replace("\r\n", "\n")
 
-def write_report(result, path: str, inputs: Sequence[str]) -> None:
+def write_report(result, path: str, inputs: Sequence[str], *,
+                 falsification: dict | None = None) -> None:
     """The HTML design review of one result (:func:`pamcert.render_html`), written atomically,
     never over an input.
 
     With ``SOURCE_DATE_EPOCH`` set the report is reproducible: the same design and software
     give the same bytes (its time stamp is that epoch; wall-clock measurements and the state of
-    the git work tree, which are not inputs, are left out).
+    the git work tree, which are not inputs, are left out). ``falsification``: the section
+    of ``--falsify N`` (:func:`pamcert.cli.falsify.falsification_section`).
     """
     from pamcert import render_html
     from pamcert.cli.gitio import design_commit
@@ -265,5 +267,6 @@ def write_report(result, path: str, inputs: Sequence[str]) -> None:
         result, commit = result.without_wall_clock(), None
     else:
         commit = design_commit(result.design.source.path)
-    html = render_html(result, design_text=design_text(result.design), git_commit=commit)
+    html = render_html(result, design_text=design_text(result.design), git_commit=commit,
+                       falsification=falsification)
     atomic_write_text(path, html, protected=tuple(inputs))

@@ -21,7 +21,8 @@ from typing import Any
 
 from pamcert.errors import UsageError
 
-__all__ = ["add_parser", "falsify_result", "run", "run_search"]
+__all__ = ["add_parser", "falsification_section", "falsify_result", "run",
+           "run_falsification", "run_search"]
 
 EXAMPLES = """\
 examples:
@@ -247,17 +248,76 @@ def falsify_result(result: Any, n: int, *, out: Path, jobs: int | None = None,
     assumptions' messages and ledger notes say the lowest margin reached
     ("falsification, 400 runs: lowest margin 0.021 at step 8.9° on model1").
     """
+    return run_falsification(result, n, out=out, jobs=jobs, seed=seed)[0]
+
+
+def _envelope(design: Any, space: Any) -> dict[str, str]:
+    """What the search covered, in the design's terms (degrees, seconds)."""
+    fs = design.falsify
+    deg = math.degrees
+    env = {"constraints.ref_max": f"[{deg(space.ref_max[0]):.4g}°, "
+                                  f"{deg(space.ref_max[1]):.4g}°/s] (TD output v1, v2)",
+           "references": ", ".join(fs.references)
+           + (f" ({fs.steps} levels)" if "steps" in fs.references else ""),
+           "plants": ", ".join(fs.plants),
+           "duration": f"{fs.duration:.4g} s"}
+    if "sine" in fs.references:
+        env["sine frequency"] = f"[{fs.frequency[0]:.4g}, {fs.frequency[1]:.4g}] Hz"
+    (t0, t1), (w0, w1) = fs.initial_s
+    env["initial θ(0), θ'(0)"] = (f"[{deg(t0):.4g}°, {deg(t1):.4g}°] × [{deg(w0):.4g}°/s, "
+                                  f"{deg(w1):.4g}°/s]")
+    if fs.disturbance_scale != (1.0, 1.0):
+        env["d, f scale"] = f"[{fs.disturbance_scale[0]:.4g}, {fs.disturbance_scale[1]:.4g}]"
+    for k, lo, hi in space.plant_range:
+        env[f"plant.range.{k}"] = f"[{lo:.6g}, {hi:.6g}]"
+    return env
+
+
+def falsification_section(outcome: Any, ctx: dict, written: Sequence[dict], *,
+                          settings: dict) -> dict:
+    """The report's falsification section as plain data
+    (:func:`pamcert.render.html.context.render_html`'s ``falsification``)."""
+    by_target = {c["target"]: c for c in written}
+    targets = []
+    for t in outcome.targets:
+        lo = outcome.lowest.get(t)
+        cex = by_target.get(t)
+        targets.append({"target": t, "margin": None if lo is None else lo["margin"],
+                        "where": None if lo is None else lo["describe"],
+                        "file": None if cex is None else cex["file"]})
+    labels = {"mc": "Monte Carlo baseline"}
+    return {"settings": settings, "envelope": _envelope(ctx["design"], ctx["space"]),
+            "targets": targets,
+            "counterexamples": [{k: c[k] for k in ("name", "target", "margin", "describe",
+                                                   "file")} for c in written],
+            "convergence": [(f"{labels.get(s.method, f'falsifier ({s.method})')}: "
+                             f"{len(s.rows)} evaluations", s.best_so_far())
+                            for s in outcome.searches]}
+
+
+def run_falsification(result: Any, n: int, *, out: Path, jobs: int | None = None,
+                      seed: int | None = None, command: str = "pamcert check --falsify"
+                      ) -> tuple[Any, dict]:
+    """(``result`` with the search's evidence in its checks, the report's falsification
+    section): what ``check --falsify N`` and ``report --falsify N`` run (see
+    :func:`falsify_result`)."""
     from pamcert.checks import Check
 
     text = Path(result.design.source.path).read_text(encoding="utf-8")
+    seed = result.design.falsify.seed if seed is None else seed
     outcome, ctx = run_search(result, text, targets=None, budget=n, max_seconds=None,
                               seed=seed, baseline=0, data=out / "evaluations", jobs=jobs,
                               serial=jobs is None or jobs <= 1, quiet=True)
-    written = write_outputs(outcome, ctx, text, out, seed=result.design.falsify.seed
-                            if seed is None else seed,
-                            settings={"budget": n, "from": "pamcert check --falsify"},
+    written = write_outputs(outcome, ctx, text, out, seed=seed,
+                            settings={"budget": n, "from": command},
                             protected=(result.design.source.path,))
     runs = outcome.evaluations
+    section = falsification_section(
+        outcome, ctx, written,
+        settings={"simulations": f"{runs} of a budget of {n}",
+                  "search": _method_name(outcome), "seed": seed,
+                  "stopped": outcome.searches[0].stopped if outcome.searches else "—",
+                  "outputs": str(out)})
     by_target = {c["target"]: c for c in written}
     checks = list(result.checks)
     ids = {c.id: i for i, c in enumerate(checks)}
@@ -288,4 +348,15 @@ def falsify_result(result: Any, n: int, *, out: Path, jobs: int | None = None,
                                 f"sim.{cex['name']}.{kind}", key="scenario"))
     ledger = tuple(dataclasses.replace(a, note=f"{a.note}; {notes[a.name]}")
                    if a.name in notes else a for a in result.assumptions)
-    return dataclasses.replace(result, checks=tuple(checks), assumptions=ledger)
+    return (dataclasses.replace(result, checks=tuple(checks), assumptions=ledger),
+            section)
+
+
+def _method_name(outcome: Any) -> str:
+    """The falsifier's method, as the report names it."""
+    from pamcert.sweep.falsify_report import METHOD_NAMES
+
+    if not outcome.searches:
+        return "—"
+    m = outcome.searches[0].method
+    return METHOD_NAMES.get(m, m)

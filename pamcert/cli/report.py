@@ -23,7 +23,8 @@ __all__ = ['run']
 
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    """``pamcert report FILE... [-o PATH]``: certify, then write the HTML reviews."""
+    """``pamcert report FILE... [-o PATH] [--falsify N]``: certify (and falsify), then write
+    the HTML reviews."""
     from pamcert.render import summary_line
 
     designs, _, outcome = load_all(args)
@@ -38,7 +39,16 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             print_error(error)
             errors.append(error)
             continue
-        write_report(result, paths[j], args.files)
+        section = None
+        if args.falsify:
+            from pathlib import Path
+
+            from pamcert.cli.falsify import run_falsification
+
+            result, section = run_falsification(
+                result, args.falsify, jobs=args.jobs, command="pamcert report --falsify",
+                out=Path(args.falsify_out or Path("falsify") / result.design.name))
+        write_report(result, paths[j], args.files, falsification=section)
         print(summary_line(result, color=color))
         print(f"{designs[j].source.path} -> {paths[j]}")
         results.append(result)

@@ -771,7 +771,7 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
     live = [a for a in arms if a.active]
     if not live:
         return
-    spent, next_cut = len(fs), len(fs)
+    spent, next_cut = len(fs), len(fs) + budget // 6
     while True:
         live.sort(key=lambda a: a.best)
         while spent >= next_cut and len(live) > 1:

@@ -15,10 +15,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["render_falsify_html", "worst_trace"]
+__all__ = ["METHOD_NAMES", "render_falsify_html", "worst_trace"]
+
+#: What each search method is (:func:`pamcert.sweep.falsify.search`).
+METHOD_NAMES = {"shapes": "a Latin hypercube per reference shape and plant, then pattern "
+                          "search with successive halving",
+                "de": "differential evolution from a Latin hypercube",
+                "cma": "CMA-ES from the best Latin-hypercube point",
+                "mc": "Monte Carlo baseline (uniform)"}
 
 _W, _H, _PAD = 640, 260, 48
-_COLOURS = {"shapes": "#1f6fb4", "de": "#1f6fb4", "cma": "#1f6fb4", "mc": "#e07b00", "bound": "#b00020", "trace": "#1f6fb4"}
+_COLOURS = {"shapes": "#1f6fb4", "de": "#1f6fb4", "cma": "#1f6fb4", "mc": "#e07b00",
+            "bound": "#b00020", "trace": "#1f6fb4"}
 
 
 def _esc(x: Any) -> str:
@@ -149,11 +157,7 @@ def render_falsify_html(*, design: Any, targets: Sequence[str],
     settings : mapping
         Shown as given (budget, seed, workers, ...).
     """
-    names = {"shapes": "falsifier (Latin hypercube per reference shape and plant, pattern "
-                       "search, successive halving)",
-             "de": "falsifier (differential evolution from a Latin hypercube)",
-             "cma": "falsifier (CMA-ES)",
-             "mc": "Monte Carlo baseline (uniform)"}
+    names = {k: (v if k == "mc" else f"falsifier ({v})") for k, v in METHOD_NAMES.items()}
     curves = []
     for s in searches:
         best = np.array(s.best_so_far(), dtype=float)

@@ -1195,8 +1195,46 @@ def _ledger(result: CertificationResult) -> list[dict]:
     return out
 
 
+def _falsification(section: Mapping[str, Any] | None) -> dict | None:
+    """The falsification section (``pamcert report --falsify N``) as the template shows it.
+
+    ``section`` is plain data from the command line: ``settings`` and ``envelope`` ({key:
+    value}), ``targets`` ([{"target", "margin", "where", "file"}]), ``counterexamples``
+    ([{"name", "target", "margin", "describe", "file"}]) and ``convergence`` ([(search label,
+    lowest margin after each evaluation)]).
+    """
+    if section is None:
+        return None
+    from pamcert.render.html import figures as F
+
+    targets = []
+    for t in section.get("targets", ()):
+        m = t.get("margin")
+        finite = m is not None and math.isfinite(m)
+        status = ("refuted" if t.get("file") else "never decided" if m is None
+                  else "not refuted")
+        targets.append({"target": t["target"], "status": status,
+                        "margin": fmt(m, 4) if finite else ("—" if m is None else "no margin"),
+                        "where": t.get("where") or "—", "file": t.get("file") or ""})
+    svg = F.falsification_figure(list(section.get("convergence", ())),
+                                 label="lowest margin over falsification evaluations")
+    return {
+        "settings": [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+                     for k, v in (section.get("settings") or {}).items()],
+        "envelope": [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
+                     for k, v in (section.get("envelope") or {}).items()],
+        "targets": targets,
+        "counterexamples": [{"name": c["name"], "target": c["target"],
+                             "margin": fmt(c.get("margin"), 4),
+                             "describe": c.get("describe") or "—", "file": c.get("file") or ""}
+                            for c in section.get("counterexamples", ())],
+        "figure": svg,
+    }
+
+
 def build_context(result: CertificationResult, figures: ReportFigures, *,
-                  design_text: str | None = None, git_commit: str | None = None) -> dict:
+                  design_text: str | None = None, git_commit: str | None = None,
+                  falsification: Mapping[str, Any] | None = None) -> dict:
     """Everything the template shows, as plain strings, numbers, lists and dicts.
 
     Strings from the design file stay plain strings here: the template escapes them.
@@ -1231,6 +1269,7 @@ def build_context(result: CertificationResult, figures: ReportFigures, *,
         "qp_stats": [{"key": k, "value": _leaf_text(v) if not isinstance(v, str) else v}
                      for k, v in _flatten(_get(sim, "qp_stats", {}) or {})],
         "monte_carlo": _monte_carlo(result),
+        "falsification": _falsification(falsification),
         "paper_vs_derivation": [p.to_dict() for p in result.paper_vs_derivation],
         "assumptions": assumed,
         "ledger": _ledger(result),
@@ -1285,7 +1324,8 @@ def _svg_markup(svg: str | None) -> Any:
 
 
 def render_html(result: CertificationResult, *, design_text: str | None = None,
-                git_commit: str | None = None) -> str:
+                git_commit: str | None = None,
+                falsification: Mapping[str, Any] | None = None) -> str:
     """The complete, self-contained HTML report of one result.
 
     Parameters
@@ -1295,6 +1335,9 @@ def render_html(result: CertificationResult, *, design_text: str | None = None,
         The design file's text, shown (escaped) in the report for the record.
     git_commit : str, optional
         Commit of the design file when it is in a git repository.
+    falsification : mapping, optional
+        A falsification's summary (``pamcert report --falsify N``, plain data: see
+        :func:`_falsification`): adds the report's falsification section.
 
     Returns
     -------
@@ -1302,7 +1345,8 @@ def render_html(result: CertificationResult, *, design_text: str | None = None,
         One HTML document: inline CSS and SVG, no script, nothing fetched.
     """
     figures = report_figures(result)
-    ctx = build_context(result, figures, design_text=design_text, git_commit=git_commit)
+    ctx = build_context(result, figures, design_text=design_text, git_commit=git_commit,
+                        falsification=falsification)
     return environment().get_template(TEMPLATE_NAME).render(**ctx)
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "bound_figure",
     "controller_style",
     "cost_figure",
+    "falsification_figure",
     "decimate",
     "poles_figure",
     "scenario_figures",
@@ -901,6 +902,38 @@ def cost_figure(groups: Sequence[tuple[str, Sequence[tuple[str, float]]]], *,
                   ncol=len(controllers), frameon=False, borderaxespad=0.2)
         fig.subplots_adjust(left=0.09, right=0.985, bottom=0.12, top=0.8)
         return svg_string(fig, key="costs", label=label)
+
+
+def falsification_figure(series: Sequence[tuple[str, Sequence[float]]], *, label: str
+                         ) -> str | None:
+    """The lowest normalised margin reached over the evaluations of each search (a step
+    line per search: falsifier, Monte Carlo baseline), with the line 0 where a check fails.
+
+    ``series`` are (search label, lowest margin after each evaluation; inf before the first
+    evaluation inside the envelope). None when no search has a finite value.
+    """
+    lines = []
+    for name, ys in series:
+        y = np.asarray(ys, dtype=float)
+        if y.size and np.isfinite(y).any():
+            lines.append((name, np.arange(1, y.size + 1, dtype=float), y))
+    if not lines:
+        return None
+    colours = (SOUND_COLOUR, "#ff7f0e", "#2ca02c")
+    with _rc():
+        fig = _new_figure(7.2, 2.6)
+        ax = fig.subplots()
+        for k, (name, x, y) in enumerate(lines):
+            ok = np.isfinite(y)
+            ax.step(x[ok], y[ok], where="post", color=colours[k % len(colours)], label=name)
+        ax.axhline(0.0, color=BOUND_COLOUR, lw=0.8, ls="--", label="0: a check fails")
+        ax.set_xlabel("evaluations")
+        ax.set_ylabel("lowest margin")
+        ax.set_title("lowest normalised margin of the targeted checks over evaluations",
+                     loc="right")
+        ax.legend(loc="upper right", fontsize=6.5, frameon=False)
+        fig.subplots_adjust(left=0.09, right=0.985, bottom=0.17, top=0.88)
+        return svg_string(fig, key="falsification", label=label)
 
 
 def _has_data(ax: Any) -> bool:
