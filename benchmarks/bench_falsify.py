@@ -1,17 +1,21 @@
-"""Falsifier against Monte Carlo: evaluations to the first counterexample, over seeds.
+"""Falsifier against Monte Carlo: evaluations to the first counterexample and the lowest
+margin reached at a fixed budget, over seeds, all methods in the same run.
 
 Usage::
 
-    python benchmarks/bench_falsify.py [--dw-max 16.4] [--references step,sine]
-                                       [--seeds 5] [--budget 150]
+    python benchmarks/bench_falsify.py [--dw-max 16.4] [--rate-max 30] [--references step,sine]
+                                       [--seeds 5] [--budget 150] [--methods shapes,de,mc]
 
 On ``examples/certified.toml`` with ``dw_max`` replaced (16.4 rad/s^3 by default: an 8.9 deg
-step inside the envelope reaches 16.79) and, optionally, the searched reference kinds
-restricted (``[falsify] references``), runs the differential-evolution falsifier and the
-uniform Monte Carlo baseline with the same evaluation function, in this process, for each seed,
-and prints the evaluations each needed to find the first counterexample (censored at the
-budget: ">N"), and the median and mean of both measured in the same run. A median below the
-baseline's is the falsifier beating Monte Carlo.
+step inside the envelope reaches 16.79; 17.6 makes counterexamples rare) and the envelope's
+rate bound set to ``--rate-max`` deg/s (30 by default, the example's envelope before
+falsification narrowed it to 28, where no counterexample to dw_max = 16.4 is known), and
+optionally the searched reference kinds restricted (``[falsify] references``), runs every
+method with the same evaluation function, in this process, for each seed, over the whole
+budget, and prints per method the evaluations to the first counterexample (censored at the
+budget: ">N"; median and mean) and the lowest assume.dw margin reached within the budget
+(median and worst seed). Lower is better for both: a method that keeps lowering the worst
+margin is what a falsifier needs.
 """
 
 from __future__ import annotations

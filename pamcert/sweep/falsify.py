@@ -692,6 +692,8 @@ class _Arm:
     h: float = 0.25
     best: float = math.inf
     starts: list[tuple[float, np.ndarray]] = dataclasses.field(default_factory=list)
+    stalled: bool = False
+    run_start_best: float = math.inf
 
     def full(self, z: Sequence[float], dim: int) -> np.ndarray:
         x = np.full(dim, 0.5)
@@ -729,6 +731,9 @@ class _Arm:
                 return
         self.h *= 0.5
         if self.h < 1 / 128 or not fs:
+            # a local run that ended without lowering the arm's best margin: the arm stalls
+            self.stalled = self.best >= self.run_start_best
+            self.run_start_best = self.best
             if self.starts:
                 self.f, self.x = self.starts.pop(0)
             else:
@@ -745,7 +750,9 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
     (:func:`shape_arms`; at most a third of the budget in all). Phase 2 polls every live
     arm's incumbent in one batch per round (:meth:`_Arm.poll`), and each time another sixth
     of the budget is spent the worse half of the live arms (by the lowest margin each has
-    reached) is dropped, down to one. Runs until ``evaluate`` raises.
+    reached) is dropped, down to one; a live arm whose local run ended without lowering its
+    best margin (it stalled) swaps places with the best dropped arm. Runs until
+    ``evaluate`` raises.
     """
     from scipy.stats import qmc
 
