@@ -267,6 +267,7 @@ def write_report(result, path: str, inputs: Sequence[str], *,
         result, commit = result.without_wall_clock(), None
     else:
         commit = design_commit(result.design.source.path)
+    extra = {} if falsification is None else {"falsification": falsification}
     html = render_html(result, design_text=design_text(result.design), git_commit=commit,
-                       falsification=falsification)
+                       **extra)
     atomic_write_text(path, html, protected=tuple(inputs))
