@@ -761,13 +761,14 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
     cap = max(budget // 3, len(arms))
     if sum(sizes) > cap:
         sizes = [max(1, s * cap // sum(sizes)) for s in sizes]
+    samples = [qmc.LatinHypercube(d=len(a.active), rng=rng).random(n) if a.active
+               else np.zeros((1, 0)) for a, n in zip(arms, sizes, strict=True)]
     batch, owner = [], []
-    for k, (a, n) in enumerate(zip(arms, sizes, strict=True)):
-        zs = (qmc.LatinHypercube(d=len(a.active), rng=rng).random(n) if a.active
-              else np.zeros((1, 0)))
-        for z in zs:
-            batch.append(z)
-            owner.append(k)
+    for j in range(max(len(z) for z in samples)):  # arms interleaved: every arm early
+        for k, zs in enumerate(samples):
+            if j < len(zs):
+                batch.append(zs[j])
+                owner.append(k)
     fs = evaluate([arms[k].full(z, dim) for k, z in zip(owner, batch, strict=True)])
     for k, a in enumerate(arms):
         mine = sorted(((f, z) for f, z, o in zip(fs, batch, owner, strict=False) if o == k),
