@@ -148,10 +148,11 @@ def test_true_plant_must_lie_inside_the_plant_range(tmp_path):
     assert err.value.key == "scenario.4.true_plant.m" and "[plant.range]" in str(err.value)
 
 
-@pytest.mark.parametrize("method", ["de", "mc"])
+@pytest.mark.parametrize("method", ["shapes", "mc"])
 def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     ctx, base = variant
-    res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0)
+    res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0,
+                   space=ctx["space"])
     assert res.first_violation is not None, "no counterexample in 80 evaluations"
     v1, v2 = ctx["design"].constraints.ref_max
     for r in res.rows:
@@ -161,11 +162,54 @@ def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     assert found and all(r["margin.assume.dw"] < 0 for r in found)
 
 
-def test_search_is_reproducible_with_its_seed(variant):
+@pytest.mark.parametrize("method", ["shapes", "de"])
+def test_search_is_reproducible_with_its_seed(variant, method):
     ctx, base = variant
-    runs = [F.search(ctx["space"].dim, F.serial_map(base), method="de", budget=16, seed=5,
-                     stop_at_first=False) for _ in range(2)]
+    runs = [F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=16, seed=5,
+                     stop_at_first=False, space=ctx["space"]) for _ in range(2)]
     assert [r["objective"] for r in runs[0].rows] == [r["objective"] for r in runs[1].rows]
+
+
+def test_shape_arms_fix_the_categorical_coordinates_to_their_option(wide):
+    # every (shape, plant) pair is one arm; decoding any point of an arm gives that shape and
+    # plant, and moving an inactive coordinate does not change the scenario
+    ctx, _ = wide
+    space, design = ctx["space"], ctx["design"]
+    arms = F.shape_arms(space.names, space.families, space.plants)
+    assert len(arms) == len(space.families) * len(space.plants)
+    rng = np.random.default_rng(1)
+    seen = set()
+    for label, fixed, active in arms:
+        assert sorted([*fixed, *active]) == list(range(space.dim))
+        x = np.full(space.dim, 0.5)
+        for i, v in fixed.items():
+            x[i] = v
+        x[active] = rng.random(len(active))
+        cand = F.decode(space, x, design)
+        assert label == f"{cand.reference.kind} on {cand.plant}"
+        seen.add(label)
+        for i in fixed:
+            if space.names[i] in ("family", "plant"):
+                continue
+            y = x.copy()
+            y[i] = rng.random()
+            other = F.decode(space, y, design)
+            assert other.describe() == cand.describe(), space.names[i]
+    assert len(seen) == len(arms)
+
+
+def test_shapes_search_spends_exactly_the_budget_inside_the_unit_cube(variant):
+    ctx, base = variant
+    seen: list[list[float]] = []
+
+    def recording(points: list[dict]) -> list[dict]:
+        seen.extend([p[f"x{i}"] for i in range(ctx["space"].dim)] for p in points)
+        return F.serial_map(base)(points)
+
+    res = F.search(ctx["space"].dim, recording, method="shapes", budget=37, seed=3,
+                   stop_at_first=False, space=ctx["space"])
+    assert len(res.rows) == 37 == len(seen) and res.stopped == "budget"
+    assert np.all((np.array(seen) >= 0.0) & (np.array(seen) <= 1.0))
 
 
 def _check_json(path: Path, scenario: str, tmp_path: Path, capsys) -> dict:
@@ -281,3 +325,61 @@ def test_check_option_falsify_reports_the_counterexample(tmp_path, capsys):
     dw = next(c for c in data["checks"] if c["id"] == "assume.dw")
     assert dw["status"] == "fail" and "falsify-dw-1.toml" in dw["message"]
     assert (tmp_path / "fz" / "falsify-dw-1.toml").exists()
+
+
+def test_summarise_keeps_the_lowest_margin_failing_row_per_target():
+    # hand-made rows: each refuted target gets its own counterexample, the row with its lowest
+    # margin (not the first found, not one row for every target)
+    rows = [
+        {"inside": True, "failed": "assume.dw", "margin.assume.dw": -0.01,
+         "margin.sim.constraints": 0.2, "describe": "a"},
+        {"inside": True, "failed": "assume.dw,sim.constraints", "margin.assume.dw": -0.002,
+         "margin.sim.constraints": -0.03, "describe": "b"},
+        {"inside": True, "failed": "assume.dw", "margin.assume.dw": -0.05,
+         "margin.sim.constraints": 0.1, "describe": "c"},
+        {"inside": False, "failed": "assume.dw", "margin.assume.dw": -9.0, "describe": "out"},
+        {"inside": True, "failed": "", "margin.assume.dw": 0.3, "margin.sim.constraints": 0.4,
+         "margin.sim.bound": 0.5, "describe": "d"},
+    ]
+    res = F.SearchResult(method="shapes", rows=rows, stopped="budget", elapsed_s=0.0)
+    out = F.summarise(("assume.dw", "sim.constraints", "sim.bound"), [res])
+    assert {t: r["describe"] for t, r in out.found.items()} == {"assume.dw": "c",
+                                                                  "sim.constraints": "b"}
+    assert out.lowest["assume.dw"]["margin"] == -0.05
+    assert out.lowest["sim.bound"]["margin"] == 0.5 and "sim.bound" not in out.found
+
+
+def test_falsification_figure_draws_only_finite_searches():
+    from pamcert.render.html.figures import falsification_figure
+
+    assert falsification_figure([("a", [math.inf, math.inf])], label="x") is None
+    svg = falsification_figure([("a", [math.inf, 0.3, 0.1]), ("b", [0.2, 0.2, -0.1])],
+                               label="lowest margin")
+    assert svg.startswith("<svg") and 'aria-label="lowest margin"' in svg
+
+
+def test_report_falsify_adds_a_falsification_section(tmp_path, capsys):
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    page, plain = tmp_path / "r.html", tmp_path / "plain.html"
+    code = cli.main(["report", str(design), "--no-sim", "--falsify", "40", "--falsify-out",
+                     str(tmp_path / "fz"), "-o", str(page)])
+    capsys.readouterr()
+    assert code == 1  # the counterexample fails assume.dw: not certified
+    html = page.read_text(encoding="utf-8")
+    section = html[html.index('<section id="falsification">'):]
+    section = section[:section.index("</section>")]
+    assert 'href="#falsification"' in html
+    assert "[10°, 30°/s]" in section  # the searched envelope, from the design's ref_max
+    row = section[section.index("<code>assume.dw</code>"):]
+    row = row[:row.index("</tr>")]
+    assert "REFUTED" in row and "falsify-dw-1.toml" in row
+    assert (tmp_path / "fz" / "falsify-dw-1.toml").exists()
+    assert "<svg" in section
+    # every counterexample listed is a file that was written
+    for name in {s.split("<")[0] for s in section.split('<td class="break mono">')[1:]}:
+        if name.endswith(".toml"):
+            assert (tmp_path / "fz" / name).exists(), name
+    assert cli.main(["report", str(design), "--no-sim", "-o", str(plain)]) == 0
+    capsys.readouterr()
+    assert 'id="falsification"' not in plain.read_text(encoding="utf-8")
