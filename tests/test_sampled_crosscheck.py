@@ -57,18 +57,25 @@ def _states(run):
     return real_loop_states(run.theta, run.omega, run.s_hat, run.v1, run.v2, run.l)
 
 
-def test_polytope_is_robustly_invariant_for_the_linear_real_loop(k200):
-    """Points of O_s on its boundary (LP maxima of random combinations of its rows, with
-    v2 = 0 and |v1| ≤ v̄1), stepped with the worst-sign remainder: the successor is in O_s.
-    The loop here is the ZOH plant rows put on the controller rows by hand (not
-    :func:`sl.sampled_loop`)."""
-    d, r, poly = k200
+
+def _loop_by_hand(d, r):
+    """The nominal real loop at θ0 = 0: the ZOH plant rows put on the controller rows by hand
+    (not :func:`sl.sampled_loop`). Returns (maps, Γ, M)."""
     coef = r.model.coefficients
     maps = sl.controller_maps(d, r.model, r.sampled_local.K0)
     Phi, Gam = sl.plant_zoh(coef.b1 + d.plant.g / d.plant.l, d.T)
     M = maps.M_ctrl.copy()
     M[0:2, 0:2] = Phi
     M[0:2] += np.outer(Gam, coef.b0 * maps.K_u)
+    return maps, Gam, M
+
+def test_polytope_is_robustly_invariant_for_the_linear_real_loop(k200):
+    """Points of O_s on its boundary (LP maxima of random combinations of its rows, with
+    v2 = 0 and |v1| ≤ v̄1), stepped with the worst-sign remainder: the successor is in O_s.
+    The loop here is the ZOH plant rows put on the controller rows by hand (not
+    :func:`sl.sampled_loop`)."""
+    d, r, poly = k200
+    maps, Gam, M = _loop_by_hand(d, r)
     rng = np.random.default_rng(3)
     bounds = [(-1e3, 1e3)] * 16
     bounds[5] = (-poly.v_max[0], poly.v_max[0])
@@ -170,12 +177,7 @@ def test_increment_polytope_is_invariant_for_the_linear_real_loop(shipped):
     """Points (X, ρ̃(i−1)) of O_Z found by LPs (v2 = 0, |v1| ≤ v̄1, |ρ̃(i−1)| ≤ ρ_O), stepped
     with ρ̃(i) = ρ̃(i−1) ± D_O: the successor (X⁺, ρ̃(i)) is in O_Z."""
     d, r, poly = shipped
-    coef = r.model.coefficients
-    maps = sl.controller_maps(d, r.model, r.sampled_local.K0)
-    Phi, Gam = sl.plant_zoh(coef.b1 + d.plant.g / d.plant.l, d.T)
-    M = maps.M_ctrl.copy()
-    M[0:2, 0:2] = Phi
-    M[0:2] += np.outer(Gam, coef.b0 * maps.K_u)
+    maps, Gam, M = _loop_by_hand(d, r)
     A = np.hstack([poly.G, poly.G_rho])
     # O_Z is a cylinder along the directions no row sees: a box keeps the LP points at the
     # scale of the states (unbounded ones lose the rows' precision to cancellation)
