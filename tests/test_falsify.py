@@ -313,6 +313,37 @@ def test_cma_method_respects_the_budget(variant):
     assert len(res.rows) == 14 and res.stopped == "budget"
 
 
+@pytest.mark.parametrize("method", ["de", "mc"])
+def test_cli_method_option_runs_that_search(tmp_path, capsys, method):
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    out = tmp_path / "out"
+    cli.main(["falsify", str(design), "--method", method, "--budget", "16", "--baseline", "8",
+              "--serial", "--keep-going", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert f"falsify {method}: 16/16 evaluations" in err, err
+    # Monte Carlo is the baseline itself: asked for as the method it runs once, not twice
+    assert ("falsify mc: 8/8" in err) == (method != "mc"), err
+    from pamcert.sweep.store import read_rows
+
+    methods = {r["method"] for r in read_rows(out / "evaluations")}
+    assert methods == ({method, "mc"} if method != "mc" else {"mc"})
+
+
+def test_cli_method_cma_without_the_package_says_how_to_get_it(tmp_path, capsys,
+                                                               monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "cma", None)  # what `import cma` sees when it is absent
+    design = tmp_path / "variant.toml"
+    design.write_text(VARIANT, encoding="utf-8")
+    code = cli.main(["falsify", str(design), "--method", "cma", "--serial", "--out",
+                     str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "pip install cma" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_check_option_falsify_reports_the_counterexample(tmp_path, capsys):
     design = tmp_path / "variant.toml"
     design.write_text(VARIANT, encoding="utf-8")

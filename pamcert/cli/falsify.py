@@ -74,6 +74,11 @@ def add_parser(sub: Any, command: Any) -> None:
                         "counterexample)")
     p.add_argument("--qp-solver", choices=("daqp", "clarabel"), default="daqp",
                    help="QP solver of the simulated MPC (default daqp, as pamcert check)")
+    p.add_argument("--method", choices=("shapes", "de", "cma", "mc"), default="shapes",
+                   help="search method (default shapes: a Latin hypercube per reference shape "
+                        "and plant, then pattern search with successive halving; de: scipy's "
+                        "differential evolution; cma: CMA-ES, needs the optional package cma; "
+                        "mc: Monte Carlo only)")
 
 
 def _printer(budgets: dict[str, int] | None) -> Callable[[Any], None]:
@@ -87,11 +92,51 @@ def _printer(budgets: dict[str, int] | None) -> Callable[[Any], None]:
     return show
 
 
+def _search_settings(design: Any, *, budget: int | None, max_seconds: float | None,
+                     baseline: int | None, jobs: int | None, seed: int | None,
+                     method: str | None) -> tuple[int, int, int, str]:
+    """The search's (budget, baseline, seed, method) from the options and ``[falsify]``.
+
+    Raises
+    ------
+    pamcert.errors.UsageError
+        A budget, baseline, job count or seed out of range, or a method that cannot run.
+    """
+    if max_seconds is not None:
+        if not max_seconds > 0:
+            raise UsageError("--max-seconds must be > 0")
+        budget = 100_000
+    budget = design.falsify.budget if budget is None else budget
+    if budget < 1:
+        raise UsageError("--budget must be at least 1")
+    baseline = budget // 2 if baseline is None else baseline
+    if baseline < 0:
+        raise UsageError("--baseline must be >= 0")
+    if jobs is not None and jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    seed = design.falsify.seed if seed is None else seed
+    if seed < 0:
+        raise UsageError("--seed must be >= 0")
+    from pamcert.sweep import falsify as F
+
+    method = F.DEFAULT_METHOD if method is None else method
+    if method == "mc":  # Monte Carlo is the baseline: no second run of it
+        baseline = 0
+    if method == "cma":
+        try:
+            import cma  # noqa: F401
+        except ImportError:
+            raise UsageError("--method cma needs the optional package cma (pip install cma); "
+                             "the default method shapes needs nothing beyond scipy") from None
+    return budget, baseline, seed, method
+
+
 def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
                budget: int | None, max_seconds: float | None, seed: int | None,
                baseline: int | None, data: Path, jobs: int | None = None,
                scheduler: str | None = None, serial: bool = False, keep_going: bool = False,
-               qp_solver: str = "daqp", quiet: bool = False) -> tuple[Any, dict]:
+               qp_solver: str = "daqp", quiet: bool = False, method: str | None = None
+               ) -> tuple[Any, dict]:
     """Run the falsifier (and the baseline) for a certified result; (Outcome, context).
 
     Raises
@@ -113,21 +158,10 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
     bad = [t for t in targets if t not in known]
     if bad:
         raise UsageError(f"--target {bad[0]}: not a target (choose from {', '.join(known)})")
-    if max_seconds is not None:
-        if not max_seconds > 0:
-            raise UsageError("--max-seconds must be > 0")
-        budget = 100_000
-    budget = design.falsify.budget if budget is None else budget
-    if budget < 1:
-        raise UsageError("--budget must be at least 1")
-    baseline = budget // 2 if baseline is None else baseline
-    if baseline < 0:
-        raise UsageError("--baseline must be >= 0")
-    if jobs is not None and jobs < 1:
-        raise UsageError("--jobs must be at least 1")
-    seed = design.falsify.seed if seed is None else seed
-    if seed < 0:
-        raise UsageError("--seed must be >= 0")
+    budget, baseline, seed, method = _search_settings(design, budget=budget,
+                                                      max_seconds=max_seconds,
+                                                      baseline=baseline, jobs=jobs, seed=seed,
+                                                      method=method)
     base = F.make_falsify_base(design_text, design.source.path, targets=targets,
                                qp_solver=qp_solver)
     key = content_hash({"base": base, "pamcert": pamcert.__version__, "falsify": 1})
@@ -157,11 +191,11 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
             return out
 
         outcome = F.falsify(ctx["space"].dim, targets, map_points, budget=budget, seed=seed,
-                            baseline=baseline, max_seconds=max_seconds,
+                            method=method, baseline=baseline, max_seconds=max_seconds,
                             stop_at_first=not keep_going, space=ctx["space"],
                             on_batch=None if quiet else _printer(
                                 None if max_seconds is not None
-                                else {F.DEFAULT_METHOD: budget, "mc": baseline}))
+                                else {"mc": baseline, method: budget}))
     return outcome, ctx
 
 
@@ -217,9 +251,11 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                               max_seconds=args.max_seconds, seed=args.seed,
                               baseline=args.baseline, data=out / "evaluations",
                               jobs=args.jobs, scheduler=args.scheduler, serial=args.serial,
-                              keep_going=args.keep_going, qp_solver=args.qp_solver)
+                              keep_going=args.keep_going, qp_solver=args.qp_solver,
+                              method=args.method)
     seed = design.falsify.seed if args.seed is None else args.seed
-    settings = {"seed": seed, "budget": args.budget or design.falsify.budget,
+    settings = {"method": args.method, "seed": seed,
+                "budget": args.budget or design.falsify.budget,
                 "max_seconds": args.max_seconds,
                 "workers": "serial" if args.serial else (args.scheduler or args.jobs or "all"),
                 "search space": ", ".join(ctx["space"].names)}

@@ -616,7 +616,7 @@ def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[floa
         import cma
     except ImportError as exc:  # an optional package: measured for the benchmark, not a dependency
         raise ImportError("method 'cma' needs the optional package cma (pip install cma); "
-                          "the default method 'de' needs nothing beyond scipy") from exc
+                          "the default method 'shapes' needs nothing beyond scipy") from exc
     from scipy.stats import qmc
 
     init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
