@@ -449,9 +449,11 @@ def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.nda
         raise ValueError(f"tightening is for {t.formulation!r}, MPC formulation {formulation!r}")
     bounds = np.vstack([t.state_bounds(s) for s in range(N + 1)])
     notes: list[str] = []
-    term = None if terminal is None else getattr(terminal, formulation, None)
-    G_T = None if term is None else getattr(term, "G", None)
-    status = getattr(term, "status", None)
+    term = None if terminal is None else (terminal.sound if formulation == "sound"
+                                          else terminal.paper)
+    G_T = None if term is None else term.G
+    # the sound set is an iteration with a status; the paper's box set is a fixed set
+    status = term.status if term is not None and formulation == "sound" else None
     tnames = None
     if status == "empty":
         # the maximal RPI set is empty: no ζ̂(Ts) can satisfy it, Prob 1 is infeasible
@@ -468,7 +470,7 @@ def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.nda
     else:
         G_T = np.atleast_2d(np.asarray(G_T, dtype=float))
         g_T = np.asarray(term.g, dtype=float).ravel()
-        rn = tuple(getattr(term, "row_names", ()) or ())
+        rn = tuple(term.row_names)
         if len(rn) == len(g_T):
             tnames = tuple(f"terminal {name}" for name in rn)
         if status not in (None, "converged"):

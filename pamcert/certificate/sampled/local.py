@@ -175,20 +175,18 @@ def _expression_bounds_cached(sources: tuple[str, ...], duration: float,
 def plant_terms(design: Design) -> PlantTerms | None:
     """The d, f of the design's model-(37) scenarios and of its ``[falsify]`` search (when it
     searches model (37) with d or f); None when none declares any."""
-    mc = getattr(design, "monte_carlo", None)
+    mc = design.monte_carlo
     out = []
     for sc in design.scenarios or ():
-        if getattr(sc, "plant", None) != "model37" or (sc.d is None and sc.f is None):
+        if sc.plant != "model37" or (sc.d is None and sc.f is None):
             continue
         scale = 1.0
-        if mc is not None and getattr(mc, "scenario", None) == sc.name \
-                and getattr(mc, "disturbance_scale", None) is not None:
+        if mc is not None and mc.scenario == sc.name and mc.disturbance_scale is not None:
             scale = max(1.0, abs(float(mc.disturbance_scale[0])),
                         abs(float(mc.disturbance_scale[1])))
         out.append((sc.name, (sc.d, sc.f), float(sc.duration), scale))
-    fz = getattr(design, "falsify", None)
-    if fz is not None and "model37" in tuple(fz.plants) and (fz.d is not None
-                                                             or fz.f is not None):
+    fz = design.falsify
+    if "model37" in tuple(fz.plants) and (fz.d is not None or fz.f is not None):
         # the scenarios `pamcert falsify` searches: its d, f times any factor of its range
         out.append(("[falsify]", (fz.d, fz.f), float(fz.duration),
                     max(abs(float(x)) for x in fz.disturbance_scale)))
@@ -227,10 +225,9 @@ def remainder_bound(design: Design, model: Model, theta_max: float, u_max: float
 
 
 def _plant_box(design: Design) -> dict[str, tuple[float, float]]:
-    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
+    from pamcert.plant import PlantModel
 
-    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
-    return plant_coefficient_ranges(nom, dict(design.plant_range or {}) or None)
+    return PlantModel.of(design.plant, design.plant_range).coefficient_ranges
 
 
 def intersample_bounds(design: Design, theta_s: float, omega_s: float, u_s: float

@@ -303,11 +303,9 @@ def parameter_box(design: Design) -> ParameterBox:
     operating point |θ0| ≤ s̄1 with its equilibrium input |u0| ≤ (b1' s̄1 + (g/l̃') sin s̄1)/b0'
     (outward-rounded interval bounds of the coefficients).
     """
-    from pamcert.certificate.disturbance_bounds import PARAMETERS, plant_coefficient_ranges
+    from pamcert.plant import PlantModel
 
-    nom = {k: float(getattr(design.plant, k)) for k in PARAMETERS}
-    rng = dict(design.plant_range or {})
-    box = plant_coefficient_ranges(nom, rng or None)
+    box = PlantModel.of(design.plant, design.plant_range).coefficient_ranges
     th = min(float(design.constraints.s1_max), math.pi / 2)
     b0lo, b0hi = box["b0"]
     b1lo, b1hi = box["b1"]
@@ -319,7 +317,8 @@ def parameter_box(design: Design) -> ParameterBox:
     return ParameterBox(a_lo=(b1lo + gllo * math.cos(th) - kw_term) / up,
                         a_hi=(b1hi + glhi + kw_term) * up,
                         beta_lo=b0lo / up, beta_hi=(b0hi + kwhi * th * th) * up,
-                        theta_op=th, u_op=u_op, ranges=rng)
+                        theta_op=th, u_op=u_op,
+                        ranges=dict(design.plant_range or {}))
 
 
 # ------------------------------------------------------------------------------------------
