@@ -197,7 +197,7 @@ def worker_scaling(n_points: int) -> None:
         with tempfile.TemporaryDirectory() as tmp, engine.open_client(**kw) as client:
             client.wait_for_workers(workers, timeout=60)
             res = engine.run_sweep(EVALUATE, base, pts, Path(tmp) / "s", base_key=key,
-                                   client=client)
+                                   execution=engine.Execution(client=client))
         rate = len(pts) / res.compute_s
         print(f"  {label:30s}: {res.compute_s:7.1f} s  {rate:6.2f} designs/s (compute phase), "
               f"efficiency {rate / rates[1] / workers:.0%}")

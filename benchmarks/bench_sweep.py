@@ -115,7 +115,7 @@ def main() -> None:
         with engine.open_client(n_workers=W) as client:
             wcpu0 = client.run(time.process_time)
             res, dt = timed(engine.run_sweep, EVALUATE, base, pts, tmp / "sweep",
-                            base_key=key, client=client)
+                            base_key=key, execution=engine.Execution(client=client))
             wcpu = sum(client.run(time.process_time).values()) - sum(wcpu0.values())
             comp = res.compute_s
             print(f"  LocalCluster({W}) sweep : {dt:7.1f} s  {len(pts) / dt:5.2f} designs/s  "
@@ -136,14 +136,14 @@ def main() -> None:
             triv = [{"i": i} for i in range(M)]
             t_eval = timed(lambda: [tf.trivial({}, p) for p in triv])[1] / M
             r2, dt2 = timed(engine.run_sweep, tf.trivial, {}, triv, tmp / "trivial",
-                            client=client)
+                            execution=engine.Execution(client=client))
             per = dt2 / M
             print(f"== engine overhead: {M} trivial points on the running cluster ==\n"
                   f"  {per * 1e3:.3f} ms/point wall ({r2.chunks} chunks), evaluation itself "
                   f"{t_eval * 1e6:.1f} us: overhead {(per - t_eval) * 1e3:.3f} ms/point "
                   f"(target < {TARGET_OVERHEAD_MS:g} ms)")
         res3, dt3 = timed(engine.run_sweep, EVALUATE, base, pts, tmp / "sweep", base_key=key,
-                          n_workers=W)
+                          execution=engine.Execution(n_workers=W))
         print(f"== resume: the same sweep again ==\n  {res3.skipped} of {len(pts)} points "
               f"already stored, {res3.computed} computed, {dt3 * 1e3:.0f} ms, no cluster "
               "started")

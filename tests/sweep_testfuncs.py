@@ -74,3 +74,10 @@ def busy(base: dict, overrides: dict) -> dict:
 def sleepy(base: dict, overrides: dict) -> dict:
     time.sleep(base.get("seconds", 0.1))
     return {"i": overrides["i"]}
+
+
+def dask_log_level() -> int:
+    """The effective level of the ``distributed`` logger where it runs (a worker)."""
+    import logging
+
+    return logging.getLogger("distributed").getEffectiveLevel()

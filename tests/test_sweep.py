@@ -219,8 +219,8 @@ def test_default_local_cluster_resume_and_csv(tmp_path, base_file, capsys):
         raise KeyboardInterrupt
 
     with pytest.raises(engine.SweepInterrupted) as ei:
-        driver.run_points(base, key, list(grid_points(sp)), out, serial=True, chunk_size=1,
-                          progress=stop_after_one)
+        driver.run_points(base, key, list(grid_points(sp)), out, serial=True,
+                          chunking=engine.Chunking(size=1), progress=stop_after_one)
     assert ei.value.result.computed == 1 and len(store.read_rows(out)) == 1
     # ... then the default path (LocalCluster, 2 workers) computes only the two missing points
     capsys.readouterr()

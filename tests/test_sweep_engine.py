@@ -197,7 +197,8 @@ def test_non_importable_evaluate_is_rejected_before_starting_a_cluster(tmp_path)
     with pytest.raises(ValueError, match="top-level"):
         engine.run_sweep(lambda b, o: {}, {}, [{"x": 1}], tmp_path)
     assert not list((tmp_path / "points").glob("*")) if (tmp_path / "points").exists() else True
-    res = engine.run_sweep(lambda b, o: {"v": o["x"] + 1}, {}, [{"x": 1}], tmp_path, serial=True)
+    res = engine.run_sweep(lambda b, o: {"v": o["x"] + 1}, {}, [{"x": 1}], tmp_path,
+                           execution=engine.Execution(serial=True))
     assert res.computed == 1 and store.read_rows(tmp_path)[0]["v"] == 2
 
 
@@ -210,17 +211,21 @@ def _returns_list(base, overrides):
 
 
 def test_bad_rows_become_error_rows_serial(tmp_path):
-    res = engine.run_sweep(_returns_reserved, {}, [{"x": 1}], tmp_path / "a", serial=True)
+    res = engine.run_sweep(_returns_reserved, {}, [{"x": 1}], tmp_path / "a",
+                           execution=engine.Execution(serial=True))
     [row] = store.read_rows(tmp_path / "a")
     assert res.errors == 1 and row["status"] == "error" and "reserved" in row["error"]
-    engine.run_sweep(_returns_list, {}, [{"x": 1}], tmp_path / "b", serial=True)
+    engine.run_sweep(_returns_list, {}, [{"x": 1}], tmp_path / "b",
+                     execution=engine.Execution(serial=True))
     [row] = store.read_rows(tmp_path / "b")
     assert row["status"] == "error" and "expected a dict" in row["error"]
 
 
 def test_heterogeneous_schemas_unify_and_export_csv(tmp_path):
     pts = [{"x": i} for i in range(9)] + [{"x": 4}]  # one duplicate in the input
-    res = engine.run_sweep(tf.evaluate_hetero, {}, pts, tmp_path, serial=True, chunk_size=1)
+    res = engine.run_sweep(tf.evaluate_hetero, {}, pts, tmp_path,
+                           execution=engine.Execution(serial=True),
+                           chunking=engine.Chunking(size=1))
     assert (res.requested, res.duplicates, res.computed, res.chunks) == (9, 1, 9, 9)
     t = store.read_table(tmp_path, sort_by="x")
     assert t.num_rows == 9
@@ -239,7 +244,8 @@ def test_heterogeneous_schemas_unify_and_export_csv(tmp_path):
 
 
 def test_leftover_duplicates_resolve_newest_and_compact(tmp_path):
-    engine.run_sweep(tf.evaluate, BASE, POINTS16[:6], tmp_path, serial=True, chunk_size=3)
+    engine.run_sweep(tf.evaluate, BASE, POINTS16[:6], tmp_path,
+                     execution=engine.Execution(serial=True), chunking=engine.Chunking(size=3))
     files = sorted((tmp_path / "points").glob("part-*.parquet"))
     assert len(files) == 2
     # what a crash between "write new file" and "drop rows from the old file" leaves
@@ -252,7 +258,8 @@ def test_leftover_duplicates_resolve_newest_and_compact(tmp_path):
     rows = _rows_by_hash(tmp_path)  # read side: one row per hash, newest file wins
     assert len(rows) == 6 and sum(r["label"] == "NEW" for r in rows.values()) == 3
     assert store.stored_hashes(tmp_path) == set(rows)
-    res = engine.run_sweep(tf.evaluate, BASE, POINTS16[:6], tmp_path, serial=True)
+    res = engine.run_sweep(tf.evaluate, BASE, POINTS16[:6], tmp_path,
+                           execution=engine.Execution(serial=True))
     assert res.computed == 0 and _raw_row_count(tmp_path) == 6  # compacted on start
     assert store.compact(tmp_path) == 0
     assert sum(r["label"] == "NEW" for r in store.read_rows(tmp_path)) == 3
@@ -275,8 +282,8 @@ def test_external_workers_are_pinned(dask_cluster):
 def test_scheduler_address_sweep_equals_serial_loop(dask_cluster, tmp_path):
     addr, _ = dask_cluster
     seen = []
-    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,
-                           progress=seen.append)
+    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, progress=seen.append,
+                           execution=engine.Execution(scheduler_address=addr))
     assert (res.requested, res.computed, res.skipped, res.errors) == (16, 16, 0, 0)
     assert res.workers == 2 and res.chunks == len(seen) > 1 and sum(res.chunk_sizes) == 16
     assert seen[-1].done == seen[-1].total == 16 and seen[-1].eta_s == 0
@@ -292,7 +299,8 @@ def test_scheduler_address_sweep_equals_serial_loop(dask_cluster, tmp_path):
     files = list((tmp_path / "points").glob("part-*.parquet"))
     assert len(files) == res.chunks and _no_temp_files(tmp_path)
     # Same rows through the serial executor (minus timings).
-    engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path / "serial", serial=True)
+    engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path / "serial",
+                     execution=engine.Execution(serial=True))
     strip = lambda r: {k: v for k, v in r.items() if k != "eval_s"}  # noqa: E731
     ser = _rows_by_hash(tmp_path / "serial")
     assert {h: strip(r) for h, r in ser.items()} == {h: strip(r) for h, r in by.items()}
@@ -308,12 +316,14 @@ def test_interrupt_then_resume_computes_only_missing(dask_cluster, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(engine.SweepInterrupted) as ei:
-        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,
-                         chunk_size=2, progress=stop_after_two)
+        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, progress=stop_after_two,
+                         execution=engine.Execution(scheduler_address=addr),
+                         chunking=engine.Chunking(size=2))
     part = ei.value.result
     assert isinstance(ei.value, KeyboardInterrupt) and part.interrupted
     assert part.computed == 4 and len(store.read_rows(tmp_path)) == 4
-    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr)
+    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path,
+                           execution=engine.Execution(scheduler_address=addr))
     assert (res.skipped, res.computed, res.superseded) == (4, 12, 0)
     assert len(_rows_by_hash(tmp_path)) == 16 and _raw_row_count(tmp_path) == 16
     res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path)  # nothing left: no cluster
@@ -341,8 +351,8 @@ def test_ctrl_c_swallowed_by_a_finaliser_still_stops_the_sweep(tmp_path, monkeyp
             _SignalsOnCollection()  # collected at once: the KeyboardInterrupt is swallowed
 
     with pytest.raises(engine.SweepInterrupted) as ei:
-        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, serial=True, chunk_size=2,
-                         progress=interrupt_in_a_finaliser)
+        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, progress=interrupt_in_a_finaliser,
+                         execution=engine.Execution(serial=True), chunking=engine.Chunking(size=2))
     assert swallowed == [KeyboardInterrupt]  # the finaliser really swallowed it
     part = ei.value.result
     assert part.interrupted and part.computed == 4 and len(store.read_rows(tmp_path)) == 4
@@ -351,12 +361,14 @@ def test_ctrl_c_swallowed_by_a_finaliser_still_stops_the_sweep(tmp_path, monkeyp
 
 def test_resume_false_replaces_rows_without_duplicates(dask_cluster, tmp_path):
     addr, _ = dask_cluster
-    engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,
-                     chunk_size=3)
+    engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path,
+                     execution=engine.Execution(scheduler_address=addr),
+                     chunking=engine.Chunking(size=3))
     assert _raw_row_count(tmp_path) == 16
     t_mid = time.time_ns()
-    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,
-                           chunk_size=5, resume=False)  # different chunk boundaries
+    res = engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, resume=False,
+                           execution=engine.Execution(scheduler_address=addr),
+                           chunking=engine.Chunking(size=5))  # different chunk boundaries
     assert (res.skipped, res.computed, res.superseded) == (0, 16, 16)
     assert _raw_row_count(tmp_path) == 16 and len(_rows_by_hash(tmp_path)) == 16
     for p in (tmp_path / "points").glob("part-*.parquet"):
@@ -364,16 +376,18 @@ def test_resume_false_replaces_rows_without_duplicates(dask_cluster, tmp_path):
         assert int(meta[b"sweep.written_ns"]) >= t_mid  # every stored row is new
     # interrupted resume=False: old rows of points not yet recomputed stay, once
     with pytest.raises(engine.SweepInterrupted):
-        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, scheduler_address=addr,
-                         chunk_size=4, resume=False,
-                         progress=lambda p: (_ for _ in ()).throw(KeyboardInterrupt))
+        engine.run_sweep(tf.evaluate, BASE, POINTS16, tmp_path, resume=False,
+                         progress=lambda p: (_ for _ in ()).throw(KeyboardInterrupt),
+                         execution=engine.Execution(scheduler_address=addr),
+                         chunking=engine.Chunking(size=4))
     assert _raw_row_count(tmp_path) == 16 and len(_rows_by_hash(tmp_path)) == 16
 
 
 def test_error_point_becomes_error_row(dask_cluster, tmp_path):
     addr, _ = dask_cluster
     pts = POINTS16[:6] + [{"x": -1.0}, {"x": -2.0, "k": 1}]
-    res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path, scheduler_address=addr)
+    res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path,
+                           execution=engine.Execution(scheduler_address=addr))
     assert (res.computed, res.errors) == (8, 2)
     errs = store.read_rows(tmp_path, status="error")
     assert len(errs) == 2
@@ -382,8 +396,8 @@ def test_error_point_becomes_error_row(dask_cluster, tmp_path):
         assert "sweep_testfuncs.py" in r["traceback"] and r["y"] is None
     assert len(store.read_rows(tmp_path, status="ok")) == 6
     assert engine.run_sweep(tf.evaluate, BASE, pts, tmp_path).computed == 0
-    res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path, scheduler_address=addr,
-                           retry_errors=True)
+    res = engine.run_sweep(tf.evaluate, BASE, pts, tmp_path, retry_errors=True,
+                           execution=engine.Execution(scheduler_address=addr))
     assert (res.skipped, res.computed, res.errors, res.superseded) == (6, 2, 2, 2)
     assert _raw_row_count(tmp_path) == 8
 
@@ -399,7 +413,7 @@ def test_evaluate_not_importable_in_workers_is_a_sweep_error(dask_cluster, tmp_p
 
     with pytest.raises(engine.SweepError, match="cannot import evaluate") as ei:
         engine.run_sweep(clientonly_funcs.f, {}, POINTS16, tmp_path / "out",
-                         scheduler_address=addr)
+                         execution=engine.Execution(scheduler_address=addr))
     assert ei.value.result.computed == 0
     assert store.read_rows(tmp_path / "out") == []  # no bogus error rows persisted
 
@@ -407,12 +421,25 @@ def test_evaluate_not_importable_in_workers_is_a_sweep_error(dask_cluster, tmp_p
 # ------------------------------------------------------------ LocalCluster tests
 
 
+def test_quiet_local_cluster_workers_log_only_critical_messages():
+    """A worker whose heartbeat finds the scheduler gone (the cluster shutting down after
+    Ctrl-C) logs an ERROR with a traceback: a quiet sweep's workers must not print it."""
+    import logging
+
+    with engine.open_client(n_workers=1) as client:
+        levels = client.run(tf.dask_log_level)
+    assert list(levels.values()) == [logging.CRITICAL]
+    with engine.open_client(n_workers=1, quiet=False) as client:
+        assert list(client.run(tf.dask_log_level).values())[0] < logging.ERROR
+
+
 def test_local_cluster_default_path_pins_blas(tmp_path, monkeypatch):
     # a parent that asks for 4 BLAS threads must still get 1 in the workers
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         monkeypatch.setenv(k, "4")
     pts = [{"x": i} for i in range(16)]
-    res = engine.run_sweep(tf.evaluate_env, {}, pts, tmp_path, n_workers=2)
+    res = engine.run_sweep(tf.evaluate_env, {}, pts, tmp_path,
+                           execution=engine.Execution(n_workers=2))
     assert (res.computed, res.errors, res.workers) == (16, 0, 2)
     rows = store.read_rows(tmp_path)
     assert len(rows) == 16
@@ -428,8 +455,9 @@ def test_local_cluster_default_path_pins_blas(tmp_path, monkeypatch):
 def test_worker_crash_isolated_to_one_error_row(tmp_path):
     pts = [{"x": i} for i in range(16)]
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        res = engine.run_sweep(tf.evaluate_crash, BASE, pts, tmp_path, n_workers=2,
-                               chunk_size=4)
+        res = engine.run_sweep(tf.evaluate_crash, BASE, pts, tmp_path,
+                               execution=engine.Execution(n_workers=2),
+                               chunking=engine.Chunking(size=4))
     assert (res.computed, res.errors) == (16, 1)
     [err] = store.read_rows(tmp_path, status="error")
     assert err["x"] == 13 and "worker process died" in err["error"]

@@ -148,7 +148,13 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
     """
     import pamcert
     from pamcert.sweep import falsify as F
-    from pamcert.sweep.engine import content_hash, open_client, point_hash, run_sweep
+    from pamcert.sweep.engine import (
+        Execution,
+        content_hash,
+        open_client,
+        point_hash,
+        run_sweep,
+    )
     from pamcert.sweep.store import read_rows
 
     design = result.design
@@ -172,8 +178,8 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
             client = stack.enter_context(open_client(scheduler, jobs))
 
         def map_points(points: list[dict]) -> list[dict]:
-            run_sweep(F.EVALUATE, base, points, data, base_key=key, client=client,
-                      serial=serial)
+            run_sweep(F.EVALUATE, base, points, data, base_key=key,
+                      execution=Execution(client=client, serial=serial))
             want = {point_hash(key, p): i for i, p in enumerate(points)}
             rows: list[dict | None] = [None] * len(points)
             for r in read_rows(data):

@@ -57,16 +57,21 @@ def run_points(base: dict[str, Any], base_key: str, points: Sequence[dict[str, A
                out_dir: str | os.PathLike[str], *, resume: bool = True,
                scheduler: str | None = None, workers: int | None = None,
                serial: bool = False, client: Any = None,
-               progress: Progress | None = None, **engine_kw: Any) -> Any:
+               progress: Progress | None = None, chunking: Any = None) -> Any:
     """Certify ``points`` through the engine; returns its :class:`SweepResult`.
+
+    ``client`` (kept open) > ``scheduler`` > ``serial`` > a private LocalCluster of
+    ``workers`` (:class:`pamcert.sweep.engine.Execution`); ``chunking`` is a
+    :class:`pamcert.sweep.engine.Chunking` (default adaptive).
 
     Raises
     ------
     pamcert.sweep.engine.SweepInterrupted
         Ctrl-C (finished chunks are kept).
     """
-    from pamcert.sweep.engine import run_sweep
+    from pamcert.sweep.engine import Execution, run_sweep
 
     return run_sweep(EVALUATE, base, points, out_dir, base_key=base_key, resume=resume,
-                     scheduler_address=scheduler, n_workers=workers, serial=serial,
-                     client=client, progress=progress, **engine_kw)
+                     execution=Execution(client=client, scheduler_address=scheduler,
+                                         n_workers=workers, serial=serial),
+                     chunking=chunking, progress=progress)

@@ -6,11 +6,12 @@ that must be a *top-level importable* function (workers import it by name).
 Execution
     Dask distributed.  By default a private ``LocalCluster`` with one
     single-threaded worker process per core, BLAS pools pinned to one thread,
-    no dashboard, quiet logs.  ``scheduler_address=`` connects to an existing
-    cluster instead, ``client=`` reuses a caller's client, ``serial=True`` runs
-    in-process without Dask (debugging / baseline).
+    no dashboard, quiet logs.  :class:`Execution` says otherwise:
+    ``scheduler_address`` connects to an existing cluster, ``client`` reuses a
+    caller's client, ``serial`` runs in-process without Dask (debugging /
+    baseline).
 
-    Points are grouped into chunks of about ``target_chunk_seconds`` of work.
+    Points are grouped into chunks of about ``Chunking.target_seconds`` of work.
     The chunk size is adaptive: the first wave is one single-point chunk per
     worker thread (probe + warm-up); afterwards each new chunk gets
     ``ceil(target / t_point)`` points, where ``t_point`` is the median of the
@@ -85,6 +86,8 @@ from pamcert.sweep.store import (
 __all__ = [
     "BLAS_ENV",
     "META_COLUMNS",
+    "Chunking",
+    "Execution",
     "SweepError",
     "SweepInterrupted",
     "SweepResult",
@@ -399,8 +402,29 @@ class IgnoreSigint(WorkerPlugin):
 _NOISY_LOGGERS = ("distributed", "tornado", "bokeh")
 
 
+class QuietWorkerLogs(WorkerPlugin):
+    """Worker plugin: the worker's Dask loggers let only ``level`` and above through
+    (LocalCluster's ``silence_logs`` sets the handlers of the process it runs in, not the
+    workers' loggers)."""
+
+    name = "sweep-quiet-logs"
+
+    def __init__(self, level: int) -> None:
+        self.level = level
+
+    def setup(self, worker: Any) -> None:
+        for name in _NOISY_LOGGERS:
+            logging.getLogger(name).setLevel(self.level)
+
+#: Dask's own log level in a quiet sweep. Only CRITICAL gets through: while a cluster shuts
+#: down after Ctrl-C a worker whose heartbeat finds the scheduler gone logs that at ERROR
+#: level, traceback included, and the user sees a traceback for a clean interruption. The
+#: engine reports real failures itself (error rows, SweepError, worker crashes).
+QUIET_LOG_LEVEL = logging.CRITICAL
+
+
 @contextlib.contextmanager
-def _quiet_logs(level: int = logging.ERROR) -> Iterator[None]:
+def _quiet_logs(level: int = QUIET_LOG_LEVEL) -> Iterator[None]:
     saved = {}
     for name in _NOISY_LOGGERS:
         lg = logging.getLogger(name)
@@ -453,9 +477,9 @@ def open_client(
                 # "Port 8787 is already in use" when two clusters run).
                 # Random loopback port instead, no dashboard.
                 scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-                silence_logs=logging.ERROR if quiet else logging.WARN,
+                silence_logs=QUIET_LOG_LEVEL if quiet else logging.WARN,
                 env=env,
-                plugins={IgnoreSigint()},
+                plugins={IgnoreSigint(), *([QuietWorkerLogs(QUIET_LOG_LEVEL)] if quiet else [])},
             )
             kw.update(cluster_kwargs)
             with _pinned_spawn_env(env):
@@ -517,6 +541,63 @@ def check_workers(client: Any) -> dict[str, dict[str, Any]]:
     """Per worker address: pid, BLAS env vars, live BLAS thread counts
     (threadpoolctl if installed, else the OpenBLAS/MKL C API via ctypes)."""
     return client.run(_worker_probe)
+
+
+# ------------------------------------------------------------------------ options
+
+
+@dataclasses.dataclass(frozen=True)
+class Execution:
+    """Where a sweep's points are evaluated.
+
+    The first that applies: ``client`` (the caller's, kept open) > ``scheduler_address``
+    (connect to that Dask scheduler) > ``serial`` (in this process; any callable allowed) > a
+    private LocalCluster of ``n_workers`` processes (default: one per usable core), started
+    only when some point is left to compute.
+
+    Attributes
+    ----------
+    client : distributed.Client or None
+    scheduler_address : str or None
+    n_workers : int or None
+    serial : bool
+    worker_env : dict of str to str, optional
+        Extra environment of a private LocalCluster's workers (BLAS pools are always pinned
+        to one thread, :data:`BLAS_ENV`).
+    quiet : bool
+        Silence Dask's own logging while the sweep runs.
+    """
+
+    client: Any = None
+    scheduler_address: str | None = None
+    n_workers: int | None = None
+    serial: bool = False
+    worker_env: Mapping[str, str] | None = None
+    quiet: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunking:
+    """How points are grouped into the Parquet chunks (one file, one task, each).
+
+    Attributes
+    ----------
+    size : int or None
+        Fixed points per chunk; None (default) adapts it so a chunk takes about
+        ``target_seconds``.
+    target_seconds : float
+    max_points : int
+        Upper limit of the adaptive size.
+    inflight_per_thread : int
+        Chunks submitted per worker thread (1: the next chunk is sent when one finishes, a
+        few ms of scheduler round-trip per ~1 s chunk; 2 hides that, but a worker crash then
+        also charges the queued chunk).
+    """
+
+    size: int | None = None
+    target_seconds: float = 1.0
+    max_points: int = 10_000
+    inflight_per_thread: int = 1
 
 
 # ------------------------------------------------------------------------ result
@@ -778,18 +859,10 @@ def run_sweep(
     base_key: str | None = None,
     resume: bool = True,
     retry_errors: bool = False,
-    scheduler_address: str | None = None,
-    n_workers: int | None = None,
-    client: Any = None,
-    serial: bool = False,
-    chunk_size: int | None = None,
-    target_chunk_seconds: float = 1.0,
-    max_chunk_points: int = 10_000,
+    execution: Execution | None = None,
+    chunking: Chunking | None = None,
     progress: Progress | None = None,
-    worker_env: Mapping[str, str] | None = None,
-    quiet: bool = True,
     fsync: bool = True,
-    inflight_per_thread: int = 1,
 ) -> SweepResult:
     """Evaluate ``evaluate(base, overrides)`` for every point, persisting rows
     under *out_dir* and skipping points already stored.
@@ -805,25 +878,22 @@ def run_sweep(
         ``content_hash(base)``.  Part of every point_hash.
     resume: skip stored points (default); False recomputes all and replaces
         the stored rows.  retry_errors: also recompute stored error rows.
-    Execution: ``client`` (caller's, kept open) > ``scheduler_address`` >
-        ``serial`` (in-process; any callable allowed) > private LocalCluster of
-        ``n_workers`` (default: one per usable core).  No cluster is started
-        when every point is already stored.
-    chunk_size: fixed points per chunk; default adaptive (~target_chunk_seconds).
+    execution: where the points run (:class:`Execution`; default a private
+        LocalCluster, one worker per usable core).
+    chunking: points per chunk (:class:`Chunking`; default adaptive, ~1 s).
     progress: called after every written chunk with a
         :class:`pamcert.progress.ProgressEvent` (stage "sweep": points computed of the
         points to compute, skipped, errors, chunks, elapsed time, rate, ETA).
-    inflight_per_thread: chunks submitted per worker thread (1: the next chunk
-        is sent when one finishes, a few ms of scheduler round-trip per ~1 s
-        chunk; 2 hides that, but a worker crash then also charges the queued
-        chunk).
+    fsync: flush every chunk file and the folder to disk (tests may turn it off).
 
     Raises SweepInterrupted (a KeyboardInterrupt) on Ctrl-C and SweepError on
     infrastructure failure, both with ``.result``; chunks written so far stay.
     """
+    ex = Execution() if execution is None else execution
+    ch = Chunking() if chunking is None else chunking
     t0 = time.perf_counter()
     out = Path(out_dir)
-    spec = _spec_of(evaluate, allow_any=serial)
+    spec = _spec_of(evaluate, allow_any=ex.serial)
     if base_key is None:
         base_key = content_hash(base)
     res = SweepResult(out_dir=out)
@@ -860,14 +930,13 @@ def run_sweep(
     res.to_compute = len(todo)
 
     runner = _Runner(out_dir=out, base_key=base_key, spec=spec, result=res, index=idx,
-                     supersede=supersede, chunk_size=chunk_size,
-                     target_s=target_chunk_seconds, max_chunk=max_chunk_points,
-                     progress=progress, fsync=fsync, inflight_per_thread=inflight_per_thread)
+                     supersede=supersede, chunk_size=ch.size,
+                     target_s=ch.target_seconds, max_chunk=ch.max_points,
+                     progress=progress, fsync=fsync,
+                     inflight_per_thread=ch.inflight_per_thread)
     try:
         with runner.interrupts:
-            _compute(runner, base, todo, serial=serial, quiet=quiet, client=client,
-                     scheduler_address=scheduler_address, n_workers=n_workers,
-                     worker_env=worker_env, t0=t0)
+            _compute(runner, base, todo, ex, t0=t0)
     except KeyboardInterrupt as exc:
         res.interrupted = True
         _finish(out, spec, base_key, res, runner, t0)
@@ -879,24 +948,23 @@ def run_sweep(
     return res
 
 
-def _compute(runner: _Runner, base: Any, todo: deque, *, serial: bool, quiet: bool, client: Any,
-             scheduler_address: str | None, n_workers: int | None,
-             worker_env: Mapping[str, str] | None, t0: float) -> None:
+def _compute(runner: _Runner, base: Any, todo: deque, ex: Execution, *, t0: float) -> None:
     """Evaluate *todo* in this process or on a Dask cluster (started here unless given)."""
     res = runner.res
     if not todo:
         return  # nothing to do: do not start a cluster
-    if serial:
+    if ex.serial:
         res.workers = 1
         runner.t_start = time.perf_counter()
         runner.run_serial(base, todo)
         return
     with contextlib.ExitStack() as stack:
-        if quiet:
+        if ex.quiet:
             stack.enter_context(_quiet_logs())
+        client = ex.client
         if client is None:
             client = stack.enter_context(open_client(
-                scheduler_address, n_workers, worker_env=worker_env, quiet=quiet))
+                ex.scheduler_address, ex.n_workers, worker_env=ex.worker_env, quiet=ex.quiet))
         res.startup_s = time.perf_counter() - t0
         runner.t_start = time.perf_counter()
         runner.run_dask(client, base, todo)
