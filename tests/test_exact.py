@@ -69,6 +69,22 @@ def test_singular_psd_3x3_is_not_pd():
     assert not ok and "pivot 3 of 3 is 0 <= 0" in msg
 
 
+def test_congruence_shortcut_needs_strict_dominance_whatever_the_factor(monkeypatch):
+    """The shortcut's proof holds for *any* float W (T = WᵀMW exact, then Gershgorin and
+    Sylvester's law of inertia), also when the float Cholesky factor is useless. Forcing the
+    factor L = I makes W = I and T = M: [[1, 1], [1, 1]] (singular, eigenvalues 0 and 2) is
+    weakly but not strictly diagonally dominant, and weak dominance proves only T ⪰ 0, so it
+    must be refused (and the exact LDLᵀ then finds pivot 2 = 0); [[2, 1], [1, 2]] is strictly
+    dominant and is accepted through the same forced factor (it is positive definite)."""
+    from pamcert.certificate import exact
+
+    monkeypatch.setattr(exact.np.linalg, "cholesky", lambda M: np.eye(M.shape[0]))
+    assert not exact._congruence_dominant([[1, 1], [1, 1]])
+    r = positive_definite_exact([[1, 1], [1, 1]], congruence=True)
+    assert not r.positive_definite and r.failed_pivot == 2 and r.pivot_value == 0.0
+    assert exact._congruence_dominant([[2, 1], [1, 2]])
+
+
 def test_not_exactly_symmetric_is_not_verified():
     M = np.array([[2.0, 1.0], [1.0 + EPS, 2.0]])
     ok, msg = is_positive_definite_exact(M)

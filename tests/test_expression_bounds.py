@@ -26,6 +26,10 @@ CASES = [
     ("0.5*cos(3*t)*theta + omega**2", (0.0, 5.0), 0.2, 0.8),
     ("exp(-t)*tanh(theta) - abs(omega)/(2 + theta)", (0.0, 4.0), 0.3, 1.0),
     ("sqrt(1 + theta**2) - 1 + log(2 + sin(t))", (0.0, 7.0), 0.5, 0.1),
+    # cos next to terms that are not cosines, and the derivative of sin times a variable: the
+    # sign of the cos enclosure matters here (a cosine alone, or a sum of cosines only, has the
+    # same magnitude as its negative, so −cos in place of cos would pass the cases above)
+    ("1 + cos(t) + theta*sin(theta)", (0.0, 1.0), 0.5, 1.0),
 ]
 
 

@@ -66,6 +66,21 @@ def test_transient_bound_by_hand():
     assert len(short) == first + 1
 
 
+def test_nearly_symmetric_pair_keeps_the_smaller_bound():
+    """X = {x ≤ 1, −x ≤ 1 + 1e-13} is symmetric within the pairing tolerance (1e-12), and the
+    iteration makes the pair exactly symmetric. O ⊆ X is what the certificate relies on, so the
+    pair must keep the smaller bound 1: x = 1 + 5e-14 and the double just above 1 violate the
+    row x ≤ 1 and must not be in O (a pair with the larger bound would admit both). With
+    a = 1/2, w̄ = 1/4 every later row |a^j x| ≤ 1 − w̄ Σ_{t<j} a^t is implied (O = X ∩ box)."""
+    d = inv.Disturbance.scalar([1.0], 0.25)
+    poly = inv.maximal_rpi(np.array([[0.5]]), [d], np.array([[1.0], [-1.0]]),
+                           np.array([1.0, 1.0 + 1e-13]))
+    assert poly.status == "converged"
+    for x in (1.0 + 5e-14, float(np.nextafter(1.0, 2.0))):
+        assert not poly.contains(np.array([x]))
+    assert poly.contains(np.array([1.0 - 1e-12])) and poly.contains(np.array([-1.0 + 1e-12]))
+
+
 def test_not_schur_is_rejected():
     with pytest.raises(ValueError):
         inv.mrpi_support(np.diag([1.1, 0.5]), [inv.Disturbance.scalar([1.0, 0.0], 1.0)],

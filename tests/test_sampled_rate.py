@@ -94,6 +94,32 @@ def test_remainder_slopes_bound_finite_differences(shipped):
     assert d_th.max() >= 0.99 * L_th and d_u.max() >= 0.99 * L_u
 
 
+def test_remainder_bound_encloses_the_remainder_and_is_attained(shipped):
+    """ρ̄ against the remainder itself on a grid of |θ| ≤ θ̄, |u| ≤ ū. The shipped plant is
+    nominal (no ``[plant.range]``), so the remainder about the linearisation at θ0 = 0 is
+    ρ = kw θ² u − (g/l̃)(sin θ − θ), whose two parts have the same sign at θ = θ̄, u = ū:
+    sup |ρ| = kw θ̄² ū + (g/l̃)(θ̄ − sin θ̄), attained on the grid's corner. The plant terms of
+    ρ̄ (all but the scenarios' d, f) must enclose it and equal it up to the outward rounding of
+    the coefficient box (a few ulps of the mismatch terms) and the relative 1e-12 of the
+    gravity term; the grid values carry ~1e-15 relative error (sin θ − θ cancels two digits),
+    so 1e-13 separates a correct bound from one that misses the gravity curvature
+    ((g/l̃)(θ̄ − sin θ̄) ≈ 0.03 of ρ̄ ≈ 0.14 here)."""
+    d, r = shipped
+    c, gl = _plant(d, r)
+    th_max, u_max = 0.18, 400.0
+    rb, terms = sl.remainder_bound(d, r.model, th_max, u_max)
+
+    def rho(th, u):
+        return c.kw * th * th * u - gl * (np.sin(th) - th)
+
+    TH, U = np.meshgrid(np.linspace(-th_max, th_max, 401), np.linspace(-u_max, u_max, 201))
+    seen = float(np.abs(rho(TH, U)).max())
+    plant_part = sum(v for k, v in terms.items() if k != "d_f")
+    assert seen <= plant_part * (1 + 1e-13)
+    assert seen >= plant_part * (1 - 1e-11)
+    assert rb >= plant_part + terms.get("d_f", 0.0)
+
+
 def _loop(d, r):
     maps = sl.controller_maps(d, r.model, r.sampled_local.K0)
     c, gl = _plant(d, r)

@@ -174,6 +174,77 @@ def test_exact_box_slack_agrees_with_the_float_formula(c, s):
     assert sl.stability._box_slack_positive(c, eps, lam_lo, 1.0) == (f > 0)
 
 
+@pytest.mark.parametrize(("lam_lo", "lam_hi", "proved"),
+                         [(1.0, 9.0, True), (1.0, 16.0, False), (4.0, 64.0, False),
+                          (1.0, 36.0, False), (2.0, 2.0, True)])
+def test_exact_box_slack_uses_the_condition_number_of_P(lam_lo, lam_hi, proved):
+    """The remainder is bounded in the P-norm by ε √(λ̄/λ_) (‖Δ‖_P ≤ ‖Δ‖₂ √(λ_max/λ_min)).
+    Hand cases with exact dyadic inputs: c = 3/4 gives r = √(1 − c) = 1/2 and ε = 1/8, so
+    s = √(λ̄/λ_)/8 is 3/8 (ratio 9: r + s = 7/8 < 1), exactly 1/2 (ratio 16, also at λ_ = 4:
+    r + s = 1, not < 1: refused), 3/4 (ratio 36: refused) and 1/8 (ratio 1). The answers are
+    decided in rationals, so no tolerance enters; the ratio taken upside down (s = ε √(λ_/λ̄))
+    would accept ratios 16 and 36."""
+    assert sl.stability._box_slack_positive(0.75, 0.125, lam_lo, lam_hi) is proved
+
+
+def test_float_score_by_hand():
+    """P = diag(1, 4) and one corner M = I/2: MᵀPM = P/4, so the best contraction is
+    c_f = 3/4 and the exact check asks for c = (3/4) c_f = 9/16 (a 16-bit dyadic, kept
+    exactly). λ_ and λ̄ must bracket the eigenvalues 1 and 4 of P, so λ̄/λ_ ≥ 4, and the slack
+    is 1 − √(1 − c) − ε √(λ̄/λ_) = 1 − √7/4 − ε √(λ̄/λ_): the remainder's P-norm grows with the
+    condition number. The float formula has a few roundings of relative 1e-16, amplified by
+    the cancellation 1/slack ≈ 20: 1e-13 is far above that and far below the change an
+    inverted ratio would make (√(λ_/λ̄) ≤ 1/2 instead of √(λ̄/λ_) ≥ 2)."""
+    P = np.diag([1.0, 4.0])
+    eps = 0.1
+    sc = sl.stability._float_score(P, [0.5 * np.eye(2)], eps)
+    assert sc is not None
+    assert sc.c == 0.5625 and 0.0 < sc.lam_lo <= 1.0 and sc.lam_hi >= 4.0
+    want = 1.0 - math.sqrt(7.0) / 4.0 - eps * math.sqrt(sc.lam_hi / sc.lam_lo)
+    assert want > 0 and sc.slack == pytest.approx(want, rel=1e-13)
+    # a remainder that eats the whole decrease leaves no score at all
+    assert sl.stability._float_score(P, [0.5 * np.eye(2)], 0.2) is None
+
+
+def _linear_interpolation_error(f, a_lo, a_hi, n=81):
+    """max over a grid of |f(a) − linear interpolation of f between a_lo and a_hi|."""
+    f_lo, f_hi = f(a_lo), f(a_hi)
+    worst = np.zeros_like(f_lo)
+    for a in np.linspace(a_lo, a_hi, n):
+        s = (a - a_lo) / (a_hi - a_lo)
+        worst = np.maximum(worst, np.abs(f(a) - ((1.0 - s) * f_lo + s * f_hi)))
+    return worst
+
+
+@pytest.mark.parametrize("box", [
+    "certified",
+    sl.ParameterBox(a_lo=10.0, a_hi=50.0, beta_lo=0.04, beta_hi=0.06, theta_op=0.1, u_op=1.0),
+])
+def test_interpolation_remainder_covers_the_true_interpolation_error(box):
+    """The remainder E bounds M(a1, b0') minus the bilinear interpolation of the corners. The
+    reference is the exact hold by scipy's expm (not the power series of the proof), sampled
+    on a grid of a1: for the Φ entries directly, for b0' Γ through its worst b0' = β̄ (the
+    interpolation in b0' is exact, b0' Γ is linear in b0'). The expm values carry ~1e-16
+    absolute error, below the 64-ulp allowance E contains. Linear interpolation of a smooth
+    f errs by up to (Δa)²/8 max|f''|, attained at the midpoint when f'' is nearly constant:
+    for Φ11 = cos(√a T), f'' = T⁴/12 + O(T⁶ a), so the bound is attained within 1 %
+    (T² a_max/10 < 3e-3 relative variation of f''). (Δa)/8 instead of (Δa)²/8 would be below
+    the true error for Δa > 1 (the certified box has Δa = 2.6)."""
+    if box == "certified":
+        box = sl.parameter_box(load_design(CERTIFIED))
+    T = 0.01
+    K_u = np.zeros(16)
+    j = sl.LOOP_STATES[2]
+    K_u[j] = 1.0
+    E = sl.stability._interpolation_remainder(box, T, K_u)
+    err_phi = _linear_interpolation_error(lambda a: sl.plant_zoh(a, T)[0], box.a_lo, box.a_hi)
+    err_gam = box.beta_hi * _linear_interpolation_error(lambda a: sl.plant_zoh(a, T)[1],
+                                                        box.a_lo, box.a_hi)
+    assert np.all(err_phi <= E[0:2, 0:2])
+    assert np.all(err_gam <= E[0:2, 2])
+    assert err_phi[0, 0] >= 0.99 * E[0, 0] - 64 * np.finfo(float).eps * 2
+
+
 def test_residual_only_check_agrees_with_the_full_one():
     rng = np.random.default_rng(3)
     for _ in range(20):

@@ -45,6 +45,36 @@ def test_one_state_by_hand():
     assert (res2.status, res2.iterations, res2.empty_rhs) == ("empty", 3, res.empty_rhs)
 
 
+def test_a_zero_right_hand_side_does_not_empty_the_set():
+    """A right-hand side that reaches exactly 0 leaves the set {|v y| ≤ 0}, which contains the
+    origin: only a negative one empties it. All numbers are dyadic, so the sums are exact.
+
+    1-D, a = 1/2, w̄ = 1: rhs_j = 1 − 2 (1 − 2^-j) is 0 at j = 1 (O_1 = {0}) and −1/2 at
+    j = 2, so the set empties at iteration 2, not 1.
+
+    2-D, y⁺ = diag(0, 1/2) y + e1 w, |w| ≤ 1, X = {|y1 + y2| ≤ 1, |y1| ≤ 1, |y2| ≤ 1}: by hand
+    the maximal RPI set is the segment S = {|y1| ≤ 1, y2 = 0} (from y ∈ S, y⁺ = (w, 0) ∈ S;
+    from y2 ≠ 0 some w gives y1⁺ + y2⁺ = w + y2/2 outside [−1, 1] one step on). The
+    row pair (1, 1) gets rhs 1 − 1 = 0 at j = 1 and keeps it (A E = 0): the iteration adds
+    |y2| ≤ 0 and converges at j = 2, never "empty"."""
+    one = np.ones((1, 1))
+    res = kg.kolmanovsky_gilbert(np.array([[0.5]]), one, np.array([1.0]), one,
+                                 np.array([1.0]), np.array([1.0]))
+    assert (res.status, res.iterations, res.empty_rhs) == ("empty", 2, -0.5)
+    assert kg.first_empty_iteration(np.array([[0.5]]), one, np.array([1.0]), one,
+                                    np.array([1.0]), 50) == (2, 0, -0.5)
+    A = np.array([[0.0, 0.0], [0.0, 0.5]])
+    P = np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    E = np.array([[1.0], [0.0]])
+    assert kg.first_empty_iteration(A, P, np.ones(3), E, np.ones(1), 50) is None
+    for backend in (None, lp.stateless_backend(lp.scipy_lp)):
+        res = kg.kolmanovsky_gilbert(A, P, np.ones(3), E, np.ones(1), np.ones(2),
+                                     backend=backend)
+        assert (res.status, res.iterations) == ("converged", 2)
+        assert [(j, k, b) for j, k, _, b in res.added] == [(1, 0, 0.0)]
+        np.testing.assert_array_equal(np.abs(res.added[0][2]), [0.0, 1.0])
+
+
 def test_a_slightly_negative_limit_still_empties():
     """a = 0.5, w̄ = 0.5 + 1e-4: rhs_j = 1 − 2 w̄ (1 − 0.5^j) tends to −2e-4 and first goes
     negative at j = 13 (hand: 0.5^j < 1 − 1/(2 w̄) ≈ 2.0e-4 ⇔ j ≥ 13), by about −8e-5."""
