@@ -241,17 +241,31 @@ def test_tail_bound_covers_the_remainder(inputs):
 
 
 def test_contraction_bound_extended_precision(inputs):
-    """The tail's block: a = ‖A^L‖_∞ ≤ 1/2 with L a power of 2, checked in extended precision
-    (the float64 power by squaring is within 1e-12 relative of it: far below the margin)."""
+    """The tail's block: a = ‖A^L‖_∞ ≤ 1/2 with L a power of 2, checked in extended precision.
+
+    The float64 power by squaring (log2 L squarings of a 14×14 matrix) is exact up to the
+    rounding of each product, n·ε·|X||X| entrywise, and a relative error doubles with each
+    later squaring: the tolerance sums that over the squarings (≈ 1.5e-11 here; the BLAS
+    kernel decides the summation order, so the error itself differs between machines, 1.3e-12
+    on one OpenBLAS kernel, its bound does not)."""
     A = inputs.law.A_cl
     sb = inv.mrpi_support(A, inputs.levels["q_max"], np.eye(14)[:2])
     L, a = sb.block_length, sb.contraction
     assert L & (L - 1) == 0 and a <= 0.5
-    P = np.eye(14, dtype=np.longdouble)
-    for _ in range(L):
-        P = P @ A.astype(np.longdouble)
-    exact = float(np.max(np.sum(np.abs(P), axis=1)))
-    assert exact <= a * (1 + 1e-12) and exact >= a * (1 - 1e-12)
+    # the squarings X_{j+1} = X_j X_j in extended precision; a product's rounding is at most
+    # n·ε·|X_j||X_j| entrywise, and each later squaring doubles a relative error
+    k = int(L).bit_length() - 1
+    X = A.astype(np.longdouble)
+    tol = 0.0
+    for j in range(k):
+        nxt = X @ X
+        growth = float(np.max(np.sum(np.abs(X) @ np.abs(X), axis=1))
+                       / np.max(np.sum(np.abs(nxt), axis=1)))
+        tol += 2.0 ** (k - 1 - j) * 14 * np.finfo(float).eps * growth
+        X = nxt
+    exact = float(np.max(np.sum(np.abs(X), axis=1)))
+    assert tol < 1e-6  # still far below the margin to 1/2 the proof needs
+    assert exact <= a * (1 + tol) and exact >= a * (1 - tol)
     # and the tail really is a/(1−a) × the last block's norms (per unit ‖g‖₁ = 1)
     np.testing.assert_allclose(sb.tail, sb.tail_factor, rtol=1e-15)
 
