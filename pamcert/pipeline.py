@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from pamcert.budget import DEFAULT_MAX_SIM_STEPS
@@ -204,12 +205,14 @@ def certify(
     bound = _bound_stage(design, model, tight, P, run)
     local, why_no_local = _local_bound_stage(design, model, tight, terminal, P, run)
     sampled = _sampled_loop_stage(design, model, tight, terminal, P, local, why_no_local, run)
+    stages = _Stages(model=model, lmi=lmi, tight=tight, tight_other=tight_other,
+                     terminal=terminal, bound=bound, local=local, sampled=sampled,
+                     disturbances=disturbances)
     simulation = _simulation_stage(
-        design, model, tight, terminal, P, bound, local, run, simulate=simulate, sampled=sampled,
-        scenario=scenario, jobs=jobs, progress=progress, qp_solver=qp_solver,
-        max_sim_steps=max_sim_steps, max_sim_seconds=max_sim_seconds)
-    return _result(design, run.checks, model, lmi, tight, tight_other, terminal, bound, local,
-                   simulation, run.timings, sampled, disturbances)
+        design, stages, run, simulate=simulate, scenario=scenario, jobs=jobs,
+        progress=progress, qp_solver=qp_solver, max_sim_steps=max_sim_steps,
+        max_sim_seconds=max_sim_seconds)
+    return _result(design, stages, run, simulation)
 
 
 class _StageLog:
@@ -326,12 +329,34 @@ def _sampled_loop_stage(design: Design, model: Any, tight: Any, terminal: Any, P
     return sampled
 
 
-def _simulation_stage(design: Design, model: Any, tight: Any, terminal: Any, P: Any,
-                      bound: Any, local: Any, run: _StageLog, *, simulate: bool,
-                      sampled: Any = None, scenario: str | None, jobs: int,
-                      progress: Progress | None, qp_solver: str, max_sim_steps: int | None,
+@dataclass(frozen=True)
+class _Stages:
+    """The results of the certificate stages, as :func:`certify` wires them (its results
+    before the simulation: ``sampled`` is the pair (stability, local bound) of the real
+    sampled loop, each None when not computed)."""
+
+    model: Any
+    lmi: Any
+    tight: Any
+    tight_other: Any
+    terminal: Any
+    bound: Any
+    local: Any
+    sampled: Any
+    disturbances: Any
+
+    @property
+    def P(self) -> Any:
+        return None if self.lmi is None else self.lmi.P
+
+
+def _simulation_stage(design: Design, stages: _Stages, run: _StageLog, *, simulate: bool,
+                      scenario: str | None, jobs: int, progress: Progress | None,
+                      qp_solver: str, max_sim_steps: int | None,
                       max_sim_seconds: float | None) -> Any:
     """The closed-loop scenarios within the step and time budgets (None when not run)."""
+    model, tight, terminal, P = stages.model, stages.tight, stages.terminal, stages.P
+    bound, local, sampled = stages.bound, stages.local, stages.sampled
     wanted = simulation_steps(design, scenario) if simulate else 0
     if not (simulate and design.scenarios):
         return None
@@ -421,10 +446,14 @@ def _sampled_stage(design, model, tight, terminal, P, local, why_no_local=""):
     return (stab, lb), checks
 
 
-def _result(design, checks, model, lmi, tight, tight_other, terminal, bound, local, simulation,
-            timings, sampled=None, disturbances=None) -> CertificationResult:
+def _result(design: Design, stages: _Stages, run: _StageLog, simulation: Any
+            ) -> CertificationResult:
     """The assumption ledger (with the simulation's evidence, when there is one), the
     paper-vs-derivation table, and the one result of every stage."""
+    checks, timings = run.checks, run.timings
+    model, lmi, tight, tight_other = stages.model, stages.lmi, stages.tight, stages.tight_other
+    terminal, bound, local, sampled = stages.terminal, stages.bound, stages.local, stages.sampled
+    disturbances = stages.disturbances
     from pamcert.certificate.assumptions import (
         analyse_assumptions,
         assumption_checks,

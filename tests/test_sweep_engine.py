@@ -343,6 +343,16 @@ class _SignalsOnCollection:
 
 
 def test_ctrl_c_swallowed_by_a_finaliser_still_stops_the_sweep(tmp_path, monkeypatch):
+    # a test run started in the background (`cmd &` without job control) inherits SIGINT
+    # ignored, and then no Ctrl-C reaches Python at all: give this process Python's handler
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _swallowed_ctrl_c_stops_the_sweep(tmp_path, monkeypatch)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _swallowed_ctrl_c_stops_the_sweep(tmp_path, monkeypatch):
     swallowed = []
     monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))
 
