@@ -65,7 +65,7 @@ def test_period_stepper_is_rk4_of_the_right_hand_side(theta, omega, u, substeps,
 
 
 def test_fast_and_reference_steppers_agree_bit_for_bit_over_a_long_run():
-    kw = dict(T=0.01, b0=TRUE.b0, b1=TRUE.b1, kw=TRUE.kw, g_over_l=TRUE.g_over_l, u_max=1e3)
+    kw = dict(T=0.01, true=TRUE, u_max=1e3)
     for kind, extra in (("model1", {}),
                         ("model37", {"d": parse_expression("2*sin(t/0.5)"),
                                      "f": parse_expression("0.5*sin(theta)")})):
@@ -134,9 +134,8 @@ def reference_loop(setup, scenario, mpc):
     d, model = setup.design, setup.model
     T, coef = d.T, model.coefficients
     n = int(round(scenario.duration / T))
-    plant = make_plant(scenario.plant, T=T, b0=coef.b0, b1=coef.b1, kw=coef.kw,
-                       g_over_l=coef.g_over_l, u_max=d.constraints.u_max, d=scenario.d,
-                       f=scenario.f, substeps=scenario.substeps)
+    plant = make_plant(scenario.plant, T=T, true=coef, u_max=d.constraints.u_max,
+                       d=scenario.d, f=scenario.f, substeps=scenario.substeps)
     step, wd_of = plant.reference_stepper(), plant.disturbance_fn()
     ctrl = RhEsoMpc(mpc, k=tuple(d.gains.k), beta=tuple(d.gains.beta), T=T, b0=coef.b0,
                     b1=coef.b1, initial_state=d.mpc.initial_state)

@@ -13,16 +13,18 @@ from scipy.integrate import solve_ivp
 from pamcert.design.expr import parse_expression
 from pamcert.errors import DesignFileError
 from pamcert.model import plant_coefficients
+from pamcert.plant import Coefficients
 from pamcert.simulation.plant import PlantDiverged, make_plant
 
 COEF = plant_coefficients(PAPER_PLANT, 15 * DEG, 1000.0)
 GL = PAPER_PLANT.g / PAPER_PLANT.l
+#: the simulated plant's coefficients (g/l̃ as the paper's g/l)
+TRUE = Coefficients(b0=COEF.b0, b1=COEF.b1, kw=COEF.kw, g_over_l=GL, den=math.nan)
 T = 0.01
 
 
 def _plant(kind, **kw):
-    return make_plant(kind, T=T, b0=COEF.b0, b1=COEF.b1, kw=COEF.kw, g_over_l=GL,
-                      u_max=1000.0, **kw)
+    return make_plant(kind, T=T, true=TRUE, u_max=1000.0, **kw)
 
 
 def _rhs(d=None, f=None, scale=1.0):
@@ -93,9 +95,8 @@ def test_model1_rejects_disturbance_terms_and_bad_kinds():
 
 
 def test_nonfinite_expression_is_a_design_file_error_naming_the_key():
-    p = make_plant("model37", T=T, b0=COEF.b0, b1=COEF.b1, kw=COEF.kw, g_over_l=GL,
-                   u_max=1000.0, d=parse_expression("log(theta)"), key="scenario.2",
-                   path="d.toml")
+    p = make_plant("model37", T=T, true=TRUE, u_max=1000.0, d=parse_expression("log(theta)"),
+                   key="scenario.2", path="d.toml")
     with pytest.raises(DesignFileError) as exc:
         p.stepper()(0.0, -0.1, 0.0, 0.0)
     assert exc.value.key == "scenario.2.d"

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
 from pamcert.design.expr import Expression
 from pamcert.errors import DesignFileError
@@ -29,7 +29,8 @@ from pamcert.plant import (
     period_stepper,
 )
 
-__all__ = ["PLANT_KINDS", "PlantDiverged", "PlantKind", "SimPlant", "make_plant"]
+__all__ = ["PLANT_KINDS", "HasCoefficients", "PlantDiverged", "PlantKind", "SimPlant",
+           "make_plant"]
 
 PlantKind = Literal["model1", "model37", "design"]
 PLANT_KINDS: tuple[str, ...] = ("model1", "model37", "design")
@@ -206,18 +207,32 @@ def _reference_rk4(plant: SimPlant, diagnose: Callable[[float, float, float], No
     return step_rk4
 
 
-def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l: float,
-               u_max: float, d: Expression | None = None, f: Expression | None = None,
+class HasCoefficients(Protocol):
+    """b0, b1, kw, g/l̃ of eq. (2): :class:`pamcert.plant.Coefficients` or the model's
+    :class:`pamcert.model.PlantCoefficients`."""
+
+    b0: float
+    b1: float
+    kw: float
+    g_over_l: float
+
+
+def make_plant(kind: str, *, T: float, true: HasCoefficients, u_max: float,
+               d: Expression | None = None, f: Expression | None = None,
                substeps: int = 4, disturbance_scale: float = 1.0, path: str | None = None,
-               key: str | None = None, b0_nominal: float | None = None,
-               b1_nominal: float | None = None) -> SimPlant:
+               key: str | None = None, nominal: HasCoefficients | None = None) -> SimPlant:
     """Build a :class:`SimPlant`, checking that the kind and the disturbance terms fit.
 
     Parameters
     ----------
     kind : {"model1", "model37", "design"}
-    T, b0, b1, kw, g_over_l, u_max, d, f, substeps, disturbance_scale, b0_nominal, b1_nominal
+    T, u_max, d, f, substeps, disturbance_scale
         As the attributes of :class:`SimPlant`.
+    true : Coefficients
+        The simulated plant's b0, b1, kw, g/l̃.
+    nominal : Coefficients, optional
+        The controller's, when the simulated plant differs from it (the lumped disturbance
+        then carries the mismatch in b0 and b1); None: the same as ``true``.
     path, key : str, optional
         Design file and key of the scenario, for the error messages.
 
@@ -232,7 +247,9 @@ def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l
 
     Examples
     --------
-    >>> p = make_plant("design", T=0.01, b0=0.05, b1=0.5, kw=0.0, g_over_l=0.0, u_max=10.0)
+    >>> from pamcert.plant import Coefficients
+    >>> c = Coefficients(b0=0.05, b1=0.5, kw=0.0, g_over_l=0.0, den=1.0)
+    >>> p = make_plant("design", T=0.01, true=c, u_max=10.0)
     >>> p.stepper()(0.0, 0.0, 0.0, 1.0)
     (0.0, 0.0005)
     """
@@ -246,7 +263,9 @@ def make_plant(kind: str, *, T: float, b0: float, b1: float, kw: float, g_over_l
     if int(substeps) < 1:
         raise DesignFileError(f"substeps must be >= 1, found {substeps}", path=path,
                               key=f"{key}.substeps" if key else "substeps")
-    return SimPlant(kind=kind, T=T, b0=b0, b1=b1, kw=kw, g_over_l=g_over_l, u_max=u_max,
-                    d=d, f=f, substeps=int(substeps), disturbance_scale=disturbance_scale,
-                    b0_nominal=b0_nominal, b1_nominal=b1_nominal,
+    return SimPlant(kind=kind, T=T, b0=float(true.b0), b1=float(true.b1), kw=float(true.kw),
+                    g_over_l=float(true.g_over_l), u_max=u_max, d=d, f=f,
+                    substeps=int(substeps), disturbance_scale=disturbance_scale,
+                    b0_nominal=None if nominal is None else float(nominal.b0),
+                    b1_nominal=None if nominal is None else float(nominal.b1),
                     path=path, key=key)

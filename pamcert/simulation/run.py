@@ -520,20 +520,13 @@ def _true_plant(setup: SimSetup, scenario: Scenario, plant_parameters: dict[str,
     (``plant_parameters``, default the scenario's ``true_plant``) with the controller's nominal
     b0, b1."""
     d, coef = setup.design, setup.model.coefficients
-    b0, b1 = coef.b0, coef.b1
-    true_b0, true_b1, true_kw, true_gl = b0, b1, coef.kw, coef.g_over_l
     if plant_parameters is None and scenario.true_plant:
         plant_parameters = dict(scenario.true_plant)
-    if plant_parameters:
-        tc = PlantModel.of(d.plant).drawn(plant_parameters)
-        true_b0, true_b1, true_kw, true_gl = tc.b0, tc.b1, tc.kw, tc.g_over_l
-    return make_plant(scenario.plant, T=d.T, b0=true_b0, b1=true_b1, kw=true_kw,
-                      g_over_l=true_gl, u_max=d.constraints.u_max,
+    true = PlantModel.of(d.plant).drawn(plant_parameters) if plant_parameters else coef
+    return make_plant(scenario.plant, T=d.T, true=true, u_max=d.constraints.u_max,
                       d=scenario.d, f=scenario.f, substeps=scenario.substeps,
                       disturbance_scale=disturbance_scale, path=d.source.path,
-                      key=scenario.key,
-                      b0_nominal=b0 if plant_parameters else None,
-                      b1_nominal=b1 if plant_parameters else None)
+                      key=scenario.key, nominal=coef if plant_parameters else None)
 
 
 def _initial_state(scenario: Scenario, s0: tuple[float, float],
