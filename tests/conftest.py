@@ -69,3 +69,21 @@ def make_design(gains: str | tuple = "table2", *, T: float = 0.01, horizon: int 
 @pytest.fixture
 def design_factory():
     return make_design
+
+
+@pytest.fixture(scope="session")
+def sampled_k200(tmp_path_factory):
+    """(design, result, polytope O_s) of the certified example with k2 = 200, where both
+    sampled local checks are proved in the direct form (tests/_sampled.py)."""
+    from _sampled import k200_case
+
+    return k200_case(tmp_path_factory.mktemp("k200"))
+
+
+@pytest.fixture(scope="session")
+def sampled_shipped():
+    """(design, result, polytope) of examples/certified.toml: its settled level is proved in
+    the increment form only (tests/_sampled.py)."""
+    from _sampled import shipped_case
+
+    return shipped_case()

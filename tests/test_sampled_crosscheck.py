@@ -12,8 +12,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
-from _sampled import k200_case, shipped_case
 
 from pamcert.design.scenario import parse_scenarios
 from pamcert.simulation.checks import scenario_checks
@@ -23,16 +21,6 @@ from pamcert.simulation.sampled_crosscheck import (
     real_loop_states,
     sampled_local_metrics,
 )
-
-
-@pytest.fixture(scope="module")
-def k200(tmp_path_factory):
-    return k200_case(tmp_path_factory.mktemp("k200"))
-
-
-@pytest.fixture(scope="module")
-def shipped():
-    return shipped_case()
 
 
 def _run(d, r, poly, value="8 deg", duration="4 s"):
@@ -48,8 +36,8 @@ def _states(run):
     return real_loop_states(run.theta, run.omega, run.s_hat, run.v1, run.v2, run.l)
 
 
-def test_simulation_passes_the_cross_check(k200):
-    d, r, poly = k200
+def test_simulation_passes_the_cross_check(sampled_k200):
+    d, r, poly = sampled_k200
     setup, sc, run = _run(d, r, poly)
     m = run.metrics.sampled_local
     assert m is not None and m.entry_step is not None
@@ -61,8 +49,8 @@ def test_simulation_passes_the_cross_check(k200):
     assert chk.status == "pass", chk.message
 
 
-def test_shrunken_polytope_or_bound_makes_it_fail(k200):
-    d, r, poly = k200
+def test_shrunken_polytope_or_bound_makes_it_fail(sampled_k200):
+    d, r, poly = sampled_k200
     setup, sc, run = _run(d, r, poly)
     X = _states(run)
     n = run.metrics.steps_simulated
@@ -82,8 +70,8 @@ def test_shrunken_polytope_or_bound_makes_it_fail(k200):
     assert chk.status == "fail" and "contradicts" in chk.message
 
 
-def test_settled_level_tests_only_steps_with_the_td_at_rest(k200):
-    d, r, poly = k200
+def test_settled_level_tests_only_steps_with_the_td_at_rest(sampled_k200):
+    d, r, poly = sampled_k200
     _, _, run = _run(d, r, poly)
     X = _states(run)
     n = run.metrics.steps_simulated
@@ -100,8 +88,8 @@ def test_settled_level_tests_only_steps_with_the_td_at_rest(k200):
 # the increment form (the shipped example: the settled level is proved only that way)
 
 
-def test_shipped_step_passes_and_a_shrunken_bound_fails(shipped):
-    d, r, poly = shipped
+def test_shipped_step_passes_and_a_shrunken_bound_fails(sampled_shipped):
+    d, r, poly = sampled_shipped
     setup, sc, run = _run(d, r, poly, duration="5 s")
     m = run.metrics.sampled_local
     assert m.entry_step is not None and m.exits == 0 and m.transient_violations == 0

@@ -12,29 +12,18 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
-from _sampled import k200_case, loop_by_hand, shipped_case
+from _sampled import loop_by_hand
 from scipy.optimize import linprog
 
 from pamcert.pipeline import _sampled_polytope
 
 
-@pytest.fixture(scope="module")
-def k200(tmp_path_factory):
-    return k200_case(tmp_path_factory.mktemp("k200"))
-
-
-@pytest.fixture(scope="module")
-def shipped():
-    return shipped_case()
-
-
-def test_polytope_is_robustly_invariant_for_the_linear_real_loop(k200):
+def test_polytope_is_robustly_invariant_for_the_linear_real_loop(sampled_k200):
     """Points of O_s on its boundary (LP maxima of random combinations of its rows, with
     v2 = 0 and |v1| ≤ v̄1), stepped with the worst-sign remainder: the successor is in O_s.
     The loop here is the ZOH plant rows put on the controller rows by hand (not
     :func:`sl.sampled_loop`)."""
-    d, r, poly = k200
+    d, r, poly = sampled_k200
     maps, Gam, M = loop_by_hand(d, r)
     rng = np.random.default_rng(3)
     bounds = [(-1e3, 1e3)] * 16
@@ -55,19 +44,19 @@ def test_polytope_is_robustly_invariant_for_the_linear_real_loop(k200):
     assert worst <= 1e-6
 
 
-def test_no_polytope_without_a_proof(k200):
+def test_no_polytope_without_a_proof(sampled_k200):
     """Nothing proved (no invariant level): no polytope, so no cross-check."""
-    d, r, _ = k200
+    d, r, _ = sampled_k200
     res = r.sampled_local
     none = dataclasses.replace(res, levels={k: dataclasses.replace(v, invariant=False)
                                             for k, v in res.levels.items()})
     assert _sampled_polytope(d, r.model, (r.sampled, none)) is None
 
 
-def test_increment_polytope_is_invariant_for_the_linear_real_loop(shipped):
+def test_increment_polytope_is_invariant_for_the_linear_real_loop(sampled_shipped):
     """Points (X, ρ̃(i−1)) of O_Z found by LPs (v2 = 0, |v1| ≤ v̄1, |ρ̃(i−1)| ≤ ρ_O), stepped
     with ρ̃(i) = ρ̃(i−1) ± D_O: the successor (X⁺, ρ̃(i)) is in O_Z."""
-    d, r, poly = shipped
+    d, r, poly = sampled_shipped
     maps, Gam, M = loop_by_hand(d, r)
     A = np.hstack([poly.G, poly.G_rho])
     # O_Z is a cylinder along the directions no row sees: a box keeps the LP points at the
@@ -91,9 +80,9 @@ def test_increment_polytope_is_invariant_for_the_linear_real_loop(shipped):
     assert worst <= 1e-6  # HiGHS's primal feasibility tolerance, relative to 1 + |g|
 
 
-def test_held_remainder_is_the_plant_remainder_on_a_linear_plant(shipped):
+def test_held_remainder_is_the_plant_remainder_on_a_linear_plant(sampled_shipped):
     """On samples of the linear ZOH plant driven by a known ρ̃, the inversion returns it."""
-    _, _, poly = shipped
+    _, _, poly = sampled_shipped
     Phi, Gam, b0 = poly.zoh
     rng = np.random.default_rng(2)
     u = rng.uniform(-100, 100, 50)
