@@ -402,6 +402,13 @@ class IgnoreSigint(WorkerPlugin):
 _NOISY_LOGGERS = ("distributed", "tornado", "bokeh")
 
 
+#: Dask's own log level in a quiet sweep. Only CRITICAL gets through: while a cluster shuts
+#: down after Ctrl-C a worker whose heartbeat finds the scheduler gone logs that at ERROR
+#: level, traceback included, and the user sees a traceback for a clean interruption. The
+#: engine reports real failures itself (error rows, SweepError, worker crashes).
+QUIET_LOG_LEVEL = logging.CRITICAL
+
+
 class QuietWorkerLogs(WorkerPlugin):
     """Worker plugin: the worker's Dask loggers let only ``level`` and above through
     (LocalCluster's ``silence_logs`` sets the handlers of the process it runs in, not the
@@ -415,12 +422,6 @@ class QuietWorkerLogs(WorkerPlugin):
     def setup(self, worker: Any) -> None:
         for name in _NOISY_LOGGERS:
             logging.getLogger(name).setLevel(self.level)
-
-#: Dask's own log level in a quiet sweep. Only CRITICAL gets through: while a cluster shuts
-#: down after Ctrl-C a worker whose heartbeat finds the scheduler gone logs that at ERROR
-#: level, traceback included, and the user sees a traceback for a clean interruption. The
-#: engine reports real failures itself (error rows, SweepError, worker crashes).
-QUIET_LOG_LEVEL = logging.CRITICAL
 
 
 @contextlib.contextmanager
@@ -669,6 +670,7 @@ class _InterruptLatch:
         if self.hit:
             self.hit = False
             raise KeyboardInterrupt
+
 
 class _Runner:
     def __init__(self, *, out_dir: Path, base_key: str, spec: Any, result: SweepResult,
