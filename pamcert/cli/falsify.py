@@ -74,6 +74,7 @@ def add_parser(sub: Any, command: Any) -> None:
                         "counterexample)")
     p.add_argument("--qp-solver", choices=("daqp", "clarabel"), default="daqp",
                    help="QP solver of the simulated MPC (default daqp, as pamcert check)")
+    # literal here so that `pamcert --help` imports no numpy (pamcert.sweep.falsify_search.METHODS)
     p.add_argument("--method", choices=("shapes", "de", "cma", "mc"), default="shapes",
                    help="search method (default shapes: a Latin hypercube per reference shape "
                         "and plant, then pattern search with successive halving; de: scipy's "
@@ -118,16 +119,14 @@ def _search_settings(design: Any, *, budget: int | None, max_seconds: float | No
     if seed < 0:
         raise UsageError("--seed must be >= 0")
     from pamcert.sweep import falsify as F
+    from pamcert.sweep.falsify_search import import_cma
 
     method = F.DEFAULT_METHOD if method is None else method
-    if method == "mc":  # Monte Carlo is the baseline: no second run of it
-        baseline = 0
     if method == "cma":
         try:
-            import cma  # noqa: F401
-        except ImportError:
-            raise UsageError("--method cma needs the optional package cma (pip install cma); "
-                             "the default method shapes needs nothing beyond scipy") from None
+            import_cma()
+        except ImportError as exc:
+            raise UsageError(f"--method cma: {exc}") from None
     return budget, baseline, seed, method
 
 

@@ -13,12 +13,15 @@ import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pamcert
 from pamcert.errors import DesignFileError
 from pamcert.progress import Progress
 from pamcert.sweep.evaluate import make_base
+
+if TYPE_CHECKING:
+    from pamcert.sweep.engine import Chunking
 
 __all__ = ["EVALUATE", "base_of", "run_points"]
 
@@ -57,7 +60,7 @@ def run_points(base: dict[str, Any], base_key: str, points: Sequence[dict[str, A
                out_dir: str | os.PathLike[str], *, resume: bool = True,
                scheduler: str | None = None, workers: int | None = None,
                serial: bool = False, client: Any = None,
-               progress: Progress | None = None, chunking: Any = None) -> Any:
+               progress: Progress | None = None, chunking: Chunking | None = None) -> Any:
     """Certify ``points`` through the engine; returns its :class:`SweepResult`.
 
     ``client`` (kept open) > ``scheduler`` > ``serial`` > a private LocalCluster of

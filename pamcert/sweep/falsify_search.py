@@ -1,0 +1,377 @@
+"""The falsifier's search: derivative-free minimisation of a batch objective over [0, 1]^n.
+
+Optimiser (``shapes``, the default): the search space is split into arms, one per reference
+shape and plant (:func:`shape_arms`), so no coordinate is categorical and each arm searches
+only the coordinates its scenarios use; a Latin hypercube in every arm
+(:class:`scipy.stats.qmc.LatinHypercube`) is followed by a pattern search from each arm's best
+point (poll ± h along a random orthonormal basis, move on improvement, halve h otherwise,
+restart from the arm's next-best point when h is small), the worse half of the arms dropped each
+time another share of the budget is spent (successive halving). A smallest-margin objective is
+a minimum over targets and a maximum over time: piecewise smooth with kinks, where a local
+derivative-free descent keeps lowering the worst margin while a population method spreads its
+budget thin (``benchmarks/bench_falsify.py`` measures both). Also available: scipy's
+differential evolution (``de``, deferred updating so that a generation is one batch) and CMA-ES
+(``cma``, optional package). The baseline is Monte Carlo (uniform x).
+
+Nothing here knows what a point means: :func:`search` hands batches of points to a
+``map_points`` callable (:mod:`pamcert.sweep.falsify` decodes and simulates them) and reads
+back each row's ``inside``, ``objective`` and ``failed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from pamcert.sweep.falsify import SearchSpace
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "METHODS",
+    "SearchResult",
+    "import_cma",
+    "population_size",
+    "search",
+    "shape_arms",
+]
+
+#: The search methods of :func:`search`.
+METHODS = ("shapes", "de", "cma", "mc")
+#: The falsifier's search method; measured against the others in
+#: ``benchmarks/bench_falsify.py``.
+DEFAULT_METHOD = "shapes"
+
+
+def import_cma() -> Any:
+    """The optional ``cma`` package (CMA-ES), or an ImportError that says how to get it."""
+    try:
+        import cma
+    except ImportError as exc:  # an optional package: measured for the benchmark, not a dependency
+        raise ImportError("method 'cma' needs the optional package cma (pip install cma); "
+                          "the default method 'shapes' needs nothing beyond scipy") from exc
+    return cma
+
+
+@dataclasses.dataclass
+class SearchResult:
+    """Rows of one method's evaluations in order (``eval`` 0, 1, …) and how it ended."""
+
+    method: str
+    rows: list[dict]
+    stopped: str  # "found", "budget", "time"
+    elapsed_s: float
+
+    @property
+    def first_violation(self) -> int | None:
+        """Evaluations up to and including the first counterexample (None: none)."""
+        for i, r in enumerate(self.rows):
+            if r.get("inside") and r.get("failed"):
+                return i + 1
+        return None
+
+    def best(self) -> dict | None:
+        """The inside row with the smallest objective."""
+        rows = [r for r in self.rows if r.get("inside")]
+        return min(rows, key=lambda r: r["objective"]) if rows else None
+
+    def best_so_far(self) -> list[float]:
+        """Smallest objective after each evaluation (inf before the first inside one)."""
+        out, b = [], math.inf
+        for r in self.rows:
+            if r.get("inside"):
+                b = min(b, float(r["objective"]))
+            out.append(b)
+        return out
+
+
+class _Stop(Exception):
+    def __init__(self, why: str) -> None:
+        super().__init__(why)
+        self.why = why
+
+
+def population_size(dim: int, budget: int) -> int:
+    """Points per generation: 3 per coordinate, at least 8, at most a fifth of the budget."""
+    return max(8, min(3 * dim, budget // 5))
+
+
+def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
+                       dim: int, pop: int, rng: np.random.Generator) -> None:
+    """CMA-ES from the best Latin-hypercube point, restarted at a random point when it stops.
+
+    Runs until ``evaluate`` raises (budget, time or a counterexample found).
+    """
+    cma = import_cma()
+    from scipy.stats import qmc
+
+    init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
+    f0 = evaluate(init)
+    x0 = init[int(np.argmin(f0))]
+    while True:
+        es = cma.CMAEvolutionStrategy(
+            list(x0), 0.2, {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)),
+                            "verbose": -9, "tolfun": 0.0, "tolx": 1e-6,
+                            "CMA_stds": None})
+        while not es.stop():
+            xs = [np.clip(np.asarray(x, dtype=float), 0.0, 1.0) for x in es.ask()]
+            es.tell(xs, evaluate(xs))
+        x0 = rng.random(dim)
+
+
+#: Coordinates each reference shape uses (``level.k``/``gap.k`` by prefix); the rest of a
+#: shape's coordinates are inactive and held at 0.5.
+_SHAPE_COORDS = {"step": ("level.0",), "steps": ("level.", "gap."),
+                 "sine": ("amplitude", "frequency", "phase", "offset")}
+_SHARED_COORDS = ("theta0", "omega0", "scale", "plant.")
+
+
+def _uses(name: str, prefixes: Sequence[str]) -> bool:
+    return any(name == p or (p.endswith(".") and name.startswith(p)) for p in prefixes)
+
+
+def shape_arms(names: Sequence[str], families: Sequence[str], plants: Sequence[str]
+               ) -> list[tuple[str, dict[int, float], list[int]]]:
+    """The arms of the search: one per (reference shape, plant), its categorical coordinates
+    fixed, as (label, {index: fixed value}, active indices).
+
+    A categorical coordinate picks option k of n at x = (k + 0.5)/n (as :func:`decode`
+    reads it); a shape's coordinates that it does not use (a step's ``level.1``, a sine's
+    levels) and ``scale`` on model 1 (which has no d, f to scale) are fixed at 0.5, so an arm
+    searches only the coordinates that change its scenario.
+    """
+    idx = {n: i for i, n in enumerate(names)}
+    arms = []
+    for fk, fam in enumerate(families):
+        for pk, plant in enumerate(plants):
+            fixed: dict[int, float] = {}
+            if "family" in idx:
+                fixed[idx["family"]] = (fk + 0.5) / len(families)
+            if "plant" in idx:
+                fixed[idx["plant"]] = (pk + 0.5) / len(plants)
+            active = []
+            for i, n in enumerate(names):
+                if i in fixed:
+                    continue
+                use = _uses(n, _SHAPE_COORDS[fam]) or _uses(n, _SHARED_COORDS)
+                if n == "scale" and plant == "model1":
+                    use = False
+                if fam == "step" and n.startswith("level.") and n != "level.0":
+                    use = False
+                if use:
+                    active.append(i)
+                else:
+                    fixed[i] = 0.5
+            arms.append((f"{fam} on {plant}", fixed, active))
+    return arms
+
+
+@dataclasses.dataclass
+class _Arm:
+    """One arm's pattern search: its incumbent, poll step and restart points."""
+
+    label: str
+    fixed: dict[int, float]
+    active: list[int]
+    x: np.ndarray | None = None
+    f: float = math.inf
+    h: float = 0.25
+    best: float = math.inf
+    starts: list[tuple[float, np.ndarray]] = dataclasses.field(default_factory=list)
+    stalled: bool = False
+    run_start_best: float = math.inf
+
+    def full(self, z: Sequence[float], dim: int) -> np.ndarray:
+        x = np.full(dim, 0.5)
+        for i, v in self.fixed.items():
+            x[i] = v
+        x[self.active] = z
+        return x
+
+    def poll(self, rng: np.random.Generator) -> list[np.ndarray]:
+        """x ± h along the columns of a random orthonormal basis of the active coordinates
+        (clipped to [0, 1], repeats left out): fresh directions every poll, so the search does
+        not stall at a kink of the smallest-margin objective that no coordinate direction
+        descends from."""
+        n = len(self.active)
+        basis, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        out: list[np.ndarray] = []
+        for j in range(n):
+            for sgn in (1.0, -1.0):
+                z = np.clip(self.x + sgn * self.h * basis[:, j], 0.0, 1.0)
+                if not np.array_equal(z, self.x) and not any(np.array_equal(z, o) for o in out):
+                    out.append(z)
+        return out
+
+    def update(self, zs: Sequence[np.ndarray], fs: Sequence[float],
+               rng: np.random.Generator) -> None:
+        """Move to the best polled point if it improves, else halve h; restart when h is
+        below 1/128 (or nothing can be polled) from the next unused start, else a random
+        point."""
+        if fs:
+            k = int(np.argmin(fs))
+            self.best = min(self.best, float(fs[k]))
+            if fs[k] < self.f:
+                self.x, self.f = zs[k], float(fs[k])
+                self.h = min(2.0 * self.h, 0.5)
+                return
+        self.h *= 0.5
+        if self.h < 1 / 128 or not fs:
+            # a local run that ended without lowering the arm's best margin: the arm stalls
+            self.stalled = self.best >= self.run_start_best
+            self.run_start_best = self.best
+            if self.starts:
+                self.f, self.x = self.starts.pop(0)
+            else:
+                self.x, self.f = rng.random(len(self.active)), math.inf
+            self.h = 0.25
+
+
+def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
+                   arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
+                   rng: np.random.Generator) -> None:
+    """Per-arm Latin hypercubes, then pattern search with successive halving across arms.
+
+    Phase 1 evaluates a Latin hypercube of 2·(active coordinates) + 2 points in every arm
+    (:func:`shape_arms`; at most a third of the budget in all). Phase 2 polls every live
+    arm's incumbent in one batch per round (:meth:`_Arm.poll`), and each time another sixth
+    of the budget is spent the worse half of the live arms (by the lowest margin each has
+    reached) is dropped, down to one; a live arm whose local run ended without lowering its
+    best margin (it stalled) swaps places with the best dropped arm. Runs until
+    ``evaluate`` raises.
+    """
+    from scipy.stats import qmc
+
+    arms = [_Arm(label, dict(fixed), list(active)) for label, fixed, active in arms_of]
+    sizes = [2 * len(a.active) + 2 for a in arms]
+    cap = max(budget // 3, len(arms))
+    if sum(sizes) > cap:
+        sizes = [max(1, s * cap // sum(sizes)) for s in sizes]
+    samples = [qmc.LatinHypercube(d=len(a.active), rng=rng).random(n) if a.active
+               else np.zeros((1, 0)) for a, n in zip(arms, sizes, strict=True)]
+    batch, owner = [], []
+    for j in range(max(len(z) for z in samples)):  # arms interleaved: every arm early
+        for k, zs in enumerate(samples):
+            if j < len(zs):
+                batch.append(zs[j])
+                owner.append(k)
+    fs = evaluate([arms[k].full(z, dim) for k, z in zip(owner, batch, strict=True)])
+    for k, a in enumerate(arms):
+        mine = sorted(((f, z) for f, z, o in zip(fs, batch, owner, strict=False) if o == k),
+                      key=lambda t: t[0])
+        a.starts = mine[1:]
+        a.f, a.x = mine[0] if mine else (math.inf, rng.random(len(a.active)))
+        a.best = a.f
+    live = [a for a in arms if a.active]
+    if not live:
+        return
+    spent, next_cut = len(fs), len(fs) + budget // 6
+    while True:
+        live.sort(key=lambda a: a.best)
+        while spent >= next_cut and len(live) > 1:
+            live = live[:(len(live) + 1) // 2]
+            next_cut += budget // 8
+        polls = [(a, z) for a in live for z in a.poll(rng)]
+        fs = evaluate([a.full(z, dim) for a, z in polls]) if polls else []
+        spent += len(fs)
+        for a in live:
+            mine = [(z, f) for (b, z), f in zip(polls, fs, strict=False) if b is a]
+            a.update([z for z, _ in mine], [f for _, f in mine], rng)
+
+
+def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
+           method: str = DEFAULT_METHOD,
+           budget: int = 400, seed: int = 0, max_seconds: float | None = None,
+           stop_at_first: bool = True, space: SearchSpace | None = None,
+           on_batch: Callable[[SearchResult], None] | None = None) -> SearchResult:
+    """Minimise the objective over [0, 1]^dim in batches: the default search ("shapes",
+    :func:`_shapes_search`), differential evolution ("de") from a Latin hypercube, CMA-ES
+    ("cma"), or the Monte Carlo baseline ("mc", uniform points).
+
+    Parameters
+    ----------
+    dim : int
+        Coordinates of a point (:attr:`SearchSpace.dim`).
+    map_points : callable
+        ``map_points(points) -> rows`` in the same order; a point is ``{"method", "eval",
+        "x0", …}``, a row carries ``inside``, ``objective``, ``failed``.
+    method : {"shapes", "de", "cma", "mc"}
+        ``"shapes"``: a Latin hypercube in each (reference shape, plant) arm, then pattern
+        search from each arm's best point with successive halving across arms (it needs
+        ``space`` to know the arms; without it, one arm of every coordinate). ``"cma"``:
+        CMA-ES (the ``cma`` package) from the best point of a Latin hypercube.
+    budget : int
+        Most evaluations.
+    seed : int
+        Same seed, same points (whatever the workers).
+    max_seconds : float, optional
+        Stop before a batch that would start after this many seconds.
+    stop_at_first : bool
+        Stop after the batch in which the first counterexample was found.
+    space : SearchSpace, optional
+        The coordinates' meaning (the arms of ``"shapes"``).
+    on_batch : callable, optional
+        Called with the result so far after every batch (progress).
+    """
+    from scipy.optimize import differential_evolution
+    from scipy.stats import qmc
+
+    t0 = time.perf_counter()
+    res = SearchResult(method=method, rows=[], stopped="budget", elapsed_s=0.0)
+    pop = population_size(dim, budget)
+
+    def evaluate(xs: Sequence[Sequence[float]]) -> list[float]:
+        if len(res.rows) >= budget:
+            raise _Stop("budget")
+        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+            raise _Stop("time")
+        xs = list(xs)[:budget - len(res.rows)]
+        n0 = len(res.rows)
+        points = [{"method": method, "eval": n0 + i,
+                   **{f"x{j}": float(v) for j, v in enumerate(x)}} for i, x in enumerate(xs)]
+        rows = map_points(points)
+        res.rows.extend(rows)
+        res.elapsed_s = time.perf_counter() - t0
+        if on_batch is not None:
+            on_batch(res)
+        if stop_at_first and any(r.get("inside") and r.get("failed") for r in rows):
+            raise _Stop("found")
+        if len(res.rows) >= budget:  # a batch cut to the budget: the optimiser cannot go on
+            raise _Stop("budget")
+        # outside points get a penalty above any margin, so the search moves back inside
+        return [float(r["objective"]) if r.get("inside") else 1e3 for r in rows]
+
+    rng = np.random.default_rng(seed)
+    try:
+        if dim == 0:
+            evaluate([[]])
+        elif method == "mc":
+            while True:
+                evaluate(rng.random((pop, dim)))
+        elif method == "shapes":
+            arms = (shape_arms(space.names, space.families, space.plants) if space is not None
+                    else [("all", {}, list(range(dim)))])
+            _shapes_search(evaluate, dim, arms, budget, rng)
+        elif method == "cma":
+            _cma_with_restarts(evaluate, dim, pop, rng)
+        elif method == "de":
+            init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
+
+            def workers(_func: Any, xs: Any) -> list[float]:
+                return evaluate(list(xs))
+
+            differential_evolution(lambda x: 0.0, bounds=[(0.0, 1.0)] * dim, init=init,
+                                   popsize=pop, maxiter=10**6, tol=0.0, atol=0.0,
+                                   polish=False, updating="deferred", workers=workers,
+                                   rng=rng, mutation=(0.5, 1.0), recombination=0.7)
+        else:
+            raise ValueError(f"unknown method {method!r} (shapes, de, cma or mc)")
+    except _Stop as stop:
+        res.stopped = stop.why
+    res.elapsed_s = time.perf_counter() - t0
+    return res
