@@ -95,9 +95,10 @@ def main(argv: list[str] | None = None) -> int:
               f"report time), {len(design.scenarios)} scenario(s), verdict {result.verdict}")
         results.append((path, result, text))
 
-    from pamcert.certificate import geometry
     from pamcert.render.html import context as report
     from pamcert.render.html import figures as F
+    from pamcert.render.html import geometry
+    from pamcert.render.html import report_figures as figdata
 
     t0 = time.perf_counter()
     first = report.render_html(replace(results[0][1]), design_text=results[0][2])
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def naive(result=result, text=text):  # figures drawn on every template pass
             for _ in range(2):
-                figs = report.draw_figures(result)
+                figs = figdata.draw_figures(result)
                 ctx = report.build_context(result, figs, design_text=text)
                 report.environment().get_template(report.TEMPLATE_NAME).render(**ctx)
 
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{naive_med:>9.3f} {fresh_axes:>9.3f}  {report.figure_count(result):>7}  "
               f"{len(html) / 1e3:>4.0f}")
 
-    print(f"\nterminal-set projections ({len(report.TERMINAL_PLANES)} planes x 2 sets): edge "
+    print(f"\nterminal-set projections ({len(figdata.TERMINAL_PLANES)} planes x 2 sets): edge "
           "refinement vs 64-direction sweep")
     for path, result, _ in results:
         term = result.terminal
@@ -148,15 +149,15 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         lps = 0
         for _, G, g in sets:
-            for axes in report.TERMINAL_PLANES:
+            for axes in figdata.TERMINAL_PLANES:
                 lps += geometry.project_polytope(G, g, axes).lp_count
         t_ref = time.perf_counter() - t0
         t0 = time.perf_counter()
         for _, G, g in sets:
-            for axes in report.TERMINAL_PLANES:
+            for axes in figdata.TERMINAL_PLANES:
                 _sweep(G, g, axes)
         t_sweep = time.perf_counter() - t0
-        n_sweep = 64 * len(sets) * len(report.TERMINAL_PLANES)
+        n_sweep = 64 * len(sets) * len(figdata.TERMINAL_PLANES)
         print(f"{Path(path).name:<40} refinement {lps:>4} LPs {t_ref:.3f} s   sweep "
               f"{n_sweep:>4} LPs {t_sweep:.3f} s   ({t_sweep / max(t_ref, 1e-9):.1f}x)")
 
