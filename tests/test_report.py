@@ -19,6 +19,7 @@ from pamcert.design.types import Source
 from pamcert.model import build_model
 from pamcert.pipeline import certify
 from pamcert.render.html import context as report
+from pamcert.render.html import report_figures as figdata
 from pamcert.render.html.context import render_html
 from pamcert.render.html.geometry import project_polytope
 from pamcert.result import CertificationResult
@@ -369,7 +370,7 @@ def test_sound_terminal_set_not_computed_is_not_drawn_as_unbounded():
     the key numbers say so (before the fix the figure called it "unbounded")."""
     result = certify(make_design("table1"), simulate=False)
     assert result.terminal.sound.status == "not_schur"
-    svg = next(f.svg for f in report.draw_figures(result).certificate if f.key == "terminal")
+    svg = next(f.svg for f in figdata.draw_figures(result).certificate if f.key == "terminal")
     assert "unbounded" not in svg and "not computed" in svg and "Schur" in svg
     row = re.search(r"<th>sound terminal set</th><td[^>]*>([^<]*)</td>",
                     render_html(result)).group(1)
@@ -472,7 +473,7 @@ def test_report_of_a_real_simulation():
     # the bound figure's simulated ‖e_s‖ equals an independent computation from the run
     run = result.simulation.run("step-10deg", "rh-eso-mpc")
     es = np.hypot(run.v1 - run.theta, run.v2 - run.omega)
-    items, _ = report._bound_items(result)
+    items, _ = figdata._bound_items(result)
     sims = [it for it in items if it[2] == "sim"]
     np.testing.assert_allclose(sims[0][1], np.nanmax(es), rtol=1e-12)
     assert sims[0][0] == "step-10deg, RH-ESO + MPC"  # runs named by their scenario
@@ -492,13 +493,13 @@ def fmt4(x: float) -> str:
 
 def test_figures_are_drawn_once_per_result(certified, monkeypatch):
     calls = []
-    real = report.draw_figures
+    real = figdata.draw_figures
 
     def counting(result):
         calls.append(result)
         return real(result)
 
-    monkeypatch.setattr(report, "draw_figures", counting)
+    monkeypatch.setattr(figdata, "draw_figures", counting)
     fresh = replace(certified)  # a new object: not in the cache yet
     first = render_html(fresh)
     second = render_html(fresh, git_commit="abc")
@@ -509,8 +510,8 @@ def test_figures_are_drawn_once_per_result(certified, monkeypatch):
 
 
 def test_svg_figures_are_well_formed_and_deterministic(certified):
-    a = report.draw_figures(certified)
-    b = report.draw_figures(certified)
+    a = figdata.draw_figures(certified)
+    b = figdata.draw_figures(certified)
     ids: set[str] = set()
     for fa, fb in zip(a.all(), b.all(), strict=True):
         assert fa.svg == fb.svg  # no date, fixed id salt: same data, same bytes
@@ -550,9 +551,9 @@ def test_reused_scenario_canvas_draws_what_a_fresh_figure_draws(certified):
     sim = fake_simulation(certified.design, scenario_names=("a", "b", "c"))
     result = replace(certified, simulation=sim)
     c = certified.design.constraints
-    plots = [F.ScenarioPlot(tuple(report._run_series(r) for r in runs), f"s{i}", "x",
+    plots = [F.ScenarioPlot(tuple(figdata._run_series(r) for r in runs), f"s{i}", "x",
                             c.u_max, np.asarray(c.eps_max), 5e3, 1e-3, 1.0, c.s1_max)
-             for i, (_, runs) in enumerate(report._scenario_groups(result))]
+             for i, (_, runs) in enumerate(figdata.scenario_groups(result))]
     # the second scenario differs (a sine): leftovers of the first would show
     reused = F.scenario_figures(plots, reuse=True)
     fresh = F.scenario_figures(plots, reuse=False)
