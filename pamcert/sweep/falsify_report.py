@@ -68,8 +68,12 @@ def _line_svg(series: Sequence[tuple[str, np.ndarray, np.ndarray, str]], *, titl
     def py(v: float) -> float:
         return _H - _PAD + (v - y0) / (y1 - y0) * (2 * _PAD - _H)
 
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{_W}" height="{_H}" '
-             f'viewBox="0 0 {_W} {_H}" role="img" aria-label="{_esc(title)}">',
+    # the series' labels go in a key under the chart, where they cannot cover a curve (a long
+    # label may run past the right edge: the page has room, so the SVG does not clip it)
+    height = _H + 16 * len(series)
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{_W}" height="{height}" '
+             f'viewBox="0 0 {_W} {height}" role="img" aria-label="{_esc(title)}" '
+             'style="overflow:visible">',
              f'<text x="{_W / 2}" y="16" text-anchor="middle" font-size="13">{_esc(title)}'
              "</text>",
              f'<rect x="{_PAD}" y="{_PAD}" width="{_W - 2 * _PAD}" height="{_H - 2 * _PAD}" '
@@ -96,7 +100,10 @@ def _line_svg(series: Sequence[tuple[str, np.ndarray, np.ndarray, str]], *, titl
         if pts:
             parts.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.6" '
                          f'points="{pts}"/>')
-        parts.append(f'<text x="{_PAD + 6}" y="{_PAD + 14 + 14 * k}" font-size="11" '
+        key_y = _H + 6 + 16 * k
+        parts.append(f'<line x1="{_PAD}" x2="{_PAD + 18}" y1="{key_y - 4}" y2="{key_y - 4}" '
+                     f'stroke="{colour}" stroke-width="1.6"/>')
+        parts.append(f'<text x="{_PAD + 24}" y="{key_y}" font-size="11" '
                      f'fill="{colour}">{_esc(label)}</text>')
     parts.append("</svg>")
     return "".join(parts)
@@ -180,7 +187,8 @@ def render_falsify_html(*, design: Any, targets: Sequence[str],
              "(references whose TD output stays inside constraints.ref_max, initial states "
              "inside the MPC's feasible set, the [falsify] plants and disturbance scales) for "
              "a scenario that fails a targeted check.</p>",
-             "<p>" + ", ".join(f"{_esc(k)} = {_esc(v)}" for k, v in settings.items()) + "</p>",
+             "<p>" + ", ".join(f"{_esc(k)} = {_esc(v)}" for k, v in settings.items()
+                                 if v is not None) + "</p>",
              f"<p>Targets: {_esc(', '.join(targets))}.</p>",
              "<h2>Verdict</h2>"]
     if counterexamples:
