@@ -4,7 +4,7 @@ margin reached at a fixed budget, over seeds, all methods in the same run.
 Usage::
 
     python benchmarks/bench_falsify.py [--dw-max 16.4] [--rate-max 30] [--references step,sine]
-                                       [--seeds 5] [--budget 150] [--methods shapes,de,mc]
+                                       [--seeds 5] [--budget 150] [--methods cma,shapes,mc]
 
 On ``examples/certified.toml`` with ``dw_max`` replaced (16.4 rad/s^3 by default: an 8.9 deg
 step inside the envelope reaches 16.79; 17.6 makes counterexamples rare) and the envelope's
@@ -37,10 +37,10 @@ def main() -> None:
     ap.add_argument("--references", default="", help="e.g. step,sine (default: all kinds)")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--budget", type=int, default=150)
-    ap.add_argument("--methods", default="shapes,de,mc",
-                    help="comma-separated: shapes (the default search), de (differential "
-                         "evolution), cma (CMA-ES, needs the "
-                         "cma package), mc (Monte Carlo)")
+    ap.add_argument("--methods", default="cma,shapes,mc",
+                    help="comma-separated: cma (the default search: CMA-ES per reference "
+                         "shape), shapes (pattern search per shape), de (differential "
+                         "evolution), mc (Monte Carlo)")
     args = ap.parse_args()
 
     import pamcert
@@ -85,7 +85,8 @@ def main() -> None:
         return f">{args.budget}" if v == float("inf") else f"{v:.1f}"
 
     labels = {"de": "differential evolution from a Latin hypercube",
-              "cma": "CMA-ES from the best Latin-hypercube point", "mc": "Monte Carlo baseline",
+              "cma": "per-shape Latin hypercubes, CMA-ES, successive halving (default)",
+              "mc": "Monte Carlo baseline",
               "shapes": "per-shape Latin hypercubes, pattern search, successive halving"}
     for method in methods:
         label, xs = labels[method], found[method]

@@ -148,7 +148,7 @@ def test_true_plant_must_lie_inside_the_plant_range(tmp_path):
     assert err.value.key == "scenario.4.true_plant.m" and "[plant.range]" in str(err.value)
 
 
-@pytest.mark.parametrize("method", ["shapes", "mc"])
+@pytest.mark.parametrize("method", ["cma", "shapes", "mc"])
 def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     ctx, base = variant
     res = F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=80, seed=0,
@@ -162,7 +162,7 @@ def test_search_finds_the_dw_violation_and_stays_inside(variant, method):
     assert found and all(r["margin.assume.dw"] < 0 for r in found)
 
 
-@pytest.mark.parametrize("method", ["shapes", "de"])
+@pytest.mark.parametrize("method", ["cma", "shapes", "de"])
 def test_search_is_reproducible_with_its_seed(variant, method):
     ctx, base = variant
     runs = [F.search(ctx["space"].dim, F.serial_map(base), method=method, budget=16, seed=5,
@@ -198,7 +198,8 @@ def test_shape_arms_fix_the_categorical_coordinates_to_their_option(wide):
     assert len(seen) == len(arms)
 
 
-def test_shapes_search_spends_exactly_the_budget_inside_the_unit_cube(variant):
+@pytest.mark.parametrize("method", ["cma", "shapes"])
+def test_arm_search_spends_exactly_the_budget_inside_the_unit_cube(variant, method):
     ctx, base = variant
     seen: list[list[float]] = []
 
@@ -206,7 +207,7 @@ def test_shapes_search_spends_exactly_the_budget_inside_the_unit_cube(variant):
         seen.extend([p[f"x{i}"] for i in range(ctx["space"].dim)] for p in points)
         return F.serial_map(base)(points)
 
-    res = F.search(ctx["space"].dim, recording, method="shapes", budget=37, seed=3,
+    res = F.search(ctx["space"].dim, recording, method=method, budget=37, seed=3,
                    stop_at_first=False, space=ctx["space"])
     assert len(res.rows) == 37 == len(seen) and res.stopped == "budget"
     assert np.all((np.array(seen) >= 0.0) & (np.array(seen) <= 1.0))
@@ -297,20 +298,34 @@ def test_check_falsify_fails_the_given_assumption_with_the_file(tmp_path, capsys
     assert any("falsification, " in row["note"] for row in _ledger(new))
 
 
-def test_cma_method_respects_the_budget(variant):
-    """CMA-ES is optional (the benchmark compares it): without the package the method says how
-    to get it; with it, the search stops at the budget."""
+def test_cma_search_without_the_arms_respects_the_budget(variant):
+    """Without the search space (no arms) CMA-ES runs over every coordinate and still stops
+    at the budget."""
     ctx, base = variant
-    try:
-        import cma  # noqa: F401
-    except ImportError:
-        with pytest.raises(ImportError, match="pip install cma"):
-            F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
-                     stop_at_first=False)
-        return
     res = F.search(ctx["space"].dim, F.serial_map(base), method="cma", budget=14, seed=2,
                    stop_at_first=False)
     assert len(res.rows) == 14 and res.stopped == "budget"
+
+
+def test_cma_search_restarts_a_stopped_strategy_in_a_one_coordinate_arm():
+    """A one-coordinate arm (a step's level) is where the cma package cannot rescale its step
+    into the bounds: the search must run it to the budget, restarting each strategy that
+    stops, and every point stays in the cube. A smooth 1-D objective with its minimum at 0.3
+    is found to the strategy's tolerance."""
+    seen: list[float] = []
+
+    def quadratic(points: list[dict]) -> list[dict]:
+        out = []
+        for p in points:
+            seen.append(p["x0"])
+            f = (p["x0"] - 0.3) ** 2
+            out.append({**p, "inside": True, "objective": f, "failed": ""})
+        return out
+
+    res = F.search(1, quadratic, method="cma", budget=300, seed=4, stop_at_first=False)
+    assert len(res.rows) == 300 and res.stopped == "budget"
+    assert min(seen) >= 0.0 and max(seen) <= 1.0
+    assert abs(res.best()["x0"] - 0.3) < 1e-3
 
 
 @pytest.mark.parametrize("method", ["de", "mc"])

@@ -75,10 +75,10 @@ def add_parser(sub: Any, command: Any) -> None:
     p.add_argument("--qp-solver", choices=("daqp", "clarabel"), default="daqp",
                    help="QP solver of the simulated MPC (default daqp, as pamcert check)")
     # literal here so that `pamcert --help` imports no numpy (pamcert.sweep.falsify_search.METHODS)
-    p.add_argument("--method", choices=("shapes", "de", "cma", "mc"), default="shapes",
-                   help="search method (default shapes: a Latin hypercube per reference shape "
-                        "and plant, then pattern search with successive halving; de: scipy's "
-                        "differential evolution; cma: CMA-ES, needs the optional package cma; "
+    p.add_argument("--method", choices=("cma", "shapes", "de", "mc"), default=None,
+                   help="search method (default cma: a Latin hypercube per reference shape "
+                        "and plant, then CMA-ES in each with successive halving; shapes: the "
+                        "same with a pattern search; de: scipy's differential evolution; "
                         "mc: Monte Carlo only)")
 
 

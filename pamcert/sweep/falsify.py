@@ -25,7 +25,7 @@ it), |w_d| against w̄d, |θ|, |θ'| against the plant box. A check *fails* exac
 ``pamcert check`` would fail it on the same scenario, so a point with a failing target is a
 counterexample (:func:`counterexample_text` writes it as a replayable design).
 
-The optimisers (``shapes``, the default, and ``de``, ``cma``) are in
+The optimisers (``cma``, the default, and ``shapes``, ``de``) are in
 :mod:`pamcert.sweep.falsify_search`. The baseline is Monte Carlo (uniform x). Each batch
 goes through a ``map_points`` callable: in-process (:func:`serial_map`) or the sweep engine's
 Dask cluster (:func:`pamcert.sweep.driver.run_points` with :data:`EVALUATE`), which also

@@ -18,10 +18,11 @@ import numpy as np
 __all__ = ["METHOD_NAMES", "render_falsify_html", "worst_trace"]
 
 #: What each search method is (:func:`pamcert.sweep.falsify.search`).
-METHOD_NAMES = {"shapes": "a Latin hypercube per reference shape and plant, then pattern "
+METHOD_NAMES = {"cma": "a Latin hypercube per reference shape and plant, then CMA-ES in "
+                       "each with successive halving",
+                "shapes": "a Latin hypercube per reference shape and plant, then pattern "
                           "search with successive halving",
                 "de": "differential evolution from a Latin hypercube",
-                "cma": "CMA-ES from the best Latin-hypercube point",
                 "mc": "Monte Carlo baseline (uniform)"}
 
 _W, _H, _PAD = 640, 260, 48

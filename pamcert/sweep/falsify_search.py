@@ -1,17 +1,19 @@
 """The falsifier's search: derivative-free minimisation of a batch objective over [0, 1]^n.
 
-Optimiser (``shapes``, the default): the search space is split into arms, one per reference
-shape and plant (:func:`shape_arms`), so no coordinate is categorical and each arm searches
-only the coordinates its scenarios use; a Latin hypercube in every arm
-(:class:`scipy.stats.qmc.LatinHypercube`) is followed by a pattern search from each arm's best
-point (poll ± h along a random orthonormal basis, move on improvement, halve h otherwise,
-restart from the arm's next-best point when h is small), the worse half of the arms dropped each
-time another share of the budget is spent (successive halving). A smallest-margin objective is
-a minimum over targets and a maximum over time: piecewise smooth with kinks, where a local
-derivative-free descent keeps lowering the worst margin while a population method spreads its
-budget thin (``benchmarks/bench_falsify.py`` measures both). Also available: scipy's
-differential evolution (``de``, deferred updating so that a generation is one batch) and CMA-ES
-(``cma``, optional package). The baseline is Monte Carlo (uniform x).
+The search space is split into arms, one per reference shape and plant (:func:`shape_arms`), so
+no coordinate is categorical and each arm searches only the coordinates its scenarios use.
+
+Optimiser (``cma``, the default): a Latin hypercube in every arm
+(:class:`scipy.stats.qmc.LatinHypercube`), then CMA-ES (the ``cma`` package, N. Hansen's
+reference implementation) in every arm from its best sample, one generation of every live arm
+per batch, a stopped strategy restarted from the arm's next-best sample; the worse half of the
+arms is dropped each time another share of the budget is spent (successive halving).
+``benchmarks/bench_falsify.py`` measures it against the others on the same evaluations.
+
+Also available: ``shapes``, the same arms and halving with a pattern search (poll ± h along a
+random orthonormal basis, move on improvement, halve h otherwise) in place of CMA-ES; scipy's
+differential evolution (``de``, over the whole cube with the categorical coordinates, deferred
+updating so that a generation is one batch). The baseline is Monte Carlo (``mc``, uniform x).
 
 Nothing here knows what a point means: :func:`search` hands batches of points to a
 ``map_points`` callable (:mod:`pamcert.sweep.falsify` decodes and simulates them) and reads
@@ -42,19 +44,20 @@ __all__ = [
 ]
 
 #: The search methods of :func:`search`.
-METHODS = ("shapes", "de", "cma", "mc")
+METHODS = ("cma", "shapes", "de", "mc")
 #: The falsifier's search method; measured against the others in
 #: ``benchmarks/bench_falsify.py``.
-DEFAULT_METHOD = "shapes"
+DEFAULT_METHOD = "cma"
 
 
 def import_cma() -> Any:
-    """The optional ``cma`` package (CMA-ES), or an ImportError that says how to get it."""
+    """The ``cma`` package (CMA-ES), or an ImportError that says how to get it."""
     try:
         import cma
-    except ImportError as exc:  # an optional package: measured for the benchmark, not a dependency
-        raise ImportError("method 'cma' needs the optional package cma (pip install cma); "
-                          "the default method 'shapes' needs nothing beyond scipy") from exc
+    except ImportError as exc:  # a dependency, so only a broken environment lands here
+        raise ImportError("method 'cma' needs the package cma, a dependency of pamcert "
+                          "(pip install cma); method 'shapes' needs nothing beyond scipy"
+                          ) from exc
     return cma
 
 
@@ -99,29 +102,6 @@ class _Stop(Exception):
 def population_size(dim: int, budget: int) -> int:
     """Points per generation: 3 per coordinate, at least 8, at most a fifth of the budget."""
     return max(8, min(3 * dim, budget // 5))
-
-
-def _cma_with_restarts(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
-                       dim: int, pop: int, rng: np.random.Generator) -> None:
-    """CMA-ES from the best Latin-hypercube point, restarted at a random point when it stops.
-
-    Runs until ``evaluate`` raises (budget, time or a counterexample found).
-    """
-    cma = import_cma()
-    from scipy.stats import qmc
-
-    init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
-    f0 = evaluate(init)
-    x0 = init[int(np.argmin(f0))]
-    while True:
-        es = cma.CMAEvolutionStrategy(
-            list(x0), 0.2, {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)),
-                            "verbose": -9, "tolfun": 0.0, "tolx": 1e-6,
-                            "CMA_stds": None})
-        while not es.stop():
-            xs = [np.clip(np.asarray(x, dtype=float), 0.0, 1.0) for x in es.ask()]
-            es.tell(xs, evaluate(xs))
-        x0 = rng.random(dim)
 
 
 #: Coordinates each reference shape uses (``level.k``/``gap.k`` by prefix); the rest of a
@@ -232,19 +212,13 @@ class _Arm:
             self.h = 0.25
 
 
-def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
-                   arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
-                   rng: np.random.Generator) -> None:
-    """Per-arm Latin hypercubes, then pattern search with successive halving across arms.
-
-    Phase 1 evaluates a Latin hypercube of 2·(active coordinates) + 2 points in every arm
-    (:func:`shape_arms`; at most a third of the budget in all). Phase 2 polls every live
-    arm's incumbent in one batch per round (:meth:`_Arm.poll`), and each time another sixth
-    of the budget is spent the worse half of the live arms (by the lowest margin each has
-    reached) is dropped, down to one; a live arm whose local run ended without lowering its
-    best margin (it stalled) swaps places with the best dropped arm. Runs until
-    ``evaluate`` raises.
-    """
+def _seed_arms(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
+               arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
+               rng: np.random.Generator) -> tuple[list[_Arm], int]:
+    """Phase 1 of both arm searches: a Latin hypercube of 2·(active coordinates) + 2 points in
+    every arm (at most a third of the budget in all), arms interleaved so that every arm is
+    sampled early; each arm's best point becomes its incumbent, the rest its restart points.
+    Returns the arms and the evaluations spent."""
     from scipy.stats import qmc
 
     arms = [_Arm(label, dict(fixed), list(active)) for label, fixed, active in arms_of]
@@ -255,7 +229,7 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
     samples = [qmc.LatinHypercube(d=len(a.active), rng=rng).random(n) if a.active
                else np.zeros((1, 0)) for a, n in zip(arms, sizes, strict=True)]
     batch, owner = [], []
-    for j in range(max(len(z) for z in samples)):  # arms interleaved: every arm early
+    for j in range(max(len(z) for z in samples)):
         for k, zs in enumerate(samples):
             if j < len(zs):
                 batch.append(zs[j])
@@ -267,15 +241,36 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
         a.starts = mine[1:]
         a.f, a.x = mine[0] if mine else (math.inf, rng.random(len(a.active)))
         a.best = a.f
+    return arms, len(fs)
+
+
+def _halve(live: list[_Arm], spent: int, next_cut: int, budget: int) -> tuple[list[_Arm], int]:
+    """Successive halving: each time another eighth of the budget is spent (the first cut
+    after a sixth), keep the better half of the live arms by the lowest margin each has
+    reached, down to one."""
+    live.sort(key=lambda a: a.best)
+    while spent >= next_cut and len(live) > 1:
+        live = live[:(len(live) + 1) // 2]
+        next_cut += budget // 8
+    return live, next_cut
+
+
+def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
+                   arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
+                   rng: np.random.Generator) -> None:
+    """Per-arm Latin hypercubes, then pattern search with successive halving across arms.
+
+    Phase 1 is :func:`_seed_arms`. Phase 2 polls every live arm's incumbent in one batch per
+    round (:meth:`_Arm.poll`), the arms halved by :func:`_halve`. Runs until ``evaluate``
+    raises.
+    """
+    arms, spent = _seed_arms(evaluate, dim, arms_of, budget, rng)
     live = [a for a in arms if a.active]
     if not live:
         return
-    spent, next_cut = len(fs), len(fs) + budget // 6
+    next_cut = spent + budget // 6
     while True:
-        live.sort(key=lambda a: a.best)
-        while spent >= next_cut and len(live) > 1:
-            live = live[:(len(live) + 1) // 2]
-            next_cut += budget // 8
+        live, next_cut = _halve(live, spent, next_cut, budget)
         polls = [(a, z) for a in live for z in a.poll(rng)]
         fs = evaluate([a.full(z, dim) for a, z in polls]) if polls else []
         spent += len(fs)
@@ -284,14 +279,68 @@ def _shapes_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
             a.update([z for z, _ in mine], [f for _, f in mine], rng)
 
 
+def _cma_arms_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]], dim: int,
+                     arms_of: Sequence[tuple[str, dict[int, float], list[int]]], budget: int,
+                     rng: np.random.Generator) -> None:
+    """Per-arm Latin hypercubes, then CMA-ES in every live arm with successive halving.
+
+    Phase 1 is :func:`_seed_arms`. Phase 2 runs one CMA-ES (the ``cma`` package) per live
+    arm over its active coordinates, started at the arm's best Latin-hypercube point with
+    step 0.25; each round asks every live arm for one generation and evaluates them all in one
+    batch. A strategy that stops restarts from the arm's next-best sample (then a random
+    point); the arms are halved by :func:`_halve`. Runs until ``evaluate`` raises.
+    """
+    cma = import_cma()
+    arms, spent = _seed_arms(evaluate, dim, arms_of, budget, rng)
+    live = [a for a in arms if a.active]
+    if not live:
+        return
+    strategies: dict[int, Any] = {}
+
+    def strategy(a: _Arm) -> Any:
+        es = strategies.get(id(a))
+        if es is None or es.stop():
+            if es is not None:
+                if a.starts:
+                    a.f, a.x = a.starts.pop(0)
+                else:
+                    a.x, a.f = rng.random(len(a.active)), math.inf
+            es = cma.CMAEvolutionStrategy(
+                [float(v) for v in a.x], 0.25,
+                {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)), "verbose": -9,
+                 "tolfun": 0.0, "tolx": 1e-3, "CMA_stds": None,
+                 # cma cannot rescale the step of a one-coordinate problem into the bounds'
+                 # range (its diagonal decoding needs two), so no upper limit there: the
+                 # bounds still hold through its boundary transformation
+                 **({"maxstd": math.inf} if len(a.active) == 1 else {})})
+            strategies[id(a)] = es
+        return es
+
+    next_cut = spent + budget // 6
+    while True:
+        live, next_cut = _halve(live, spent, next_cut, budget)
+        asked = [(a, strategy(a)) for a in live]
+        asks = [(a, es, [np.clip(np.asarray(z, dtype=float), 0.0, 1.0) for z in es.ask()])
+                for a, es in asked]
+        fs = evaluate([a.full(z, dim) for a, _, zs in asks for z in zs])
+        spent += len(fs)
+        k = 0
+        for a, es, zs in asks:
+            mine = fs[k:k + len(zs)]
+            k += len(zs)
+            es.tell(zs, mine)
+            a.best = min(a.best, min(mine))
+
+
 def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
            method: str = DEFAULT_METHOD,
            budget: int = 400, seed: int = 0, max_seconds: float | None = None,
            stop_at_first: bool = True, space: SearchSpace | None = None,
            on_batch: Callable[[SearchResult], None] | None = None) -> SearchResult:
-    """Minimise the objective over [0, 1]^dim in batches: the default search ("shapes",
-    :func:`_shapes_search`), differential evolution ("de") from a Latin hypercube, CMA-ES
-    ("cma"), or the Monte Carlo baseline ("mc", uniform points).
+    """Minimise the objective over [0, 1]^dim in batches: CMA-ES per arm (the default,
+    :func:`_cma_arms_search`), pattern search per arm ("shapes", :func:`_shapes_search`),
+    differential evolution ("de") from a Latin hypercube, or the Monte Carlo baseline ("mc",
+    uniform points).
 
     Parameters
     ----------
@@ -300,11 +349,11 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
     map_points : callable
         ``map_points(points) -> rows`` in the same order; a point is ``{"method", "eval",
         "x0", …}``, a row carries ``inside``, ``objective``, ``failed``.
-    method : {"shapes", "de", "cma", "mc"}
-        ``"shapes"``: a Latin hypercube in each (reference shape, plant) arm, then pattern
-        search from each arm's best point with successive halving across arms (it needs
-        ``space`` to know the arms; without it, one arm of every coordinate). ``"cma"``:
-        CMA-ES (the ``cma`` package) from the best point of a Latin hypercube.
+    method : {"cma", "shapes", "de", "mc"}
+        ``"cma"``: a Latin hypercube in each (reference shape, plant) arm, then CMA-ES (the
+        ``cma`` package) from each arm's best sample with successive halving across arms
+        (the arms come from ``space``; without it, one arm of every coordinate).
+        ``"shapes"``: the same with a pattern search in place of CMA-ES.
     budget : int
         Most evaluations.
     seed : int
@@ -314,7 +363,7 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
     stop_at_first : bool
         Stop after the batch in which the first counterexample was found.
     space : SearchSpace, optional
-        The coordinates' meaning (the arms of ``"shapes"``).
+        The coordinates' meaning (the arms of ``"cma"`` and ``"shapes"``).
     on_batch : callable, optional
         Called with the result so far after every batch (progress).
     """
@@ -353,12 +402,11 @@ def search(dim: int, map_points: Callable[[list[dict]], list[dict]], *,
         elif method == "mc":
             while True:
                 evaluate(rng.random((pop, dim)))
-        elif method == "shapes":
+        elif method in ("cma", "shapes"):
             arms = (shape_arms(space.names, space.families, space.plants) if space is not None
                     else [("all", {}, list(range(dim)))])
-            _shapes_search(evaluate, dim, arms, budget, rng)
-        elif method == "cma":
-            _cma_with_restarts(evaluate, dim, pop, rng)
+            arm_search = _cma_arms_search if method == "cma" else _shapes_search
+            arm_search(evaluate, dim, arms, budget, rng)
         elif method == "de":
             init = qmc.LatinHypercube(d=dim, rng=rng).random(pop)
 
