@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Any, Protocol, TypeVar
 
 from pamcert.intervals import PI, Interval
@@ -192,6 +192,13 @@ def coefficient_intervals(nominal: Mapping[str, float],
     return {k: f[k] for k in COEFFICIENTS}
 
 
+@lru_cache(maxsize=256)
+def _coefficient_box(parameters: tuple[tuple[str, float], ...],
+                     ranges: tuple[tuple[str, tuple[float, float]], ...] | None
+                     ) -> dict[str, Interval]:
+    return coefficient_intervals(dict(parameters), None if ranges is None else dict(ranges))
+
+
 # ----------------------------------------------------------------------------------------------
 # The plant object
 # ----------------------------------------------------------------------------------------------
@@ -235,8 +242,15 @@ class PlantModel:
 
     @cached_property
     def coefficient_box(self) -> dict[str, Interval]:
-        """Enclosures of b0, b1, kw, g/l̃, den over ``ranges`` (:func:`coefficient_intervals`)."""
-        return coefficient_intervals(self.parameters, self.ranges)
+        """Enclosures of b0, b1, kw, g/l̃, den over ``ranges`` (:func:`coefficient_intervals`).
+
+        Memoised across instances by value: the certificate asks for the same box hundreds of
+        times per design (every remainder bound of the sampled loop's local analysis).
+        """
+        ranges = (None if self.ranges is None else
+                  tuple(sorted((k, (float(lo), float(hi))) for k, (lo, hi) in
+                               self.ranges.items())))
+        return dict(_coefficient_box(tuple(sorted(self.parameters.items())), ranges))
 
     @property
     def coefficient_ranges(self) -> dict[str, tuple[float, float]]:

@@ -376,7 +376,9 @@ def _sparse_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, 
         return slice(nz + NZ * s, nz + NZ * s + NZ)
 
     LH, Lp = l_history_maps(N)
-    A_eq = sp.lil_matrix((NZ * (N + 1), ny))
+    # assembled dense (a few hundred rows) and compressed once: item assignment into a
+    # scipy sparse matrix costs tens of microseconds per block
+    A_eq = np.zeros((NZ * (N + 1), ny))
     E_eq = np.zeros((NZ * (N + 1), NP))
     Si = np.linalg.inv(S)
     A_eq[0:NZ, zc(0)] = np.eye(NZ)  # ζ̃(0) = S⁻¹ p[:8]
@@ -391,12 +393,12 @@ def _sparse_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, 
         Mh = Si @ (Mh + C @ LH[s])
         for j in np.flatnonzero(np.any(Mh != 0, axis=0)):
             if col[j] >= 0:
-                A_eq[r, col[j]] = -Mh[:, j].reshape(NZ, 1)
+                A_eq[r, col[j]] = -Mh[:, j]
         E_eq[r, NZ: NZ + 2 * NL] = Si @ C @ Lp[s]
-    A_in = sp.lil_matrix((len(rows), ny))
+    A_in = np.zeros((len(rows), ny))
     E_in = np.zeros((len(rows), NP))
     for k, (s, g, h_dir, p_dir) in enumerate(rows):
-        A_in[k, zc(s)] = (g @ S).reshape(1, NZ)
+        A_in[k, zc(s)] = g @ S
         for j in np.flatnonzero(h_dir):
             A_in[k, col[j]] = h_dir[j]
         E_in[k] = -p_dir
@@ -404,7 +406,8 @@ def _sparse_form(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, Q: np.ndarray, 
     Rf = np.kron(np.eye(N), R)[np.ix_(free, free)]
     Ps = sp.block_diag([sp.csc_matrix(2.0 * Rf)] + [sp.csc_matrix(2.0 * S @ w @ S) for w in W])
     Ps = sp.triu((Ps + Ps.T) * 0.5).tocsc()
-    return SparseQP(P=Ps, A_eq=A_eq.tocsc(), E_eq=E_eq, A_in=A_in.tocsc(), E_in=E_in, nz=nz)
+    return SparseQP(P=Ps, A_eq=sp.csc_matrix(A_eq), E_eq=E_eq, A_in=sp.csc_matrix(A_in),
+                    E_in=E_in, nz=nz)
 
 
 def qp_from_certificate(model, *, P: np.ndarray, tightening, terminal, Q: np.ndarray,

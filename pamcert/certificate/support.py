@@ -339,11 +339,13 @@ def infinite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.nda
     # block is bounded from that block's own norms, summed directly (a running window sum
     # would keep a rounding residue that never falls below the tolerance once the true terms
     # underflow, and the stopping test could then never pass)
+    # the first block by doubling: [C_j … C_{j+2^k−1}] → [that, A^{2^k} · that] (log2 p
+    # products instead of p)
     M = len(w)
-    Y = np.empty((A.shape[0], p * M))
-    for r in range(p):
-        Y[:, r * M:(r + 1) * M] = Cj
-        Cj = A @ Cj
+    Y, Apow = np.array(Cj, dtype=float), A
+    while Y.shape[1] < p * M:
+        Y = np.hstack([Y, Apow @ Y])
+        Apow = Apow @ Apow
     wt = np.tile(w, p)
     terms = tmax
     while True:
