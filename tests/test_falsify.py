@@ -234,7 +234,9 @@ def test_cli_writes_counterexamples_that_check_fails(tmp_path, capsys):
     assert code == 1, text
     files = sorted(out.glob("falsify-*.toml"))
     assert (out / "falsify-dw-1.toml") in files
-    assert (out / "falsify.html").read_text().count("<svg") >= 2
+    page = (out / "falsify.html").read_text()
+    assert page.count("<svg") >= 2
+    assert f"method = {F.DEFAULT_METHOD}" in page  # the default named, though not given
     assert list((out / "evaluations" / "points").glob("*.parquet"))
     for f in files:
         name = f.stem

@@ -259,7 +259,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                               keep_going=args.keep_going, qp_solver=args.qp_solver,
                               method=args.method)
     seed = design.falsify.seed if args.seed is None else args.seed
-    settings = {"method": args.method, "seed": seed,
+    from pamcert.sweep.falsify_search import DEFAULT_METHOD
+
+    settings = {"method": args.method or DEFAULT_METHOD, "seed": seed,
                 "budget": args.budget or design.falsify.budget,
                 "max_seconds": args.max_seconds,
                 "workers": "serial" if args.serial else (args.scheduler or args.jobs or "all"),
