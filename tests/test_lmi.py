@@ -103,6 +103,40 @@ def test_table2_certified_with_reference_numbers():
         assert res.solver_status == "optimal" and res.sdp_attempt["verified"]
 
 
+def _direct_sdp_P(A: np.ndarray, Q: np.ndarray, delta: float) -> np.ndarray:
+    """The scaled SDP written out directly (ÃᵀXÃ as a product, a new problem per call)."""
+    import cvxpy as cp
+
+    P0 = lyapunov_solution(A, Q)
+    L = np.linalg.cholesky(P0)
+    Li = np.linalg.inv(L)
+    As, Qs = L.T @ A @ Li.T, Li @ Q @ Li.T
+    Qs = (Qs + Qs.T) / 2
+    X = cp.Variable((8, 8), symmetric=True)
+    M = X - As.T @ X @ As - Qs
+    cp.Problem(cp.Minimize(cp.trace(X)), [(M + M.T) / 2 >> delta * np.eye(8)]).solve(
+        solver=cp.CLARABEL)
+    Xv = (X.value + X.value.T) / 2
+    return L @ Xv @ L.T
+
+
+@pytest.mark.parametrize("design", [TABLE2, FAST], ids=["table2", "fast"])
+def test_sdp_p_is_the_directly_written_sdp_and_independent_of_earlier_solves(design):
+    # the certificate's SDP is built once and re-solved with new parameters (Ãᵀ ⊗ Ãᵀ on
+    # vec X); its P must be the SDP's as written out directly, and must not depend on what
+    # was solved before it in the process (a sweep's order, --jobs)
+    A, other = a_zeta(*design), a_zeta(*(FAST if design is TABLE2 else TABLE3))
+    first, _ = certify_lmi(A, np.eye(8))
+    certify_lmi(other, np.eye(8))
+    again, _ = certify_lmi(A, np.eye(8))
+    assert first.method == "sdp" and again.method == "sdp"
+    assert np.array_equal(first.P, again.P)
+    # interior-point accuracy (~1e-8 relative in the scaled variable X ≈ I), mapped back by
+    # the congruence: relative to λmax(P)
+    P_direct = _direct_sdp_P(A, np.eye(8), first.delta)
+    np.testing.assert_allclose(first.P, P_direct, rtol=0, atol=1e-6 * first.lambda_max_P)
+
+
 @pytest.mark.parametrize("design", [TABLE3, FAST], ids=["table3", "fast"])
 def test_table3_and_fast_design_certified(design):
     A = a_zeta(*design)

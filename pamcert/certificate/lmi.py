@@ -28,13 +28,21 @@ The certificate is the verified SDP P if there is one, else the verified Lyapuno
 Verification (:mod:`pamcert.certificate.exact`) reads A_ζ, P, Q exactly and proves P ≻ 0 and
 S ≻ 0 by exact LDLᵀ; it is one-sided, a failure means "not verified", never "infeasible".
 
-Timing (8×8 A_ζ, after imports): ~20–30 ms with the SDP, ~5–10 ms without. The first call
-in a process also pays the imports: scipy.linalg ~0.2 s, cvxpy ~0.8–1 s (imported lazily, only
-when the SDP is attempted).
+The SDP is written with cvxpy parameters (Ã enters as the n²×n² matrix Ãᵀ ⊗ Ãᵀ acting on
+vec X, which keeps the problem DPP), so it is canonicalised once per matrix size, process and
+thread and only re-solved afterwards (each solve from a fresh Clarabel instance, so the answer
+does not depend on earlier solves): about 4 ms per certificate after the first (about 20 ms)
+instead of 11–20 ms, the same solution to about 1e-6 relative in the worst-conditioned
+example (Table 2, cond(P) ≈ 6e10) and to rounding otherwise.
+
+Timing (8×8 A_ζ, after imports): ~5–10 ms with the SDP once its problem is built. The first
+call in a process also pays the imports: scipy.linalg ~0.2 s, cvxpy ~0.3–1 s (imported lazily,
+only when the SDP is attempted).
 """
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -249,6 +257,36 @@ def _lyapunov_search(A: np.ndarray, Q: np.ndarray,
     return cands, info
 
 
+_SDP_PROBLEMS = threading.local()
+"""The scaled SDP's cvxpy problem per matrix size, per thread (a cvxpy problem holds its
+parameter values and solution, so threads must not share one)."""
+
+
+def _scaled_sdp(cp, n: int, A_s: np.ndarray, Q_s: np.ndarray):
+    """(problem, X, δ) of: minimise trace X s.t. (M + Mᵀ)/2 ⪰ δ I, M = X − ÃᵀXÃ − Q̃.
+
+    Built once per n in this thread with Ãᵀ ⊗ Ãᵀ (vec(ÃᵀXÃ) = (Ãᵀ ⊗ Ãᵀ) vec X, column-major)
+    and Q̃ as parameters, so later calls skip cvxpy's canonicalisation; this call sets the
+    parameters to ``A_s`` and ``Q_s``.
+    """
+    problems = getattr(_SDP_PROBLEMS, "by_size", None)
+    if problems is None:
+        problems = _SDP_PROBLEMS.by_size = {}
+    if n not in problems:
+        X = cp.Variable((n, n), symmetric=True)
+        K = cp.Parameter((n * n, n * n))
+        Qp = cp.Parameter((n, n), symmetric=True)
+        d = cp.Parameter(nonneg=True)
+        ATXA = cp.reshape(K @ cp.vec(X, order="F"), (n, n), order="F")
+        M = X - ATXA - Qp
+        prob = cp.Problem(cp.Minimize(cp.trace(X)), [(M + M.T) / 2 >> d * np.eye(n)])
+        problems[n] = (prob, X, K, Qp, d)
+    prob, X, K, Qp, d = problems[n]
+    K.value = np.kron(A_s.T, A_s.T)
+    Qp.value = Q_s
+    return prob, X, d
+
+
 def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
                 deltas: tuple[float, ...]) -> tuple[_Candidate | None, dict]:
     """The scaled SDP; returns the verified candidate (or None) and the attempt record."""
@@ -276,14 +314,14 @@ def _sdp_search(A: np.ndarray, Q: np.ndarray, P0: np.ndarray,
     Q_s = (Q_s + Q_s.T) / 2
     found: _Candidate | None = None
     try:
-        X = cp.Variable((n, n), symmetric=True)
-        d = cp.Parameter(nonneg=True)
-        M = X - A_s.T @ X @ A_s - Q_s
-        prob = cp.Problem(cp.Minimize(cp.trace(X)), [(M + M.T) / 2 >> d * np.eye(n)])
+        prob, X, d = _scaled_sdp(cp, n, A_s, Q_s)
         for delta in deltas:
             d.value = delta
             try:
-                prob.solve(solver=cp.CLARABEL)
+                # no warm start: cvxpy would otherwise keep Clarabel's solver (and its state)
+                # from the previous solve, and the answer would depend on what the process
+                # certified before (a sweep's chunk order, --jobs)
+                prob.solve(solver=cp.CLARABEL, warm_start=False)
                 status = str(prob.status)
             except cp.error.SolverError as exc:
                 status = f"error: {exc}"

@@ -11,7 +11,9 @@ docs/derivation.md §15 (:mod:`pamcert.certificate.local_bound`) use the same co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -75,7 +77,15 @@ class QPData:
     lo_p: np.ndarray
     hi_p: np.ndarray
     names_p: tuple[str, ...]
-    sparse: SparseQP | None = None
+    build_sparse: Callable[[], SparseQP] | None = field(default=None, repr=False,
+                                                        compare=False)
+
+    @cached_property
+    def sparse(self) -> SparseQP | None:
+        """The state-space form :class:`SparseQP` (None without ``build_sparse``), built when
+        first read: only an interior-point solver reads it, so the certificate's local
+        analysis and a DAQP loop never pay for it."""
+        return None if self.build_sparse is None else self.build_sparse()
 
     def expand(self, z: np.ndarray) -> np.ndarray:
         """The full H (4 Ts,) from the free decisions z."""
@@ -339,14 +349,14 @@ def build_qp(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, weights: QPWeights,
         return np.array(x, dtype=float).reshape(len(x), width)
 
     E = arr(Ep, NP)
-    sparse = _sparse_form(A, B, C, Q=Q, R=R, P=P, horizon=N, free=free, rows=sp_rows,
-                          scale=zeta_scale)
+    sparse = partial(_sparse_form, A, B, C, Q=Q, R=R, P=P, horizon=N, free=free, rows=sp_rows,
+                     scale=zeta_scale)
     return QPData(
         P_qp=P_qp, F=F, A=arr(rows_A, nf), lo0=np.array(lo0, dtype=float),
         hi0=np.array(hi0, dtype=float), E=E, row_names=tuple(names),
         free=free, n_full=n, Z_H=Z_H, Z_p=Z_p, W=W, Rbar=Rbar, M0=arr(M0, NP),
         lo_p=np.array(lo_p, dtype=float), hi_p=np.array(hi_p, dtype=float),
-        names_p=tuple(names_p), sparse=sparse,
+        names_p=tuple(names_p), build_sparse=sparse,
     )
 
 

@@ -348,15 +348,22 @@ def infinite_sum(A: np.ndarray, G: np.ndarray, taps: list[np.ndarray], w: np.nda
         Apow = Apow @ Apow
     wt = np.tile(w, p)
     terms = tmax
+    # the block's products go into buffers allocated once (a block is megabytes for a slow
+    # loop, and fresh memory per product costs more than the product)
+    GY = np.empty((G.shape[0], Y.shape[1]))
+    Y_next = np.empty_like(Y)
+    absY = np.empty_like(Y)
     while True:
-        partial += np.abs(G @ Y) @ wt
+        np.abs(np.dot(G, Y, out=GY), out=GY)
+        partial += GY @ wt
         terms += p
-        window = float(np.abs(Y).max(axis=0) @ wt)
+        window = float(np.abs(Y, out=absY).max(axis=0) @ wt)
         tail = g1 * (q * window)
         converged = bool(np.all(tail <= rtol * partial + atol))
         if converged or terms >= max_terms:
             return InfiniteSum(partial, tail, terms, p, alpha, window, converged)
-        Y = Ap @ Y
+        np.dot(Ap, Y, out=Y_next)
+        Y, Y_next = Y_next, Y
 
 
 # -- exact dyadic arithmetic for the rigorous mode ---------------------------------------------
