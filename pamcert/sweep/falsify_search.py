@@ -163,8 +163,6 @@ class _Arm:
     h: float = 0.25
     best: float = math.inf
     starts: list[tuple[float, np.ndarray]] = dataclasses.field(default_factory=list)
-    stalled: bool = False
-    run_start_best: float = math.inf
 
     def full(self, z: Sequence[float], dim: int) -> np.ndarray:
         x = np.full(dim, 0.5)
@@ -202,9 +200,6 @@ class _Arm:
                 return
         self.h *= 0.5
         if self.h < 1 / 128 or not fs:
-            # a local run that ended without lowering the arm's best margin: the arm stalls
-            self.stalled = self.best >= self.run_start_best
-            self.run_start_best = self.best
             if self.starts:
                 self.f, self.x = self.starts.pop(0)
             else:
