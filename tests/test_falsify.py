@@ -324,7 +324,12 @@ def test_cma_search_restarts_a_stopped_strategy_in_a_one_coordinate_arm():
             out.append({**p, "inside": True, "objective": f, "failed": ""})
         return out
 
+    # cma reseeds numpy's legacy global generator: the caller's state must come back untouched
+    np.random.seed(123)  # noqa: NPY002 - the legacy global state is what is tested
+    expected = np.random.random()  # noqa: NPY002
+    np.random.seed(123)  # noqa: NPY002
     res = F.search(1, quadratic, method="cma", budget=300, seed=4, stop_at_first=False)
+    assert np.random.random() == expected  # noqa: NPY002
     assert len(res.rows) == 300 and res.stopped == "budget"
     assert min(seen) >= 0.0 and max(seen) <= 1.0
     assert abs(res.best()["x0"] - 0.3) < 1e-3

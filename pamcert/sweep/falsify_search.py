@@ -284,8 +284,22 @@ def _cma_arms_search(evaluate: Callable[[Sequence[Sequence[float]]], list[float]
     step 0.25; each round asks every live arm for one generation and evaluates them all in one
     batch. A strategy that stops restarts from the arm's next-best sample (then a random
     point); the arms are halved by :func:`_halve`. Runs until ``evaluate`` raises.
+
+    The ``cma`` package draws from numpy's global random generator, which its ``seed`` option
+    reseeds; the caller's global state is restored when the search ends.
     """
-    cma = import_cma()
+    # the legacy global generator is what cma uses: save and restore exactly that
+    state = np.random.get_state()  # noqa: NPY002
+    try:
+        _cma_arms_run(import_cma(), evaluate, dim, arms_of, budget, rng)
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def _cma_arms_run(cma: Any, evaluate: Callable[[Sequence[Sequence[float]]], list[float]],
+                  dim: int, arms_of: Sequence[tuple[str, dict[int, float], list[int]]],
+                  budget: int, rng: np.random.Generator) -> None:
+    """The loop of :func:`_cma_arms_search` (``cma`` the imported package)."""
     arms, spent = _seed_arms(evaluate, dim, arms_of, budget, rng)
     live = [a for a in arms if a.active]
     if not live:
