@@ -18,12 +18,18 @@ Kolmanovsky–Gilbert iteration on today's kernel (one incremental HiGHS model, 
 the right-hand sides first) beside the earlier path measured in the same run: every LP a fresh
 ``scipy.optimize.linprog(method="highs")`` and the empty test only when its iteration is
 reached (injected here as the iteration's back end; targets: Table 2 >= 15x, certified >= 4x).
+The same designs are also certified by the package at revision ``BASELINE_REV`` (the code the
+speed targets were set against, extracted with ``git archive`` with its own examples and run
+in a subprocess), so "faster than then" is measured in the same run too; that revision had no
+real-sampled-loop stage, which today's certificate runs in addition.
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -33,6 +39,24 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_S = 2.0
 TARGETS = {"certified.toml": 4.0, "paper_table2.toml": 15.0}
+BASELINE_REV = "12bd08a"
+"""The revision the speed targets were set against (before the incremental HiGHS kernel)."""
+
+_BASELINE_SCRIPT = """
+import json, sys, time
+import pamcert
+out = {}
+for name in sys.argv[2:]:
+    path = "examples/" + name
+    pamcert.certify(path, simulate=False)
+    best = float("inf")
+    for _ in range(int(sys.argv[1])):
+        t0 = time.process_time()
+        pamcert.certify(path, simulate=False)
+        best = min(best, time.process_time() - t0)
+    out[name] = best
+print(json.dumps(out))
+"""
 
 
 def _timed(fn):
@@ -177,6 +201,52 @@ def bench_certify(path: Path, repeats: int = 3) -> None:
           f"{same}")
 
 
+def baseline_certify(rev: str, names: list[str], repeats: int = 5) -> dict[str, float] | None:
+    """Best-of-``repeats`` CPU seconds of ``certify(simulate=False)`` on ``examples/<name>``
+    with the package and examples of revision ``rev`` (None when git cannot give them). CPU
+    time, because on a shared machine wall time mostly measures the other processes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "pamcert",
+                                      "examples"], check=True, capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            print(f"\nbaseline {rev}: not measured ({exc})")
+            return None
+        out = subprocess.run([sys.executable, "-c", _BASELINE_SCRIPT, str(repeats), *names],
+                             env={**__import__("os").environ, "PYTHONPATH": tmp},
+                             capture_output=True, text=True, cwd=tmp)
+        if out.returncode != 0:
+            print(f"\nbaseline {rev}: failed\n{out.stderr[-2000:]}")
+            return None
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def bench_against_revision(rev: str, names: list[str], repeats: int = 5) -> None:
+    """Today's certificate beside revision ``rev``'s on the same example files, same run."""
+    import pamcert
+
+    then = baseline_certify(rev, names, repeats)
+    if then is None:
+        return
+    print(f"\nagainst revision {rev} (its own package and examples in a subprocess, same run; "
+          f"CPU time, best of {repeats}):")
+    for name in names:
+        path = ROOT / "examples" / name
+        pamcert.certify(path, simulate=False)
+        now = float("inf")
+        for _ in range(repeats):
+            t0 = time.process_time()
+            pamcert.certify(path, simulate=False)
+            now = min(now, time.process_time() - t0)
+        target = TARGETS.get(name)
+        ratio = then[name] / now
+        verdict = "" if target is None else (
+            f"; target >= {target:g}x {'met' if ratio >= target else 'NOT met'}")
+        print(f"  {name}: {1e3 * then[name]:.0f} ms then, {1e3 * now:.0f} ms now: "
+              f"{ratio:.1f}x{verdict}")
+
+
 def main(argv: list[str]) -> int:
     files = [Path(a).resolve() for a in argv] or sorted((ROOT / "examples").glob("*.toml"))
     for f in files:
@@ -187,8 +257,9 @@ def main(argv: list[str]) -> int:
     for name in TARGETS:
         if (ROOT / "examples" / name).exists():
             bench_certify(ROOT / "examples" / name)
+    bench_against_revision(BASELINE_REV, [n for n in TARGETS if (ROOT / "examples" / n).exists()])
     certified = ROOT / "examples" / "certified.toml"
-    if certified.exists() and (ROOT / "pamcert" / "cli.py").exists():
+    if certified.exists():
         bench_cli(certified)
     return 0
 
