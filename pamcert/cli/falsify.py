@@ -44,7 +44,7 @@ def add_parser(sub: Any, command: Any) -> None:
     p = command("falsify", help="search the certified envelope for a scenario that fails a "
                                 "check, and write it as a design file",
                 description="Falsification: a Latin hypercube per reference shape and plant, "
-                            "then pattern search with successive halving across them, over "
+                            "then CMA-ES in each with successive halving across them, over "
                             "the references, initial states, plants and disturbance "
                             "scales the certificate covers, minimising the smallest "
                             "normalised margin of the targeted checks, against a Monte "
