@@ -168,8 +168,8 @@ def test_point_hash_is_canonical():
 
 def test_adaptive_chunk_size():
     r = engine._Runner(out_dir=Path("."), base_key="k", spec="x:y", result=None, index=None,
-                       supersede=set(), chunk_size=None, target_s=1.0, max_chunk=10_000,
-                       progress=None, fsync=False)
+                       supersede=set(), chunking=engine.Chunking(), progress=None,
+                       fsync=False)
     assert r.next_size(1000, 4) == 1  # no measurement yet: probe with one point
     r.times.extend([0.05] * 9 + [3.0])  # one warm-up outlier does not matter (median)
     assert r.next_size(1000, 4) == 20  # ceil(1 s / 0.05 s)

@@ -674,14 +674,14 @@ class _InterruptLatch:
 
 class _Runner:
     def __init__(self, *, out_dir: Path, base_key: str, spec: Any, result: SweepResult,
-                 index: DatasetIndex, supersede: set[str], chunk_size: int | None,
-                 target_s: float, max_chunk: int, progress: Progress | None,
-                 fsync: bool, inflight_per_thread: int = 1):
+                 index: DatasetIndex, supersede: set[str], chunking: Chunking,
+                 progress: Progress | None, fsync: bool):
         self.out_dir, self.base_key, self.spec = out_dir, base_key, spec
         self.res, self.idx, self.supersede = result, index, supersede
-        self.fixed, self.target_s, self.max_chunk = chunk_size, target_s, max_chunk
+        self.fixed, self.target_s = chunking.size, chunking.target_seconds
+        self.max_chunk = chunking.max_points
         self.progress, self.fsync = progress, fsync
-        self.inflight_per_thread = max(1, inflight_per_thread)
+        self.inflight_per_thread = max(1, chunking.inflight_per_thread)
         self.worker_timeout = 60.0
         self.times: deque[float] = deque(maxlen=512)
         self.points_dir = out_dir / POINTS_DIR
@@ -932,10 +932,7 @@ def run_sweep(
     res.to_compute = len(todo)
 
     runner = _Runner(out_dir=out, base_key=base_key, spec=spec, result=res, index=idx,
-                     supersede=supersede, chunk_size=ch.size,
-                     target_s=ch.target_seconds, max_chunk=ch.max_points,
-                     progress=progress, fsync=fsync,
-                     inflight_per_thread=ch.inflight_per_thread)
+                     supersede=supersede, chunking=ch, progress=progress, fsync=fsync)
     try:
         with runner.interrupts:
             _compute(runner, base, todo, ex, t0=t0)
