@@ -138,6 +138,9 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
                ) -> tuple[Any, dict]:
     """Run the falsifier (and the baseline) for a certified result; (Outcome, context).
 
+    The context's ``"search"`` holds the settings as resolved from the options and the
+    design's ``[falsify]`` table: ``method``, ``seed``, ``budget``, ``baseline``.
+
     Raises
     ------
     pamcert.errors.UsageError
@@ -201,6 +204,7 @@ def run_search(result: Any, design_text: str, *, targets: Sequence[str] | None,
                             on_batch=None if quiet else _printer(
                                 None if max_seconds is not None
                                 else {"mc": baseline, method: budget}))
+    ctx["search"] = {"method": method, "seed": seed, "budget": budget, "baseline": baseline}
     return outcome, ctx
 
 
@@ -258,10 +262,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                               jobs=args.jobs, scheduler=args.scheduler, serial=args.serial,
                               keep_going=args.keep_going, qp_solver=args.qp_solver,
                               method=args.method)
-    seed = design.falsify.seed if args.seed is None else args.seed
-    from pamcert.sweep.falsify_search import DEFAULT_METHOD
-
-    settings = {"method": args.method or DEFAULT_METHOD, "seed": seed,
+    seed = ctx["search"]["seed"]
+    settings = {"method": ctx["search"]["method"], "seed": seed,
                 "budget": args.budget or design.falsify.budget,
                 "max_seconds": args.max_seconds,
                 "workers": "serial" if args.serial else (args.scheduler or args.jobs or "all"),
@@ -347,10 +349,10 @@ def run_falsification(result: Any, n: int, *, out: Path, jobs: int | None = None
     from pamcert.checks import Check
 
     text = Path(result.design.source.path).read_text(encoding="utf-8")
-    seed = result.design.falsify.seed if seed is None else seed
     outcome, ctx = run_search(result, text, targets=None, budget=n, max_seconds=None,
                               seed=seed, baseline=0, data=out / "evaluations", jobs=jobs,
                               serial=jobs is None or jobs <= 1, quiet=True)
+    seed = ctx["search"]["seed"]
     written = write_outputs(outcome, ctx, text, out, seed=seed,
                             settings={"budget": n, "from": command},
                             protected=(result.design.source.path,))
