@@ -153,7 +153,8 @@ def shape_arms(names: Sequence[str], families: Sequence[str], plants: Sequence[s
 
 @dataclasses.dataclass
 class _Arm:
-    """One arm's pattern search: its incumbent, poll step and restart points."""
+    """One arm of a search: its incumbent, restart points and lowest margin, with the pattern
+    search's poll step ``h`` or the CMA-ES strategy ``es`` that moves it."""
 
     label: str
     fixed: dict[int, float]
@@ -163,6 +164,7 @@ class _Arm:
     h: float = 0.25
     best: float = math.inf
     starts: list[tuple[float, np.ndarray]] = dataclasses.field(default_factory=list)
+    es: Any = None
 
     def full(self, z: Sequence[float], dim: int) -> np.ndarray:
         x = np.full(dim, 0.5)
@@ -304,17 +306,16 @@ def _cma_arms_run(cma: Any, evaluate: Callable[[Sequence[Sequence[float]]], list
     live = [a for a in arms if a.active]
     if not live:
         return
-    strategies: dict[int, Any] = {}
 
     def strategy(a: _Arm) -> Any:
-        es = strategies.get(id(a))
-        if es is None or es.stop():
-            if es is not None:
+        """The arm's CMA-ES, started afresh (from its next restart point) when it stopped."""
+        if a.es is None or a.es.stop():
+            if a.es is not None:
                 if a.starts:
                     a.f, a.x = a.starts.pop(0)
                 else:
                     a.x, a.f = rng.random(len(a.active)), math.inf
-            es = cma.CMAEvolutionStrategy(
+            a.es = cma.CMAEvolutionStrategy(
                 [float(v) for v in a.x], 0.25,
                 {"bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31)), "verbose": -9,
                  "tolfun": 0.0, "tolx": 1e-3, "CMA_stds": None,
@@ -322,15 +323,16 @@ def _cma_arms_run(cma: Any, evaluate: Callable[[Sequence[Sequence[float]]], list
                  # range (its diagonal decoding needs two), so no upper limit there: the
                  # bounds still hold through its boundary transformation
                  **({"maxstd": math.inf} if len(a.active) == 1 else {})})
-            strategies[id(a)] = es
-        return es
+        return a.es
 
     next_cut = spent + budget // 6
     while True:
         live, next_cut = _halve(live, spent, next_cut, budget)
-        asked = [(a, strategy(a)) for a in live]
+        # every stopped strategy is replaced before any is asked: cma draws from numpy's
+        # global generator, which each new strategy reseeds (this order is the measured one)
+        strategies = [(a, strategy(a)) for a in live]
         asks = [(a, es, [np.clip(np.asarray(z, dtype=float), 0.0, 1.0) for z in es.ask()])
-                for a, es in asked]
+                for a, es in strategies]
         fs = evaluate([a.full(z, dim) for a, _, zs in asks for z in zs])
         spent += len(fs)
         k = 0
