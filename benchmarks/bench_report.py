@@ -96,9 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         results.append((path, result, text))
 
     from pamcert.render.html import context as report
-    from pamcert.render.html import figures as F
     from pamcert.render.html import geometry
     from pamcert.render.html import report_figures as figdata
+    from pamcert.render.html import scenario_figure as F
 
     t0 = time.perf_counter()
     first = report.render_html(replace(results[0][1]), design_text=results[0][2])

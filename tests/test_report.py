@@ -546,7 +546,7 @@ def test_decimate_keeps_extremes_and_alignment():
 
 
 def test_reused_scenario_canvas_draws_what_a_fresh_figure_draws(certified):
-    from pamcert.render.html import figures as F
+    from pamcert.render.html import scenario_figure as F
 
     sim = fake_simulation(certified.design, scenario_names=("a", "b", "c"))
     result = replace(certified, simulation=sim)

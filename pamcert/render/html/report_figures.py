@@ -2,7 +2,8 @@
 
 :func:`report_figures` draws every figure of a
 :class:`~pamcert.result.CertificationResult` on its first call and caches them for that
-object; :mod:`pamcert.render.html.figures` turns the numbers prepared here into SVG, and
+object; :mod:`pamcert.render.html.figures` (and :mod:`pamcert.render.html.scenario_figure`
+for the closed-loop traces) turns the numbers prepared here into SVG, and
 :mod:`pamcert.render.html.context` puts the figures on the page next to the tables.
 """
 
@@ -238,6 +239,8 @@ def _bound_figure(result: CertificationResult, F: Any) -> ReportFigure:
 def _scenario_and_cost_figures(result: CertificationResult, F: Any
                                ) -> tuple[list[tuple[str, ReportFigure]], ReportFigure | None]:
     """(scenario name, figure) per scenario, and the cost figure (None: no costs)."""
+    from pamcert.render.html import scenario_figure as S
+
     design = result.design
     scen: list[tuple[str, ReportFigure]] = []
     b = result.bound
@@ -253,14 +256,14 @@ def _scenario_and_cost_figures(result: CertificationResult, F: Any
         shown = figure_name(name, f"scenario {idx}")
         cost_groups.append((textwrap.fill(shown, 22, break_on_hyphens=True),
                             [(r.controller, r.cost) for r in series if r.cost is not None]))
-        plots.append(F.ScenarioPlot(
+        plots.append(S.ScenarioPlot(
             series, key=f"scenario{idx}", label=f"Closed-loop trajectories of scenario {shown}",
             u_max=float(c.u_max), eps_max=np.asarray(c.eps_max), tracking_bound=tb,
             requirement=design.requirements.tracking_error_max,
             settle_time=design.requirements.settle_time, s1_max=float(c.s1_max),
             angle_unit=angle_unit, local_bounds=_local_lines(result)))
-    for (name, _), plot, svg in zip(groups, plots, F.scenario_figures(plots), strict=True):
-        window = F.steady_window_figure(plot)
+    for (name, _), plot, svg in zip(groups, plots, S.scenario_figures(plots), strict=True):
+        window = S.steady_window_figure(plot)
         scen.append((name, ReportFigure(
             plot.key, f"Scenario {name}",
             f"θ against the reference per controller ({angle_unit}, with ±s̄1); tracking "
@@ -270,7 +273,7 @@ def _scenario_and_cost_figures(result: CertificationResult, F: Any
             "ε1..ε3 divided by hε1..hε3 (the bound is ±1); the RH-ESO decisions l1..l3; the "
             "MPC's optimal cost J*(i) and the margin σ − (J*(i+1) − J*(i) + ‖ζ(i)‖²_Q + "
             "‖h*(0,i)‖²_R) of the Lyapunov inequality of Theorem 1 (positive: it holds)."
-            + (f" Below: u, ε1 and l over the last {F.WINDOW_SAMPLES} samples, one marker "
+            + (f" Below: u, ε1 and l over the last {S.WINDOW_SAMPLES} samples, one marker "
                "per sample, so that a swing from one sample to the next (chattering) is "
                "visible as one." if window else ""),
             svg=svg + (window or ""))))
@@ -429,7 +432,7 @@ def _local_lines(result: CertificationResult) -> tuple[tuple[str, float], ...]:
 
 
 def _run_series(run: Run) -> Any:
-    from pamcert.render.html.figures import RunSeries
+    from pamcert.render.html.scenario_figure import RunSeries
 
     t = _series(run.t)
     if t is None:
